@@ -1,0 +1,4 @@
+//! Devices behind traits, each with a mock twin: the camera and the LED light controller.
+
+pub mod camera;
+pub mod light;

@@ -1,0 +1,38 @@
+//! Image pipeline: frame types, demosaicing, colour conversion, flat-field correction and grayscale.
+//!
+//! Everything the engine needs to turn a camera [`Frame`] into an RGB image and the gray image the
+//! trackers work on, with buffers reused from frame to frame.
+
+pub mod frame;
+
+pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
+
+use std::path::PathBuf;
+
+/// Errors of the image pipeline.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ImagingError {
+    #[error("unknown pixel format `{name}` (expected one of bayer_rggb8, bayer_grbg8, bayer_gbrg8, bayer_bggr8, gray8, rgb8, yuv420p)")]
+    UnknownFormat { name: String },
+    #[error("frame of {width}x{height} is empty")]
+    EmptyFrame { width: u32, height: u32 },
+    #[error("{format} frame of {width}x{height} needs {expected} bytes, expected {expected} but got {actual}")]
+    BufferSize {
+        format: PixelFormat,
+        width: u32,
+        height: u32,
+        expected: usize,
+        actual: usize,
+    },
+    #[error("size mismatch: {what} is {actual_w}x{actual_h}, expected {expected_w}x{expected_h}")]
+    SizeMismatch {
+        what: String,
+        expected_w: u32,
+        expected_h: u32,
+        actual_w: u32,
+        actual_h: u32,
+    },
+    #[error("{path}: {message}")]
+    File { path: PathBuf, message: String },
+}

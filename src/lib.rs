@@ -1,0 +1,25 @@
+//! brushcam: the real-time mosaicking engine and instrument console of a hand-held planar-surface
+//! scanner.
+//!
+//! The crate is laid out a module per concern:
+//! - [`imaging`]: frames, demosaicing, colour conversion, flat-field correction;
+//! - [`geometry`]: rigid poses on the surface plane;
+//! - [`mosaic`]: the mosaicking engine (corners, trackers, RANSAC, rigid fit, canvas);
+//! - [`sim`]: the scene simulator that renders what the camera would see, with known truth;
+//! - [`sequence`]: the recorded-sequence folder format and pose CSV files;
+//! - [`device`]: cameras and the LED light controller behind traits, with mock twins;
+//! - [`calibration`]: the guided white-target calibration and its profiles;
+//! - [`console`]: the terminal instrument console;
+//! - [`script`]: scripted device tests;
+//! - [`stream`]: the bounded, drop-oldest hand-off between capture, engine and console threads.
+
+pub mod calibration;
+pub mod console;
+pub mod device;
+pub mod geometry;
+pub mod imaging;
+pub mod mosaic;
+pub mod script;
+pub mod sequence;
+pub mod sim;
+pub mod stream;

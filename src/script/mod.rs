@@ -1,0 +1,1 @@
+//! Scripted device tests: the script language, its parser and its runner.

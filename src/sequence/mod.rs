@@ -1,0 +1,1 @@
+//! The recorded-sequence folder format (`sequence.toml`, `frames/`, `white/`, `truth.csv`) and pose CSV files.

@@ -1,0 +1,1 @@
+//! Scene simulator: renders camera frames of a planar surface at known rigid poses.
