@@ -1,0 +1,515 @@
+//! The mosaic canvas: an unbounded plane of RGB tiles allocated only where the camera has been, so
+//! memory follows the covered area, not its bounding box.
+//!
+//! Mosaic pixel `(X, Y)` is the world square `[X, X+1) x [Y, Y+1)`; world coordinates are those of
+//! [`crate::geometry::Pose`]. Frames are pasted without blending (the thesis' rough mosaic, which
+//! shows alignment errors) or feathered towards their border.
+
+use std::collections::HashMap;
+
+use crate::geometry::{frame_centre, Pose};
+
+use super::config::BlendMode;
+
+/// One square tile of the canvas.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tile {
+    /// Packed RGB8, `size * size * 3`.
+    pub rgb: Vec<u8>,
+    /// 255 where a frame has been pasted, 0 elsewhere; `size * size`.
+    pub covered: Vec<u8>,
+    /// Set by every paste; cleared by whoever checkpoints the tile.
+    pub dirty: bool,
+}
+
+impl Tile {
+    fn new(size: usize) -> Self {
+        Tile {
+            rgb: vec![0; size * size * 3],
+            covered: vec![0; size * size],
+            dirty: false,
+        }
+    }
+}
+
+/// Integer bounds of covered mosaic pixels, inclusive min and exclusive max.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Bounds {
+    pub min_x: i64,
+    pub min_y: i64,
+    pub max_x: i64,
+    pub max_y: i64,
+}
+
+impl Bounds {
+    pub fn width(&self) -> u64 {
+        (self.max_x - self.min_x).max(0) as u64
+    }
+    pub fn height(&self) -> u64 {
+        (self.max_y - self.min_y).max(0) as u64
+    }
+    fn union(self, o: Bounds) -> Bounds {
+        Bounds {
+            min_x: self.min_x.min(o.min_x),
+            min_y: self.min_y.min(o.min_y),
+            max_x: self.max_x.max(o.max_x),
+            max_y: self.max_y.max(o.max_y),
+        }
+    }
+}
+
+/// A downscaled view of the whole canvas for previews.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Overview {
+    pub width: u32,
+    pub height: u32,
+    /// Packed RGB8.
+    pub rgb: Vec<u8>,
+    /// 255 where the sampled mosaic pixel is covered.
+    pub covered: Vec<u8>,
+    /// World coordinates of the overview's top-left corner.
+    pub origin_x: f64,
+    pub origin_y: f64,
+    /// Mosaic pixels per overview pixel.
+    pub scale: f64,
+}
+
+/// The tiled mosaic.
+#[derive(Debug, Clone)]
+pub struct Canvas {
+    size: usize,
+    shift: u32,
+    tiles: HashMap<(i64, i64), Tile>,
+    bounds: Option<Bounds>,
+    pasted: u64,
+}
+
+impl Canvas {
+    /// `tile_size` must be a power of two (validated by the engine config).
+    pub fn new(tile_size: u32) -> Self {
+        let size = tile_size.max(16).next_power_of_two() as usize;
+        Canvas {
+            size,
+            shift: size.trailing_zeros(),
+            tiles: HashMap::new(),
+            bounds: None,
+            pasted: 0,
+        }
+    }
+
+    pub fn tile_size(&self) -> usize {
+        self.size
+    }
+
+    /// Covered bounds, or `None` for an empty canvas.
+    pub fn bounds(&self) -> Option<Bounds> {
+        self.bounds
+    }
+
+    /// Tiles in memory.
+    pub fn tile_count(&self) -> usize {
+        self.tiles.len()
+    }
+
+    /// Frames pasted so far.
+    pub fn frames_pasted(&self) -> u64 {
+        self.pasted
+    }
+
+    /// Bytes held by tile pixel data.
+    pub fn memory_bytes(&self) -> usize {
+        self.tiles.len() * self.size * self.size * 4
+    }
+
+    pub fn tiles(&self) -> impl Iterator<Item = (&(i64, i64), &Tile)> {
+        self.tiles.iter()
+    }
+
+    pub fn tiles_mut(&mut self) -> impl Iterator<Item = (&(i64, i64), &mut Tile)> {
+        self.tiles.iter_mut()
+    }
+
+    /// Puts a tile back (recovery from a checkpoint). The tile's buffers must match the tile size.
+    pub fn insert_tile(&mut self, key: (i64, i64), tile: Tile) -> bool {
+        let n = self.size * self.size;
+        if tile.rgb.len() != 3 * n || tile.covered.len() != n {
+            return false;
+        }
+        self.tiles.insert(key, tile);
+        self.recompute_bounds();
+        true
+    }
+
+    pub fn clear(&mut self) {
+        self.tiles.clear();
+        self.bounds = None;
+        self.pasted = 0;
+    }
+
+    /// Number of covered mosaic pixels.
+    pub fn covered_pixels(&self) -> u64 {
+        self.tiles
+            .values()
+            .map(|t| t.covered.iter().filter(|&&c| c != 0).count() as u64)
+            .sum()
+    }
+
+    /// Colour and coverage of one mosaic pixel.
+    pub fn pixel(&self, x: i64, y: i64) -> Option<[u8; 3]> {
+        let (key, lx, ly) = self.locate(x, y);
+        let t = self.tiles.get(&key)?;
+        let i = ly * self.size + lx;
+        (t.covered[i] != 0).then(|| [t.rgb[3 * i], t.rgb[3 * i + 1], t.rgb[3 * i + 2]])
+    }
+
+    fn locate(&self, x: i64, y: i64) -> ((i64, i64), usize, usize) {
+        let mask = (self.size - 1) as i64;
+        (
+            (x >> self.shift, y >> self.shift),
+            (x & mask) as usize,
+            (y & mask) as usize,
+        )
+    }
+
+    fn recompute_bounds(&mut self) {
+        let s = self.size as i64;
+        self.bounds = None;
+        for (&(tx, ty), tile) in &self.tiles {
+            let mut b: Option<Bounds> = None;
+            for ly in 0..self.size {
+                for lx in 0..self.size {
+                    if tile.covered[ly * self.size + lx] != 0 {
+                        let (x, y) = (tx * s + lx as i64, ty * s + ly as i64);
+                        let p = Bounds { min_x: x, min_y: y, max_x: x + 1, max_y: y + 1 };
+                        b = Some(b.map_or(p, |b| b.union(p)));
+                    }
+                }
+            }
+            if let Some(b) = b {
+                self.bounds = Some(self.bounds.map_or(b, |a| a.union(b)));
+            }
+        }
+    }
+
+    /// Pastes an RGB frame (`width` x `height`, packed) at `pose` with nearest-neighbour sampling.
+    pub fn paste(&mut self, rgb: &[u8], width: u32, height: u32, pose: Pose, blend: BlendMode, feather: u32) {
+        let (w, h) = (width as usize, height as usize);
+        if rgb.len() < 3 * w * h || w == 0 || h == 0 {
+            return;
+        }
+        let c = frame_centre(width, height);
+        let (s, co) = pose.theta.sin_cos();
+        // Footprint bounding box in world coordinates.
+        let corners = [(0.0, 0.0), (w as f64, 0.0), (0.0, h as f64), (w as f64, h as f64)];
+        let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for (px, py) in corners {
+            let (dx, dy) = (px - 0.5 - c.x, py - 0.5 - c.y);
+            let wx = co * dx - s * dy + pose.x;
+            let wy = s * dx + co * dy + pose.y;
+            x0 = x0.min(wx);
+            y0 = y0.min(wy);
+            x1 = x1.max(wx);
+            y1 = y1.max(wy);
+        }
+        let (bx0, by0, bx1, by1) = (x0.floor() as i64, y0.floor() as i64, x1.ceil() as i64, y1.ceil() as i64);
+        let size = self.size as i64;
+        let mut painted: Option<Bounds> = None;
+        for ty in by0.div_euclid(size)..=by1.div_euclid(size) {
+            for tx in bx0.div_euclid(size)..=bx1.div_euclid(size) {
+                let b = self.paste_tile(rgb, w, h, &pose, (s, co), c.x, c.y, (tx, ty), (bx0, by0, bx1, by1), blend, feather);
+                if let Some(b) = b {
+                    painted = Some(painted.map_or(b, |p| p.union(b)));
+                }
+            }
+        }
+        if let Some(p) = painted {
+            self.bounds = Some(self.bounds.map_or(p, |b| b.union(p)));
+        }
+        self.pasted += 1;
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn paste_tile(
+        &mut self,
+        rgb: &[u8],
+        w: usize,
+        h: usize,
+        pose: &Pose,
+        (s, co): (f64, f64),
+        cx: f64,
+        cy: f64,
+        (tx, ty): (i64, i64),
+        (bx0, by0, bx1, by1): (i64, i64, i64, i64),
+        blend: BlendMode,
+        feather: u32,
+    ) -> Option<Bounds> {
+        let size = self.size as i64;
+        let (ox, oy) = (tx * size, ty * size);
+        let (lx0, lx1) = ((bx0 - ox).max(0), (bx1 - ox + 1).min(size));
+        let (ly0, ly1) = ((by0 - oy).max(0), (by1 - oy + 1).min(size));
+        if lx0 >= lx1 || ly0 >= ly1 {
+            return None;
+        }
+        // Frame pixel of world point q: p = R^T (q - t) + c. Along a mosaic row, p moves by
+        // R^T (1, 0) = (cos, -sin) per pixel.
+        let (stepx, stepy) = (co, -s);
+        let tile_size = self.size;
+        let tiles = &mut self.tiles;
+        let mut tile: Option<&mut Tile> = None;
+        let mut painted: Option<Bounds> = None;
+        let (wf, hf) = (w as f64, h as f64);
+        for ly in ly0..ly1 {
+            let wy = (oy + ly) as f64 + 0.5 - pose.y;
+            let wx = (ox + lx0) as f64 + 0.5 - pose.x;
+            let sx0 = co * wx + s * wy + cx;
+            let sy0 = -s * wx + co * wy + cy;
+            // Range of k where the nearest source pixel is inside: -0.5 <= sx0 + k*stepx < w - 0.5.
+            let (mut k0, mut k1) = (0.0f64, (lx1 - lx0) as f64);
+            for (start, step, limit) in [(sx0, stepx, wf), (sy0, stepy, hf)] {
+                if step.abs() < 1e-12 {
+                    if !(-0.5..limit - 0.5).contains(&start) {
+                        k1 = k0;
+                    }
+                } else {
+                    let a = (-0.5 - start) / step;
+                    let b = (limit - 0.5 - start) / step;
+                    let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                    k0 = k0.max(lo.ceil());
+                    k1 = k1.min(hi.ceil());
+                }
+            }
+            if k0 >= k1 {
+                continue;
+            }
+            let (ka, kb) = (k0 as i64, k1 as i64);
+            if tile.is_none() {
+                let t = tiles.entry((tx, ty)).or_insert_with(|| Tile::new(tile_size));
+                t.dirty = true;
+                tile = Some(t);
+            }
+            let Some(tile) = tile.as_deref_mut() else {
+                continue;
+            };
+            let row = (ly as usize) * tile_size;
+            // Fixed point 16.16 stepping; the clamps guard the last pixel against rounding.
+            const ONE: f64 = 65536.0;
+            let mut fx = ((sx0 + ka as f64 * stepx + 0.5) * ONE) as i64;
+            let mut fy = ((sy0 + ka as f64 * stepy + 0.5) * ONE) as i64;
+            let (dfx, dfy) = ((stepx * ONE) as i64, (stepy * ONE) as i64);
+            let (wmax, hmax) = (w as i64 - 1, h as i64 - 1);
+            for k in ka..kb {
+                let px = (fx >> 16).clamp(0, wmax) as usize;
+                let py = (fy >> 16).clamp(0, hmax) as usize;
+                fx += dfx;
+                fy += dfy;
+                let src = 3 * (py * w + px);
+                let di = row + (lx0 + k) as usize;
+                let dst = &mut tile.rgb[3 * di..3 * di + 3];
+                match blend {
+                    BlendMode::Overwrite => dst.copy_from_slice(&rgb[src..src + 3]),
+                    BlendMode::Feather => {
+                        let edge = px.min(py).min(w - 1 - px).min(h - 1 - py) as u32;
+                        let a = if tile.covered[di] == 0 || feather == 0 {
+                            256
+                        } else {
+                            ((edge + 1) * 256 / feather.max(1)).min(256)
+                        };
+                        for ch in 0..3 {
+                            let old = dst[ch] as u32;
+                            let new = rgb[src + ch] as u32;
+                            dst[ch] = ((old * (256 - a) + new * a + 128) >> 8) as u8;
+                        }
+                    }
+                }
+                tile.covered[di] = 255;
+            }
+            let (x_start, x_end) = (ox + lx0 + ka, ox + lx0 + kb);
+            let y = oy + ly;
+            let b = Bounds { min_x: x_start, min_y: y, max_x: x_end, max_y: y + 1 };
+            painted = Some(painted.map_or(b, |p| p.union(b)));
+        }
+        painted
+    }
+
+    /// The covered area as one image (uncovered pixels black) with its coverage mask and the world
+    /// coordinates of its top-left pixel.
+    pub fn to_image(&self) -> Option<(image::RgbImage, image::GrayImage, (i64, i64))> {
+        let b = self.bounds?;
+        let (bw, bh) = (b.width() as u32, b.height() as u32);
+        let mut img = image::RgbImage::new(bw, bh);
+        let mut mask = image::GrayImage::new(bw, bh);
+        let s = self.size as i64;
+        for (&(tx, ty), tile) in &self.tiles {
+            for ly in 0..self.size {
+                let y = ty * s + ly as i64 - b.min_y;
+                if y < 0 || y >= bh as i64 {
+                    continue;
+                }
+                for lx in 0..self.size {
+                    let x = tx * s + lx as i64 - b.min_x;
+                    let i = ly * self.size + lx;
+                    if x < 0 || x >= bw as i64 || tile.covered[i] == 0 {
+                        continue;
+                    }
+                    img.put_pixel(x as u32, y as u32, image::Rgb([tile.rgb[3 * i], tile.rgb[3 * i + 1], tile.rgb[3 * i + 2]]));
+                    mask.put_pixel(x as u32, y as u32, image::Luma([255]));
+                }
+            }
+        }
+        Some((img, mask, (b.min_x, b.min_y)))
+    }
+
+    /// Point-sampled overview that fits the covered bounds into `max_w` x `max_h`, keeping the
+    /// aspect ratio; `None` for an empty canvas.
+    pub fn overview(&self, max_w: u32, max_h: u32) -> Option<Overview> {
+        let b = self.bounds?;
+        let scale = (b.width() as f64 / max_w.max(1) as f64).max(b.height() as f64 / max_h.max(1) as f64).max(1e-9);
+        let ow = ((b.width() as f64 / scale).round() as u32).clamp(1, max_w.max(1));
+        let oh = ((b.height() as f64 / scale).round() as u32).clamp(1, max_h.max(1));
+        self.overview_region(b.min_x as f64, b.min_y as f64, scale, ow, oh)
+    }
+
+    /// Point-sampled view of any world region: `width` x `height` pixels from world `(x0, y0)`, each
+    /// covering `scale` mosaic pixels.
+    pub fn overview_region(&self, x0: f64, y0: f64, scale: f64, width: u32, height: u32) -> Option<Overview> {
+        let (ow, oh) = (width as usize, height as usize);
+        let mut rgb = vec![0u8; ow * oh * 3];
+        let mut covered = vec![0u8; ow * oh];
+        let mut cached: Option<((i64, i64), Option<&Tile>)> = None;
+        for oy in 0..oh {
+            let my = (y0 + (oy as f64 + 0.5) * scale).floor() as i64;
+            for ox in 0..ow {
+                let mx = (x0 + (ox as f64 + 0.5) * scale).floor() as i64;
+                let (key, lx, ly) = self.locate(mx, my);
+                let tile = match cached {
+                    Some((k, t)) if k == key => t,
+                    _ => {
+                        let t = self.tiles.get(&key);
+                        cached = Some((key, t));
+                        t
+                    }
+                };
+                if let Some(t) = tile {
+                    let i = ly * self.size + lx;
+                    if t.covered[i] != 0 {
+                        let o = oy * ow + ox;
+                        rgb[3 * o..3 * o + 3].copy_from_slice(&t.rgb[3 * i..3 * i + 3]);
+                        covered[o] = 255;
+                    }
+                }
+            }
+        }
+        Some(Overview { width, height, rgb, covered, origin_x: x0, origin_y: y0, scale })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gradient_frame(w: usize, h: usize) -> Vec<u8> {
+        let mut v = Vec::with_capacity(w * h * 3);
+        for y in 0..h {
+            for x in 0..w {
+                v.extend_from_slice(&[(x % 256) as u8, (y % 256) as u8, ((x + y) % 256) as u8]);
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn identity_paste_reproduces_frame() {
+        let (w, h) = (40usize, 30usize);
+        let f = gradient_frame(w, h);
+        let mut c = Canvas::new(16);
+        c.paste(&f, w as u32, h as u32, Pose::ORIGIN, BlendMode::Overwrite, 0);
+        let b = c.bounds().unwrap();
+        assert_eq!((b.width(), b.height()), (40, 30));
+        // Frame pixel (x, y) lands on mosaic pixel (x - 20, y - 15): centre (19.5, 14.5) -> world 0.
+        assert_eq!((b.min_x, b.min_y), (-20, -15));
+        for y in 0..h {
+            for x in 0..w {
+                let got = c.pixel(x as i64 - 20, y as i64 - 15).unwrap();
+                assert_eq!(&got[..], &f[3 * (y * w + x)..3 * (y * w + x) + 3]);
+            }
+        }
+        assert_eq!(c.covered_pixels(), 1200);
+        assert!(c.pixel(25, 0).is_none());
+    }
+
+    #[test]
+    fn translated_and_rotated_paste_matches_pose_mapping() {
+        let (w, h) = (64u32, 48u32);
+        let f = gradient_frame(w as usize, h as usize);
+        let pose = Pose::new(300.3, -77.8, 0.4);
+        let mut c = Canvas::new(32);
+        c.paste(&f, w, h, pose, BlendMode::Overwrite, 0);
+        // Every covered mosaic pixel holds the frame pixel nearest to the world point it covers.
+        let b = c.bounds().unwrap();
+        let mut checked = 0;
+        for y in b.min_y..b.max_y {
+            for x in b.min_x..b.max_x {
+                let (px, py) = pose.world_to_pixel(x as f64 + 0.5, y as f64 + 0.5, w, h);
+                let (rx, ry) = (px.round(), py.round());
+                let inside = rx >= 0.0 && ry >= 0.0 && rx < w as f64 && ry < h as f64;
+                // Skip pixels within rounding distance of the footprint edge or a rounding tie.
+                let tie = (px - px.floor() - 0.5).abs() < 1e-3 || (py - py.floor() - 0.5).abs() < 1e-3;
+                let edge = px < -0.49 || py < -0.49 || px > w as f64 - 0.51 || py > h as f64 - 0.51;
+                if tie || (edge && !inside) {
+                    continue;
+                }
+                match c.pixel(x, y) {
+                    Some(got) if inside => {
+                        let i = 3 * (ry as usize * w as usize + rx as usize);
+                        assert_eq!(&got[..], &f[i..i + 3], "at {x},{y}");
+                        checked += 1;
+                    }
+                    None if !inside => {}
+                    other => panic!("at {x},{y}: inside={inside} got {other:?} (p={px},{py})"),
+                }
+            }
+        }
+        assert!(checked > 2800, "{checked}");
+    }
+
+    #[test]
+    fn memory_follows_covered_area() {
+        let (w, h) = (32u32, 32u32);
+        let f = gradient_frame(32, 32);
+        let mut c = Canvas::new(64);
+        // Two frames far apart: tiles only around each, not the box between.
+        c.paste(&f, w, h, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+        c.paste(&f, w, h, Pose::new(100_000.0, -50_000.0, 0.0), BlendMode::Overwrite, 0);
+        assert!(c.tile_count() <= 8, "{}", c.tile_count());
+        assert!(c.bounds().unwrap().width() > 100_000);
+    }
+
+    #[test]
+    fn feather_blends_only_overlap() {
+        let (w, h) = (32u32, 32u32);
+        let white = vec![200u8; 32 * 32 * 3];
+        let black = vec![0u8; 32 * 32 * 3];
+        let mut c = Canvas::new(64);
+        c.paste(&white, w, h, Pose::ORIGIN, BlendMode::Feather, 8);
+        c.paste(&black, w, h, Pose::new(8.0, 0.0, 0.0), BlendMode::Feather, 8);
+        // New area: pure new frame; deep overlap: mostly new; new frame's edge in overlap: mostly old.
+        assert_eq!(c.pixel(23, 0).unwrap(), [0, 0, 0]);
+        let edge = c.pixel(-8, 0).unwrap()[0];
+        assert!(edge > 150, "{edge}");
+        assert_eq!(c.pixel(0, 0).unwrap(), [0, 0, 0]);
+    }
+
+    #[test]
+    fn overview_samples_and_marks_holes() {
+        let f = gradient_frame(16, 16);
+        let mut c = Canvas::new(16);
+        c.paste(&f, 16, 16, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+        c.paste(&f, 16, 16, Pose::new(32.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+        let o = c.overview(12, 12).unwrap();
+        assert_eq!((o.width, o.height), (12, 4));
+        // The 16-px gap between the two frames is uncovered in the overview.
+        assert_eq!(o.covered[4], 0);
+        assert_eq!(o.covered[0], 255);
+        assert_eq!(o.covered[11], 255);
+    }
+}

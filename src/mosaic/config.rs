@@ -1,0 +1,327 @@
+//! Engine parameters: every threshold and size the engine uses, with documented defaults, loadable
+//! from a TOML file (`configs/engine.toml`) and validated with errors that name the file and key.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::EngineError;
+
+/// All engine parameters. Field docs give units and defaults; `configs/engine.toml` mirrors them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EngineConfig {
+    pub corners: CornerConfig,
+    pub tracker: TrackerConfig,
+    pub ransac: RansacConfig,
+    pub mosaic: MosaicConfig,
+}
+
+/// Shi-Tomasi corner detection (thesis Eq. 4-9), used when trackers are resurrected.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CornerConfig {
+    /// Corner measure: `shi_tomasi` (smaller eigenvalue, the thesis' choice) or `harris` (Eq. 11).
+    pub measure: CornerMeasure,
+    /// Standard deviation of the Gaussian window `w` in pixels (Eq. 7 uses 1).
+    pub window_sigma: f32,
+    /// Corners weaker than this fraction of the strongest corner in the frame are dropped.
+    pub quality: f32,
+    /// Minimum distance between accepted corners, and between a new corner and a live tracker, pixels.
+    pub min_distance: f32,
+    /// Harris' k (Eq. 11).
+    pub harris_k: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CornerMeasure {
+    ShiTomasi,
+    Harris,
+}
+
+/// Point trackers (thesis Eq. 1-3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackerConfig {
+    /// Template side in pixels; odd.
+    pub template_size: u32,
+    /// Exhaustive search covers +-radius pixels around the predicted position.
+    pub search_radius: u32,
+    /// A tracker whose best match has a mean squared error per template pixel above this
+    /// (gray levels squared) has failed and is removed.
+    pub max_mse: f32,
+    /// Predict each search window from the previous frame's motion (constant velocity).
+    pub predict_motion: bool,
+    /// Subpixel refinement of the SSE minimum: `inverse_sse` (the thesis' Eq. 2-3), `parabola`,
+    /// or `integer`.
+    pub subpixel: super::tracker::Subpixel,
+    /// Trackers are resurrected when fewer than this many are alive.
+    pub resurrect_below: u32,
+    /// Resurrection fills the tracker set up to this many trackers.
+    pub max_trackers: u32,
+}
+
+/// RANSAC over tracker pairs (thesis section 4.4, steps 1-5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RansacConfig {
+    /// A pair within this distance (pixels) of the candidate motion is an inlier.
+    pub inlier_threshold: f64,
+    /// A consensus set of at least this many pairs is accepted at once (step 3).
+    pub accept_inliers: u32,
+    /// Random 2-point samples drawn before taking the best consensus set (step 5).
+    pub max_attempts: u32,
+    /// Fewer inliers than this and the track is lost.
+    pub min_inliers: u32,
+    /// Seed of the sample generator, so runs are reproducible.
+    pub seed: u64,
+}
+
+/// Rough mosaicking.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MosaicConfig {
+    /// `overwrite` pastes each frame over the mosaic without blending (the thesis' choice, it shows
+    /// alignment errors); `feather` blends towards the frame's border.
+    pub blend: BlendMode,
+    /// Width of the feathering ramp at the frame border, pixels.
+    pub feather_width: u32,
+    /// Canvas tile side, pixels; memory follows covered tiles.
+    pub tile_size: u32,
+    /// Paste every frame whose track is ok (1) or every n-th one.
+    pub paste_every: u32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BlendMode {
+    Overwrite,
+    Feather,
+}
+
+impl Default for CornerConfig {
+    fn default() -> Self {
+        CornerConfig {
+            measure: CornerMeasure::ShiTomasi,
+            window_sigma: 1.0,
+            quality: 0.01,
+            min_distance: 24.0,
+            harris_k: 0.04,
+        }
+    }
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        TrackerConfig {
+            template_size: 11,
+            search_radius: 8,
+            max_mse: 600.0,
+            predict_motion: true,
+            subpixel: super::tracker::Subpixel::InverseSse,
+            resurrect_below: 50,
+            max_trackers: 100,
+        }
+    }
+}
+
+impl Default for RansacConfig {
+    fn default() -> Self {
+        RansacConfig {
+            inlier_threshold: 1.0,
+            accept_inliers: 40,
+            max_attempts: 100,
+            min_inliers: 6,
+            seed: 0x6272_7573_6863_616d,
+        }
+    }
+}
+
+impl Default for MosaicConfig {
+    fn default() -> Self {
+        MosaicConfig {
+            blend: BlendMode::Overwrite,
+            feather_width: 32,
+            tile_size: 256,
+            paste_every: 1,
+        }
+    }
+}
+
+impl Default for EngineConfig {
+    fn default() -> Self {
+        EngineConfig {
+            corners: CornerConfig::default(),
+            tracker: TrackerConfig::default(),
+            ransac: RansacConfig::default(),
+            mosaic: MosaicConfig::default(),
+        }
+    }
+}
+
+impl EngineConfig {
+    /// Parses and validates a TOML engine config; `origin` names the source in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, EngineError> {
+        let config: EngineConfig = toml::from_str(text).map_err(|e| EngineError::Config {
+            origin: origin.to_string(),
+            message: describe_toml_error(text, &e),
+        })?;
+        config.validate().map_err(|message| EngineError::Config {
+            origin: origin.to_string(),
+            message,
+        })?;
+        Ok(config)
+    }
+
+    /// Loads and validates a TOML engine config file.
+    pub fn load(path: &Path) -> Result<Self, EngineError> {
+        let text = std::fs::read_to_string(path).map_err(|e| EngineError::Config {
+            origin: path.display().to_string(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks ranges and relations between parameters; the message names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        let t = &self.tracker;
+        let c = &self.corners;
+        let r = &self.ransac;
+        let m = &self.mosaic;
+        let check = |ok: bool, msg: String| if ok { Ok(()) } else { Err(msg) };
+        check(
+            t.template_size % 2 == 1 && (3..=63).contains(&t.template_size),
+            format!(
+                "tracker.template_size = {} must be odd and within 3..=63",
+                t.template_size
+            ),
+        )?;
+        check(
+            (1..=64).contains(&t.search_radius),
+            format!(
+                "tracker.search_radius = {} must be within 1..=64",
+                t.search_radius
+            ),
+        )?;
+        check(
+            t.max_mse.is_finite() && t.max_mse > 0.0,
+            format!("tracker.max_mse = {} must be positive", t.max_mse),
+        )?;
+        check(
+            (1..=2000).contains(&t.max_trackers),
+            format!(
+                "tracker.max_trackers = {} must be within 1..=2000",
+                t.max_trackers
+            ),
+        )?;
+        check(
+            t.resurrect_below <= t.max_trackers,
+            format!(
+                "tracker.resurrect_below = {} must not exceed tracker.max_trackers = {}",
+                t.resurrect_below, t.max_trackers
+            ),
+        )?;
+        check(
+            c.window_sigma.is_finite() && (0.3..=5.0).contains(&c.window_sigma),
+            format!(
+                "corners.window_sigma = {} must be within 0.3..=5",
+                c.window_sigma
+            ),
+        )?;
+        check(
+            c.quality.is_finite() && c.quality > 0.0 && c.quality < 1.0,
+            format!("corners.quality = {} must be within (0, 1)", c.quality),
+        )?;
+        check(
+            c.min_distance.is_finite() && c.min_distance >= 1.0,
+            format!("corners.min_distance = {} must be >= 1", c.min_distance),
+        )?;
+        check(
+            r.inlier_threshold.is_finite() && r.inlier_threshold > 0.0,
+            format!(
+                "ransac.inlier_threshold = {} must be positive",
+                r.inlier_threshold
+            ),
+        )?;
+        check(
+            r.min_inliers >= 2,
+            format!(
+                "ransac.min_inliers = {} must be at least 2 (a rigid motion needs two pairs)",
+                r.min_inliers
+            ),
+        )?;
+        check(
+            r.max_attempts >= 1,
+            "ransac.max_attempts must be at least 1".to_string(),
+        )?;
+        check(
+            r.accept_inliers >= r.min_inliers,
+            format!(
+                "ransac.accept_inliers = {} must be >= ransac.min_inliers = {}",
+                r.accept_inliers, r.min_inliers
+            ),
+        )?;
+        check(
+            m.tile_size.is_power_of_two() && (16..=4096).contains(&m.tile_size),
+            format!(
+                "mosaic.tile_size = {} must be a power of two within 16..=4096",
+                m.tile_size
+            ),
+        )?;
+        check(
+            m.paste_every >= 1,
+            "mosaic.paste_every must be at least 1".to_string(),
+        )?;
+        Ok(())
+    }
+}
+
+/// A TOML error with its line and column, so the operator can find the bad key.
+pub(crate) fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
+    match e.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+            format!("line {line}, column {col}: {}", e.message())
+        }
+        None => e.message().to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_config_matches_defaults() {
+        let text = include_str!("../../configs/engine.toml");
+        let cfg = EngineConfig::from_toml_str(text, "configs/engine.toml").unwrap();
+        assert_eq!(cfg, EngineConfig::default());
+    }
+
+    #[test]
+    fn unknown_key_names_line() {
+        let err = EngineConfig::from_toml_str("[tracker]\ntemplate_size = 11\nbogus = 3\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("x.toml") && err.contains("line 3") && err.contains("bogus"), "{err}");
+    }
+
+    #[test]
+    fn wrong_type_and_range_rejected() {
+        let err = EngineConfig::from_toml_str("[tracker]\ntemplate_size = \"big\"\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("line 2"), "{err}");
+        let err = EngineConfig::from_toml_str("[tracker]\ntemplate_size = 10\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("template_size = 10 must be odd"), "{err}");
+        let err = EngineConfig::from_toml_str("[ransac]\nmin_inliers = 1\n", "x.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("min_inliers"), "{err}");
+    }
+}
