@@ -1,0 +1,725 @@
+//! The simulated camera: a first-class device (the console's default) that renders the surface
+//! through the scene simulator, answers its IIDC features with a sensor model, and injects faults
+//! on request (dropped frames, a corrupt frame, a hang on a chosen feature, a disconnect).
+//!
+//! The device's state lives behind a [`MockControl`] shared with the test or console, so it
+//! survives reopening (like a real camera across a bus reset) and can be steered live.
+
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, Sender};
+
+use crate::geometry::Pose;
+use crate::imaging::frame::{BayerPattern, Frame, PixelFormat};
+
+use super::error::{CameraError, Operation};
+use super::feature::{Feature, FeatureInfo, FeatureMode, LinearScale, Unit};
+use super::traits::{Camera, CameraIdentity, VideoMode};
+
+/// Physical sensor settings the features map to (what the simulator's sensor model consumes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorState {
+    pub exposure_s: f64,
+    pub gain_db: f64,
+    /// Red and blue channel gains relative to green.
+    pub wb_red: f64,
+    pub wb_blue: f64,
+    pub gamma: f64,
+    /// Black-level offset as a fraction of full scale.
+    pub brightness: f64,
+    pub fps: f64,
+}
+
+/// Renders one frame: pose, previous pose (for motion blur), sensor state, frame number.
+pub type RenderFn = Box<dyn FnMut(Pose, Option<Pose>, &SensorState, u64) -> Frame + Send>;
+
+/// A scripted path: the pose at a frame number.
+pub type PathFn = Box<dyn FnMut(u64) -> Pose + Send>;
+
+/// How a set call on a mock feature behaves: the ways the FO323C lies (thesis sec. 5.2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetBehaviour {
+    /// Takes the value and reports success.
+    Honest,
+    /// Reports failure and changes nothing (FO323C brightness, after a stall).
+    FailNoEffect,
+    /// Reports failure but the value takes effect (FO323C gamma).
+    FailButApply,
+}
+
+/// One feature of the mock: what it claims, what it really does, and its value.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MockFeature {
+    /// What the camera reports (may lie).
+    pub claimed: FeatureInfo,
+    /// The range the device really accepts.
+    pub true_min: u32,
+    pub true_max: u32,
+    pub value: u32,
+    /// Raw-to-absolute map, where the feature has absolute control.
+    pub scale: Option<LinearScale>,
+    pub behaviour: SetBehaviour,
+    pub mode: FeatureMode,
+}
+
+impl MockFeature {
+    fn honest(info: FeatureInfo, value: u32, scale: Option<LinearScale>) -> Self {
+        MockFeature {
+            true_min: info.raw_min,
+            true_max: info.raw_max,
+            claimed: info,
+            value,
+            scale,
+            behaviour: SetBehaviour::Honest,
+            mode: FeatureMode::Manual,
+        }
+    }
+}
+
+/// Everything that defines a mock camera model.
+pub struct MockSpec {
+    pub vendor: String,
+    pub model: String,
+    pub serial: String,
+    pub mode: VideoMode,
+    pub features: BTreeMap<Feature, MockFeature>,
+    /// Deliver frames at the frame rate in wall-clock time (the console); tests run unpaced.
+    pub paced: bool,
+}
+
+fn abs_info(min: u32, max: u32, scale: LinearScale, unit: Unit) -> FeatureInfo {
+    FeatureInfo::manual(min, max).with_absolute(
+        scale.to_absolute(min),
+        scale.to_absolute(max),
+        unit,
+    )
+}
+
+impl MockSpec {
+    /// The thesis' FO323C with its three lies: white balance claimed absent but working,
+    /// brightness (and hue, saturation) claimed settable but failing without effect, gamma
+    /// reported failing although it takes effect.
+    pub fn fo323c() -> Self {
+        let mut features = BTreeMap::new();
+        let shutter = LinearScale {
+            offset: 0.0,
+            scale: 10e-6,
+        };
+        features.insert(
+            Feature::Shutter,
+            MockFeature::honest(
+                abs_info(1, 4095, shutter, Unit::Seconds),
+                800,
+                Some(shutter),
+            ),
+        );
+        let gain = LinearScale {
+            offset: 0.0,
+            scale: 24.0 / 255.0,
+        };
+        features.insert(
+            Feature::Gain,
+            MockFeature::honest(abs_info(0, 255, gain, Unit::Decibels), 0, Some(gain)),
+        );
+        for wb in [Feature::WhiteBalanceUB, Feature::WhiteBalanceVR] {
+            let mut f = MockFeature::honest(FeatureInfo::manual(0, 1023), 512, None);
+            f.claimed = FeatureInfo::ABSENT;
+            features.insert(wb, f);
+        }
+        let gamma = LinearScale {
+            offset: 0.0,
+            scale: 0.1,
+        };
+        let mut g = MockFeature::honest(abs_info(1, 40, gamma, Unit::Ratio), 10, Some(gamma));
+        g.behaviour = SetBehaviour::FailButApply;
+        features.insert(Feature::Gamma, g);
+        for f in [Feature::Brightness, Feature::Hue, Feature::Saturation] {
+            let mut m = MockFeature::honest(FeatureInfo::manual(0, 255), 0, None);
+            m.behaviour = SetBehaviour::FailNoEffect;
+            features.insert(f, m);
+        }
+        let fps = LinearScale {
+            offset: 0.0,
+            scale: 1.0,
+        };
+        features.insert(
+            Feature::FrameRate,
+            MockFeature::honest(abs_info(1, 30, fps, Unit::FramesPerSecond), 30, Some(fps)),
+        );
+        MockSpec {
+            vendor: "NET GmbH (simulated)".into(),
+            model: "FO323C".into(),
+            serial: "0x0030e0fe00000001".into(),
+            mode: VideoMode {
+                width: 1024,
+                height: 768,
+                format: PixelFormat::Bayer8(BayerPattern::Rggb),
+                frame_rates: vec![7.5, 15.0, 30.0],
+            },
+            features,
+            paced: false,
+        }
+    }
+
+    /// An honest USB webcam: 320x240 YUV420P, features on 16-bit raw scales, no absolute values.
+    pub fn webcam() -> Self {
+        let mut features = BTreeMap::new();
+        let full = FeatureInfo::manual(0, 65535);
+        features.insert(Feature::Shutter, MockFeature::honest(full, 16000, None));
+        features.insert(Feature::Gain, MockFeature::honest(full, 0, None));
+        features.insert(Feature::Brightness, MockFeature::honest(full, 0, None));
+        features.insert(Feature::Gamma, MockFeature::honest(full, 21845, None));
+        features.insert(
+            Feature::WhiteBalanceUB,
+            MockFeature::honest(full, 32768, None),
+        );
+        features.insert(
+            Feature::WhiteBalanceVR,
+            MockFeature::honest(full, 32768, None),
+        );
+        let fps = LinearScale {
+            offset: 0.0,
+            scale: 1.0,
+        };
+        features.insert(
+            Feature::FrameRate,
+            MockFeature::honest(abs_info(5, 30, fps, Unit::FramesPerSecond), 30, Some(fps)),
+        );
+        MockSpec {
+            vendor: "brushcam".into(),
+            model: "mock webcam".into(),
+            serial: "mock-webcam-1".into(),
+            mode: VideoMode {
+                width: 320,
+                height: 240,
+                format: PixelFormat::Yuv420p,
+                frame_rates: vec![5.0, 10.0, 15.0, 30.0],
+            },
+            features,
+            paced: false,
+        }
+    }
+
+    /// The sensor state the feature values stand for.
+    pub fn sensor_state(&self) -> SensorState {
+        let value = |f: Feature| self.features.get(&f).map(|m| (m.value, m));
+        let webcam = self.mode.format == PixelFormat::Yuv420p;
+        let abs = |f: Feature, default: f64| -> f64 {
+            value(f)
+                .and_then(|(v, m)| m.scale.map(|s| s.to_absolute(v)))
+                .unwrap_or(default)
+        };
+        let raw = |f: Feature, default: u32| value(f).map(|(v, _)| v).unwrap_or(default);
+        if webcam {
+            // PWC-style 16-bit controls: shutter in microseconds up to 65 ms, gain up to 12 dB,
+            // white balance 32768 = neutral, gamma 21845 (1/3 of range) = 1.0.
+            SensorState {
+                exposure_s: raw(Feature::Shutter, 16000).max(1) as f64 * 1e-6,
+                gain_db: raw(Feature::Gain, 0) as f64 / 65535.0 * 12.0,
+                wb_red: raw(Feature::WhiteBalanceVR, 32768) as f64 / 32768.0,
+                wb_blue: raw(Feature::WhiteBalanceUB, 32768) as f64 / 32768.0,
+                gamma: (raw(Feature::Gamma, 21845) as f64 / 21845.0).max(0.05),
+                brightness: raw(Feature::Brightness, 0) as f64 / 65535.0 * 0.25,
+                fps: abs(Feature::FrameRate, 30.0),
+            }
+        } else {
+            SensorState {
+                exposure_s: abs(Feature::Shutter, 8e-3),
+                gain_db: abs(Feature::Gain, 0.0),
+                wb_red: raw(Feature::WhiteBalanceVR, 512) as f64 / 512.0,
+                wb_blue: raw(Feature::WhiteBalanceUB, 512) as f64 / 512.0,
+                gamma: abs(Feature::Gamma, 1.0),
+                brightness: raw(Feature::Brightness, 0) as f64 / 255.0 * 0.25,
+                fps: abs(Feature::FrameRate, 30.0),
+            }
+        }
+    }
+}
+
+/// Where the mock camera is on the surface.
+enum Motion {
+    Scripted(PathFn),
+    Live(Pose),
+}
+
+/// Poses of the most recent frames kept for truth queries.
+const TRUTH_HISTORY: usize = 4096;
+
+struct MockDevice {
+    spec: MockSpec,
+    motion: Motion,
+    render: Option<RenderFn>,
+    connected: bool,
+    /// Frames to skip: the sequence number advances without a frame.
+    drop_next: u64,
+    corrupt_next: u64,
+    hangs: HashMap<Feature, Receiver<()>>,
+    streaming: bool,
+    sequence: u64,
+    /// Frame index on the motion path (advances with every frame, dropped or not).
+    tick: u64,
+    previous_pose: Option<Pose>,
+    truth: VecDeque<(u64, Pose)>,
+    set_calls: HashMap<Feature, u64>,
+    started: Option<Instant>,
+}
+
+/// Shared control of a mock camera: fault injection, steering, truth. Clone freely.
+#[derive(Clone)]
+pub struct MockControl {
+    device: Arc<Mutex<MockDevice>>,
+}
+
+/// Holds a feature's calls blocked until released (or dropped): a hang the test controls.
+pub struct HangGate {
+    feature: Feature,
+    release: Option<Sender<()>>,
+    control: MockControl,
+}
+
+impl HangGate {
+    /// Lets the blocked calls return and stops hanging new ones.
+    pub fn release(mut self) {
+        self.open();
+    }
+
+    fn open(&mut self) {
+        self.control.lock().hangs.remove(&self.feature);
+        // Dropping the sender wakes every blocked receiver with `Disconnected`.
+        self.release.take();
+    }
+}
+
+impl Drop for HangGate {
+    fn drop(&mut self) {
+        self.open();
+    }
+}
+
+impl MockControl {
+    /// A mock device with the given spec, at the origin, unscripted.
+    pub fn new(spec: MockSpec) -> Self {
+        MockControl {
+            device: Arc::new(Mutex::new(MockDevice {
+                spec,
+                motion: Motion::Live(Pose::ORIGIN),
+                render: None,
+                connected: true,
+                drop_next: 0,
+                corrupt_next: 0,
+                hangs: HashMap::new(),
+                streaming: false,
+                sequence: 0,
+                tick: 0,
+                previous_pose: None,
+                truth: VecDeque::new(),
+                set_calls: HashMap::new(),
+                started: None,
+            })),
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, MockDevice> {
+        // Fault injection must keep working after a panicking test thread.
+        self.device.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Sets the renderer that turns pose and sensor state into frames.
+    pub fn set_renderer(&self, render: RenderFn) {
+        self.lock().render = Some(render);
+    }
+
+    /// Moves along a scripted path (pose per frame number).
+    pub fn set_path(&self, path: PathFn) {
+        self.lock().motion = Motion::Scripted(path);
+    }
+
+    /// Switches to live steering at `pose`.
+    pub fn set_pose(&self, pose: Pose) {
+        self.lock().motion = Motion::Live(pose);
+    }
+
+    /// Live steering: moves by (dx, dy) world pixels and turns by `dtheta` radians.
+    pub fn steer(&self, dx: f64, dy: f64, dtheta: f64) {
+        let mut d = self.lock();
+        if let Motion::Live(p) = &mut d.motion {
+            p.x += dx;
+            p.y += dy;
+            p.theta = crate::geometry::wrap_angle(p.theta + dtheta);
+        } else {
+            let current = d.previous_pose.unwrap_or(Pose::ORIGIN);
+            d.motion = Motion::Live(Pose::new(
+                current.x + dx,
+                current.y + dy,
+                current.theta + dtheta,
+            ));
+        }
+    }
+
+    /// True pose of the frame with this sequence number (recent frames only).
+    pub fn true_pose(&self, sequence: u64) -> Option<Pose> {
+        self.lock()
+            .truth
+            .iter()
+            .find(|(s, _)| *s == sequence)
+            .map(|(_, p)| *p)
+    }
+
+    /// The next `n` frames are lost (sequence numbers skip them).
+    pub fn drop_frames(&self, n: u64) {
+        self.lock().drop_next += n;
+    }
+
+    /// The next frame arrives with a truncated buffer.
+    pub fn corrupt_next(&self) {
+        self.lock().corrupt_next += 1;
+    }
+
+    /// Calls touching `feature` block until the returned gate is released.
+    pub fn hang_on(&self, feature: Feature) -> HangGate {
+        let (tx, rx) = crossbeam_channel::bounded(0);
+        self.lock().hangs.insert(feature, rx);
+        HangGate {
+            feature,
+            release: Some(tx),
+            control: self.clone(),
+        }
+    }
+
+    /// The bus jams: every call fails with `Lost` until a reconnect (bus reset).
+    pub fn disconnect(&self) {
+        self.lock().connected = false;
+    }
+
+    pub fn is_connected(&self) -> bool {
+        self.lock().connected
+    }
+
+    /// Set calls the device received for `feature` (whatever they returned).
+    pub fn set_calls(&self, feature: Feature) -> u64 {
+        self.lock().set_calls.get(&feature).copied().unwrap_or(0)
+    }
+
+    /// The device's true value of a feature, bypassing its claims.
+    pub fn true_value(&self, feature: Feature) -> Option<u32> {
+        self.lock().spec.features.get(&feature).map(|f| f.value)
+    }
+
+    pub fn sensor_state(&self) -> SensorState {
+        self.lock().spec.sensor_state()
+    }
+
+    /// Opens a camera on this device.
+    pub fn camera(&self) -> MockCamera {
+        MockCamera {
+            control: self.clone(),
+        }
+    }
+}
+
+/// A [`Camera`] on a mock device.
+pub struct MockCamera {
+    control: MockControl,
+}
+
+impl MockCamera {
+    pub fn control(&self) -> &MockControl {
+        &self.control
+    }
+
+    fn device_id(d: &MockDevice) -> String {
+        format!("mock:{}", d.spec.model)
+    }
+
+    /// Locks the device, failing with `Lost` when disconnected and blocking first if `feature`
+    /// is made to hang.
+    fn enter(&self, feature: Option<Feature>) -> Result<MutexGuard<'_, MockDevice>, CameraError> {
+        if let Some(f) = feature {
+            let gate = self.control.lock().hangs.get(&f).cloned();
+            if let Some(gate) = gate {
+                tracing::debug!(feature = %f, "mock call hangs until released");
+                // Blocks until the test drops the sender; no message is ever sent.
+                let _ = gate.recv();
+            }
+        }
+        let d = self.control.lock();
+        if !d.connected {
+            return Err(CameraError::lost(&Self::device_id(&d), "bus jammed"));
+        }
+        Ok(d)
+    }
+
+    fn feature<'a>(
+        d: &'a mut MockDevice,
+        feature: Feature,
+    ) -> Result<&'a mut MockFeature, CameraError> {
+        let id = Self::device_id(d);
+        d.spec
+            .features
+            .get_mut(&feature)
+            .ok_or_else(|| CameraError::not_supported(&id, format!("feature {feature}")))
+    }
+}
+
+impl Camera for MockCamera {
+    fn identify(&mut self) -> Result<CameraIdentity, CameraError> {
+        let d = self.enter(None)?;
+        Ok(CameraIdentity {
+            backend: "mock".into(),
+            id: Self::device_id(&d),
+            vendor: d.spec.vendor.clone(),
+            model: d.spec.model.clone(),
+            serial: d.spec.serial.clone(),
+        })
+    }
+
+    fn modes(&mut self) -> Result<Vec<VideoMode>, CameraError> {
+        Ok(vec![self.enter(None)?.spec.mode.clone()])
+    }
+
+    fn set_mode(&mut self, mode: &VideoMode, frame_rate: Option<f64>) -> Result<(), CameraError> {
+        let mut d = self.enter(None)?;
+        let own = &d.spec.mode;
+        if own.width != mode.width || own.height != mode.height || own.format != mode.format {
+            return Err(CameraError::not_supported(
+                &Self::device_id(&d),
+                format!("video mode {mode}"),
+            ));
+        }
+        if let Some(rate) = frame_rate {
+            if !own.frame_rates.iter().any(|r| (r - rate).abs() < 1e-6) {
+                return Err(CameraError::not_supported(
+                    &Self::device_id(&d),
+                    format!("frame rate {rate} in {mode}"),
+                ));
+            }
+            if let Some(f) = d.spec.features.get_mut(&Feature::FrameRate) {
+                f.value = rate.round() as u32;
+            }
+        }
+        Ok(())
+    }
+
+    fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
+        Ok(self.enter(None)?.spec.mode.clone())
+    }
+
+    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
+        let d = self.enter(None)?;
+        Ok(d.spec
+            .features
+            .get(&feature)
+            .map(|f| f.claimed)
+            .unwrap_or(FeatureInfo::ABSENT))
+    }
+
+    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
+        let mut d = self.enter(Some(feature))?;
+        Ok(Self::feature(&mut d, feature)?.value)
+    }
+
+    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
+        let mut d = self.enter(Some(feature))?;
+        *d.set_calls.entry(feature).or_insert(0) += 1;
+        let id = Self::device_id(&d);
+        let f = Self::feature(&mut d, feature)?;
+        if raw < f.true_min || raw > f.true_max {
+            // What libdc1394 would hand back for a register write the camera rejects.
+            return Err(CameraError::device(
+                &id,
+                Operation::Feature(feature),
+                format!("DC1394_FAILURE (value {raw} rejected)"),
+            ));
+        }
+        match f.behaviour {
+            SetBehaviour::Honest => {
+                f.value = raw;
+                Ok(())
+            }
+            SetBehaviour::FailNoEffect => Err(CameraError::device(
+                &id,
+                Operation::Feature(feature),
+                "DC1394_FAILURE",
+            )),
+            SetBehaviour::FailButApply => {
+                f.value = raw;
+                Err(CameraError::device(
+                    &id,
+                    Operation::Feature(feature),
+                    "DC1394_FAILURE",
+                ))
+            }
+        }
+    }
+
+    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError> {
+        let mut d = self.enter(Some(feature))?;
+        let id = Self::device_id(&d);
+        let f = Self::feature(&mut d, feature)?;
+        match f.scale {
+            Some(s) => Ok(s.to_absolute(f.value)),
+            None => Err(CameraError::not_supported(
+                &id,
+                format!("absolute control of {feature}"),
+            )),
+        }
+    }
+
+    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
+        let raw = {
+            let mut d = self.enter(None)?;
+            let id = Self::device_id(&d);
+            let f = Self::feature(&mut d, feature)?;
+            match f.scale {
+                Some(s) => s.to_raw(value, f.true_min, f.true_max),
+                None => {
+                    return Err(CameraError::not_supported(
+                        &id,
+                        format!("absolute control of {feature}"),
+                    ))
+                }
+            }
+        };
+        self.set_raw(feature, raw)
+    }
+
+    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
+        let mut d = self.enter(Some(feature))?;
+        Ok(Self::feature(&mut d, feature)?.mode)
+    }
+
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
+        let mut d = self.enter(Some(feature))?;
+        let id = Self::device_id(&d);
+        let f = Self::feature(&mut d, feature)?;
+        let ok = match mode {
+            FeatureMode::Manual => true,
+            FeatureMode::Auto => f.claimed.modes.auto,
+            FeatureMode::OnePush => f.claimed.modes.one_push,
+        };
+        if !ok {
+            return Err(CameraError::not_supported(
+                &id,
+                format!("{} mode of {feature}", mode.name()),
+            ));
+        }
+        f.mode = mode;
+        Ok(())
+    }
+
+    fn start(&mut self) -> Result<(), CameraError> {
+        let mut d = self.enter(None)?;
+        d.streaming = true;
+        d.started = Some(Instant::now());
+        // Pace from the current sequence so a restarted stream does not burst to catch up.
+        d.previous_pose = None;
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), CameraError> {
+        let mut d = self.enter(None)?;
+        d.streaming = false;
+        Ok(())
+    }
+
+    fn next_frame(&mut self, timeout: Duration) -> Result<Frame, CameraError> {
+        let mut d = self.enter(None)?;
+        let id = Self::device_id(&d);
+        if !d.streaming {
+            return Err(CameraError::NotConnected {
+                device: id,
+                reason: "not streaming".into(),
+            });
+        }
+        let state = d.spec.sensor_state();
+        let fps = state.fps.max(0.1);
+        if d.spec.paced {
+            let started = d.started.unwrap_or_else(Instant::now);
+            let due = Duration::from_secs_f64(d.tick as f64 / fps);
+            let now = started.elapsed();
+            if due > now {
+                let wait = due - now;
+                if wait > timeout {
+                    return Err(CameraError::Timeout {
+                        device: id,
+                        operation: Operation::Frame,
+                        timeout,
+                    });
+                }
+                drop(d);
+                std::thread::sleep(wait);
+                d = self.enter(None)?;
+            }
+        }
+        // Lost frames still move the camera and use up sequence numbers.
+        while d.drop_next > 0 {
+            d.drop_next -= 1;
+            let _ = next_pose(&mut d);
+            d.sequence += 1;
+            d.tick += 1;
+        }
+        let pose = next_pose(&mut d);
+        let previous = d.previous_pose.replace(pose);
+        let sequence = d.sequence;
+        let tick = d.tick;
+        d.sequence += 1;
+        d.tick += 1;
+        d.truth.push_back((sequence, pose));
+        if d.truth.len() > TRUTH_HISTORY {
+            d.truth.pop_front();
+        }
+        let corrupt = if d.corrupt_next > 0 {
+            d.corrupt_next -= 1;
+            true
+        } else {
+            false
+        };
+        let mode = d.spec.mode.clone();
+        let timestamp = Duration::from_secs_f64(tick as f64 / fps);
+        let mut frame = match d.render.as_mut() {
+            Some(render) => render(pose, previous, &state, sequence),
+            None => {
+                return Err(CameraError::device(
+                    &id,
+                    Operation::Frame,
+                    "mock camera has no renderer",
+                ))
+            }
+        };
+        if frame.width != mode.width || frame.height != mode.height || frame.format != mode.format {
+            return Err(CameraError::device(
+                &id,
+                Operation::Frame,
+                format!(
+                    "renderer made {}x{} {}, mode is {mode}",
+                    frame.width, frame.height, frame.format
+                ),
+            ));
+        }
+        if corrupt {
+            // A short read off the bus: the buffer is truncated.
+            let half = frame.data.len() / 2;
+            frame.data.truncate(half);
+        }
+        frame.sequence = sequence;
+        frame.timestamp = timestamp;
+        Ok(frame)
+    }
+
+    fn reconnect(&mut self) -> Result<(), CameraError> {
+        // A bus reset clears the jam; the camera comes back idle with its settings kept.
+        let mut d = self.control.lock();
+        d.connected = true;
+        d.streaming = false;
+        Ok(())
+    }
+}
+
+fn next_pose(d: &mut MockDevice) -> Pose {
+    match &mut d.motion {
+        Motion::Scripted(path) => path(d.tick),
+        Motion::Live(p) => *p,
+    }
+}
