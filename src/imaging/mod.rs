@@ -3,8 +3,12 @@
 //! Everything the engine needs to turn a camera [`Frame`] into an RGB image and the gray image the
 //! trackers work on, with buffers reused from frame to frame.
 
+pub mod bayer;
 pub mod frame;
+#[cfg(test)]
+mod testutil;
 
+pub use bayer::{demosaic, demosaic_bilinear, demosaic_mhc, DemosaicMethod, Demosaicer};
 pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
 
 use std::path::PathBuf;
@@ -35,4 +39,14 @@ pub enum ImagingError {
     },
     #[error("{path}: {message}")]
     File { path: PathBuf, message: String },
+    /// A demosaicing method name that is not `bilinear` or `mhc`.
+    #[error("unknown demosaicing method `{name}` (expected bilinear or mhc)")]
+    UnknownMethod { name: String },
+    /// A buffer handed to a conversion has the wrong length for its size.
+    #[error("{what} needs {expected} bytes but got {actual}")]
+    BufferLength {
+        what: String,
+        expected: usize,
+        actual: usize,
+    },
 }
