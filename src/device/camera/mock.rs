@@ -255,6 +255,9 @@ struct MockDevice {
     /// Frames to skip: the sequence number advances without a frame.
     drop_next: u64,
     corrupt_next: u64,
+    /// Faults scheduled by sequence number: frames to lose there, or a corrupt frame.
+    scheduled_drops: BTreeMap<u64, u64>,
+    scheduled_corrupt: Vec<u64>,
     hangs: HashMap<Feature, Receiver<()>>,
     streaming: bool,
     sequence: u64,
@@ -309,6 +312,8 @@ impl MockControl {
                 connected: true,
                 drop_next: 0,
                 corrupt_next: 0,
+                scheduled_drops: BTreeMap::new(),
+                scheduled_corrupt: Vec::new(),
                 hangs: HashMap::new(),
                 streaming: false,
                 sequence: 0,
@@ -370,6 +375,16 @@ impl MockControl {
     /// The next `n` frames are lost (sequence numbers skip them).
     pub fn drop_frames(&self, n: u64) {
         self.lock().drop_next += n;
+    }
+
+    /// Frames `at..at + n` (by sequence number) are lost on the bus.
+    pub fn schedule_drop(&self, at: u64, n: u64) {
+        self.lock().scheduled_drops.insert(at, n);
+    }
+
+    /// The frame with sequence number `at` arrives with a truncated buffer.
+    pub fn schedule_corrupt(&self, at: u64) {
+        self.lock().scheduled_corrupt.push(at);
     }
 
     /// The next frame arrives with a truncated buffer.
@@ -654,6 +669,10 @@ impl Camera for MockCamera {
             }
         }
         // Lost frames still move the camera and use up sequence numbers.
+        let seq_now = d.sequence;
+        if let Some(n) = d.scheduled_drops.remove(&seq_now) {
+            d.drop_next += n;
+        }
         while d.drop_next > 0 {
             d.drop_next -= 1;
             let _ = next_pose(&mut d);
@@ -670,7 +689,11 @@ impl Camera for MockCamera {
         if d.truth.len() > TRUTH_HISTORY {
             d.truth.pop_front();
         }
-        let corrupt = if d.corrupt_next > 0 {
+        let scheduled = d.scheduled_corrupt.iter().position(|&s| s == sequence);
+        let corrupt = if let Some(i) = scheduled {
+            d.scheduled_corrupt.swap_remove(i);
+            true
+        } else if d.corrupt_next > 0 {
             d.corrupt_next -= 1;
             true
         } else {

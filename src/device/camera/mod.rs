@@ -10,6 +10,7 @@
 //! - [`mock`]: the simulated camera with fault injection;
 //! - [`config`]: the `[camera]` table of a device configuration file.
 
+pub mod backend;
 pub mod error;
 pub mod feature;
 pub mod handle;
