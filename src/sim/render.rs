@@ -1,0 +1,649 @@
+//! The renderer: what the simulated camera sees of the surface at a rigid pose, through the lens,
+//! under the light, through the sensor, in the camera's output format.
+//!
+//! A render is two passes over reused buffers: sampling the surface's reflectance at every output
+//! pixel (only the Bayer site's own channel for raw cameras), then the sensor chain of
+//! [`super::sensor`] with seeded noise. Nothing is allocated per frame except the returned
+//! [`Frame`] of [`Renderer::render`]; [`Renderer::render_into`] reuses the caller's frame.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::camera::CameraModel;
+use super::sensor::{apply_gamma, channel_index, gain_linear, wb, IlluminationField};
+use super::sensor::{LightLevels, SensorModel, SensorSettings};
+use super::surface::Surface;
+use crate::geometry::{frame_centre, wrap_angle, Pose};
+use crate::imaging::{Frame, PixelFormat};
+
+/// Three float planes (R, G, B) of a camera-sized image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinearRgb {
+    pub width: u32,
+    pub height: u32,
+    pub planes: [Vec<f32>; 3],
+}
+
+/// Renders frames of one surface for one camera. Deterministic: frame `k` of a renderer built with
+/// seed `s` always gets the same noise (see [`Renderer::set_frame_index`]).
+pub struct Renderer {
+    surface: Arc<Surface>,
+    camera: CameraModel,
+    sensor: SensorModel,
+    seed: u64,
+    frame_index: u64,
+    /// Unit patterns of N, E, S, W and ring, vignetting folded in.
+    patterns: [Vec<f32>; 5],
+    /// The combined field for the last light levels.
+    field: Option<(LightLevels, IlluminationField)>,
+    /// Electrons per second per unit reflectance at each pixel for its Bayer channel.
+    site_rate: Vec<f32>,
+    /// Ideal (undistorted) pixel coordinates of every output pixel, when the camera has a lens model.
+    ideal: Option<Vec<[f64; 2]>>,
+    /// Reflectance scratch: one plane for Bayer, three for colour formats.
+    refl: [Vec<f32>; 3],
+    /// Standard-normal quantiles at (i + 0.5) / 65536: a table lookup per noise sample.
+    normals: Vec<f32>,
+    gamma_lut: GammaLut,
+}
+
+impl Renderer {
+    pub fn new(surface: Arc<Surface>, camera: CameraModel, sensor: SensorModel, seed: u64) -> Self {
+        let patterns = sensor.segment_patterns(camera.width, camera.height);
+        let ideal = camera.lens.map(|lens| {
+            let mut map = Vec::with_capacity((camera.width * camera.height) as usize);
+            for y in 0..camera.height {
+                for x in 0..camera.width {
+                    let (u, v) = lens.undistort_pixel(x as f64, y as f64);
+                    map.push([u, v]);
+                }
+            }
+            map
+        });
+        let n = (camera.width * camera.height) as usize;
+        Renderer {
+            surface,
+            camera,
+            sensor,
+            seed,
+            frame_index: 0,
+            patterns,
+            field: None,
+            site_rate: vec![0.0; n],
+            ideal,
+            refl: [vec![0.0; n], Vec::new(), Vec::new()],
+            normals: normal_table(),
+            gamma_lut: GammaLut::new(1.0),
+        }
+    }
+
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    pub fn sensor(&self) -> &SensorModel {
+        &self.sensor
+    }
+
+    pub fn surface(&self) -> &Arc<Surface> {
+        &self.surface
+    }
+
+    /// Index the next render gets (its noise stream, sequence number and timestamp).
+    pub fn frame_index(&self) -> u64 {
+        self.frame_index
+    }
+
+    pub fn set_frame_index(&mut self, index: u64) {
+        self.frame_index = index;
+    }
+
+    /// The true illumination field at these light levels (light pattern x vignetting x tint).
+    pub fn illumination_field(&mut self, lights: &LightLevels) -> &IlluminationField {
+        self.update_field(lights);
+        match &self.field {
+            Some((_, f)) => f,
+            None => unreachable!("update_field always sets the field"),
+        }
+    }
+
+    /// Renders the next frame in the camera's format. `previous` is the pose of the frame before,
+    /// for motion blur along the motion during the exposure.
+    pub fn render(
+        &mut self,
+        pose: Pose,
+        previous: Option<Pose>,
+        settings: &SensorSettings,
+        lights: &LightLevels,
+    ) -> Frame {
+        let mut frame = Frame {
+            format: self.camera.format,
+            width: self.camera.width,
+            height: self.camera.height,
+            sequence: 0,
+            timestamp: Duration::ZERO,
+            data: Vec::new(),
+        };
+        self.render_into(pose, previous, settings, lights, &mut frame);
+        frame
+    }
+
+    /// As [`Renderer::render`], into an existing frame whose buffer is reused.
+    pub fn render_into(
+        &mut self,
+        pose: Pose,
+        previous: Option<Pose>,
+        settings: &SensorSettings,
+        lights: &LightLevels,
+        frame: &mut Frame,
+    ) {
+        self.update_field(lights);
+        if self.gamma_lut.gamma != settings.gamma {
+            self.gamma_lut = GammaLut::new(settings.gamma);
+        }
+        let (w, h) = (self.camera.width, self.camera.height);
+        let n = (w * h) as usize;
+        let format = self.camera.format;
+        frame.format = format;
+        frame.width = w;
+        frame.height = h;
+        frame.sequence = self.frame_index;
+        frame.timestamp = Duration::from_secs_f64(self.frame_index as f64 / self.camera.fps);
+        frame.data.resize(format.buffer_len(w, h), 0);
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        rng.set_stream(self.frame_index);
+        self.frame_index += 1;
+        let subposes = self.blur_poses(pose, previous, settings.exposure_s);
+        match format {
+            PixelFormat::Bayer8(pattern) => {
+                let mut refl = std::mem::take(&mut self.refl[0]);
+                self.sample_bayer(&subposes, pattern, &mut refl);
+                let chain = Chain::new(&self.sensor, settings);
+                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                for y in 0..h as usize {
+                    let row = y * w as usize;
+                    let cs = [
+                        channel_index(pattern.channel_at(0, y as u32)),
+                        channel_index(pattern.channel_at(1, y as u32)),
+                    ];
+                    let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
+                    for x in 0..w as usize {
+                        let i = row + x;
+                        let e = refl[i] * self.site_rate[i] * chain.exposure;
+                        let d = chain.dn(e, gains[x & 1], noise.next());
+                        frame.data[i] = self.gamma_lut.quantise(d);
+                    }
+                }
+                self.refl[0] = refl;
+            }
+            PixelFormat::Gray8 | PixelFormat::Rgb8 | PixelFormat::Yuv420p => {
+                let mut refl = std::mem::take(&mut self.refl);
+                for p in refl.iter_mut() {
+                    p.resize(n, 0.0);
+                }
+                self.sample_rgb(&subposes, &mut refl);
+                let chain = Chain::new(&self.sensor, settings);
+                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let field = match &self.field {
+                    Some((_, f)) => f,
+                    None => unreachable!("update_field always sets the field"),
+                };
+                // The sensor output goes back into `refl` as 8-bit values held in f32.
+                for c in 0..3 {
+                    let rate = (self.sensor.channel_sensitivity[c] * self.sensor.electrons_per_s)
+                        as f32
+                        * chain.exposure;
+                    let plane = &mut refl[c];
+                    for (i, r) in plane.iter_mut().enumerate() {
+                        let e = *r * field.planes[c][i] * rate;
+                        let d = chain.dn(e, chain.dn_gain[c], noise.next());
+                        *r = self.gamma_lut.quantise(d) as f32;
+                    }
+                }
+                match format {
+                    PixelFormat::Rgb8 => {
+                        for i in 0..n {
+                            for c in 0..3 {
+                                frame.data[3 * i + c] = refl[c][i] as u8;
+                            }
+                        }
+                    }
+                    PixelFormat::Gray8 => {
+                        for i in 0..n {
+                            let s = refl[0][i] + refl[1][i] + refl[2][i];
+                            frame.data[i] = (s / 3.0 + 0.5) as u8;
+                        }
+                    }
+                    _ => rgb_planes_to_yuv420p(w, h, &refl, &mut frame.data),
+                }
+                self.refl = refl;
+            }
+        }
+    }
+
+    /// Surface reflectance (0..=1) seen at every output pixel, all three channels, no light, no
+    /// sensor, no noise: the geometric truth of a render.
+    pub fn sample_reflectance(
+        &mut self,
+        pose: Pose,
+        previous: Option<Pose>,
+        exposure_s: f64,
+    ) -> LinearRgb {
+        let n = (self.camera.width * self.camera.height) as usize;
+        let mut planes = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
+        let subposes = self.blur_poses(pose, previous, exposure_s);
+        self.sample_rgb(&subposes, &mut planes);
+        LinearRgb {
+            width: self.camera.width,
+            height: self.camera.height,
+            planes,
+        }
+    }
+
+    /// Noise-free expected output in digital numbers (after gamma, before rounding) of all three
+    /// channels: what an average of infinitely many frames at this pose would show.
+    pub fn render_rgb_linear(
+        &mut self,
+        pose: Pose,
+        previous: Option<Pose>,
+        settings: &SensorSettings,
+        lights: &LightLevels,
+    ) -> LinearRgb {
+        let mut img = self.sample_reflectance(pose, previous, settings.exposure_s);
+        self.update_field(lights);
+        let field = match &self.field {
+            Some((_, f)) => f,
+            None => unreachable!("update_field always sets the field"),
+        };
+        for c in 0..3 {
+            for (i, v) in img.planes[c].iter_mut().enumerate() {
+                *v = self
+                    .sensor
+                    .expected_dn(c, *v as f64, field.planes[c][i] as f64, settings)
+                    as f32;
+            }
+        }
+        img
+    }
+
+    fn update_field(&mut self, lights: &LightLevels) {
+        if matches!(&self.field, Some((l, _)) if l == lights) {
+            return;
+        }
+        let (w, h) = (self.camera.width, self.camera.height);
+        let field = self.sensor.combine(w, h, &self.patterns, lights);
+        if let PixelFormat::Bayer8(pattern) = self.camera.format {
+            let rates = self
+                .sensor
+                .channel_sensitivity
+                .map(|s| (s * self.sensor.electrons_per_s) as f32);
+            for y in 0..h {
+                for x in 0..w {
+                    let c = channel_index(pattern.channel_at(x, y));
+                    let i = (y * w + x) as usize;
+                    self.site_rate[i] = field.planes[c][i] * rates[c];
+                }
+            }
+        }
+        self.field = Some((*lights, field));
+    }
+
+    /// Poses sampled across the exposure: the pose is mid-exposure, the motion during it is the
+    /// frame-to-frame motion times `exposure * fps`. One pose when the blur is under 0.1 px.
+    fn blur_poses(&self, pose: Pose, previous: Option<Pose>, exposure_s: f64) -> Vec<Pose> {
+        let Some(prev) = previous else {
+            return vec![pose];
+        };
+        let frac = (exposure_s * self.camera.fps).clamp(0.0, 1.0);
+        let (dx, dy) = (pose.x - prev.x, pose.y - prev.y);
+        let dth = wrap_angle(pose.theta - prev.theta);
+        let half_diag =
+            0.5 * ((self.camera.width as f64).powi(2) + (self.camera.height as f64).powi(2)).sqrt();
+        let blur = frac * ((dx * dx + dy * dy).sqrt() + dth.abs() * half_diag);
+        if blur < 0.1 {
+            return vec![pose];
+        }
+        let k = ((blur / 0.5).ceil() as usize).clamp(2, 32);
+        (0..k)
+            .map(|i| {
+                let f = ((i as f64 + 0.5) / k as f64 - 0.5) * frac;
+                Pose::new(pose.x + dx * f, pose.y + dy * f, pose.theta + dth * f)
+            })
+            .collect()
+    }
+
+    /// Texel-coordinate affine map of each pose: `u = a[0] + a[1] px + a[2] py`, same for `v` in b.
+    fn affines(&self, poses: &[Pose]) -> Vec<([f64; 3], [f64; 3])> {
+        let c = frame_centre(self.camera.width, self.camera.height);
+        let ((ax, bx), (ay, by)) = self.surface.texel_map();
+        poses
+            .iter()
+            .map(|p| {
+                let (s, co) = p.theta.sin_cos();
+                // W = R (p - c) + t
+                let wx0 = -co * c.x + s * c.y + p.x;
+                let wy0 = -s * c.x - co * c.y + p.y;
+                (
+                    [wx0 * ax + bx, co * ax, -s * ax],
+                    [wy0 * ay + by, s * ay, co * ay],
+                )
+            })
+            .collect()
+    }
+
+    fn sample_bayer(
+        &self,
+        poses: &[Pose],
+        pattern: crate::imaging::BayerPattern,
+        out: &mut Vec<f32>,
+    ) {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        out.resize(w * h, 0.0);
+        let affines = self.affines(poses);
+        let inv_k = 1.0 / affines.len() as f32;
+        let surface = &*self.surface;
+        for y in 0..h {
+            let cs = [
+                channel_index(pattern.channel_at(0, y as u32)),
+                channel_index(pattern.channel_at(1, y as u32)),
+            ];
+            let row = &mut out[y * w..(y + 1) * w];
+            match (&self.ideal, affines.as_slice()) {
+                (None, [(a, b)]) => {
+                    let (u0, v0) = (a[0] + a[2] * y as f64, b[0] + b[2] * y as f64);
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let xf = x as f64;
+                        *o = surface.sample_texel_coords(cs[x & 1], u0 + a[1] * xf, v0 + b[1] * xf);
+                    }
+                }
+                _ => {
+                    for (x, o) in row.iter_mut().enumerate() {
+                        let (px, py) = self.ideal_pixel(x, y);
+                        let mut acc = 0.0;
+                        for (a, b) in &affines {
+                            let u = a[0] + a[1] * px + a[2] * py;
+                            let v = b[0] + b[1] * px + b[2] * py;
+                            acc += surface.sample_texel_coords(cs[x & 1], u, v);
+                        }
+                        *o = acc * inv_k;
+                    }
+                }
+            }
+        }
+    }
+
+    fn sample_rgb(&self, poses: &[Pose], out: &mut [Vec<f32>; 3]) {
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        let affines = self.affines(poses);
+        let inv_k = 1.0 / affines.len() as f32;
+        let surface = &*self.surface;
+        for y in 0..h {
+            for x in 0..w {
+                let (px, py) = self.ideal_pixel(x, y);
+                let mut acc = [0.0f32; 3];
+                for (a, b) in &affines {
+                    let u = a[0] + a[1] * px + a[2] * py;
+                    let v = b[0] + b[1] * px + b[2] * py;
+                    for (c, acc_c) in acc.iter_mut().enumerate() {
+                        *acc_c += surface.sample_texel_coords(c, u, v);
+                    }
+                }
+                for c in 0..3 {
+                    out[c][y * w + x] = acc[c] * inv_k;
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn ideal_pixel(&self, x: usize, y: usize) -> (f64, f64) {
+        match &self.ideal {
+            Some(map) => {
+                let p = map[y * self.camera.width as usize + x];
+                (p[0], p[1])
+            }
+            None => (x as f64, y as f64),
+        }
+    }
+}
+
+/// The per-frame constants of the sensor chain.
+struct Chain {
+    exposure: f32,
+    knee: f32,
+    room: f32,
+    read2: f32,
+    /// DN per electron per channel: conversion x gain x white balance.
+    dn_gain: [f32; 3],
+    brightness: f32,
+}
+
+impl Chain {
+    fn new(sensor: &SensorModel, s: &SensorSettings) -> Self {
+        let g = sensor.dn_per_e * gain_linear(s.gain_db);
+        Chain {
+            exposure: s.exposure_s as f32,
+            knee: sensor.linear_limit_e() as f32,
+            room: (sensor.full_well_e - sensor.linear_limit_e()) as f32,
+            read2: (sensor.read_noise_e * sensor.read_noise_e) as f32,
+            dn_gain: [0, 1, 2].map(|c| (g * wb(c, s)) as f32),
+            brightness: s.brightness as f32,
+        }
+    }
+
+    /// Digital number (before gamma) from mean electrons `e` and a standard-normal sample.
+    #[inline]
+    fn dn(&self, e: f32, dn_gain: f32, normal: f32) -> f32 {
+        let e = e.max(0.0);
+        let mut well = e + (e + self.read2).sqrt() * normal;
+        if well > self.knee {
+            well = self.knee + self.room * (1.0 - (-(well - self.knee) / self.room).exp());
+        }
+        well * dn_gain + self.brightness
+    }
+}
+
+/// Gamma and 8-bit quantisation through a table (powf per pixel would cost more than the sampling).
+struct GammaLut {
+    gamma: f64,
+    table: Vec<f32>,
+}
+
+const GAMMA_STEPS: usize = 4096;
+
+impl GammaLut {
+    fn new(gamma: f64) -> Self {
+        let gamma = if gamma.is_finite() && gamma > 0.0 {
+            gamma
+        } else {
+            1.0
+        };
+        let table = if gamma == 1.0 {
+            Vec::new()
+        } else {
+            (0..=GAMMA_STEPS + 1)
+                .map(|i| apply_gamma(i as f64 * 256.0 / GAMMA_STEPS as f64, gamma) as f32)
+                .collect()
+        };
+        GammaLut { gamma, table }
+    }
+
+    #[inline]
+    fn quantise(&self, d: f32) -> u8 {
+        let d = d.clamp(0.0, 255.0);
+        let out = if self.table.is_empty() {
+            d
+        } else {
+            let pos = d * (GAMMA_STEPS as f32 / 256.0);
+            let i = pos as usize;
+            let f = pos - i as f32;
+            self.table[i] * (1.0 - f) + self.table[i + 1] * f
+        };
+        (out + 0.5).min(255.0) as u8
+    }
+}
+
+/// Standard-normal samples from a quantile table, four 16-bit indices per 64-bit random word.
+struct NoiseSource<'a> {
+    table: &'a [f32],
+    rng: &'a mut ChaCha8Rng,
+    word: u64,
+    left: u32,
+}
+
+impl<'a> NoiseSource<'a> {
+    fn new(table: &'a [f32], rng: &'a mut ChaCha8Rng) -> Self {
+        NoiseSource {
+            table,
+            rng,
+            word: 0,
+            left: 0,
+        }
+    }
+
+    #[inline]
+    fn next(&mut self) -> f32 {
+        if self.left == 0 {
+            self.word = self.rng.next_u64();
+            self.left = 4;
+        }
+        let idx = (self.word & 0xffff) as usize;
+        self.word >>= 16;
+        self.left -= 1;
+        self.table[idx]
+    }
+}
+
+fn normal_table() -> Vec<f32> {
+    (0..65536)
+        .map(|i| inverse_normal_cdf((i as f64 + 0.5) / 65536.0) as f32)
+        .collect()
+}
+
+/// Acklam's rational approximation of the standard-normal quantile (relative error < 1.2e-9).
+pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e+01,
+        2.209460984245205e+02,
+        -2.759285104469687e+02,
+        1.383577518672690e+02,
+        -3.066479806614716e+01,
+        2.506628277459239e+00,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e+01,
+        1.615858368580409e+02,
+        -1.556989798598866e+02,
+        6.680131188771972e+01,
+        -1.328068155288572e+01,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-03,
+        -3.223964580411365e-01,
+        -2.400758277161838e+00,
+        -2.549732539343734e+00,
+        4.374664141464968e+00,
+        2.938163982698783e+00,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-03,
+        3.224671290700398e-01,
+        2.445134137142996e+00,
+        3.754408661907416e+00,
+    ];
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
+    if p < 0.02425 {
+        tail((-2.0 * p.ln()).sqrt())
+    } else if p > 1.0 - 0.02425 {
+        -tail((-2.0 * (1.0 - p).ln()).sqrt())
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    }
+}
+
+/// BT.601 full-range (JFIF) RGB to I420: chroma from the mean of each 2x2 block.
+fn rgb_planes_to_yuv420p(w: u32, h: u32, rgb: &[Vec<f32>; 3], out: &mut [u8]) {
+    let (w, h) = (w as usize, h as usize);
+    let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
+    let (y_plane, chroma) = out.split_at_mut(w * h);
+    let (u_plane, v_plane) = chroma.split_at_mut(cw * ch);
+    for i in 0..w * h {
+        let (r, g, b) = (rgb[0][i], rgb[1][i], rgb[2][i]);
+        y_plane[i] = (0.299 * r + 0.587 * g + 0.114 * b + 0.5).clamp(0.0, 255.0) as u8;
+    }
+    for cy in 0..ch {
+        for cx in 0..cw {
+            let (mut r, mut g, mut b, mut k) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            for y in 2 * cy..(2 * cy + 2).min(h) {
+                for x in 2 * cx..(2 * cx + 2).min(w) {
+                    let i = y * w + x;
+                    r += rgb[0][i];
+                    g += rgb[1][i];
+                    b += rgb[2][i];
+                    k += 1.0;
+                }
+            }
+            let (r, g, b) = (r / k, g / k, b / k);
+            let u = -0.168_736 * r - 0.331_264 * g + 0.5 * b + 128.0;
+            let v = 0.5 * r - 0.418_688 * g - 0.081_312 * b + 128.0;
+            u_plane[cy * cw + cx] = (u + 0.5).clamp(0.0, 255.0) as u8;
+            v_plane[cy * cw + cx] = (v + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_quantiles_match_known_values() {
+        assert!(inverse_normal_cdf(0.5).abs() < 1e-9);
+        assert!((inverse_normal_cdf(0.975) - 1.959_963_985).abs() < 1e-6);
+        assert!((inverse_normal_cdf(0.001) + 3.090_232_306).abs() < 1e-6);
+        let t = normal_table();
+        let mean = t.iter().map(|&v| v as f64).sum::<f64>() / t.len() as f64;
+        let var = t.iter().map(|&v| (v as f64).powi(2)).sum::<f64>() / t.len() as f64;
+        assert!(
+            mean.abs() < 1e-6 && (var - 1.0).abs() < 2e-3,
+            "{mean} {var}"
+        );
+    }
+
+    #[test]
+    fn gamma_lut_matches_closed_form() {
+        let lut = GammaLut::new(2.2);
+        for d in [0.0f32, 10.0, 100.3, 200.0, 254.9] {
+            let want = (255.0 * (d as f64 / 255.0).powf(1.0 / 2.2) + 0.5).floor() as u8;
+            let got = lut.quantise(d);
+            assert!(
+                (got as i32 - want as i32).abs() <= 1,
+                "{d}: {got} vs {want}"
+            );
+        }
+        assert_eq!(GammaLut::new(1.0).quantise(300.0), 255);
+        assert_eq!(GammaLut::new(1.0).quantise(-3.0), 0);
+    }
+
+    #[test]
+    fn yuv_of_gray_and_red() {
+        let rgb = [vec![200.0f32; 4], vec![200.0; 4], vec![200.0; 4]];
+        let mut out = vec![0u8; 6];
+        rgb_planes_to_yuv420p(2, 2, &rgb, &mut out);
+        assert_eq!(out, vec![200, 200, 200, 200, 128, 128]);
+        let rgb = [vec![255.0f32; 4], vec![0.0; 4], vec![0.0; 4]];
+        rgb_planes_to_yuv420p(2, 2, &rgb, &mut out);
+        assert_eq!(out[0], 76);
+        assert_eq!(out[4], 85);
+        assert_eq!(out[5], 255);
+    }
+}

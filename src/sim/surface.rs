@@ -1,0 +1,610 @@
+//! The simulated planar surface: a linear-light RGB reflectance image placed on the world plane,
+//! sampled with Catmull-Rom bicubic interpolation and mirrored outside its borders.
+//!
+//! World coordinates are camera pixels (the units of [`crate::geometry::Pose`]). Texel `(i, j)`
+//! covers the world square `[i s, (i+1) s) x [j s, (j+1) s)` for the surface scale `s` (camera pixels
+//! per texel), so texel centres sit at `(i + 0.5) s`. At scale 1 and an integer pose the camera's pixel
+//! centres land exactly on texel centres.
+
+use std::path::Path;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::SimError;
+
+/// Reflectance is stored as 16-bit linear values: half the memory of f32 for the 4096x3072 builtin
+/// surface, and far finer than the 8-bit sensor output.
+const U16_SCALE: f32 = 1.0 / 65535.0;
+
+/// A planar surface: three linear reflectance planes (R, G, B, 0..=1) and its scale on the world plane.
+#[derive(Debug, Clone)]
+pub struct Surface {
+    width: u32,
+    height: u32,
+    planes: [Vec<u16>; 3],
+    /// Camera pixels per texel along x and y.
+    scale: (f64, f64),
+}
+
+impl Surface {
+    /// Builds a surface from three linear planes (values clamped to 0..=1), `scale` camera pixels per
+    /// texel.
+    pub fn from_linear_planes(
+        width: u32,
+        height: u32,
+        planes: [Vec<f32>; 3],
+        scale: f64,
+    ) -> Result<Self, SimError> {
+        let n = width as usize * height as usize;
+        if n == 0 || planes.iter().any(|p| p.len() != n) {
+            return Err(SimError::SurfaceSize { width, height });
+        }
+        check_scale(scale)?;
+        let to_u16 = |p: &Vec<f32>| -> Vec<u16> {
+            p.iter()
+                .map(|&v| (v.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
+                .collect()
+        };
+        Ok(Surface {
+            width,
+            height,
+            planes: [to_u16(&planes[0]), to_u16(&planes[1]), to_u16(&planes[2])],
+            scale: (scale, scale),
+        })
+    }
+
+    /// Loads an image file (PNG, JPEG, TIFF; gray or colour; sRGB-encoded 8/16-bit values are
+    /// linearised) and places it at `scale` camera pixels per image pixel. A scale below 1 shrinks
+    /// the image first with a Lanczos filter, so that the camera does not see aliased detail.
+    pub fn from_image_file(path: &Path, scale: f64) -> Result<Self, SimError> {
+        check_scale(scale)?;
+        let img = image::open(path).map_err(|e| SimError::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let mut rgb = img.to_rgb32f();
+        let (w0, h0) = rgb.dimensions();
+        let mut scale_xy = (scale, scale);
+        if scale < 1.0 {
+            let nw = ((w0 as f64 * scale).round() as u32).max(4);
+            let nh = ((h0 as f64 * scale).round() as u32).max(4);
+            rgb = image::imageops::resize(&rgb, nw, nh, image::imageops::FilterType::Lanczos3);
+            scale_xy = (w0 as f64 * scale / nw as f64, h0 as f64 * scale / nh as f64);
+        }
+        let (w, h) = rgb.dimensions();
+        let n = w as usize * h as usize;
+        let mut planes = [vec![0u16; n], vec![0u16; n], vec![0u16; n]];
+        let lut: Vec<u16> = (0..=4096)
+            .map(|i| (srgb_to_linear(i as f32 / 4096.0) * 65535.0 + 0.5) as u16)
+            .collect();
+        for (i, px) in rgb.pixels().enumerate() {
+            for c in 0..3 {
+                let v = px.0[c].clamp(0.0, 1.0);
+                planes[c][i] = lut[(v * 4096.0 + 0.5) as usize];
+            }
+        }
+        tracing::debug!(path = %path.display(), w, h, scale, "loaded surface image");
+        Ok(Surface {
+            width: w,
+            height: h,
+            planes,
+            scale: scale_xy,
+        })
+    }
+
+    /// A generated printed-paper-like surface of 4096x3072 texels at scale 1 (about 228x171 mm at
+    /// 18 px/mm): paper fibre noise at several scales, lines of text-like glyphs, a colour halftone
+    /// picture and coloured headings. Deterministic from `seed`.
+    pub fn builtin(seed: u64) -> Self {
+        Self::generate(seed, 4096, 3072, true)
+    }
+
+    /// A plain white target (a stack of paper): nearly uniform, with faint fibre texture, for
+    /// calibration. 2048x2048 texels at scale 1; mirrored beyond.
+    pub fn white_paper(seed: u64) -> Self {
+        Self::generate(seed, 2048, 2048, false)
+    }
+
+    /// Width and height in texels.
+    pub fn texels(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+
+    /// Camera pixels per texel (x, y).
+    pub fn scale(&self) -> (f64, f64) {
+        self.scale
+    }
+
+    /// Extent on the world plane in camera pixels.
+    pub fn world_size(&self) -> (f64, f64) {
+        (
+            self.width as f64 * self.scale.0,
+            self.height as f64 * self.scale.1,
+        )
+    }
+
+    /// Centre of the surface in world coordinates.
+    pub fn world_centre(&self) -> (f64, f64) {
+        let (w, h) = self.world_size();
+        (w / 2.0, h / 2.0)
+    }
+
+    /// Reflectance of one texel (mirrored outside), channel 0 = R, 1 = G, 2 = B.
+    pub fn texel(&self, channel: usize, i: i64, j: i64) -> f32 {
+        let x = mirror(i, self.width as i64);
+        let y = mirror(j, self.height as i64);
+        self.planes[channel][y * self.width as usize + x] as f32 * U16_SCALE
+    }
+
+    /// Bicubic (Catmull-Rom) reflectance at world point `(wx, wy)`.
+    pub fn sample(&self, channel: usize, wx: f64, wy: f64) -> f32 {
+        let u = wx / self.scale.0 - 0.5;
+        let v = wy / self.scale.1 - 0.5;
+        self.sample_texel_coords(channel, u, v)
+    }
+
+    /// World-to-texel affine map: `u = wx * a.0 + a.1`, `v = wy * b.0 + b.1`.
+    #[inline]
+    pub(crate) fn texel_map(&self) -> ((f64, f64), (f64, f64)) {
+        ((1.0 / self.scale.0, -0.5), (1.0 / self.scale.1, -0.5))
+    }
+
+    /// Bicubic sample at texel coordinates (texel centres at integers).
+    #[inline]
+    pub(crate) fn sample_texel_coords(&self, channel: usize, u: f64, v: f64) -> f32 {
+        let fu = u.floor();
+        let fv = v.floor();
+        let (x0, y0) = (fu as i64, fv as i64);
+        let wx = catmull_rom((u - fu) as f32);
+        let wy = catmull_rom((v - fv) as f32);
+        let plane = &self.planes[channel];
+        let w = self.width as i64;
+        let h = self.height as i64;
+        let mut acc = 0.0f32;
+        if x0 >= 1 && y0 >= 1 && x0 + 2 < w && y0 + 2 < h {
+            // Interior: one bounds check a row.
+            let stride = w as usize;
+            let base = (y0 as usize - 1) * stride + x0 as usize - 1;
+            for (r, wyr) in wy.iter().enumerate() {
+                let row = &plane[base + r * stride..base + r * stride + 4];
+                let s = row[0] as f32 * wx[0]
+                    + row[1] as f32 * wx[1]
+                    + row[2] as f32 * wx[2]
+                    + row[3] as f32 * wx[3];
+                acc += s * wyr;
+            }
+        } else {
+            let xs = [
+                mirror(x0 - 1, w),
+                mirror(x0, w),
+                mirror(x0 + 1, w),
+                mirror(x0 + 2, w),
+            ];
+            for (r, wyr) in wy.iter().enumerate() {
+                let row = mirror(y0 - 1 + r as i64, h) * w as usize;
+                let s = plane[row + xs[0]] as f32 * wx[0]
+                    + plane[row + xs[1]] as f32 * wx[1]
+                    + plane[row + xs[2]] as f32 * wx[2]
+                    + plane[row + xs[3]] as f32 * wx[3];
+                acc += s * wyr;
+            }
+        }
+        acc * U16_SCALE
+    }
+
+    fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5e_55ed_5eed_cafe);
+        let (w, h) = (width as usize, height as usize);
+        let n = w * h;
+        // Paper: a warm white base modulated by fibre noise at several scales.
+        let amp = if printed { 1.0 } else { 0.35 };
+        let mut lum = vec![0.0f32; n];
+        add_value_noise(&mut lum, w, h, 160.0, 160.0, 0.030 * amp, &mut rng);
+        add_value_noise(&mut lum, w, h, 40.0, 40.0, 0.025 * amp, &mut rng);
+        add_value_noise(&mut lum, w, h, 22.0, 3.0, 0.020 * amp, &mut rng);
+        add_value_noise(&mut lum, w, h, 3.0, 18.0, 0.020 * amp, &mut rng);
+        add_value_noise(&mut lum, w, h, 5.0, 5.0, 0.025 * amp, &mut rng);
+        add_value_noise(&mut lum, w, h, 1.5, 1.5, 0.020 * amp, &mut rng);
+        let mut tint = vec![0.0f32; n];
+        add_value_noise(&mut tint, w, h, 300.0, 300.0, 0.02 * amp, &mut rng);
+        let base = [0.86f32, 0.84, 0.78];
+        let mut planes = [vec![0.0f32; n], vec![0.0f32; n], vec![0.0f32; n]];
+        for i in 0..n {
+            let l = 1.0 + lum[i];
+            planes[0][i] = base[0] * l * (1.0 + tint[i]);
+            planes[1][i] = base[1] * l;
+            planes[2][i] = base[2] * l * (1.0 - tint[i]);
+        }
+        if printed {
+            print_halftone(&mut planes, w, h, &mut rng);
+            print_text(&mut planes, w, h, &mut rng);
+        }
+        // Values are in 0..1 by construction; the clamp in the conversion guards the noise tails.
+        Surface::from_linear_planes(width, height, planes, 1.0)
+            .unwrap_or_else(|_| unreachable!("generated planes have the declared size"))
+    }
+}
+
+fn check_scale(scale: f64) -> Result<(), SimError> {
+    if !(scale.is_finite() && scale > 0.0 && scale <= 256.0) {
+        return Err(SimError::BadScale { scale });
+    }
+    Ok(())
+}
+
+/// Half-sample symmetric mirror (edge texels repeated), period 2n.
+#[inline]
+pub(crate) fn mirror(i: i64, n: i64) -> usize {
+    let m = i.rem_euclid(2 * n);
+    (if m >= n { 2 * n - 1 - m } else { m }) as usize
+}
+
+/// Catmull-Rom (Keys a = -0.5) weights of the four taps at -1, 0, 1, 2 for fraction `t`.
+#[inline]
+pub(crate) fn catmull_rom(t: f32) -> [f32; 4] {
+    let t2 = t * t;
+    let t3 = t2 * t;
+    [
+        -0.5 * t3 + t2 - 0.5 * t,
+        1.5 * t3 - 2.5 * t2 + 1.0,
+        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
+        0.5 * t3 - 0.5 * t2,
+    ]
+}
+
+fn srgb_to_linear(v: f32) -> f32 {
+    if v <= 0.04045 {
+        v / 12.92
+    } else {
+        ((v + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Adds smooth value noise with cell size `cx` x `cy` texels and amplitude `amp` (values in
+/// -amp..amp). Interpolated a row at a time so that a 12-Mpixel octave costs a few multiplies a texel.
+fn add_value_noise(
+    out: &mut [f32],
+    w: usize,
+    h: usize,
+    cx: f32,
+    cy: f32,
+    amp: f32,
+    rng: &mut ChaCha8Rng,
+) {
+    let gw = (w as f32 / cx).ceil() as usize + 2;
+    let gh = (h as f32 / cy).ceil() as usize + 2;
+    let grid: Vec<f32> = (0..gw * gh).map(|_| rng.gen_range(-amp..amp)).collect();
+    let smooth = |t: f32| t * t * (3.0 - 2.0 * t);
+    let mut row = vec![0.0f32; gw];
+    // Per-column cell index and weight, shared by every row.
+    let cols: Vec<(usize, f32)> = (0..w)
+        .map(|x| {
+            let gx = x as f32 / cx;
+            let i = gx.floor() as usize;
+            (i, smooth(gx - i as f32))
+        })
+        .collect();
+    for y in 0..h {
+        let gy = y as f32 / cy;
+        let j = gy.floor() as usize;
+        let ty = smooth(gy - j as f32);
+        for (i, r) in row.iter_mut().enumerate() {
+            *r = grid[j * gw + i] * (1.0 - ty) + grid[(j + 1) * gw + i] * ty;
+        }
+        let line = &mut out[y * w..(y + 1) * w];
+        for (o, &(i, tx)) in line.iter_mut().zip(&cols) {
+            *o += row[i] * (1.0 - tx) + row[i + 1] * tx;
+        }
+    }
+}
+
+/// A small anti-aliased coverage bitmap of one glyph-like shape.
+struct Glyph {
+    w: usize,
+    h: usize,
+    cov: Vec<f32>,
+}
+
+/// Random glyphs of 2-4 strokes (bars, diagonals, bowls) in a `w` x `h` cell, rendered once and
+/// stamped many times: far cheaper than drawing every stroke of every character.
+fn make_glyph(w: usize, h: usize, stroke: f32, rng: &mut ChaCha8Rng) -> Glyph {
+    let mut segs: Vec<[f32; 4]> = Vec::new();
+    let (fw, fh) = (w as f32 - 2.0 * stroke, h as f32 - 2.0 * stroke);
+    let (ox, oy) = (stroke, stroke);
+    let strokes = rng.gen_range(2..=4);
+    for _ in 0..strokes {
+        match rng.gen_range(0..4) {
+            0 => {
+                let x = ox + rng.gen_range(0.0..fw);
+                segs.push([x, oy + rng.gen_range(0.0..fh * 0.3), x, oy + fh]);
+            }
+            1 => {
+                let y = oy + rng.gen_range(fh * 0.2..fh);
+                segs.push([ox, y, ox + fw, y + rng.gen_range(-2.0..2.0)]);
+            }
+            2 => segs.push([
+                ox + rng.gen_range(0.0..fw * 0.5),
+                oy + fh,
+                ox + rng.gen_range(fw * 0.5..fw),
+                oy + rng.gen_range(0.0..fh * 0.5),
+            ]),
+            _ => {
+                // A bowl as a polyline around an ellipse arc.
+                let (cx, cy) = (ox + fw * 0.5, oy + fh * 0.62);
+                let (rx, ry) = (fw * 0.45, fh * 0.36);
+                let a0 = rng.gen_range(0.0..std::f32::consts::TAU);
+                let span = rng.gen_range(3.0..6.3f32);
+                let k = 10;
+                for s in 0..k {
+                    let a = a0 + span * s as f32 / k as f32;
+                    let b = a0 + span * (s + 1) as f32 / k as f32;
+                    segs.push([
+                        cx + rx * a.cos(),
+                        cy + ry * a.sin(),
+                        cx + rx * b.cos(),
+                        cy + ry * b.sin(),
+                    ]);
+                }
+            }
+        }
+    }
+    let half = stroke * 0.5;
+    let mut cov = vec![0.0f32; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
+            let mut d = f32::MAX;
+            for s in &segs {
+                d = d.min(dist_to_segment(px, py, s));
+            }
+            cov[y * w + x] = (half + 0.5 - d).clamp(0.0, 1.0);
+        }
+    }
+    Glyph { w, h, cov }
+}
+
+fn dist_to_segment(px: f32, py: f32, s: &[f32; 4]) -> f32 {
+    let (dx, dy) = (s[2] - s[0], s[3] - s[1]);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 {
+        (((px - s[0]) * dx + (py - s[1]) * dy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (qx, qy) = (s[0] + t * dx - px, s[1] + t * dy - py);
+    (qx * qx + qy * qy).sqrt()
+}
+
+/// Multiplies ink of colour `ink` with coverage `cov` into the planes at texel `i`.
+#[inline]
+fn ink_at(planes: &mut [Vec<f32>; 3], i: usize, cov: f32, ink: [f32; 3]) {
+    for c in 0..3 {
+        planes[c][i] *= 1.0 - cov * (1.0 - ink[c]);
+    }
+}
+
+/// Lines of "words" in two columns with paragraph gaps and the odd coloured heading or underline.
+fn print_text(planes: &mut [Vec<f32>; 3], w: usize, h: usize, rng: &mut ChaCha8Rng) {
+    // At 18 px/mm a 10-point face has an x-height of about 30 px.
+    let sizes = [(22usize, 34usize, 3.2f32), (30, 46, 4.2)];
+    let mut atlases: Vec<Vec<Glyph>> = Vec::new();
+    for &(gw, gh, stroke) in &sizes {
+        atlases.push((0..48).map(|_| make_glyph(gw, gh, stroke, rng)).collect());
+    }
+    let black = [0.06f32, 0.06, 0.07];
+    let inks = [
+        [0.12f32, 0.20, 0.55],
+        [0.60, 0.10, 0.10],
+        [0.10, 0.40, 0.18],
+    ];
+    let margin = 40usize;
+    let column_gap = 60usize;
+    let col_w = (w - 2 * margin - column_gap) / 2;
+    for col in 0..2 {
+        let x_start = margin + col * (col_w + column_gap);
+        let mut y = margin + rng.gen_range(0..30);
+        while y + 60 < h - margin {
+            let heading = rng.gen_bool(0.06);
+            let (gw, gh, _) = sizes[heading as usize];
+            let atlas = &atlases[heading as usize];
+            let ink = if heading {
+                inks[rng.gen_range(0..inks.len())]
+            } else if rng.gen_bool(0.04) {
+                inks[rng.gen_range(0..inks.len())]
+            } else {
+                black
+            };
+            let line_end = if rng.gen_bool(0.15) {
+                x_start + rng.gen_range(col_w / 4..col_w)
+            } else {
+                x_start + col_w
+            };
+            let mut x = x_start;
+            while x + gw < line_end {
+                let word = rng.gen_range(2..9);
+                for _ in 0..word {
+                    if x + gw >= line_end {
+                        break;
+                    }
+                    let g = &atlas[rng.gen_range(0..atlas.len())];
+                    let dy = rng.gen_range(0..3);
+                    stamp(planes, w, h, g, x, y + dy, ink);
+                    x += gw - rng.gen_range(2..8);
+                }
+                x += gw / 2 + rng.gen_range(4..14);
+            }
+            if heading && rng.gen_bool(0.5) {
+                // An underline: a long straight edge for the corner detector to ignore.
+                let uy = y + gh + 4;
+                for yy in uy..(uy + 3).min(h) {
+                    for xx in x_start..x.min(w) {
+                        ink_at(planes, yy * w + xx, 1.0, ink);
+                    }
+                }
+            }
+            y += gh + rng.gen_range(14..26);
+            if rng.gen_bool(0.08) {
+                y += rng.gen_range(30..70);
+            }
+        }
+    }
+}
+
+fn stamp(
+    planes: &mut [Vec<f32>; 3],
+    w: usize,
+    h: usize,
+    g: &Glyph,
+    x0: usize,
+    y0: usize,
+    ink: [f32; 3],
+) {
+    for gy in 0..g.h {
+        let y = y0 + gy;
+        if y >= h {
+            break;
+        }
+        for gx in 0..g.w {
+            let x = x0 + gx;
+            if x >= w {
+                break;
+            }
+            let c = g.cov[gy * g.w + gx];
+            if c > 0.0 {
+                ink_at(planes, y * w + x, c, ink);
+            }
+        }
+    }
+}
+
+/// A few rectangular colour "pictures" printed as CMY halftone screens at different angles, the tone
+/// a smooth random field: dots give dense corner texture and some colour.
+fn print_halftone(planes: &mut [Vec<f32>; 3], w: usize, h: usize, rng: &mut ChaCha8Rng) {
+    let pictures = 3;
+    for _ in 0..pictures {
+        let pw = rng.gen_range(w / 8..w / 4);
+        let ph = rng.gen_range(h / 8..h / 4);
+        let px0 = rng.gen_range(0..w - pw);
+        let py0 = rng.gen_range(0..h - ph);
+        let n = pw * ph;
+        let mut tones: [Vec<f32>; 3] = [vec![0.5; n], vec![0.5; n], vec![0.5; n]];
+        for t in tones.iter_mut() {
+            add_value_noise(t, pw, ph, 90.0, 90.0, 0.45, rng);
+            add_value_noise(t, pw, ph, 25.0, 25.0, 0.15, rng);
+        }
+        // Screen period 8 px (about 57 lines/inch at 457 dpi) at 15, 75 and 45 degrees.
+        let period = 8.0f32;
+        let angles = [15.0f32, 75.0, 45.0];
+        // Cyan, magenta and yellow inks absorb R, G and B respectively.
+        let absorb = [[0.25f32, 0.95, 1.0], [0.95, 0.3, 0.9], [1.0, 0.95, 0.2]];
+        for (k, &ang) in angles.iter().enumerate() {
+            let (s, c) = ang.to_radians().sin_cos();
+            for y in 0..ph {
+                for x in 0..pw {
+                    let tone = tones[k][y * pw + x].clamp(0.0, 1.0);
+                    let u = (x as f32 * c + y as f32 * s) / period;
+                    let v = (-(x as f32) * s + y as f32 * c) / period;
+                    let du = u - u.round();
+                    let dv = v - v.round();
+                    let d = (du * du + dv * dv).sqrt() * period;
+                    // Dot radius whose area fraction is the tone.
+                    let r = (tone / std::f32::consts::PI).sqrt() * period;
+                    let cov = (r + 0.5 - d).clamp(0.0, 1.0);
+                    if cov > 0.0 {
+                        ink_at(planes, (py0 + y) * w + px0 + x, cov, absorb[k]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn catmull_rom_weights_partition_unity_and_interpolate() {
+        for i in 0..=10 {
+            let t = i as f32 / 10.0;
+            let w = catmull_rom(t);
+            assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+            // Reproduces a linear ramp exactly: sum w_k (k - 1) = t.
+            let lin: f32 = w
+                .iter()
+                .enumerate()
+                .map(|(k, wk)| wk * (k as f32 - 1.0))
+                .sum();
+            assert!((lin - t).abs() < 1e-6);
+        }
+        assert_eq!(catmull_rom(0.0), [0.0, 1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn mirror_reflects_with_edge_repeat() {
+        let got: Vec<usize> = (-3..7).map(|i| mirror(i, 3)).collect();
+        assert_eq!(got, vec![2, 1, 0, 0, 1, 2, 2, 1, 0, 0]);
+    }
+
+    #[test]
+    fn sampling_hits_texel_centres_and_mirrors() {
+        let (w, h) = (6u32, 5u32);
+        let plane: Vec<f32> = (0..w * h).map(|i| (i as f32) / 40.0).collect();
+        let s =
+            Surface::from_linear_planes(w, h, [plane.clone(), plane.clone(), plane], 1.0).unwrap();
+        // Texel (2, 3) centre is at world (2.5, 3.5).
+        let v = s.sample(1, 2.5, 3.5);
+        assert!((v - (3 * 6 + 2) as f32 / 40.0).abs() < 1e-4, "{v}");
+        // Beyond the left edge, world x = -0.5 mirrors to texel 0.
+        assert!((s.sample(0, -0.5, 0.5) - s.texel(0, 0, 0)).abs() < 1e-4);
+        assert!((s.texel(0, -1, 0) - s.texel(0, 0, 0)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn builtin_is_deterministic_textured_and_in_range() {
+        let a = Surface::generate(7, 512, 384, true);
+        let b = Surface::generate(7, 512, 384, true);
+        let c = Surface::generate(8, 512, 384, true);
+        assert_eq!(a.planes[1], b.planes[1]);
+        assert_ne!(a.planes[1], c.planes[1]);
+        let g: Vec<f32> = a.planes[1].iter().map(|&v| v as f32 * U16_SCALE).collect();
+        let mean = g.iter().sum::<f32>() / g.len() as f32;
+        let var = g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32;
+        assert!(mean > 0.3 && mean < 0.9, "mean {mean}");
+        assert!(
+            var.sqrt() > 0.05,
+            "printed surface must have contrast, sd {}",
+            var.sqrt()
+        );
+        let white = Surface::generate(7, 256, 256, false);
+        let g: Vec<f32> = white.planes[1]
+            .iter()
+            .map(|&v| v as f32 * U16_SCALE)
+            .collect();
+        let mean = g.iter().sum::<f32>() / g.len() as f32;
+        let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32).sqrt();
+        assert!(
+            sd / mean < 0.03,
+            "white paper must be nearly flat, {}",
+            sd / mean
+        );
+    }
+
+    #[test]
+    fn bad_scale_and_sizes_are_errors() {
+        assert!(matches!(
+            Surface::from_linear_planes(2, 2, [vec![0.0; 4], vec![0.0; 4], vec![0.0; 3]], 1.0),
+            Err(SimError::SurfaceSize { .. })
+        ));
+        assert!(matches!(
+            Surface::from_linear_planes(2, 2, [vec![0.0; 4], vec![0.0; 4], vec![0.0; 4]], 0.0),
+            Err(SimError::BadScale { .. })
+        ));
+        let err = Surface::from_image_file(Path::new("/nonexistent/surface.png"), 1.0).unwrap_err();
+        assert!(
+            err.to_string().contains("/nonexistent/surface.png"),
+            "{err}"
+        );
+    }
+}
