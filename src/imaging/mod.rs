@@ -4,12 +4,17 @@
 //! trackers work on, with buffers reused from frame to frame.
 
 pub mod bayer;
+pub mod flatfield;
 pub mod frame;
+pub mod histogram;
+pub mod profile;
 #[cfg(test)]
 mod testutil;
 
 pub use bayer::{demosaic, demosaic_bilinear, demosaic_mhc, DemosaicMethod, Demosaicer};
+pub use flatfield::{demosaic_bilinear_flat, demosaic_mhc_flat, FlatField};
 pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
+pub use profile::FlatFieldProfile;
 
 use std::path::PathBuf;
 
@@ -48,5 +53,23 @@ pub enum ImagingError {
         what: String,
         expected: usize,
         actual: usize,
+    },
+    /// A flat-field gain that is zero, negative, not finite or outside the Q4.12 range.
+    #[error("flat-field gain {value} at pixel ({x}, {y}) channel {channel} is {reason}")]
+    InvalidGain {
+        x: u32,
+        y: u32,
+        channel: usize,
+        value: f64,
+        reason: &'static str,
+    },
+    /// A flat field must have one gain a pixel or one per RGB channel.
+    #[error("a flat field has 1 or 3 gains a pixel, not {channels}")]
+    FlatFieldChannels { channels: usize },
+    /// A per-channel (RGB) flat field given for a frame without RGB channels before demosaicing.
+    #[error("a flat field with {channels} gain(s) a pixel cannot correct {format} data")]
+    FlatFieldFormat {
+        channels: usize,
+        format: PixelFormat,
     },
 }
