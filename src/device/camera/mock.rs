@@ -11,8 +11,10 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
 
+use crate::device::light::{LightState, Segment};
 use crate::geometry::Pose;
 use crate::imaging::frame::{BayerPattern, Frame, PixelFormat};
+use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings, Surface};
 
 use super::error::{CameraError, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode, LinearScale, Unit};
@@ -27,9 +29,51 @@ pub struct SensorState {
     pub wb_red: f64,
     pub wb_blue: f64,
     pub gamma: f64,
-    /// Black-level offset as a fraction of full scale.
+    /// Black-level offset in digital numbers.
     pub brightness: f64,
     pub fps: f64,
+}
+
+impl SensorState {
+    /// The simulator's settings for this state.
+    pub fn settings(&self) -> SensorSettings {
+        SensorSettings {
+            exposure_s: self.exposure_s,
+            gain_db: self.gain_db,
+            wb_red: self.wb_red,
+            wb_blue: self.wb_blue,
+            gamma: self.gamma,
+            brightness: self.brightness,
+        }
+    }
+}
+
+/// Where the mock camera's illumination comes from: the light controller's levels, read per frame.
+pub type LightSource = Arc<dyn Fn() -> LightLevels + Send + Sync>;
+
+/// Lights that never change.
+pub fn fixed_lights(levels: LightLevels) -> LightSource {
+    Arc::new(move || levels)
+}
+
+/// The levels the simulated LED controller actually drives, sampled at every frame.
+pub fn controller_lights(state: LightState) -> LightSource {
+    Arc::new(move || LightLevels {
+        north: state.intensity(Segment::North) as f64,
+        east: state.intensity(Segment::East) as f64,
+        south: state.intensity(Segment::South) as f64,
+        west: state.intensity(Segment::West) as f64,
+        ring: state.intensity(Segment::Ring) as f64,
+    })
+}
+
+/// A renderer that draws the simulator's view of the surface under `lights`. Frame `n` gets the
+/// simulator's noise stream `n`, so a mock run is reproducible from its seed.
+pub fn sim_renderer(mut renderer: Renderer, lights: LightSource) -> RenderFn {
+    Box::new(move |pose, previous, state, n| {
+        renderer.set_frame_index(n);
+        renderer.render(pose, previous, &state.settings(), &lights())
+    })
 }
 
 /// Renders one frame: pose, previous pose (for motion blur), sensor state, frame number.
@@ -167,7 +211,7 @@ impl MockSpec {
     pub fn webcam() -> Self {
         let mut features = BTreeMap::new();
         let full = FeatureInfo::manual(0, 65535);
-        features.insert(Feature::Shutter, MockFeature::honest(full, 16000, None));
+        features.insert(Feature::Shutter, MockFeature::honest(full, 1000, None));
         features.insert(Feature::Gain, MockFeature::honest(full, 0, None));
         features.insert(Feature::Brightness, MockFeature::honest(full, 0, None));
         features.insert(Feature::Gamma, MockFeature::honest(full, 21845, None));
@@ -214,24 +258,25 @@ impl MockSpec {
         let raw = |f: Feature, default: u32| value(f).map(|(v, _)| v).unwrap_or(default);
         if webcam {
             // PWC-style 16-bit controls: shutter in microseconds up to 65 ms, gain up to 12 dB,
-            // white balance 32768 = neutral, gamma 21845 (1/3 of range) = 1.0.
+            // white balance 32768 = neutral, gamma 21845 (1/3 of range) = 1.0, brightness up to
+            // 64 DN of black level.
             SensorState {
-                exposure_s: raw(Feature::Shutter, 16000).max(1) as f64 * 1e-6,
+                exposure_s: raw(Feature::Shutter, 1000).max(1) as f64 * 1e-6,
                 gain_db: raw(Feature::Gain, 0) as f64 / 65535.0 * 12.0,
                 wb_red: raw(Feature::WhiteBalanceVR, 32768) as f64 / 32768.0,
                 wb_blue: raw(Feature::WhiteBalanceUB, 32768) as f64 / 32768.0,
                 gamma: (raw(Feature::Gamma, 21845) as f64 / 21845.0).max(0.05),
-                brightness: raw(Feature::Brightness, 0) as f64 / 65535.0 * 0.25,
+                brightness: raw(Feature::Brightness, 0) as f64 / 1024.0,
                 fps: abs(Feature::FrameRate, 30.0),
             }
         } else {
             SensorState {
-                exposure_s: abs(Feature::Shutter, 8e-3),
+                exposure_s: abs(Feature::Shutter, 1e-3),
                 gain_db: abs(Feature::Gain, 0.0),
                 wb_red: raw(Feature::WhiteBalanceVR, 512) as f64 / 512.0,
                 wb_blue: raw(Feature::WhiteBalanceUB, 512) as f64 / 512.0,
                 gamma: abs(Feature::Gamma, 1.0),
-                brightness: raw(Feature::Brightness, 0) as f64 / 255.0 * 0.25,
+                brightness: raw(Feature::Brightness, 0) as f64 / 4.0,
                 fps: abs(Feature::FrameRate, 30.0),
             }
         }
@@ -329,6 +374,28 @@ impl MockControl {
     fn lock(&self) -> MutexGuard<'_, MockDevice> {
         // Fault injection must keep working after a panicking test thread.
         self.device.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// A mock device that renders `surface` through the simulator with the camera geometry that
+    /// matches `spec` (FO323C: 1024x768 Bayer; webcam: 320x240 YUV420P).
+    pub fn simulated(
+        spec: MockSpec,
+        surface: Arc<Surface>,
+        sensor: SensorModel,
+        seed: u64,
+        lights: LightSource,
+    ) -> Self {
+        let model = match spec.mode.format {
+            PixelFormat::Yuv420p => CameraModel::webcam(),
+            _ => CameraModel::fo323c(),
+        }
+        .with_format(spec.mode.format);
+        let control = MockControl::new(spec);
+        control.set_renderer(sim_renderer(
+            Renderer::new(surface, model, sensor, seed),
+            lights,
+        ));
+        control
     }
 
     /// Sets the renderer that turns pose and sensor state into frames.
