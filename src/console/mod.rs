@@ -20,3 +20,48 @@ pub mod color;
 pub mod halfblock;
 pub mod speed;
 pub mod view;
+pub mod action;
+pub mod devices;
+pub mod logging;
+pub mod session;
+
+use std::path::{Path, PathBuf};
+
+/// Errors of the console.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ConsoleError {
+    /// A file or folder could not be written or read.
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+    /// The camera failed (the error names the device and feature).
+    #[error(transparent)]
+    Camera(crate::device::camera::CameraError),
+    /// The light controller failed (the error names the port and command).
+    #[error(transparent)]
+    Light(crate::device::light::LightError),
+    /// The engine refused its configuration or the frame size.
+    #[error(transparent)]
+    Engine(crate::mosaic::EngineError),
+    /// The mosaic could not be written.
+    #[error(transparent)]
+    Export(crate::mosaic::export::ExportError),
+    /// The settings could not be serialised.
+    #[error("settings.toml: {message}")]
+    Settings { message: String },
+    /// The engine did not answer an export request in time.
+    #[error("the engine did not hand over the mosaic within {seconds} s")]
+    EngineTimeout { seconds: f64 },
+    /// The terminal could not be set up or drawn to.
+    #[error("terminal: {message}")]
+    Terminal { message: String },
+}
+
+impl ConsoleError {
+    pub fn io(path: &Path, e: std::io::Error) -> Self {
+        ConsoleError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    }
+}

@@ -1,0 +1,286 @@
+//! The console's devices: a camera behind a [`CameraHandle`] and a light controller, either the
+//! simulated scanner (mock camera rendering the built-in surface under the mock LEDs, steerable by
+//! keys or following a scripted raster path) or the ones named in a device configuration file.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use crate::device::camera::{
+    Camera, CameraError, CameraHandle, HandleOptions, MockControl, MockSpec, ProfileChoice,
+    ProfileLibrary,
+};
+use crate::device::light::{
+    LightConfig, LightController, LightError, LightState, MockLightController, Segment,
+    SegmentLevels, SerialLightController,
+};
+use crate::geometry::Pose;
+use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings, Surface};
+
+use super::ConsoleError;
+
+/// Which simulated camera the rig builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MockModel {
+    /// The thesis' FO323C: 1024x768 Bayer at 30 fr/s, 18 px/mm, with its quirks.
+    Fo323c,
+    /// A 320x240 YUV420P webcam, 5.6 px/mm: light enough for small machines.
+    Webcam,
+}
+
+impl MockModel {
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "fo323c" => Some(MockModel::Fo323c),
+            "webcam" => Some(MockModel::Webcam),
+            _ => None,
+        }
+    }
+}
+
+/// How to build the simulated scanner.
+#[derive(Debug, Clone)]
+pub struct RigOptions {
+    pub model: MockModel,
+    pub seed: u64,
+    /// Deliver frames at the frame rate in wall-clock time (the console) or as fast as asked (tests).
+    pub paced: bool,
+    /// Folder of camera quirk profiles (`configs/cameras`); `None`: the shipped folder if present.
+    pub profiles: Option<PathBuf>,
+    /// Start on the scripted path instead of key steering.
+    pub scripted: bool,
+}
+
+impl Default for RigOptions {
+    fn default() -> Self {
+        RigOptions {
+            model: MockModel::Fo323c,
+            seed: 1,
+            paced: true,
+            profiles: None,
+            scripted: false,
+        }
+    }
+}
+
+/// The light controller as the console holds it.
+pub type Light = Box<dyn LightController + Send>;
+
+/// Camera, light, and the simulated scanner's steering when there is one.
+pub struct Rig {
+    pub camera: CameraHandle,
+    pub light: Light,
+    /// Steering and fault injection of the simulated camera.
+    pub mock: Option<MockControl>,
+    /// What the simulated LEDs really emit.
+    pub light_state: Option<LightState>,
+    /// Camera pixels per millimetre on the surface.
+    pub px_per_mm: f64,
+    /// Where key steering starts (the surface's centre for the mock).
+    pub home: Pose,
+    /// The scripted raster path of the mock, in world poses.
+    path: Arc<Vec<Pose>>,
+    scripted: bool,
+    /// What the console says the devices are.
+    pub description: String,
+}
+
+/// The shipped quirk profiles, if this is a source checkout.
+fn default_profiles() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cameras");
+    dir.is_dir().then_some(dir)
+}
+
+fn profile_choice(dir: Option<&Path>) -> Result<ProfileChoice, ConsoleError> {
+    match dir {
+        Some(d) => Ok(ProfileChoice::Library(
+            ProfileLibrary::load_dir(d).map_err(ConsoleError::Camera)?,
+        )),
+        None => Ok(ProfileChoice::Fixed(
+            crate::device::camera::CameraProfile::neutral(),
+        )),
+    }
+}
+
+impl Rig {
+    /// The simulated scanner: mock camera and mock light controller, no hardware.
+    pub fn simulated(options: &RigOptions) -> Result<Rig, ConsoleError> {
+        let light = MockLightController::default();
+        let light_state = light.light_state();
+        Self::simulated_with_light(options, Box::new(light), Some(light_state))
+    }
+
+    fn simulated_with_light(
+        options: &RigOptions,
+        light: Light,
+        light_state: Option<LightState>,
+    ) -> Result<Rig, ConsoleError> {
+        let (mut spec, model) = match options.model {
+            MockModel::Fo323c => (MockSpec::fo323c(), CameraModel::fo323c()),
+            MockModel::Webcam => (MockSpec::webcam(), CameraModel::webcam()),
+        };
+        spec.paced = options.paced;
+        let control = MockControl::new(spec);
+        let surface = Arc::new(Surface::builtin(options.seed));
+        let (cx, cy) = surface.world_centre();
+        let home = Pose::new(cx, cy, 0.0);
+        let px_per_mm = model.px_per_mm;
+        let (w, h) = (model.width, model.height);
+        let renderer = Mutex::new(Renderer::new(
+            surface,
+            model,
+            SensorModel::default(),
+            options.seed,
+        ));
+        let ls = light_state.clone();
+        control.set_renderer(Box::new(move |pose, previous, state, sequence| {
+            let settings = SensorSettings {
+                exposure_s: state.exposure_s,
+                gain_db: state.gain_db,
+                wb_red: state.wb_red,
+                wb_blue: state.wb_blue,
+                gamma: state.gamma,
+                brightness: state.brightness * 255.0,
+            };
+            let lights = match &ls {
+                Some(l) => LightLevels {
+                    north: l.intensity(Segment::North) as f64,
+                    east: l.intensity(Segment::East) as f64,
+                    south: l.intensity(Segment::South) as f64,
+                    west: l.intensity(Segment::West) as f64,
+                    ring: l.intensity(Segment::Ring) as f64,
+                },
+                None => LightLevels::default(),
+            };
+            let mut r = renderer.lock().unwrap_or_else(|e| e.into_inner());
+            r.set_frame_index(sequence);
+            r.render(pose, previous, &settings, &lights)
+        }));
+        control.set_pose(home);
+        let path = Arc::new(crate::sim::path::raster(&crate::sim::path::Raster {
+            // An endless back-and-forth sweep: the raster, then the same poses backwards.
+            frames: 900,
+            view: (w, h),
+            centre: (cx, cy),
+            seed: options.seed,
+            ..Default::default()
+        }));
+        let cam_control = control.clone();
+        let opener: crate::device::camera::Opener =
+            Arc::new(move || Ok(Box::new(cam_control.camera()) as Box<dyn Camera>));
+        let profiles = options.profiles.clone().or_else(default_profiles);
+        let camera = CameraHandle::open(
+            opener,
+            HandleOptions {
+                label: "simulated camera".into(),
+                profile: profile_choice(profiles.as_deref())?,
+                queue_capacity: 4,
+            },
+        )
+        .map_err(ConsoleError::Camera)?;
+        let description = format!("simulated: {}", camera.identity());
+        let mut rig = Rig {
+            camera,
+            light,
+            mock: Some(control),
+            light_state,
+            px_per_mm,
+            home,
+            path,
+            scripted: false,
+            description,
+        };
+        rig.neutral_start()?;
+        if options.scripted {
+            rig.set_scripted(true);
+        }
+        Ok(rig)
+    }
+
+    /// From a device configuration file: its `[light]` table picks the controller (`port =
+    /// "mock"` is the simulated one); the camera is the simulated one unless the build has a real
+    /// backend configured (none is yet wired into the console).
+    pub fn from_config(path: &Path, options: &RigOptions) -> Result<Rig, ConsoleError> {
+        let config = LightConfig::from_file(path).map_err(ConsoleError::Light)?;
+        let (light, state): (Light, Option<LightState>) = if config.is_mock() {
+            let l = MockLightController::from_config(&config);
+            let s = l.light_state();
+            (Box::new(l), Some(s))
+        } else {
+            let l = SerialLightController::open(&config).map_err(ConsoleError::Light)?;
+            (Box::new(l), None)
+        };
+        let mut rig = Self::simulated_with_light(options, light, state)?;
+        rig.description = format!("{} (config {})", rig.description, path.display());
+        Ok(rig)
+    }
+
+    /// Settings that give a well-exposed simulated frame: 1 ms shutter and the square light at
+    /// about half power, ring off.
+    fn neutral_start(&mut self) -> Result<(), ConsoleError> {
+        use crate::device::camera::Feature;
+        let info = self
+            .camera
+            .feature_info(Feature::Shutter)
+            .map_err(ConsoleError::Camera)?;
+        if info.absolute.is_some() {
+            if let Err(e) = self.camera.set_absolute(Feature::Shutter, 0.001) {
+                tracing::warn!("initial shutter: {e}");
+            }
+        } else if let Err(e) = self.camera.set_raw(Feature::Shutter, 1000) {
+            tracing::warn!("initial shutter: {e}");
+        }
+        self.light
+            .set_all(SegmentLevels::new(8, 8, 8, 8, 0))
+            .map_err(ConsoleError::Light)?;
+        Ok(())
+    }
+
+    pub fn is_scripted(&self) -> bool {
+        self.scripted
+    }
+
+    /// Scripted path on or off (mock only); key steering resumes where the path left the camera.
+    pub fn set_scripted(&mut self, on: bool) {
+        let Some(control) = &self.mock else {
+            return;
+        };
+        self.scripted = on;
+        if on {
+            let path = self.path.clone();
+            let mut start: Option<u64> = None;
+            control.set_path(Box::new(move |tick| {
+                let t0 = *start.get_or_insert(tick);
+                let n = path.len().max(1) as u64;
+                // Ping-pong over the path so it never jumps.
+                let k = (tick - t0) % (2 * n);
+                let i = if k < n { k } else { 2 * n - 1 - k };
+                path.get(i as usize).copied().unwrap_or_default()
+            }));
+        } else {
+            // Steering from the current position.
+            control.steer(0.0, 0.0, 0.0);
+        }
+    }
+
+    /// Moves the simulated scanner; false when there is none.
+    pub fn steer(&mut self, dx: f64, dy: f64, dtheta: f64) -> bool {
+        match &self.mock {
+            Some(c) => {
+                self.scripted = false;
+                c.steer(dx, dy, dtheta);
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Levels of every segment as the controller reports them.
+    pub fn light_levels(&mut self) -> Result<SegmentLevels, LightError> {
+        self.light.get()
+    }
+
+    pub fn camera_error_text(e: &CameraError) -> String {
+        e.to_string()
+    }
+}

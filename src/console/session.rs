@@ -1,0 +1,200 @@
+//! Saving the operator's work to a session folder: `mosaic.png` (with its physical resolution as
+//! DPI), `poses.csv` (one row per processed frame) and `settings.toml` (camera features, light
+//! levels, scanner geometry and the engine configuration in force).
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+use serde::Serialize;
+
+use crate::geometry::Pose;
+use crate::mosaic::{Canvas, EngineConfig, TrackStatus};
+
+use super::ConsoleError;
+
+/// One camera feature as saved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FeatureSetting {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub raw: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub absolute: Option<f64>,
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub unit: String,
+    pub mode: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CameraSettings {
+    pub identity: String,
+    pub profile: String,
+    pub mode: String,
+    pub features: BTreeMap<String, FeatureSetting>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LightSettings {
+    pub controller: String,
+    /// Segment name -> level (0..steps-1).
+    pub levels: BTreeMap<String, u8>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ScannerSettings {
+    pub px_per_mm: f64,
+    pub dpi: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure_s: Option<f64>,
+    /// Eq. 22 hand-speed limit at that exposure.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_speed_mm_s: Option<f64>,
+}
+
+/// Everything in force when the session was saved.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SessionSettings {
+    pub saved: String,
+    pub devices: String,
+    pub scanner: ScannerSettings,
+    pub camera: CameraSettings,
+    pub light: LightSettings,
+    pub engine: EngineConfig,
+}
+
+/// What a save wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SavedSession {
+    pub dir: PathBuf,
+    pub mosaic: PathBuf,
+    pub poses: PathBuf,
+    pub settings: PathBuf,
+    /// Mosaic size in pixels.
+    pub size: (u32, u32),
+    pub frames: usize,
+}
+
+/// The default sessions folder: `<data dir>/brushcam/sessions`.
+pub fn default_sessions_dir() -> PathBuf {
+    dirs::data_dir()
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join("brushcam")
+        .join("sessions")
+}
+
+/// A new, empty session folder under `root`, named by the UTC time (`2024-05-01T12-30-05Z`),
+/// with a `-2`, `-3`... suffix when two saves share a second.
+pub fn new_session_dir(root: &Path, now: SystemTime) -> Result<PathBuf, ConsoleError> {
+    let stamp = humantime::format_rfc3339_seconds(now)
+        .to_string()
+        .replace(':', "-");
+    std::fs::create_dir_all(root).map_err(|e| ConsoleError::io(root, e))?;
+    for k in 1..1000 {
+        let name = if k == 1 {
+            stamp.clone()
+        } else {
+            format!("{stamp}-{k}")
+        };
+        let dir = root.join(name);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(ConsoleError::io(&dir, e)),
+        }
+    }
+    Err(ConsoleError::io(
+        root,
+        std::io::Error::other("no free session folder name"),
+    ))
+}
+
+/// Writes the pose CSV: `frame,sequence,x,y,theta,status` (pixels, radians, `ok`/`weak`/`lost`).
+pub fn write_poses_csv(path: &Path, poses: &[(u64, Pose, TrackStatus)]) -> Result<(), ConsoleError> {
+    let mut text = String::with_capacity(64 * poses.len() + 64);
+    text.push_str("frame,sequence,x,y,theta,status\n");
+    for (k, (seq, p, status)) in poses.iter().enumerate() {
+        let word = match status {
+            TrackStatus::Ok => "ok",
+            TrackStatus::Weak => "weak",
+            TrackStatus::Lost => "lost",
+        };
+        text.push_str(&format!(
+            "{k},{seq},{:.4},{:.4},{:.6},{word}\n",
+            p.x, p.y, p.theta
+        ));
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+/// Writes through a temporary file and a rename, so a crash never leaves half a file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsoleError> {
+    let tmp = path.with_extension("partial");
+    let mut f = std::fs::File::create(&tmp).map_err(|e| ConsoleError::io(&tmp, e))?;
+    f.write_all(bytes).map_err(|e| ConsoleError::io(&tmp, e))?;
+    f.sync_all().map_err(|e| ConsoleError::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| ConsoleError::io(path, e))
+}
+
+/// Saves a session into a new folder under `root`.
+pub fn save_session(
+    root: &Path,
+    canvas: &Canvas,
+    poses: &[(u64, Pose, TrackStatus)],
+    settings: &SessionSettings,
+) -> Result<SavedSession, ConsoleError> {
+    let dir = new_session_dir(root, SystemTime::now())?;
+    let mosaic = dir.join("mosaic.png");
+    let size = crate::mosaic::export::save_png(canvas, &mosaic, Some(settings.scanner.px_per_mm))
+        .map_err(ConsoleError::Export)?;
+    let poses_path = dir.join("poses.csv");
+    write_poses_csv(&poses_path, poses)?;
+    let settings_path = dir.join("settings.toml");
+    let text = toml::to_string_pretty(settings).map_err(|e| ConsoleError::Settings {
+        message: e.to_string(),
+    })?;
+    write_atomic(&settings_path, text.as_bytes())?;
+    tracing::info!(dir = %dir.display(), "session saved");
+    Ok(SavedSession {
+        dir,
+        mosaic,
+        poses: poses_path,
+        settings: settings_path,
+        size,
+        frames: poses.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn session_dirs_are_unique_and_named_by_time() {
+        let root = tempfile::tempdir().unwrap();
+        let t = SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_700_000_000);
+        let a = new_session_dir(root.path(), t).unwrap();
+        let b = new_session_dir(root.path(), t).unwrap();
+        assert_eq!(a.file_name().unwrap(), "2023-11-14T22-13-20Z");
+        assert_eq!(b.file_name().unwrap(), "2023-11-14T22-13-20Z-2");
+    }
+
+    #[test]
+    fn poses_csv_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("poses.csv");
+        write_poses_csv(
+            &p,
+            &[
+                (0, Pose::ORIGIN, TrackStatus::Ok),
+                (2, Pose::new(1.5, -2.25, 0.01), TrackStatus::Weak),
+            ],
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines[0], "frame,sequence,x,y,theta,status");
+        assert_eq!(lines[2], "1,2,1.5000,-2.2500,0.010000,weak");
+        assert!(!dir.path().join("poses.partial").exists());
+    }
+}
