@@ -8,6 +8,7 @@ pub mod flatfield;
 pub mod frame;
 pub mod gray;
 pub mod histogram;
+pub mod pipeline;
 pub mod profile;
 #[cfg(test)]
 mod testutil;
@@ -17,6 +18,7 @@ pub use bayer::{demosaic, demosaic_bilinear, demosaic_mhc, DemosaicMethod, Demos
 pub use flatfield::{demosaic_bilinear_flat, demosaic_mhc_flat, FlatField};
 pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
 pub use gray::{bayer_to_gray, gray_to_rgb, rgb_to_gray};
+pub use pipeline::{FramePipeline, GrayView, ProcessedFrame};
 pub use profile::FlatFieldProfile;
 pub use yuv::{rgb_to_yuv420p, rgb_to_yuv420p_with, yuv420p_to_rgb, yuv420p_to_rgb_with, YuvRange};
 
