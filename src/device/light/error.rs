@@ -27,14 +27,14 @@ pub enum ErrorKind {
 #[derive(Debug, thiserror::Error)]
 pub enum LightError {
     /// The serial port could not be opened.
-    #[error("cannot open LED controller port {port}: {source}")]
+    #[error("cannot open LED controller port {port}")]
     Open {
         port: String,
         #[source]
         source: serialport::Error,
     },
     /// Reading or writing the port failed; the device is unplugged or the port closed.
-    #[error("LED controller on {port} disconnected during {command}: {source}")]
+    #[error("LED controller on {port} disconnected during {command}")]
     Disconnected {
         port: String,
         command: &'static str,
