@@ -68,6 +68,10 @@ pub enum Action {
     Calibrate,
     /// Reconnect the camera after a loss or a hang.
     Reconnect,
+    /// Answers of the confirmation dialogs (not bound to keys directly).
+    ConfirmQuit,
+    ConfirmReset,
+    ConfirmSaveQuit,
 }
 
 /// Steering step of the simulated scanner per key press, world pixels (Shift: four times more).

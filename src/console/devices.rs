@@ -3,18 +3,19 @@
 //! keys or following a scripted raster path) or the ones named in a device configuration file.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
+use crate::device::camera::mock::{controller_lights, fixed_lights};
 use crate::device::camera::{
     Camera, CameraError, CameraHandle, HandleOptions, MockControl, MockSpec, ProfileChoice,
     ProfileLibrary,
 };
 use crate::device::light::{
-    LightConfig, LightController, LightError, LightState, MockLightController, Segment,
-    SegmentLevels, SerialLightController,
+    LightConfig, LightController, LightError, LightState, MockLightController, SegmentLevels,
+    SerialLightController,
 };
 use crate::geometry::Pose;
-use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings, Surface};
+use crate::sim::{CameraModel, LightLevels, SensorModel, Surface};
 
 use super::ConsoleError;
 
@@ -120,42 +121,18 @@ impl Rig {
             MockModel::Webcam => (MockSpec::webcam(), CameraModel::webcam()),
         };
         spec.paced = options.paced;
-        let control = MockControl::new(spec);
         let surface = Arc::new(Surface::builtin(options.seed));
         let (cx, cy) = surface.world_centre();
         let home = Pose::new(cx, cy, 0.0);
         let px_per_mm = model.px_per_mm;
         let (w, h) = (model.width, model.height);
-        let renderer = Mutex::new(Renderer::new(
-            surface,
-            model,
-            SensorModel::default(),
-            options.seed,
-        ));
-        let ls = light_state.clone();
-        control.set_renderer(Box::new(move |pose, previous, state, sequence| {
-            let settings = SensorSettings {
-                exposure_s: state.exposure_s,
-                gain_db: state.gain_db,
-                wb_red: state.wb_red,
-                wb_blue: state.wb_blue,
-                gamma: state.gamma,
-                brightness: state.brightness * 255.0,
-            };
-            let lights = match &ls {
-                Some(l) => LightLevels {
-                    north: l.intensity(Segment::North) as f64,
-                    east: l.intensity(Segment::East) as f64,
-                    south: l.intensity(Segment::South) as f64,
-                    west: l.intensity(Segment::West) as f64,
-                    ring: l.intensity(Segment::Ring) as f64,
-                },
-                None => LightLevels::default(),
-            };
-            let mut r = renderer.lock().unwrap_or_else(|e| e.into_inner());
-            r.set_frame_index(sequence);
-            r.render(pose, previous, &settings, &lights)
-        }));
+        let lights = match &light_state {
+            Some(l) => controller_lights(l.clone()),
+            // A real controller's light cannot reach the simulated camera: a fixed square light.
+            None => fixed_lights(LightLevels::default()),
+        };
+        let control =
+            MockControl::simulated(spec, surface, SensorModel::default(), options.seed, lights);
         control.set_pose(home);
         let path = Arc::new(crate::sim::path::raster(&crate::sim::path::Raster {
             // An endless back-and-forth sweep: the raster, then the same poses backwards.

@@ -21,9 +21,12 @@ pub mod halfblock;
 pub mod speed;
 pub mod view;
 pub mod action;
+pub mod component;
 pub mod devices;
 pub mod logging;
+pub mod panels;
 pub mod session;
+pub mod state;
 
 use std::path::{Path, PathBuf};
 
