@@ -241,3 +241,50 @@ fn every_substitution_of_every_byte_is_rejected() {
     }
     assert!(checked > 10_000);
 }
+
+struct Dark;
+
+impl firmware_protocol::Channels for Dark {
+    fn count(&self) -> u8 {
+        5
+    }
+    fn apply(&mut self, _: u8, _: u8) {}
+    fn current_ma(&mut self, _: u8) -> u16 {
+        0
+    }
+    fn fault(&mut self, _: u8) -> Fault {
+        Fault::None
+    }
+}
+
+proptest! {
+    #![proptest_config(config(256))]
+
+    /// The fuzz target's device property on stable: on any bytes (noise mixed with real requests) the
+    /// device never panics and every reply it sends is one valid reply frame.
+    #[test]
+    fn the_device_answers_only_with_valid_replies(
+        parts in prop::collection::vec((prop::collection::vec(any::<u8>(), 0..30), request()), 0..10)
+    ) {
+        let mut device = firmware_protocol::Device::new(
+            firmware_protocol::DeviceConfig::default(), Dark, firmware_protocol::device::NoStorage, 0);
+        let mut bytes = Vec::new();
+        let mut requests = 0;
+        for (seq, (noise, req)) in parts.iter().enumerate() {
+            bytes.extend_from_slice(noise);
+            bytes.extend_from_slice(req.to_frame(0, seq as u8).unwrap().encode().as_bytes());
+            requests += 1;
+        }
+        let mut replies = 0;
+        for (t, &b) in bytes.iter().enumerate() {
+            if let Some(reply) = device.feed(b, t as u32) {
+                let frames = decode(reply);
+                prop_assert_eq!(frames.len(), 1);
+                prop_assert!(Reply::from_frame(&frames[0]).is_ok());
+                replies += 1;
+            }
+        }
+        // Each request follows its noise intact, so each is answered exactly once.
+        prop_assert_eq!(replies, requests);
+    }
+}
