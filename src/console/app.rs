@@ -1,0 +1,783 @@
+//! The console application: owns the devices, the engine link and the state; turns keys into
+//! actions and actions into device and engine calls; folds engine snapshots and reports into the
+//! state on every tick. No terminal here: tests drive it with key events.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+
+use crate::device::camera::{Feature, FeatureMode};
+use crate::device::light::{LightController, Segment};
+use crate::mosaic::EngineConfig;
+
+use super::action::{default_binding, Action, Focus};
+use super::color::ColorMode;
+use super::component::{Overlay, OverlayHost, OverlayOutcome};
+use super::devices::Rig;
+use super::engine_link::EngineLink;
+use super::logging::LogBuffer;
+use super::panels::confirm::{ConfirmOverlay, Question};
+use super::panels::help::HelpOverlay;
+use super::panels::light::SELECTION;
+use super::session::{
+    save_session, CameraSettings, FeatureSetting, LightSettings, SavedSession, ScannerSettings,
+    SessionSettings,
+};
+use super::speed::{blur_delta_px, SpeedGuard};
+use super::state::{CameraRow, ConsoleState, LiveImage};
+use super::ConsoleError;
+
+/// How long a save waits for the engine to hand over the mosaic.
+pub const EXPORT_TIMEOUT: Duration = Duration::from_secs(10);
+/// Light controller status is polled this often.
+pub const LIGHT_POLL: Duration = Duration::from_secs(1);
+/// Rates are averaged over windows of this length.
+pub const RATE_WINDOW: Duration = Duration::from_millis(1000);
+
+/// Console options from the command line.
+#[derive(Debug, Clone)]
+pub struct AppOptions {
+    pub sessions: PathBuf,
+    pub engine: EngineConfig,
+    pub color_mode: ColorMode,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct RateMark {
+    at: Instant,
+    captured: u64,
+    processed: u64,
+    draws: u64,
+}
+
+/// The console.
+pub struct App {
+    pub state: ConsoleState,
+    pub rig: Rig,
+    engine: Option<EngineLink>,
+    overlay: Option<Box<dyn Overlay>>,
+    quit: bool,
+    speed: SpeedGuard,
+    config: EngineConfig,
+    sessions: PathBuf,
+    mark: Option<RateMark>,
+    draws: u64,
+    last_light_poll: Option<Instant>,
+    /// The preview size last asked of the engine.
+    requested_preview: Option<(u32, u32)>,
+    nominal_fps: f64,
+}
+
+impl App {
+    /// A console over `rig`; reads every camera feature and the light levels once.
+    pub fn new(mut rig: Rig, options: AppOptions, log: LogBuffer) -> Self {
+        let mut state = ConsoleState::new(log, options.color_mode);
+        state.devices = rig.description.clone();
+        state.camera_identity = format!("{} {}", rig.camera.identity().vendor, rig.camera.identity().model);
+        state.camera_profile = rig.camera.profile().name();
+        state.px_per_mm = rig.px_per_mm;
+        state.scripted = rig.is_scripted();
+        let format = rig
+            .camera
+            .current_mode()
+            .map(|m| m.format)
+            .unwrap_or(crate::imaging::PixelFormat::Gray8);
+        state.format = format;
+        let t = &options.engine.tracker;
+        let speed = SpeedGuard::new(format, t.search_radius as f64, t.predict_motion);
+        let mut app = App {
+            state,
+            rig,
+            engine: None,
+            overlay: None,
+            quit: false,
+            speed,
+            config: options.engine,
+            sessions: options.sessions,
+            mark: None,
+            draws: 0,
+            last_light_poll: None,
+            requested_preview: None,
+            nominal_fps: 30.0,
+        };
+        app.refresh_camera();
+        app.refresh_light(true);
+        app
+    }
+
+    /// Starts capture and the engine thread (paused: the live view and histogram run, mosaicking
+    /// waits for Space).
+    pub fn start_engine(&mut self) -> Result<(), ConsoleError> {
+        let link = EngineLink::start(&mut self.rig, self.config.clone())?;
+        self.state.frame_size = link.frame_size();
+        self.engine = Some(link);
+        Ok(())
+    }
+
+    pub fn should_quit(&self) -> bool {
+        self.quit
+    }
+
+    pub fn overlay_open(&self) -> bool {
+        self.overlay.is_some()
+    }
+
+    /// Opens a modal overlay (help, a question, the calibration wizard).
+    pub fn open_overlay(&mut self, overlay: Box<dyn Overlay>) {
+        self.overlay = Some(overlay);
+    }
+
+    pub fn overlay_mut(&mut self) -> Option<&mut (dyn Overlay + 'static)> {
+        self.overlay.as_deref_mut()
+    }
+
+    pub fn engine(&self) -> Option<&EngineLink> {
+        self.engine.as_ref()
+    }
+
+    /// Counts a drawn frame (for the preview rate).
+    pub fn count_draw(&mut self) {
+        self.draws += 1;
+    }
+
+    // ---- keys -------------------------------------------------------------------------------
+
+    /// A key from the terminal: to the overlay, to the text being typed, or through the key map.
+    pub fn handle_key(&mut self, key: KeyEvent) {
+        if let Some(mut overlay) = self.overlay.take() {
+            let outcome = {
+                let mut host = OverlayHost {
+                    rig: &mut self.rig,
+                    state: &mut self.state,
+                };
+                overlay.key(key, &mut host)
+            };
+            match outcome {
+                OverlayOutcome::Keep => self.overlay = Some(overlay),
+                OverlayOutcome::Close => {}
+                OverlayOutcome::Then(a) => self.perform(a),
+            }
+            return;
+        }
+        if self.state.edit.is_some() {
+            self.edit_key(key);
+            return;
+        }
+        if let Some(a) = default_binding(key, self.state.focus) {
+            self.perform(a);
+        }
+    }
+
+    fn edit_key(&mut self, key: KeyEvent) {
+        let Some(text) = self.state.edit.as_mut() else {
+            return;
+        };
+        match key.code {
+            KeyCode::Esc => self.state.edit = None,
+            KeyCode::Backspace => {
+                text.pop();
+            }
+            KeyCode::Char(c) if c.is_ascii_digit() || c == '.' || c == '-' => {
+                if !key.modifiers.contains(KeyModifiers::CONTROL) {
+                    text.push(c);
+                }
+            }
+            KeyCode::Enter => {
+                let typed = self.state.edit.take().unwrap_or_default();
+                self.apply_typed(&typed);
+            }
+            _ => {}
+        }
+    }
+
+    /// Does what an action says.
+    pub fn perform(&mut self, action: Action) {
+        match action {
+            Action::Quit => {
+                if self.state.unsaved {
+                    self.open_overlay(Box::new(ConfirmOverlay::new(Question::Quit)));
+                } else {
+                    self.quit = true;
+                }
+            }
+            Action::ConfirmQuit => self.quit = true,
+            Action::ConfirmSaveQuit => {
+                if self.save().is_ok() {
+                    self.quit = true;
+                }
+            }
+            Action::Help => self.open_overlay(Box::new(HelpOverlay)),
+            Action::FocusNext => self.state.focus = self.state.focus.next(),
+            Action::FocusPrevious => self.state.focus = self.state.focus.previous(),
+            Action::ToggleMosaicking => self.toggle_mosaicking(),
+            Action::Reset => {
+                if self.state.unsaved {
+                    self.open_overlay(Box::new(ConfirmOverlay::new(Question::Reset)));
+                } else {
+                    self.reset();
+                }
+            }
+            Action::ConfirmReset => self.reset(),
+            Action::Save => {
+                let _ = self.save();
+            }
+            Action::ToggleLiveView => self.state.view.live = !self.state.view.live,
+            Action::Fit => self.state.view.fit(),
+            Action::ToggleFollow => self.state.view.toggle_follow(),
+            Action::ZoomIn => self.state.view.zoom_by(2.0),
+            Action::ZoomOut => self.state.view.zoom_by(0.5),
+            Action::Pan(dx, dy) => {
+                let centre = self.current_view_centre();
+                self.state.view.pan_cells(4.0 * dx as f64, 2.0 * dy as f64, centre);
+            }
+            Action::ToggleHistogramLog => self.state.histogram_log = !self.state.histogram_log,
+            Action::Steer(dx, dy, dt) => {
+                if !self.rig.steer(dx, dy, dt) {
+                    self.state.error("no simulated scanner to steer");
+                }
+                self.state.scripted = self.rig.is_scripted();
+            }
+            Action::ToggleScriptedPath => {
+                let on = !self.rig.is_scripted();
+                self.rig.set_scripted(on);
+                self.state.scripted = self.rig.is_scripted();
+                self.state.info(if on {
+                    "simulated scanner follows its scripted raster path"
+                } else {
+                    "simulated scanner steered by keys (i j k l, u o)"
+                });
+            }
+            Action::Up | Action::Down => {
+                let down = action == Action::Down;
+                match self.state.focus {
+                    Focus::Camera => {
+                        let n = self.state.camera_rows.len().max(1);
+                        let s = &mut self.state.camera_selected;
+                        *s = if down { (*s + 1) % n } else { (*s + n - 1) % n };
+                    }
+                    Focus::Light => {
+                        let n = SELECTION.len();
+                        let s = &mut self.state.light_selected;
+                        *s = if down { (*s + 1) % n } else { (*s + n - 1) % n };
+                    }
+                    Focus::Preview => {}
+                }
+            }
+            Action::Fine(d) => self.step_selected(d as i64, false),
+            Action::Coarse(d) => self.step_selected(d as i64, true),
+            Action::BeginEdit => {
+                if self.state.focus != Focus::Preview {
+                    self.state.edit = Some(String::new());
+                }
+            }
+            Action::ToggleAuto => self.toggle_mode(FeatureMode::Auto),
+            Action::OnePush => self.toggle_mode(FeatureMode::OnePush),
+            Action::LightsOff => {
+                let r = self.rig.light.all_off();
+                self.light_result(r.map(|_| ()), "all lights off");
+            }
+            Action::Calibrate => self
+                .state
+                .error("calibration wizard not available yet (issue 6)"),
+            Action::Reconnect => match self.rig.camera.reconnect() {
+                Ok(()) => {
+                    self.state.info("camera reconnected");
+                    self.refresh_camera();
+                }
+                Err(e) => self.state.error(format!("reconnect failed: {e}")),
+            },
+        }
+    }
+
+    fn current_view_centre(&self) -> (f64, f64) {
+        match (&self.state.overview, self.state.footprint) {
+            (Some(ov), fp) => {
+                let cam = fp.map_or((0.0, 0.0), |f| {
+                    (
+                        f.iter().map(|p| p.0).sum::<f64>() / 4.0,
+                        f.iter().map(|p| p.1).sum::<f64>() / 4.0,
+                    )
+                });
+                self.state.view.world_center(ov, cam)
+            }
+            _ => (0.0, 0.0),
+        }
+    }
+
+    fn toggle_mosaicking(&mut self) {
+        let Some(engine) = &self.engine else {
+            self.state.error("the engine is not running");
+            return;
+        };
+        let on = !self.state.mosaicking;
+        engine.set_mosaicking(on);
+        self.state.mosaicking = on;
+        self.speed.reset();
+        self.state.info(if on { "mosaicking" } else { "paused" });
+    }
+
+    fn reset(&mut self) {
+        if let Some(engine) = &self.engine {
+            engine.reset();
+        }
+        self.speed.reset();
+        self.state.overview = None;
+        self.state.mosaic_size = None;
+        self.state.unsaved = false;
+        self.state.view.fit();
+        self.state.info("mosaic reset");
+    }
+
+    // ---- camera -----------------------------------------------------------------------------
+
+    /// Reads every present feature back from the camera.
+    pub fn refresh_camera(&mut self) {
+        match self.rig.camera.features() {
+            Ok(reports) => {
+                let mut rows = Vec::new();
+                for r in reports.into_iter().filter(|r| r.effective.present) {
+                    let mode = self.rig.camera.get_mode(r.feature).ok();
+                    rows.push(CameraRow {
+                        feature: r.feature,
+                        info: r.effective,
+                        claimed: r.claimed,
+                        raw: r.raw,
+                        absolute: r.absolute,
+                        mode,
+                        quirk: r.quirk,
+                        error: None,
+                    });
+                }
+                self.state.camera_rows = rows;
+                self.state.camera_selected =
+                    self.state.camera_selected.min(self.state.camera_rows.len().saturating_sub(1));
+            }
+            Err(e) => self.state.error(format!("camera features: {e}")),
+        }
+        self.update_exposure();
+    }
+
+    /// Reads one feature back into its row.
+    fn refresh_row(&mut self, index: usize) {
+        let Some(feature) = self.state.camera_rows.get(index).map(|r| r.feature) else {
+            return;
+        };
+        let raw = self.rig.camera.get_raw(feature).ok();
+        let has_abs = self.state.camera_rows[index].info.absolute.is_some();
+        let absolute = if has_abs {
+            self.rig.camera.get_absolute(feature).ok()
+        } else {
+            None
+        };
+        let mode = self.rig.camera.get_mode(feature).ok();
+        let row = &mut self.state.camera_rows[index];
+        row.raw = raw;
+        row.absolute = absolute;
+        row.mode = mode;
+        self.update_exposure();
+    }
+
+    /// The exposure the speed guard uses: the shutter's absolute value, else the simulated
+    /// sensor's, else unknown.
+    fn update_exposure(&mut self) {
+        let shutter = self
+            .state
+            .camera_rows
+            .iter()
+            .find(|r| r.feature == Feature::Shutter)
+            .and_then(|r| r.absolute);
+        self.state.exposure_s = shutter.or_else(|| self.rig.mock.as_ref().map(|m| m.sensor_state().exposure_s));
+        if let Some(fps) = self
+            .state
+            .camera_rows
+            .iter()
+            .find(|r| r.feature == Feature::FrameRate)
+            .and_then(|r| r.absolute)
+        {
+            self.nominal_fps = fps;
+        }
+    }
+
+    fn step_selected(&mut self, direction: i64, coarse: bool) {
+        match self.state.focus {
+            Focus::Camera => {
+                let i = self.state.camera_selected;
+                let Some(row) = self.state.camera_rows.get(i) else {
+                    return;
+                };
+                let span = row.info.raw_max.saturating_sub(row.info.raw_min) as i64;
+                let step = if coarse { (span / 20).max(1) } else { (span / 1000).max(1) };
+                let current = row.raw.unwrap_or(row.info.raw_min) as i64;
+                let target = (current + direction * step)
+                    .clamp(row.info.raw_min as i64, row.info.raw_max as i64) as u32;
+                self.set_raw(i, target);
+            }
+            Focus::Light => {
+                let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
+                let top = self.state.light.steps.saturating_sub(1) as i64;
+                let step = if coarse { 4 } else { 1 };
+                let level = (self.state.light.levels[s] as i64 + direction * step).clamp(0, top) as u8;
+                self.set_light(s, level);
+            }
+            Focus::Preview => {}
+        }
+    }
+
+    /// Sets a feature's raw value and shows what the camera reads back.
+    pub fn set_raw(&mut self, index: usize, raw: u32) {
+        let Some(feature) = self.state.camera_rows.get(index).map(|r| r.feature) else {
+            return;
+        };
+        let result = self.rig.camera.set_raw(feature, raw);
+        self.feature_result(index, result.map_err(|e| e.to_string()), &format!("{feature} = {raw}"));
+    }
+
+    fn feature_result(&mut self, index: usize, result: Result<(), String>, what: &str) {
+        self.refresh_row(index);
+        let row = &mut self.state.camera_rows[index];
+        match result {
+            Ok(()) => {
+                row.error = None;
+                let back = super::panels::camera::value_text(row);
+                self.state.info(format!("{what}: read back {back}"));
+            }
+            Err(e) => {
+                row.error = Some(e.clone());
+                self.state.error(e);
+            }
+        }
+    }
+
+    fn toggle_mode(&mut self, mode: FeatureMode) {
+        if self.state.focus != Focus::Camera {
+            return;
+        }
+        let i = self.state.camera_selected;
+        let Some(row) = self.state.camera_rows.get(i) else {
+            return;
+        };
+        let feature = row.feature;
+        let target = if row.mode == Some(mode) && mode == FeatureMode::Auto {
+            FeatureMode::Manual
+        } else {
+            mode
+        };
+        let result = self.rig.camera.set_feature_mode(feature, target);
+        self.feature_result(i, result.map_err(|e| e.to_string()), &format!("{feature} {}", target.name()));
+    }
+
+    fn apply_typed(&mut self, typed: &str) {
+        match self.state.focus {
+            Focus::Camera => {
+                let i = self.state.camera_selected;
+                let Some(row) = self.state.camera_rows.get(i).cloned() else {
+                    return;
+                };
+                let Ok(v) = typed.trim().parse::<f64>() else {
+                    self.state.error(format!("`{typed}` is not a number"));
+                    return;
+                };
+                let result = match row.info.absolute {
+                    Some(r) => {
+                        // Typed in the unit shown: shutter in milliseconds.
+                        let abs = if r.unit == crate::device::camera::Unit::Seconds { v / 1e3 } else { v };
+                        self.rig.camera.set_absolute(row.feature, abs)
+                    }
+                    None if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
+                        self.rig.camera.set_raw(row.feature, v as u32)
+                    }
+                    None => {
+                        self.state.error(format!("{}: raw values are whole numbers, got {typed}", row.feature));
+                        return;
+                    }
+                };
+                self.feature_result(i, result.map_err(|e| e.to_string()), &format!("{} = {typed}", row.feature));
+            }
+            Focus::Light => {
+                let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
+                match typed.trim().parse::<u8>() {
+                    Ok(level) => self.set_light(s, level),
+                    Err(_) => self.state.error(format!("`{typed}` is not a light level")),
+                }
+            }
+            Focus::Preview => {}
+        }
+    }
+
+    // ---- light ------------------------------------------------------------------------------
+
+    /// Sets one segment and shows what the controller reports back.
+    pub fn set_light(&mut self, segment: Segment, level: u8) {
+        let r = self.rig.light.set(segment, level);
+        self.light_result(r, &format!("{segment} = {level}"));
+    }
+
+    fn light_result(&mut self, r: Result<(), crate::device::light::LightError>, what: &str) {
+        match r {
+            Ok(()) => {
+                self.state.light.error = None;
+                self.refresh_light(false);
+                let back = self.state.light.levels;
+                self.state.info(format!(
+                    "{what}: read back N{} E{} S{} W{} R{}",
+                    back[Segment::North],
+                    back[Segment::East],
+                    back[Segment::South],
+                    back[Segment::West],
+                    back[Segment::Ring]
+                ));
+            }
+            Err(e) => {
+                self.state.light.error = Some(e.to_string());
+                self.state.error(format!("light: {e}"));
+                self.refresh_light(false);
+            }
+        }
+    }
+
+    /// Reads levels (and, with `identify`, the controller's identity) back.
+    pub fn refresh_light(&mut self, identify: bool) {
+        if identify {
+            match self.rig.light.identify() {
+                Ok(id) => {
+                    self.state.light.steps = id.steps;
+                    self.state.light.controller = format!(
+                        "{} fw {}.{}.{}",
+                        id.model(),
+                        id.firmware[0],
+                        id.firmware[1],
+                        id.firmware[2]
+                    );
+                }
+                Err(e) => self.state.light.error = Some(e.to_string()),
+            }
+        }
+        match self.rig.light.get() {
+            Ok(l) => self.state.light.levels = l,
+            Err(e) => self.state.light.error = Some(e.to_string()),
+        }
+        match self.rig.light.status() {
+            Ok(s) => self.state.light.status = Some(s),
+            Err(e) => self.state.light.error = Some(e.to_string()),
+        }
+    }
+
+    // ---- engine -----------------------------------------------------------------------------
+
+    /// Folds in what arrived since the last tick: reports, the newest snapshot, camera events,
+    /// rates and the light status. Never blocks.
+    pub fn tick(&mut self, now: Instant) {
+        if let Some(mut overlay) = self.overlay.take() {
+            let mut host = OverlayHost {
+                rig: &mut self.rig,
+                state: &mut self.state,
+            };
+            overlay.tick(&mut host);
+            self.overlay = Some(overlay);
+        }
+        while let Ok(ev) = self.rig.camera.events().try_recv() {
+            use crate::device::camera::CameraEvent;
+            match ev {
+                CameraEvent::Lost(e) | CameraEvent::Hung(e) => {
+                    self.state.error(format!("{e} (x: reconnect)"))
+                }
+                CameraEvent::Corrupt(e) => tracing::debug!("{e}"),
+                CameraEvent::Reconnected => self.state.info("camera reconnected"),
+            }
+        }
+        if let Some(engine) = &self.engine {
+            let radius = {
+                let (w, h) = engine.frame_size();
+                0.5 * (w as f64).hypot(h as f64)
+            };
+            let exposure = self.state.exposure_s.unwrap_or(0.0);
+            for report in engine.reports() {
+                if let Some(m) = report.motion {
+                    self.state.telemetry.speed =
+                        Some(self.speed.update(m, radius, self.nominal_fps, exposure));
+                } else {
+                    self.speed.reset();
+                }
+                if report.pasted {
+                    self.state.unsaved = true;
+                }
+                self.state.telemetry.report = Some(report);
+            }
+            if let Some(snap) = engine.take_snapshot() {
+                self.state.mosaic_size = snap
+                    .overview
+                    .as_ref()
+                    .map(|o| ((o.width as f64 * o.scale).round() as u64, (o.height as f64 * o.scale).round() as u64));
+                if snap.overview.is_some() || !self.state.mosaicking {
+                    self.state.overview = snap.overview;
+                }
+                self.state.footprint = Some(snap.footprint);
+                self.state.live = snap.live.map(|(width, height, rgb)| LiveImage { width, height, rgb });
+                if snap.histogram.is_some() {
+                    self.state.histogram = snap.histogram;
+                }
+                self.state.frame_size = snap.frame_size;
+                self.state.mosaicking = !snap.paused;
+                if self.state.telemetry.report.is_none() || snap.paused {
+                    self.state.telemetry.report = Some(snap.report);
+                }
+            }
+            let stats = engine.stats();
+            let t = &mut self.state.telemetry;
+            t.frames_processed = stats.frames_processed;
+            t.frames_lost = stats.frames_lost;
+            t.frames_rejected = stats.frames_rejected;
+            t.queue_dropped = stats.queue_dropped;
+            t.camera_dropped = stats.camera_dropped;
+            t.last_frame_us = stats.last_frame_us;
+            let mark = RateMark {
+                at: now,
+                captured: stats.captured,
+                processed: stats.frames_processed,
+                draws: self.draws,
+            };
+            match self.mark {
+                None => self.mark = Some(mark),
+                Some(m) if now.duration_since(m.at) >= RATE_WINDOW => {
+                    let dt = now.duration_since(m.at).as_secs_f64();
+                    t.capture_fps = (mark.captured - m.captured.min(mark.captured)) as f64 / dt;
+                    t.engine_fps = (mark.processed - m.processed.min(mark.processed)) as f64 / dt;
+                    t.preview_fps = (mark.draws - m.draws.min(mark.draws)) as f64 / dt;
+                    self.mark = Some(mark);
+                }
+                Some(_) => {}
+            }
+        }
+        if self.last_light_poll.is_none_or(|t| now.duration_since(t) >= LIGHT_POLL) {
+            self.last_light_poll = Some(now);
+            if let Ok(s) = self.rig.light.status() {
+                self.state.light.status = Some(s);
+            }
+        }
+    }
+
+    /// Tells the engine the preview panel's size (in cells) when it or the zoom changed.
+    pub fn preview_area(&mut self, cols: u16, rows: u16) {
+        let want = self.state.view.overview_request(cols, rows);
+        if self.requested_preview != Some(want) {
+            if let Some(engine) = &self.engine {
+                engine.preview_size(want.0, want.1);
+                self.requested_preview = Some(want);
+            }
+        }
+        // Keep the pan step in step with the view.
+        if let Some(ov) = &self.state.overview {
+            let cam = self.state.footprint.map_or((0.0, 0.0), |f| {
+                (f.iter().map(|p| p.0).sum::<f64>() / 4.0, f.iter().map(|p| p.1).sum::<f64>() / 4.0)
+            });
+            let _ = self.state.view.viewport(ov, cam, cols, rows);
+        }
+    }
+
+    // ---- saving -----------------------------------------------------------------------------
+
+    /// The settings in force, for `settings.toml`.
+    pub fn settings(&self) -> SessionSettings {
+        let id = self.rig.camera.identity();
+        let features = self
+            .state
+            .camera_rows
+            .iter()
+            .map(|r| {
+                (
+                    r.feature.name().to_string(),
+                    FeatureSetting {
+                        raw: r.raw,
+                        absolute: r.absolute,
+                        unit: r.info.absolute.map(|a| a.unit.symbol().to_string()).unwrap_or_default(),
+                        mode: r.mode.map_or("unknown", |m| m.name()).to_string(),
+                    },
+                )
+            })
+            .collect();
+        let levels = self
+            .state
+            .light
+            .levels
+            .iter()
+            .map(|(s, l)| (s.name().to_string(), l))
+            .collect();
+        let exposure = self.state.exposure_s;
+        SessionSettings {
+            saved: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+            devices: self.state.devices.clone(),
+            scanner: ScannerSettings {
+                px_per_mm: self.rig.px_per_mm,
+                dpi: self.rig.px_per_mm * 25.4,
+                exposure_s: exposure,
+                max_speed_mm_s: exposure
+                    .filter(|e| *e > 0.0)
+                    .map(|e| blur_delta_px(self.state.format) / e / self.rig.px_per_mm),
+            },
+            camera: CameraSettings {
+                identity: id.to_string(),
+                profile: self.rig.camera.profile().name(),
+                mode: self
+                    .state
+                    .frame_size
+                    .0
+                    .to_string()
+                    + "x"
+                    + &self.state.frame_size.1.to_string()
+                    + " "
+                    + self.state.format.name(),
+                features,
+            },
+            light: LightSettings {
+                controller: self.state.light.controller.clone(),
+                levels,
+            },
+            engine: self.config.clone(),
+        }
+    }
+
+    /// Saves the session; the outcome is also shown on the bottom bar.
+    pub fn save(&mut self) -> Result<SavedSession, ConsoleError> {
+        let result = self.try_save();
+        match &result {
+            Ok(s) => {
+                self.state.unsaved = false;
+                self.state.last_save = Some(s.dir.clone());
+                self.state.info(format!(
+                    "saved {}x{} mosaic, {} poses to {}",
+                    s.size.0,
+                    s.size.1,
+                    s.frames,
+                    s.dir.display()
+                ));
+            }
+            Err(e) => self.state.error(format!("save failed: {e}")),
+        }
+        result
+    }
+
+    fn try_save(&mut self) -> Result<SavedSession, ConsoleError> {
+        let settings = self.settings();
+        let engine = self.engine.as_ref().ok_or(ConsoleError::EngineTimeout {
+            seconds: 0.0,
+        })?;
+        let export = engine.export(EXPORT_TIMEOUT).ok_or(ConsoleError::EngineTimeout {
+            seconds: EXPORT_TIMEOUT.as_secs_f64(),
+        })?;
+        save_session(&self.sessions, &export.canvas, &export.poses, &settings)
+    }
+
+    /// Stops the engine and capture.
+    pub fn shutdown(&mut self) {
+        if let Some(engine) = self.engine.take() {
+            engine.stop(&mut self.rig);
+        }
+    }
+}
+
+impl Drop for App {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
