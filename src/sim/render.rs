@@ -292,7 +292,8 @@ impl Renderer {
     }
 
     /// Poses sampled across the exposure: the pose is mid-exposure, the motion during it is the
-    /// frame-to-frame motion times `exposure * fps`. One pose when the blur is under 0.1 px.
+    /// frame-to-frame motion times `exposure * fps`. One pose when the blur is under 0.25 px (a box
+    /// that short changes nothing the 8-bit output can show), otherwise one every half pixel.
     fn blur_poses(&self, pose: Pose, previous: Option<Pose>, exposure_s: f64) -> Vec<Pose> {
         let Some(prev) = previous else {
             return vec![pose];
@@ -303,7 +304,7 @@ impl Renderer {
         let half_diag =
             0.5 * ((self.camera.width as f64).powi(2) + (self.camera.height as f64).powi(2)).sqrt();
         let blur = frac * ((dx * dx + dy * dy).sqrt() + dth.abs() * half_diag);
-        if blur < 0.1 {
+        if blur < 0.25 {
             return vec![pose];
         }
         let k = ((blur / 0.5).ceil() as usize).clamp(2, 32);

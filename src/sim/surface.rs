@@ -151,28 +151,29 @@ impl Surface {
     }
 
     /// Bicubic sample at texel coordinates (texel centres at integers).
-    #[inline]
+    #[inline(always)]
     pub(crate) fn sample_texel_coords(&self, channel: usize, u: f64, v: f64) -> f32 {
-        let fu = u.floor();
-        let fv = v.floor();
-        let (x0, y0) = (fu as i64, fv as i64);
-        let wx = catmull_rom((u - fu) as f32);
-        let wy = catmull_rom((v - fv) as f32);
+        let (x0, y0) = (fast_floor(u), fast_floor(v));
+        let wx = catmull_rom((u - x0 as f64) as f32);
+        let wy = catmull_rom((v - y0 as f64) as f32);
         let plane = &self.planes[channel];
         let w = self.width as i64;
         let h = self.height as i64;
-        let mut acc = 0.0f32;
+        // Vertical pass first: four columns of four taps, written so LLVM can keep `col` in one
+        // SIMD register; then one horizontal dot product.
+        let mut col = [0.0f32; 4];
         if x0 >= 1 && y0 >= 1 && x0 + 2 < w && y0 + 2 < h {
-            // Interior: one bounds check a row.
             let stride = w as usize;
             let base = (y0 as usize - 1) * stride + x0 as usize - 1;
-            for (r, wyr) in wy.iter().enumerate() {
-                let row = &plane[base + r * stride..base + r * stride + 4];
-                let s = row[0] as f32 * wx[0]
-                    + row[1] as f32 * wx[1]
-                    + row[2] as f32 * wx[2]
-                    + row[3] as f32 * wx[3];
-                acc += s * wyr;
+            for (r, &wyr) in wy.iter().enumerate() {
+                let start = base + r * stride;
+                let row: &[u16; 4] = match plane[start..start + 4].try_into() {
+                    Ok(row) => row,
+                    Err(_) => unreachable!("a 4-element range converts to [u16; 4]"),
+                };
+                for k in 0..4 {
+                    col[k] += row[k] as f32 * wyr;
+                }
             }
         } else {
             let xs = [
@@ -181,16 +182,14 @@ impl Surface {
                 mirror(x0 + 1, w),
                 mirror(x0 + 2, w),
             ];
-            for (r, wyr) in wy.iter().enumerate() {
+            for (r, &wyr) in wy.iter().enumerate() {
                 let row = mirror(y0 - 1 + r as i64, h) * w as usize;
-                let s = plane[row + xs[0]] as f32 * wx[0]
-                    + plane[row + xs[1]] as f32 * wx[1]
-                    + plane[row + xs[2]] as f32 * wx[2]
-                    + plane[row + xs[3]] as f32 * wx[3];
-                acc += s * wyr;
+                for k in 0..4 {
+                    col[k] += plane[row + xs[k]] as f32 * wyr;
+                }
             }
         }
-        acc * U16_SCALE
+        (col[0] * wx[0] + col[1] * wx[1] + col[2] * wx[2] + col[3] * wx[3]) * U16_SCALE
     }
 
     fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
@@ -231,6 +230,13 @@ fn check_scale(scale: f64) -> Result<(), SimError> {
         return Err(SimError::BadScale { scale });
     }
     Ok(())
+}
+
+/// Floor without a libm call (the x86-64 baseline has no SSE4.1 `roundsd`).
+#[inline(always)]
+pub(crate) fn fast_floor(v: f64) -> i64 {
+    let i = v as i64;
+    i - ((i as f64) > v) as i64
 }
 
 /// Half-sample symmetric mirror (edge texels repeated), period 2n.
