@@ -1,10 +1,218 @@
-//! `brushcam camera` (being built; see its issue).
+//! `brushcam camera`: list cameras, show the feature table (claims, quirk corrections, values),
+//! set a feature, and grab a frame or a sequence (replayable by `brushcam mosaic`).
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::{bail, Context};
+
+use brushcam::device::camera::open::{self, CameraSpec};
+use brushcam::device::camera::{CameraHandle, Feature, FeatureMode};
+use brushcam::imaging::{DemosaicMethod, FramePipeline};
 
 #[derive(clap::Args)]
-pub struct CameraArgs {}
+pub struct CameraArgs {
+    /// Camera to use: mock[:fo323c|webcam], v4l:/dev/videoN, aravis:ADDRESS, iidc[:GUID].
+    #[arg(long, global = true, default_value = "mock")]
+    camera: String,
+    /// Use the simulated camera (same as --camera mock).
+    #[arg(long, global = true)]
+    mock: bool,
+    /// Folder of camera quirk profiles.
+    #[arg(long, global = true, default_value = "configs/cameras")]
+    profiles: PathBuf,
+    #[command(subcommand)]
+    command: CameraCommand,
+}
 
-pub fn run(_args: CameraArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`brushcam camera` is not built yet")
+#[derive(clap::Subcommand)]
+enum CameraCommand {
+    /// List attached cameras (no network discovery: GenICam cameras are opened by address).
+    List,
+    /// Table of features: value, range, unit, modes, quirks applied.
+    Features,
+    /// Set a feature: a raw integer, an absolute value with --absolute (or a decimal point),
+    /// or a mode (manual, auto, one_push).
+    Set {
+        feature: String,
+        value: String,
+        /// Treat VALUE as an absolute value (seconds, dB, ...).
+        #[arg(long)]
+        absolute: bool,
+    },
+    /// Grab one frame to a PNG, or N frames to a sequence folder.
+    Grab {
+        /// A .png file for one frame, or a folder for a sequence.
+        #[arg(long)]
+        output: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        frames: u32,
+    },
+}
+
+fn spec(args: &CameraArgs) -> anyhow::Result<CameraSpec> {
+    let name = if args.mock && !args.camera.starts_with("mock") {
+        "mock"
+    } else {
+        &args.camera
+    };
+    Ok(CameraSpec::parse(name)?)
+}
+
+fn open_camera(args: &CameraArgs) -> anyhow::Result<CameraHandle> {
+    let spec = spec(args)?;
+    let profiles = args.profiles.is_dir().then_some(args.profiles.as_path());
+    if profiles.is_none() {
+        tracing::warn!(
+            "no profile folder {}; believing the camera",
+            args.profiles.display()
+        );
+    }
+    open::open(&spec, None, profiles).with_context(|| format!("opening {spec}"))
+}
+
+pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
+    match &args.command {
+        CameraCommand::List => {
+            for (spec, what) in open::list() {
+                println!("{spec:<28} {what}");
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Features => {
+            let mut cam = open_camera(&args)?;
+            features(&mut cam)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Set {
+            feature,
+            value,
+            absolute,
+        } => {
+            let mut cam = open_camera(&args)?;
+            set(&mut cam, feature, value, *absolute)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Grab { output, frames } => {
+            let mut cam = open_camera(&args)?;
+            grab(&mut cam, output, *frames)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn features(cam: &mut CameraHandle) -> anyhow::Result<()> {
+    println!("camera  {}", cam.identity());
+    println!("profile {}", cam.profile().name());
+    println!(
+        "{:<18} {:>10} {:>14} {:>22} {:<5} {:<20} quirks",
+        "feature", "raw", "value", "range", "unit", "modes"
+    );
+    for r in cam.features()? {
+        let e = &r.effective;
+        if !e.present && !r.claimed.present {
+            continue;
+        }
+        let raw = r.raw.map(|v| v.to_string()).unwrap_or_else(|| "-".into());
+        let value = r
+            .absolute
+            .map(|v| format!("{v:.6}"))
+            .unwrap_or_else(|| "-".into());
+        let (range, unit) = match e.absolute {
+            Some(a) => (
+                format!("{}..{}", e.raw_min, e.raw_max) + &format!(" ({:.4}..{:.4})", a.min, a.max),
+                a.unit.symbol(),
+            ),
+            None => (format!("{}..{}", e.raw_min, e.raw_max), ""),
+        };
+        println!(
+            "{:<18} {:>10} {:>14} {:>22} {:<5} {:<20} {}",
+            r.feature.name(),
+            raw,
+            value,
+            range,
+            unit,
+            e.modes_text(),
+            r.quirk.as_deref().unwrap_or("")
+        );
+    }
+    Ok(())
+}
+
+fn set(cam: &mut CameraHandle, feature: &str, value: &str, absolute: bool) -> anyhow::Result<()> {
+    let Some(f) = Feature::from_name(feature) else {
+        let names: Vec<&str> = Feature::ALL.iter().map(|f| f.name()).collect();
+        bail!("unknown feature `{feature}` (one of {})", names.join(", "));
+    };
+    let mode = match value {
+        "manual" => Some(FeatureMode::Manual),
+        "auto" => Some(FeatureMode::Auto),
+        "one_push" | "one-push" => Some(FeatureMode::OnePush),
+        _ => None,
+    };
+    if let Some(mode) = mode {
+        cam.set_feature_mode(f, mode)?;
+        println!("{f} mode = {}", mode.name());
+    } else if absolute || value.contains('.') || value.contains('e') {
+        let v: f64 = value
+            .parse()
+            .with_context(|| format!("`{value}` is not a number"))?;
+        cam.set_absolute(f, v)?;
+        println!("{f} = {}", cam.get_absolute(f)?);
+    } else {
+        let v: u32 = value
+            .parse()
+            .with_context(|| format!("`{value}` is not a raw value (unsigned integer)"))?;
+        cam.set_raw(f, v)?;
+        println!("{f} = {}", cam.get_raw(f)?);
+    }
+    Ok(())
+}
+
+fn grab(cam: &mut CameraHandle, output: &Path, frames: u32) -> anyhow::Result<()> {
+    let single_png = frames <= 1
+        && output
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    cam.start()?;
+    let wait = Duration::from_secs(5);
+    if single_png {
+        let frame = cam.next_frame(wait)?;
+        cam.stop()?;
+        let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
+        let out = pipeline.process(&frame)?;
+        out.to_rgb_image()
+            .save(output)
+            .with_context(|| format!("writing {}", output.display()))?;
+        println!(
+            "wrote {} ({}x{} {}, frame {})",
+            output.display(),
+            frame.width,
+            frame.height,
+            frame.format,
+            frame.sequence
+        );
+        return Ok(());
+    }
+    let mut grabbed = Vec::with_capacity(frames as usize);
+    while grabbed.len() < frames as usize {
+        grabbed.push(cam.next_frame(wait)?);
+    }
+    cam.stop()?;
+    write_sequence(output, &grabbed)?;
+    let s = cam.stats();
+    println!(
+        "wrote {} frames to {} (dropped {}, corrupt {})",
+        grabbed.len(),
+        output.display(),
+        s.dropped,
+        s.corrupt
+    );
+    Ok(())
+}
+
+fn write_sequence(dir: &Path, frames: &[brushcam::imaging::Frame]) -> anyhow::Result<()> {
+    let _ = (dir, frames);
+    bail!("sequence output is not available yet: the sequence writer has not landed")
 }

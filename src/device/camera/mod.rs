@@ -8,6 +8,7 @@
 //! - [`handle`]: [`CameraHandle`], timeouts, quirks, capture thread, reconnect;
 //! - [`stream`]: stream statistics and events;
 //! - [`mock`]: the simulated camera with fault injection;
+//! - [`open`]: camera names (`backend:id`), listing and opening;
 //! - [`config`]: the `[camera]` table of a device configuration file.
 
 pub mod backend;
@@ -15,6 +16,7 @@ pub mod error;
 pub mod feature;
 pub mod handle;
 pub mod mock;
+pub mod open;
 pub mod profile;
 pub mod stream;
 pub mod traits;
