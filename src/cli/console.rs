@@ -1,10 +1,90 @@
-//! `brushcam console` (being built; see its issue).
+//! `brushcam console`: the terminal instrument console, on the simulated scanner by default or on
+//! the devices of a configuration file.
 
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-#[derive(clap::Args)]
-pub struct ConsoleArgs {}
+use anyhow::Context;
 
-pub fn run(_args: ConsoleArgs, _log: &str) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`brushcam console` is not built yet")
+use brushcam::console::app::{App, AppOptions};
+use brushcam::console::color::ColorMode;
+use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::session::default_sessions_dir;
+use brushcam::mosaic::EngineConfig;
+
+#[derive(clap::Args)]
+pub struct ConsoleArgs {
+    /// Device configuration file (`configs/devices/*.toml`); default: the simulated scanner.
+    #[arg(long, value_name = "DEVICES")]
+    config: Option<PathBuf>,
+    /// Folder the sessions are saved in (default: <data dir>/brushcam/sessions).
+    #[arg(long, value_name = "DIR")]
+    sessions: Option<PathBuf>,
+    /// Engine configuration (`configs/engine.toml` format); default: the built-in defaults.
+    #[arg(long, value_name = "FILE")]
+    engine_config: Option<PathBuf>,
+    /// Simulated camera model: `fo323c` (1024x768 Bayer) or `webcam` (320x240 YUV420P).
+    #[arg(long, default_value = "fo323c", value_name = "MODEL")]
+    mock_camera: String,
+    /// Start the simulated scanner on its scripted raster path instead of key steering.
+    #[arg(long)]
+    scripted: bool,
+    /// Colours: `auto` (truecolor if COLORTERM says so), `truecolor` or `256`.
+    #[arg(long, default_value = "auto")]
+    colors: String,
+    /// Log file (default: <data dir>/brushcam/console.log).
+    #[arg(long, value_name = "FILE")]
+    log_file: Option<PathBuf>,
+    /// Seed of the simulated surface and sensor noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
+    let data = dirs::data_dir().unwrap_or_else(|| PathBuf::from(".")).join("brushcam");
+    let log_file = args.log_file.unwrap_or_else(|| data.join("console.log"));
+    let buffer = brushcam::console::logging::init(log, &log_file)
+        .with_context(|| format!("cannot open the log file {}", log_file.display()))?;
+    let color_mode = match args.colors.as_str() {
+        "auto" => ColorMode::detect(),
+        other => ColorMode::from_name(other)
+            .with_context(|| format!("--colors {other}: expected auto, truecolor or 256"))?,
+    };
+    let model = MockModel::from_name(&args.mock_camera).with_context(|| {
+        format!("--mock-camera {}: expected fo323c or webcam", args.mock_camera)
+    })?;
+    let engine = match &args.engine_config {
+        Some(p) => EngineConfig::load(p)?,
+        None => EngineConfig::default(),
+    };
+    let options = RigOptions {
+        model,
+        seed: args.seed,
+        paced: true,
+        profiles: None,
+        scripted: args.scripted,
+    };
+    let rig = match &args.config {
+        Some(path) => Rig::from_config(path, &options)?,
+        None => Rig::simulated(&options)?,
+    };
+    tracing::info!(devices = %rig.description, log = %log_file.display(), "console starting");
+    let mut app = App::new(
+        rig,
+        AppOptions {
+            sessions: args.sessions.unwrap_or_else(default_sessions_dir),
+            engine,
+            color_mode,
+        },
+        buffer,
+    );
+    app.start_engine()?;
+    let result = brushcam::console::run::run(&mut app);
+    let last = app.state.last_save.clone();
+    app.shutdown();
+    result?;
+    if let Some(dir) = last {
+        println!("last session saved in {}", dir.display());
+    }
+    Ok(ExitCode::SUCCESS)
 }

@@ -128,8 +128,12 @@ impl App {
         self.overlay = Some(overlay);
     }
 
-    pub fn overlay_mut(&mut self) -> Option<&mut (dyn Overlay + 'static)> {
-        self.overlay.as_deref_mut()
+    /// Draws the open overlay, if any, over `screen`.
+    pub fn draw_overlay(&mut self, screen: ratatui::layout::Rect, buf: &mut ratatui::buffer::Buffer) {
+        if let Some(o) = self.overlay.as_mut() {
+            let area = o.area(screen);
+            o.draw(&self.state, area, buf);
+        }
     }
 
     pub fn engine(&self) -> Option<&EngineLink> {

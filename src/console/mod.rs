@@ -28,7 +28,9 @@ pub mod engine_link;
 pub mod logging;
 pub mod panels;
 pub mod session;
+pub mod run;
 pub mod state;
+pub mod ui;
 
 use std::path::{Path, PathBuf};
 

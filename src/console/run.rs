@@ -1,0 +1,108 @@
+//! The terminal loop: raw mode and the alternate screen (restored on exit, on error and on panic),
+//! input read without blocking the engine, and a redraw at most ~30 times a second, each draw
+//! wrapped in synchronized output so the terminal shows whole frames only.
+
+use std::io::{self, Stdout, Write};
+use std::time::{Duration, Instant};
+
+use crossterm::event::{self, Event, KeyEventKind};
+use crossterm::terminal::{
+    self, BeginSynchronizedUpdate, EndSynchronizedUpdate, EnterAlternateScreen,
+    LeaveAlternateScreen,
+};
+use crossterm::{cursor, execute};
+use ratatui::backend::CrosstermBackend;
+use ratatui::Terminal;
+
+use super::app::App;
+use super::ui::Ui;
+use super::ConsoleError;
+
+/// Shortest time between two draws (~30 Hz).
+pub const FRAME_PERIOD: Duration = Duration::from_millis(33);
+
+fn term_err(e: io::Error) -> ConsoleError {
+    ConsoleError::Terminal {
+        message: e.to_string(),
+    }
+}
+
+/// Puts the terminal back: raw mode off, main screen, cursor shown. Safe to call twice.
+pub fn restore_terminal() {
+    let _ = terminal::disable_raw_mode();
+    let mut out = io::stdout();
+    let _ = execute!(out, EndSynchronizedUpdate, LeaveAlternateScreen, cursor::Show);
+    let _ = out.flush();
+}
+
+/// Restores the terminal before the default panic message is printed (bottom's pattern), so a
+/// panic never leaves the operator's shell in raw mode.
+pub fn install_panic_hook() {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        restore_terminal();
+        previous(info);
+    }));
+}
+
+/// Restores the terminal when dropped, on every exit path.
+struct TerminalGuard;
+
+impl Drop for TerminalGuard {
+    fn drop(&mut self) {
+        restore_terminal();
+    }
+}
+
+fn setup() -> Result<(TerminalGuard, Terminal<CrosstermBackend<Stdout>>), ConsoleError> {
+    terminal::enable_raw_mode().map_err(term_err)?;
+    let guard = TerminalGuard;
+    let mut out = io::stdout();
+    execute!(out, EnterAlternateScreen, cursor::Hide).map_err(term_err)?;
+    let terminal = Terminal::new(CrosstermBackend::new(out)).map_err(term_err)?;
+    Ok((guard, terminal))
+}
+
+/// Runs the console until the operator quits.
+pub fn run(app: &mut App) -> Result<(), ConsoleError> {
+    install_panic_hook();
+    let (_guard, mut terminal) = setup()?;
+    let mut ui = Ui::new();
+    let mut next_draw = Instant::now();
+    loop {
+        // Read every pending key before drawing, waiting no longer than the next frame is due.
+        let wait = next_draw.saturating_duration_since(Instant::now());
+        if event::poll(wait).map_err(term_err)? {
+            loop {
+                match event::read().map_err(term_err)? {
+                    Event::Key(k) if k.kind != KeyEventKind::Release => app.handle_key(k),
+                    // The next draw picks up the new size.
+                    Event::Resize(_, _) => next_draw = Instant::now(),
+                    _ => {}
+                }
+                if app.should_quit() || !event::poll(Duration::ZERO).map_err(term_err)? {
+                    break;
+                }
+            }
+        }
+        if app.should_quit() {
+            break;
+        }
+        let now = Instant::now();
+        if now < next_draw {
+            continue;
+        }
+        next_draw = now + FRAME_PERIOD;
+        app.tick(now);
+        execute!(terminal.backend_mut(), BeginSynchronizedUpdate).map_err(term_err)?;
+        let drawn = terminal
+            .draw(|f| {
+                let area = f.area();
+                ui.draw(app, area, f.buffer_mut());
+            })
+            .map(|_| ());
+        execute!(terminal.backend_mut(), EndSynchronizedUpdate).map_err(term_err)?;
+        drawn.map_err(term_err)?;
+    }
+    Ok(())
+}
