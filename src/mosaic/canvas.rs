@@ -180,7 +180,12 @@ impl Canvas {
                 for lx in 0..self.size {
                     if tile.covered[ly * self.size + lx] != 0 {
                         let (x, y) = (tx * s + lx as i64, ty * s + ly as i64);
-                        let p = Bounds { min_x: x, min_y: y, max_x: x + 1, max_y: y + 1 };
+                        let p = Bounds {
+                            min_x: x,
+                            min_y: y,
+                            max_x: x + 1,
+                            max_y: y + 1,
+                        };
                         b = Some(b.map_or(p, |b| b.union(p)));
                     }
                 }
@@ -192,7 +197,15 @@ impl Canvas {
     }
 
     /// Pastes an RGB frame (`width` x `height`, packed) at `pose` with nearest-neighbour sampling.
-    pub fn paste(&mut self, rgb: &[u8], width: u32, height: u32, pose: Pose, blend: BlendMode, feather: u32) {
+    pub fn paste(
+        &mut self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        pose: Pose,
+        blend: BlendMode,
+        feather: u32,
+    ) {
         let (w, h) = (width as usize, height as usize);
         if rgb.len() < 3 * w * h || w == 0 || h == 0 {
             return;
@@ -200,7 +213,12 @@ impl Canvas {
         let c = frame_centre(width, height);
         let (s, co) = pose.theta.sin_cos();
         // Footprint bounding box in world coordinates.
-        let corners = [(0.0, 0.0), (w as f64, 0.0), (0.0, h as f64), (w as f64, h as f64)];
+        let corners = [
+            (0.0, 0.0),
+            (w as f64, 0.0),
+            (0.0, h as f64),
+            (w as f64, h as f64),
+        ];
         let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for (px, py) in corners {
             let (dx, dy) = (px - 0.5 - c.x, py - 0.5 - c.y);
@@ -211,12 +229,29 @@ impl Canvas {
             x1 = x1.max(wx);
             y1 = y1.max(wy);
         }
-        let (bx0, by0, bx1, by1) = (x0.floor() as i64, y0.floor() as i64, x1.ceil() as i64, y1.ceil() as i64);
+        let (bx0, by0, bx1, by1) = (
+            x0.floor() as i64,
+            y0.floor() as i64,
+            x1.ceil() as i64,
+            y1.ceil() as i64,
+        );
         let size = self.size as i64;
         let mut painted: Option<Bounds> = None;
         for ty in by0.div_euclid(size)..=by1.div_euclid(size) {
             for tx in bx0.div_euclid(size)..=bx1.div_euclid(size) {
-                let b = self.paste_tile(rgb, w, h, &pose, (s, co), c.x, c.y, (tx, ty), (bx0, by0, bx1, by1), blend, feather);
+                let b = self.paste_tile(
+                    rgb,
+                    w,
+                    h,
+                    &pose,
+                    (s, co),
+                    c.x,
+                    c.y,
+                    (tx, ty),
+                    (bx0, by0, bx1, by1),
+                    blend,
+                    feather,
+                );
                 if let Some(b) = b {
                     painted = Some(painted.map_or(b, |p| p.union(b)));
                 }
@@ -283,7 +318,9 @@ impl Canvas {
             }
             let (ka, kb) = (k0 as i64, k1 as i64);
             if tile.is_none() {
-                let t = tiles.entry((tx, ty)).or_insert_with(|| Tile::new(tile_size));
+                let t = tiles
+                    .entry((tx, ty))
+                    .or_insert_with(|| Tile::new(tile_size));
                 t.dirty = true;
                 tile = Some(t);
             }
@@ -325,7 +362,12 @@ impl Canvas {
             }
             let (x_start, x_end) = (ox + lx0 + ka, ox + lx0 + kb);
             let y = oy + ly;
-            let b = Bounds { min_x: x_start, min_y: y, max_x: x_end, max_y: y + 1 };
+            let b = Bounds {
+                min_x: x_start,
+                min_y: y,
+                max_x: x_end,
+                max_y: y + 1,
+            };
             painted = Some(painted.map_or(b, |p| p.union(b)));
         }
         painted
@@ -351,7 +393,11 @@ impl Canvas {
                     if x < 0 || x >= bw as i64 || tile.covered[i] == 0 {
                         continue;
                     }
-                    img.put_pixel(x as u32, y as u32, image::Rgb([tile.rgb[3 * i], tile.rgb[3 * i + 1], tile.rgb[3 * i + 2]]));
+                    img.put_pixel(
+                        x as u32,
+                        y as u32,
+                        image::Rgb([tile.rgb[3 * i], tile.rgb[3 * i + 1], tile.rgb[3 * i + 2]]),
+                    );
                     mask.put_pixel(x as u32, y as u32, image::Luma([255]));
                 }
             }
@@ -363,7 +409,9 @@ impl Canvas {
     /// aspect ratio; `None` for an empty canvas.
     pub fn overview(&self, max_w: u32, max_h: u32) -> Option<Overview> {
         let b = self.bounds?;
-        let scale = (b.width() as f64 / max_w.max(1) as f64).max(b.height() as f64 / max_h.max(1) as f64).max(1e-9);
+        let scale = (b.width() as f64 / max_w.max(1) as f64)
+            .max(b.height() as f64 / max_h.max(1) as f64)
+            .max(1e-9);
         let ow = ((b.width() as f64 / scale).round() as u32).clamp(1, max_w.max(1));
         let oh = ((b.height() as f64 / scale).round() as u32).clamp(1, max_h.max(1));
         self.overview_region(b.min_x as f64, b.min_y as f64, scale, ow, oh)
@@ -371,7 +419,14 @@ impl Canvas {
 
     /// Point-sampled view of any world region: `width` x `height` pixels from world `(x0, y0)`, each
     /// covering `scale` mosaic pixels.
-    pub fn overview_region(&self, x0: f64, y0: f64, scale: f64, width: u32, height: u32) -> Option<Overview> {
+    pub fn overview_region(
+        &self,
+        x0: f64,
+        y0: f64,
+        scale: f64,
+        width: u32,
+        height: u32,
+    ) -> Option<Overview> {
         let (ow, oh) = (width as usize, height as usize);
         let mut rgb = vec![0u8; ow * oh * 3];
         let mut covered = vec![0u8; ow * oh];
@@ -399,7 +454,15 @@ impl Canvas {
                 }
             }
         }
-        Some(Overview { width, height, rgb, covered, origin_x: x0, origin_y: y0, scale })
+        Some(Overview {
+            width,
+            height,
+            rgb,
+            covered,
+            origin_x: x0,
+            origin_y: y0,
+            scale,
+        })
     }
 }
 
@@ -422,7 +485,14 @@ mod tests {
         let (w, h) = (40usize, 30usize);
         let f = gradient_frame(w, h);
         let mut c = Canvas::new(16);
-        c.paste(&f, w as u32, h as u32, Pose::ORIGIN, BlendMode::Overwrite, 0);
+        c.paste(
+            &f,
+            w as u32,
+            h as u32,
+            Pose::ORIGIN,
+            BlendMode::Overwrite,
+            0,
+        );
         let b = c.bounds().unwrap();
         assert_eq!((b.width(), b.height()), (40, 30));
         // Frame pixel (x, y) lands on mosaic pixel (x - 20, y - 15): centre (19.5, 14.5) -> world 0.
@@ -453,7 +523,8 @@ mod tests {
                 let (rx, ry) = (px.round(), py.round());
                 let inside = rx >= 0.0 && ry >= 0.0 && rx < w as f64 && ry < h as f64;
                 // Skip pixels within rounding distance of the footprint edge or a rounding tie.
-                let tie = (px - px.floor() - 0.5).abs() < 1e-3 || (py - py.floor() - 0.5).abs() < 1e-3;
+                let tie =
+                    (px - px.floor() - 0.5).abs() < 1e-3 || (py - py.floor() - 0.5).abs() < 1e-3;
                 let edge = px < -0.49 || py < -0.49 || px > w as f64 - 0.51 || py > h as f64 - 0.51;
                 if tie || (edge && !inside) {
                     continue;
@@ -479,7 +550,14 @@ mod tests {
         let mut c = Canvas::new(64);
         // Two frames far apart: tiles only around each, not the box between.
         c.paste(&f, w, h, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
-        c.paste(&f, w, h, Pose::new(100_000.0, -50_000.0, 0.0), BlendMode::Overwrite, 0);
+        c.paste(
+            &f,
+            w,
+            h,
+            Pose::new(100_000.0, -50_000.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
         assert!(c.tile_count() <= 8, "{}", c.tile_count());
         assert!(c.bounds().unwrap().width() > 100_000);
     }
@@ -491,7 +569,14 @@ mod tests {
         let black = vec![0u8; 32 * 32 * 3];
         let mut c = Canvas::new(64);
         c.paste(&white, w, h, Pose::ORIGIN, BlendMode::Feather, 8);
-        c.paste(&black, w, h, Pose::new(8.0, 0.0, 0.0), BlendMode::Feather, 8);
+        c.paste(
+            &black,
+            w,
+            h,
+            Pose::new(8.0, 0.0, 0.0),
+            BlendMode::Feather,
+            8,
+        );
         // New area: pure new frame; deep overlap: mostly new; new frame's edge in overlap: mostly old.
         assert_eq!(c.pixel(23, 0).unwrap(), [0, 0, 0]);
         let edge = c.pixel(-8, 0).unwrap()[0];
@@ -503,8 +588,22 @@ mod tests {
     fn overview_samples_and_marks_holes() {
         let f = gradient_frame(16, 16);
         let mut c = Canvas::new(16);
-        c.paste(&f, 16, 16, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
-        c.paste(&f, 16, 16, Pose::new(32.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+        c.paste(
+            &f,
+            16,
+            16,
+            Pose::new(0.0, 0.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
+        c.paste(
+            &f,
+            16,
+            16,
+            Pose::new(32.0, 0.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
         let o = c.overview(12, 12).unwrap();
         assert_eq!((o.width, o.height), (12, 4));
         // The 16-px gap between the two frames is uncovered in the overview.

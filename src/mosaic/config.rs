@@ -283,7 +283,10 @@ pub(crate) fn describe_toml_error(text: &str, e: &toml::de::Error) -> String {
         Some(span) => {
             let before = &text[..span.start.min(text.len())];
             let line = before.matches('\n').count() + 1;
-            let col = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+            let col = before
+                .rfind('\n')
+                .map_or(before.len(), |i| before.len() - i - 1)
+                + 1;
             format!("line {line}, column {col}: {}", e.message())
         }
         None => e.message().to_string(),
@@ -303,10 +306,14 @@ mod tests {
 
     #[test]
     fn unknown_key_names_line() {
-        let err = EngineConfig::from_toml_str("[tracker]\ntemplate_size = 11\nbogus = 3\n", "x.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("x.toml") && err.contains("line 3") && err.contains("bogus"), "{err}");
+        let err =
+            EngineConfig::from_toml_str("[tracker]\ntemplate_size = 11\nbogus = 3\n", "x.toml")
+                .unwrap_err()
+                .to_string();
+        assert!(
+            err.contains("x.toml") && err.contains("line 3") && err.contains("bogus"),
+            "{err}"
+        );
     }
 
     #[test]

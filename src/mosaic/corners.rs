@@ -84,7 +84,13 @@ impl CornerDetector {
         if width <= 2 * m + 2 || height <= 2 * m + 2 {
             return;
         }
-        for buf in [&mut self.ixx, &mut self.iyy, &mut self.ixy, &mut self.tmp, &mut self.measure] {
+        for buf in [
+            &mut self.ixx,
+            &mut self.iyy,
+            &mut self.ixy,
+            &mut self.tmp,
+            &mut self.measure,
+        ] {
             buf.clear();
             buf.resize(n, 0.0);
         }
@@ -106,7 +112,11 @@ impl CornerDetector {
         }
         // Separable Gaussian window (Eq. 6-7), vertical then horizontal, per product image.
         let kernel = &self.kernel;
-        let mut blurred = [std::mem::take(&mut self.ixx), std::mem::take(&mut self.iyy), std::mem::take(&mut self.ixy)];
+        let mut blurred = [
+            std::mem::take(&mut self.ixx),
+            std::mem::take(&mut self.iyy),
+            std::mem::take(&mut self.ixy),
+        ];
         for img in blurred.iter_mut() {
             separable_blur(img, &mut self.tmp, width, (x0, x1), (y0, y1), kernel, m);
         }
@@ -293,7 +303,8 @@ mod tests {
         // Vertices at the boundary pixels: (29.5|30, 19.5|20) etc; the measure peaks within a pixel.
         for (vx, vy) in [(29.5, 19.5), (54.5, 19.5), (29.5, 39.5), (54.5, 39.5)] {
             assert!(
-                out.iter().any(|c| (c.x as f32 - vx).abs() <= 1.0 && (c.y as f32 - vy).abs() <= 1.0),
+                out.iter()
+                    .any(|c| (c.x as f32 - vx).abs() <= 1.0 && (c.y as f32 - vy).abs() <= 1.0),
                 "no corner near ({vx},{vy}): {out:?}"
             );
         }
@@ -328,7 +339,10 @@ mod tests {
         }
         let expected = (a + b) / 2.0 - (((a - b) / 2.0).powi(2) + c * c).sqrt();
         let got = d.measure_image()[py * w + px] as f64;
-        assert!((got - expected).abs() < 1e-3 * expected.abs().max(1.0), "{got} vs {expected}");
+        assert!(
+            (got - expected).abs() < 1e-3 * expected.abs().max(1.0),
+            "{got} vs {expected}"
+        );
     }
 
     #[test]

@@ -91,6 +91,30 @@ pub struct FrameReport {
     pub times: StageTimes,
 }
 
+impl FrameReport {
+    /// A report for a frame that was not processed (paused engine): pose held, nothing tracked.
+    pub fn idle(index: u64, pose: Pose) -> Self {
+        FrameReport {
+            index,
+            status: TrackStatus::Ok,
+            pose,
+            motion: None,
+            searched: 0,
+            matched: 0,
+            inliers: 0,
+            residual_rms: 0.0,
+            mse_mean: 0.0,
+            mse_max: 0.0,
+            losses: TrackLosses::default(),
+            alive: 0,
+            resurrected: 0,
+            ransac_attempts: 0,
+            pasted: false,
+            times: StageTimes::default(),
+        }
+    }
+}
+
 /// The mosaicking engine's state between frames.
 pub struct Engine {
     config: EngineConfig,
@@ -124,7 +148,11 @@ impl Engine {
         let t = &config.tracker;
         let min_side = 2 * (t.template_size + t.search_radius) + 8;
         if width < min_side || height < min_side {
-            return Err(EngineError::FrameTooSmall { width, height, min_side });
+            return Err(EngineError::FrameTooSmall {
+                width,
+                height,
+                min_side,
+            });
         }
         Ok(Engine {
             trackers: TrackerSet::new(
@@ -205,7 +233,12 @@ impl Engine {
     /// Processes one frame given as gray (for tracking) and packed RGB (for the mosaic), both
     /// `width` x `height`. `frame_gap` is how many camera frames passed since the previous
     /// processed one (1 normally; more after drops), so the motion prediction spans the gap.
-    pub fn process(&mut self, gray: &[u8], rgb: &[u8], frame_gap: u32) -> Result<FrameReport, EngineError> {
+    pub fn process(
+        &mut self,
+        gray: &[u8],
+        rgb: &[u8],
+        frame_gap: u32,
+    ) -> Result<FrameReport, EngineError> {
         let (w, h) = (self.width as usize, self.height as usize);
         if gray.len() != w * h || rgb.len() != 3 * w * h {
             return Err(EngineError::BufferSize {
@@ -215,24 +248,7 @@ impl Engine {
                 rgb: rgb.len(),
             });
         }
-        let mut report = FrameReport {
-            index: self.frames,
-            status: TrackStatus::Ok,
-            pose: self.pose,
-            motion: None,
-            searched: 0,
-            matched: 0,
-            inliers: 0,
-            residual_rms: 0.0,
-            mse_mean: 0.0,
-            mse_max: 0.0,
-            losses: TrackLosses::default(),
-            alive: 0,
-            resurrected: 0,
-            ransac_attempts: 0,
-            pasted: false,
-            times: StageTimes::default(),
-        };
+        let mut report = FrameReport::idle(self.frames, self.pose);
         let c = frame_centre(self.width, self.height);
         let first = self.frames == 0 || self.trackers.is_empty();
         if first && self.frames > 0 {
@@ -309,7 +325,8 @@ impl Engine {
                 }
             }
             // Outliers and failed trackers go; survivors get templates from this frame.
-            self.trackers.retain_and_refresh(gray, w, h, &self.survivors);
+            self.trackers
+                .retain_and_refresh(gray, w, h, &self.survivors);
         }
         let t2 = Instant::now();
         let tc = &self.config.tracker;

@@ -8,8 +8,11 @@ pub mod canvas;
 pub mod config;
 pub mod corners;
 pub mod engine;
+pub mod export;
+pub mod metrics;
 pub mod ransac;
 pub mod rigid;
+pub mod runner;
 pub mod sse;
 pub mod tracker;
 
@@ -24,7 +27,11 @@ pub enum EngineError {
     #[error("{origin}: {message}")]
     Config { origin: String, message: String },
     #[error("frame of {width}x{height} is too small for the tracker settings (each side needs at least {min_side} px)")]
-    FrameTooSmall { width: u32, height: u32, min_side: u32 },
+    FrameTooSmall {
+        width: u32,
+        height: u32,
+        min_side: u32,
+    },
     #[error("frame buffers do not match the engine's frame size: gray {gray} bytes (expected {expected_gray}), rgb {rgb} bytes (expected {expected_rgb})")]
     BufferSize {
         expected_gray: usize,

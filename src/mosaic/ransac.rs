@@ -145,7 +145,12 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
-    fn pairs(seed: u64, n: usize, outlier_fraction: f64, m: Rigid2) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Vec<bool>) {
+    fn pairs(
+        seed: u64,
+        n: usize,
+        outlier_fraction: f64,
+        m: Rigid2,
+    ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>, Vec<bool>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut a = Vec::new();
         let mut b = Vec::new();
@@ -156,7 +161,11 @@ mod tests {
             let q = if outlier {
                 // Gross tracking errors: anywhere within the search window, well off the motion.
                 let off = Vector2::new(rng.gen_range(3.0..16.0), rng.gen_range(3.0..16.0));
-                m.apply(p) + off.component_mul(&Vector2::new(if rng.gen() { 1.0 } else { -1.0 }, if rng.gen() { 1.0 } else { -1.0 }))
+                m.apply(p)
+                    + off.component_mul(&Vector2::new(
+                        if rng.gen() { 1.0 } else { -1.0 },
+                        if rng.gen() { 1.0 } else { -1.0 },
+                    ))
             } else {
                 m.apply(p) + Vector2::new(rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2))
             };
@@ -175,24 +184,38 @@ mod tests {
             let mut ransac = Ransac::new(RansacConfig::default());
             let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
             let res = ransac.estimate(&a, &b, &mut rng).expect("motion found");
-            assert!((res.motion.theta - m.theta).abs() < 1e-3, "seed {seed}: {res:?}");
+            assert!(
+                (res.motion.theta - m.theta).abs() < 1e-3,
+                "seed {seed}: {res:?}"
+            );
             assert!((res.motion.t - m.t).norm() < 0.2, "seed {seed}: {res:?}");
             // Every reported inlier is a true inlier.
             for (k, &inl) in ransac.inlier_mask().iter().enumerate() {
                 assert!(!inl || truth[k], "seed {seed}: outlier {k} accepted");
             }
             let n_true = truth.iter().filter(|t| **t).count();
-            assert!(res.inliers as f64 >= 0.95 * n_true as f64, "seed {seed}: {} of {n_true}", res.inliers);
+            assert!(
+                res.inliers as f64 >= 0.95 * n_true as f64,
+                "seed {seed}: {} of {n_true}",
+                res.inliers
+            );
         }
     }
 
     #[test]
     fn too_few_inliers_is_lost() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let a: Vec<_> = (0..30).map(|_| Vector2::new(rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0))).collect();
+        let a: Vec<_> = (0..30)
+            .map(|_| Vector2::new(rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0)))
+            .collect();
         // Pure noise: no two pairs agree on one motion within 1 px beyond chance.
-        let b: Vec<_> = (0..30).map(|_| Vector2::new(rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0))).collect();
-        let mut ransac = Ransac::new(RansacConfig { min_inliers: 6, ..RansacConfig::default() });
+        let b: Vec<_> = (0..30)
+            .map(|_| Vector2::new(rng.gen_range(-100.0..100.0), rng.gen_range(-100.0..100.0)))
+            .collect();
+        let mut ransac = Ransac::new(RansacConfig {
+            min_inliers: 6,
+            ..RansacConfig::default()
+        });
         assert!(ransac.estimate(&a, &b, &mut rng).is_none());
         assert!(ransac.estimate(&a[..1], &b[..1], &mut rng).is_none());
     }

@@ -125,14 +125,22 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    fn cloud(seed: u64, n: usize, motion: Rigid2, noise: f64) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
+    fn cloud(
+        seed: u64,
+        n: usize,
+        motion: Rigid2,
+        noise: f64,
+    ) -> (Vec<Vector2<f64>>, Vec<Vector2<f64>>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let a: Vec<_> = (0..n)
             .map(|_| Vector2::new(rng.gen_range(-500.0..500.0), rng.gen_range(-380.0..380.0)))
             .collect();
         let b = a
             .iter()
-            .map(|p| motion.apply(*p) + Vector2::new(rng.gen_range(-noise..=noise), rng.gen_range(-noise..=noise)))
+            .map(|p| {
+                motion.apply(*p)
+                    + Vector2::new(rng.gen_range(-noise..=noise), rng.gen_range(-noise..=noise))
+            })
             .collect();
         (a, b)
     }
@@ -159,7 +167,10 @@ mod tests {
             let (s, c) = theta.sin_cos();
             let r = Matrix2::new(c, -s, s, c);
             let (mu_a, mu_b) = means(&a, &b);
-            let m = Rigid2 { theta, t: mu_b - r * mu_a };
+            let m = Rigid2 {
+                theta,
+                t: mu_b - r * mu_a,
+            };
             assert!(rms(&m, &a, &b) >= fit.rms - 1e-12);
         }
     }

@@ -110,7 +110,12 @@ mod tests {
         let img: Vec<u8> = (0..w * h).map(|_| rng.gen()).collect();
         let n = 7;
         let tmpl: Vec<u8> = (0..n * n).map(|_| rng.gen()).collect();
-        let win = Window { x0: 10, y0: 9, wx: 21, wy: 13 };
+        let win = Window {
+            x0: 10,
+            y0: 9,
+            wx: 21,
+            wy: 13,
+        };
         let mut sse = Vec::new();
         sse_window(&img, w, &tmpl, n, win, &mut sse);
         let mut generic = vec![0; win.wx * win.wy];
@@ -122,7 +127,8 @@ mod tests {
                 let mut e = 0u32;
                 for j in 0..n {
                     for i in 0..n {
-                        let d = img[(cy + j - n / 2) * w + cx + i - n / 2] as i32 - tmpl[j * n + i] as i32;
+                        let d = img[(cy + j - n / 2) * w + cx + i - n / 2] as i32
+                            - tmpl[j * n + i] as i32;
                         e += (d * d) as u32;
                     }
                 }
@@ -145,9 +151,21 @@ mod tests {
             imageproc::template_matching::MatchTemplateMethod::SumOfSquaredErrors,
         );
         // Candidate centres cover every placement fully inside the image.
-        let win = Window { x0: 4, y0: 4, wx: (w - n + 1) as usize, wy: (h - n + 1) as usize };
+        let win = Window {
+            x0: 4,
+            y0: 4,
+            wx: (w - n + 1) as usize,
+            wy: (h - n + 1) as usize,
+        };
         let mut sse = Vec::new();
-        sse_window(img.as_raw(), w as usize, tmpl.as_raw(), n as usize, win, &mut sse);
+        sse_window(
+            img.as_raw(),
+            w as usize,
+            tmpl.as_raw(),
+            n as usize,
+            win,
+            &mut sse,
+        );
         for dy in 0..win.wy {
             for dx in 0..win.wx {
                 let r = reference.get_pixel(dx as u32, dy as u32)[0];

@@ -70,7 +70,12 @@ pub struct TrackerSet {
 
 impl TrackerSet {
     /// `template_size` odd, `search_radius` in pixels, `max_mse` per template pixel.
-    pub fn new(template_size: usize, search_radius: usize, max_mse: f32, subpixel: Subpixel) -> Self {
+    pub fn new(
+        template_size: usize,
+        search_radius: usize,
+        max_mse: f32,
+        subpixel: Subpixel,
+    ) -> Self {
         let n = template_size | 1;
         let radius = search_radius.min((max_window(n) - 1) / 2);
         TrackerSet {
@@ -126,7 +131,14 @@ impl TrackerSet {
         }
         let start = self.templates.len();
         self.templates.resize(start + self.n * self.n, 0);
-        cut_template(gray, width, x as usize, y as usize, self.n, &mut self.templates[start..]);
+        cut_template(
+            gray,
+            width,
+            x as usize,
+            y as usize,
+            self.n,
+            &mut self.templates[start..],
+        );
         self.trackers.push(Tracker {
             id: self.next_id,
             x,
@@ -190,8 +202,10 @@ impl TrackerSet {
             }
             let (bx, by) = (bi % win.wx, bi / win.wx);
             // A minimum on the clipped window's edge is where the point left the view.
-            if (bx == 0 && lo_x > cx - r) || (bx + 1 == win.wx && hi_x < cx + r)
-                || (by == 0 && lo_y > cy - r) || (by + 1 == win.wy && hi_y < cy + r)
+            if (bx == 0 && lo_x > cx - r)
+                || (bx + 1 == win.wx && hi_x < cx + r)
+                || (by == 0 && lo_y > cy - r)
+                || (by + 1 == win.wy && hi_y < cy + r)
             {
                 losses.left_view += 1;
                 continue;
@@ -361,7 +375,10 @@ mod tests {
                 set.track(&b, w, h, |x, y| (x, y), &mut out);
                 errs.push((out[0].to.x - (50.0 + frac)).abs());
             }
-            assert!(errs[1] <= errs[0] + 1e-9, "frac {frac}: inverse SSE no better than integer: {errs:?}");
+            assert!(
+                errs[1] <= errs[0] + 1e-9,
+                "frac {frac}: inverse SSE no better than integer: {errs:?}"
+            );
             assert!(errs[2] < 0.12, "frac {frac}: parabola error {errs:?}");
         }
     }
@@ -371,7 +388,10 @@ mod tests {
         // E(x~)=10, E(x~-1)=30, E(x~+1)=90: towards -1 with weights 1/10 and 1/30 -> -0.25.
         let d = refine_axis(Subpixel::InverseSse, Some(30.0), 10.0, Some(90.0));
         assert!((d + 0.25).abs() < 1e-12);
-        assert_eq!(refine_axis(Subpixel::InverseSse, Some(5.0), 0.0, Some(5.0)), 0.0);
+        assert_eq!(
+            refine_axis(Subpixel::InverseSse, Some(5.0), 0.0, Some(5.0)),
+            0.0
+        );
         let p = refine_axis(Subpixel::Parabola, Some(4.0), 1.0, Some(4.0));
         assert_eq!(p, 0.0);
     }
@@ -407,7 +427,11 @@ mod tests {
         }
         let mut out = Vec::new();
         set.track(&b, w, h, |x, y| (x, y), &mut out);
-        let survivors: Vec<_> = out.iter().filter(|m| m.index != 1).map(|m| (m.index, m.to)).collect();
+        let survivors: Vec<_> = out
+            .iter()
+            .filter(|m| m.index != 1)
+            .map(|m| (m.index, m.to))
+            .collect();
         set.retain_and_refresh(&b, w, h, &survivors);
         assert_eq!(set.len(), 2);
         assert_eq!((set.trackers()[1].x, set.trackers()[1].y), (61, 41));

@@ -1,0 +1,100 @@
+//! Shared helpers of the engine's whole-run tests: surfaces from `../shared/surfaces/` (skipping
+//! cleanly when absent), simulated scans, and running the engine over them.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use brushcam::geometry::Pose;
+use brushcam::imaging::{DemosaicMethod, Demosaicer, Frame, PixelFormat};
+use brushcam::mosaic::metrics::{compare, TrackMetrics};
+use brushcam::mosaic::{Engine, EngineConfig, TrackStatus};
+use brushcam::sim::{
+    CameraModel, LightLevels, Renderer, Scan, SensorModel, SensorSettings, Surface,
+};
+
+/// `../shared/surfaces/NAME` relative to the repository, if present.
+pub fn shared_surface(name: &str) -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/surfaces")
+        .join(name);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("skipping: {} is absent", p.display());
+        None
+    }
+}
+
+/// The printed page at the scanner's own resolution.
+pub fn printed_page() -> Option<Arc<Surface>> {
+    let p = shared_surface("printed_page_457dpi.png")?;
+    Some(Arc::new(
+        Surface::from_image_file(&p, 1.0).expect("printed page loads"),
+    ))
+}
+
+/// The photograph, upscaled as if printed large.
+pub fn photograph(scale: f64) -> Option<Arc<Surface>> {
+    let p = shared_surface("grace_hopper.jpg")?;
+    Some(Arc::new(
+        Surface::from_image_file(&p, scale).expect("photograph loads"),
+    ))
+}
+
+/// Renders `poses` (surface coordinates, centred on the surface) with the FO323C model.
+pub fn scan(surface: Arc<Surface>, poses: Vec<Pose>, seed: u64) -> Scan {
+    let renderer = Renderer::new(surface, CameraModel::fo323c(), SensorModel::default(), seed);
+    Scan::new(
+        renderer,
+        poses,
+        SensorSettings::default(),
+        LightLevels::square(0.6),
+    )
+}
+
+/// Moves a path built around `(2048, 1536)` to the centre of `surface`.
+pub fn centred(poses: Vec<Pose>, surface: &Surface) -> Vec<Pose> {
+    let (cx, cy) = surface.world_centre();
+    poses
+        .into_iter()
+        .map(|p| Pose::new(p.x - 2048.0 + cx, p.y - 1536.0 + cy, p.theta))
+        .collect()
+}
+
+/// Runs the engine over every frame; returns the estimated track and the engine.
+pub fn run_engine(
+    config: EngineConfig,
+    frames: impl Iterator<Item = Frame>,
+) -> (Vec<(Pose, TrackStatus)>, Option<Engine>) {
+    let mut engine: Option<Engine> = None;
+    let mut demosaicer = Demosaicer::new(DemosaicMethod::Bilinear);
+    let (mut rgb, mut gray) = (Vec::new(), Vec::new());
+    let mut track = Vec::new();
+    for frame in frames {
+        let (w, h) = (frame.width, frame.height);
+        let e = engine.get_or_insert_with(|| Engine::new(config.clone(), w, h).expect("engine"));
+        rgb.resize((3 * w * h) as usize, 0);
+        gray.resize((w * h) as usize, 0);
+        match frame.format {
+            PixelFormat::Bayer8(pattern) => demosaicer
+                .demosaic_rgb_gray(&frame.data, w, h, pattern, &mut rgb, &mut gray)
+                .expect("demosaic"),
+            other => panic!("test helper handles Bayer only, got {other}"),
+        }
+        let report = e.process(&gray, &rgb, 1).expect("engine accepts frame");
+        track.push((report.pose, report.status));
+    }
+    (track, engine)
+}
+
+/// Runs the engine over a scan and compares with its truth.
+pub fn measure(
+    config: EngineConfig,
+    scan: Scan,
+) -> (TrackMetrics, Vec<(Pose, TrackStatus)>, Vec<Pose>) {
+    let truth = scan.truth().to_vec();
+    let (track, _) = run_engine(config, scan.map(|(f, _)| f));
+    let m = compare(&track, &truth, 1024, 768);
+    (m, track, truth)
+}
