@@ -81,7 +81,9 @@ pub const TURN_STEP: f64 = 0.0175;
 
 /// The default binding of a key in normal mode (no dialog or text entry open).
 pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
-    let shift = key.modifiers.contains(KeyModifiers::SHIFT);
+    // Terminals differ in whether an upper-case letter carries SHIFT; the letter's case decides.
+    let shift = key.modifiers.contains(KeyModifiers::SHIFT)
+        || matches!(key.code, KeyCode::Char(c) if c.is_ascii_uppercase());
     let ctrl = key.modifiers.contains(KeyModifiers::CONTROL);
     let steer = if shift { 4.0 * STEER_STEP } else { STEER_STEP };
     Some(match key.code {

@@ -96,10 +96,10 @@ impl Component for CameraPanel {
             rows,
             [
                 Constraint::Length(17),
-                Constraint::Length(11),
-                Constraint::Length(6),
-                Constraint::Min(10),
-                Constraint::Length(8),
+                Constraint::Length(10),
+                Constraint::Length(5),
+                Constraint::Min(8),
+                Constraint::Length(7),
             ],
         )
         .header(
