@@ -1,50 +1,155 @@
 //! Criterion benches of the image pipeline at the camera's frame sizes, each with its budget.
 //!
-//! Run with `cargo bench --bench imaging -- --quick` (the machine is shared).
+//! Run with `cargo bench --bench imaging -- --quick` (the machine is shared). Budgets are for one
+//! core of the project machine; OpenCV 5 demosaics a 1024x768 frame bilinearly in 0.34 ms there.
+//!
+//! On a loaded machine wall-clock medians include preemption. For CPU time, run a fixed number of
+//! iterations of one bench under `perf stat` (task-clock / iterations = CPU time a frame):
+//! `IMAGING_FIXED=500 perf stat -e task-clock target/release/deps/imaging-<hash> --bench "MHC demosaic 1"`
+//! (`IMAGING_FIXED` makes each selected bench run exactly that many iterations, without criterion).
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use brushcam::imaging::{BayerPattern, DemosaicMethod, Demosaicer};
+use brushcam::imaging::{
+    rgb_to_yuv420p, yuv420p_to_rgb, BayerPattern, DemosaicMethod, Demosaicer, FlatField, Frame,
+    FramePipeline, PixelFormat,
+};
 
 const W: u32 = 1024;
 const H: u32 = 768;
 
-fn raw_frame(w: u32, h: u32) -> Vec<u8> {
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    (0..w * h).map(|_| rng.gen()).collect()
+fn bytes(n: usize, seed: u64) -> Vec<u8> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| rng.gen()).collect()
 }
 
-fn demosaic_benches(c: &mut Criterion) {
-    let raw = raw_frame(W, H);
-    let mut rgb = vec![0u8; 3 * (W * H) as usize];
-    let mut gray = vec![0u8; (W * H) as usize];
+fn flat_field(w: u32, h: u32) -> FlatField {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let gains: Vec<f32> = (0..w * h).map(|_| rng.gen_range(0.8..2.5)).collect();
+    let dark = (0..w * h).map(|_| rng.gen_range(0..8u8)).collect();
+    FlatField::from_gains(w, h, 1, &gains, Some(dark)).expect("valid gains")
+}
 
-    // Budget: OpenCV 5 needs 0.34 ms on one core of this machine; ours should be comparable.
+/// Runs `f` a fixed number of times when `IMAGING_FIXED` is set, else hands it to criterion.
+fn bench(c: &mut Criterion, name: &str, mut f: impl FnMut()) {
+    match std::env::var("IMAGING_FIXED")
+        .ok()
+        .and_then(|v| v.parse::<u64>().ok())
+    {
+        Some(n) => {
+            let selected = std::env::args()
+                .skip(1)
+                .filter(|a| !a.starts_with('-'))
+                .all(|a| name.contains(&a));
+            if selected {
+                for _ in 0..n {
+                    f();
+                }
+                eprintln!("{name}: {n} iterations");
+            }
+        }
+        None => {
+            c.bench_function(name, |b| b.iter(&mut f));
+        }
+    }
+}
+
+fn bayer_benches(c: &mut Criterion) {
+    let n = (W * H) as usize;
+    let raw = bytes(n, 1);
+    let ff = flat_field(W, H);
+    let mut rgb = vec![0u8; 3 * n];
+    let mut gray = vec![0u8; n];
+    let p = BayerPattern::Rggb;
+
     let mut d = Demosaicer::new(DemosaicMethod::Bilinear);
-    c.bench_function("bilinear demosaic 1024x768 (budget ~0.34 ms)", |b| {
-        b.iter(|| d.demosaic(black_box(&raw), W, H, BayerPattern::Rggb, &mut rgb))
-    });
-    c.bench_function("bilinear demosaic + gray 1024x768 (budget 1.0 ms)", |b| {
-        b.iter(|| {
-            d.demosaic_rgb_gray(
+    // Budget: comparable to OpenCV's 0.34 ms.
+    bench(
+        c,
+        "bilinear demosaic 1024x768 [budget 0.34 ms, OpenCV]",
+        || {
+            black_box(d.demosaic(black_box(&raw), W, H, p, &mut rgb)).ok();
+        },
+    );
+    // Budget: 1.0 ms (the engine's whole-frame pipeline share at 300 fr/s).
+    bench(
+        c,
+        "bilinear demosaic + flat field + gray 1024x768 [budget 1.0 ms]",
+        || {
+            let out = d.demosaic_flat(
                 black_box(&raw),
                 W,
                 H,
-                BayerPattern::Rggb,
-                &mut rgb,
-                &mut gray,
-            )
-        })
-    });
-    c.bench_function("bilinear straight to gray 1024x768 (budget 1.0 ms)", |b| {
-        b.iter(|| d.demosaic_gray(black_box(&raw), W, H, BayerPattern::Rggb, &mut gray))
+                p,
+                &ff,
+                Some(&mut rgb),
+                Some(&mut gray),
+            );
+            black_box(out).ok();
+        },
+    );
+    // Budget: 1.0 ms (the tracker's fast path, no RGB buffer).
+    bench(
+        c,
+        "bilinear + flat field straight to gray 1024x768 [budget 1.0 ms]",
+        || {
+            black_box(d.demosaic_flat(black_box(&raw), W, H, p, &ff, None, Some(&mut gray))).ok();
+        },
+    );
+    let mut m = Demosaicer::new(DemosaicMethod::Mhc);
+    // Budget: 4 ms.
+    bench(c, "MHC demosaic 1024x768 [budget 4 ms]", || {
+        black_box(m.demosaic(black_box(&raw), W, H, p, &mut rgb)).ok();
     });
     // Budget: 4 ms.
-    let mut m = Demosaicer::new(DemosaicMethod::Mhc);
-    c.bench_function("MHC demosaic 1024x768 (budget 4 ms)", |b| {
-        b.iter(|| m.demosaic(black_box(&raw), W, H, BayerPattern::Rggb, &mut rgb))
+    bench(
+        c,
+        "MHC demosaic + flat field + gray 1024x768 [budget 4 ms]",
+        || {
+            let out = m.demosaic_flat(
+                black_box(&raw),
+                W,
+                H,
+                p,
+                &ff,
+                Some(&mut rgb),
+                Some(&mut gray),
+            );
+            black_box(out).ok();
+        },
+    );
+    // Budget: 0.1 ms (a streaming pass over 0.8 MB).
+    let mut corrected = vec![0u8; n];
+    bench(c, "flat field apply_raw 1024x768 [budget 0.1 ms]", || {
+        black_box(ff.apply_raw(black_box(&raw), &mut corrected)).ok();
+    });
+    // Budget: 1.0 ms, the fused kernel plus a little bookkeeping.
+    let frame = Frame::new(PixelFormat::Bayer8(p), W, H, raw.clone()).expect("frame size");
+    let mut pipe = FramePipeline::new(DemosaicMethod::Bilinear, Some(ff.clone()));
+    bench(
+        c,
+        "FramePipeline bilinear Bayer 1024x768 [budget 1.0 ms]",
+        || {
+            black_box(pipe.process(black_box(&frame)).map(|o| o.gray[0])).ok();
+        },
+    );
+}
+
+fn yuv_benches(c: &mut Criterion) {
+    let (w, h) = (320u32, 240u32);
+    let rgb_in = bytes(3 * (w * h) as usize, 3);
+    let mut yuv = vec![0u8; PixelFormat::Yuv420p.buffer_len(w, h)];
+    let mut rgb = vec![0u8; rgb_in.len()];
+    rgb_to_yuv420p(&rgb_in, w, h, &mut yuv).expect("sizes match");
+    // Budget: 0.2 ms (tiny next to a 33 ms webcam frame period).
+    bench(c, "YUV420P -> RGB 320x240 [budget 0.2 ms]", || {
+        black_box(yuv420p_to_rgb(black_box(&yuv), w, h, &mut rgb)).ok();
+    });
+    // Budget: 0.5 ms (the simulator's webcam output).
+    bench(c, "RGB -> YUV420P 320x240 [budget 0.5 ms]", || {
+        black_box(rgb_to_yuv420p(black_box(&rgb_in), w, h, &mut yuv)).ok();
     });
 }
 
@@ -54,6 +159,6 @@ criterion_group! {
         .sample_size(20)
         .warm_up_time(std::time::Duration::from_millis(500))
         .measurement_time(std::time::Duration::from_secs(2));
-    targets = demosaic_benches
+    targets = bayer_benches, yuv_benches
 }
 criterion_main!(benches);

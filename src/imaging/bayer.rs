@@ -77,24 +77,51 @@ pub(crate) fn mirror(i: isize, n: usize) -> usize {
     }
 }
 
-/// Reusable demosaicing state: the method and the ring of padded rows (a few kilobytes), so that a
-/// frame loop allocates nothing after the first frame of a given width.
+/// Reusable demosaicing state: the method and a few kilobytes of row scratch (the ring of padded
+/// rows and the per-row kernel outputs), so a frame loop allocates nothing after its first frame.
 #[derive(Debug, Clone, Default)]
 pub struct Demosaicer {
     method: DemosaicMethod,
-    ring: Vec<u8>,
+    scratch: Scratch,
+    /// Skips the AVX2 build of the pass, so tests cover the baseline build on any machine.
+    baseline_only: bool,
+}
+
+/// Row buffers of one pass. Ring rows are stored split into even and odd padded samples, so the
+/// kernels read every neighbour at unit stride (pixel pairs `k` = x `2k` and `2k + 1`), which lets
+/// the compiler vectorise them; only the final interleave into packed RGB is scalar.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    /// Pixel pairs per row, `ceil(w / 2)`; an odd last pixel gets a phantom partner never written.
+    pairs: usize,
+    /// `RING` rows of `pairs + 2` even-index padded samples.
+    even: Vec<u8>,
+    /// `RING` rows of `pairs + 2` odd-index padded samples.
+    odd: Vec<u8>,
+    /// One padded row before splitting, `2 * pairs + 4`.
+    line: Vec<u8>,
+    /// Kernel outputs of the current row, `pairs` each: R, G, B of even then odd pixels, then the
+    /// gray of even and odd pixels.
+    out: Vec<u8>,
 }
 
 impl Demosaicer {
     pub fn new(method: DemosaicMethod) -> Self {
         Demosaicer {
             method,
-            ring: Vec::new(),
+            scratch: Scratch::default(),
+            baseline_only: false,
         }
     }
 
     pub fn method(&self) -> DemosaicMethod {
         self.method
+    }
+
+    #[cfg(test)]
+    pub(crate) fn baseline_only(mut self) -> Self {
+        self.baseline_only = true;
+        self
     }
 
     /// Demosaics `raw` into packed RGB8 `out` (3 bytes a pixel).
@@ -158,46 +185,127 @@ impl Demosaicer {
         if let Some(gray) = gray.as_deref() {
             check_len("gray output", width, height, w * h, gray.len(), false)?;
         }
-        let stride = w + 2 * PAD;
-        self.ring.resize(RING * stride, 0);
-        let slot = |v: isize| (v + 2).rem_euclid(RING as isize) as usize;
-
-        let mut fill = |ring: &mut [u8], v: isize| {
-            let src_y = mirror(v, h);
-            let dst = &mut ring[slot(v) * stride..][..stride];
-            prepare(src_y, &raw[src_y * w..][..w], &mut dst[PAD..PAD + w]);
-            for x in [-2isize, -1, w as isize, w as isize + 1] {
-                dst[(x + PAD as isize) as usize] = dst[mirror(x, w) + PAD];
-            }
+        let s = &mut self.scratch;
+        let pairs = w.div_ceil(2);
+        let half = pairs + 2;
+        s.pairs = pairs;
+        s.even.resize(RING * half, 0);
+        s.odd.resize(RING * half, 0);
+        s.line.resize(2 * half, 0);
+        s.out.resize(8 * pairs, 0);
+        let pass = Pass {
+            method: self.method,
+            raw,
+            w,
+            h,
+            pattern,
         };
-        for v in -2..=2 {
-            fill(&mut self.ring, v);
+        #[cfg(target_arch = "x86_64")]
+        if !self.baseline_only && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has just been checked to support AVX2.
+            unsafe { pass_avx2(&pass, &mut self.scratch, rgb, gray, &mut prepare) };
+            return Ok(());
         }
-
-        let mut rgb = rgb;
-        let mut gray = gray;
-        for y in 0..h {
-            if y > 0 {
-                fill(&mut self.ring, y as isize + 2);
-            }
-            let row = |dy: isize| &self.ring[slot(y as isize + dy) * stride..][..stride];
-            let rows = Rows {
-                m2: row(-2),
-                m1: row(-1),
-                z: row(0),
-                p1: row(1),
-                p2: row(2),
-            };
-            let rgb_row = rgb.as_deref_mut().map(|o| &mut o[3 * w * y..][..3 * w]);
-            let gray_row = gray.as_deref_mut().map(|o| &mut o[w * y..][..w]);
-            let sites = pattern.sites();
-            let (first, second) = (sites[2 * (y & 1)], sites[2 * (y & 1) + 1]);
-            let g_first = first == BayerChannel::Green;
-            let colour = if g_first { second } else { first };
-            let c_is_red = colour == BayerChannel::Red;
-            dispatch_row(self.method, g_first, c_is_red, &rows, w, rgb_row, gray_row);
-        }
+        run_pass(&pass, &mut self.scratch, rgb, gray, &mut prepare);
         Ok(())
+    }
+}
+
+/// What one demosaicing pass works on.
+struct Pass<'a> {
+    method: DemosaicMethod,
+    raw: &'a [u8],
+    w: usize,
+    h: usize,
+    pattern: BayerPattern,
+}
+
+/// The pass compiled for AVX2: the same code, which the compiler vectorises 32 bytes wide and
+/// with byte shuffles for the RGB interleave (SSE2, the baseline, has none); about four times
+/// faster on the interleave and the even/odd split.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pass_avx2<F: FnMut(usize, &[u8], &mut [u8])>(
+    pass: &Pass<'_>,
+    s: &mut Scratch,
+    rgb: Option<&mut [u8]>,
+    gray: Option<&mut [u8]>,
+    prepare: &mut F,
+) {
+    run_pass(pass, s, rgb, gray, prepare)
+}
+
+/// The row loop of a pass (buffers already checked and sized).
+#[inline(always)]
+fn run_pass<F: FnMut(usize, &[u8], &mut [u8])>(
+    pass: &Pass<'_>,
+    s: &mut Scratch,
+    rgb: Option<&mut [u8]>,
+    gray: Option<&mut [u8]>,
+    prepare: &mut F,
+) {
+    let Pass {
+        raw, w, h, pattern, ..
+    } = *pass;
+    let pairs = s.pairs;
+    let half = pairs + 2;
+    let slot = |v: isize| (v + 2).rem_euclid(RING as isize) as usize;
+
+    let mut fill = |s: &mut Scratch, v: isize| {
+        let src_y = mirror(v, h);
+        let line = &mut s.line[..2 * half];
+        prepare(src_y, &raw[src_y * w..][..w], &mut line[PAD..PAD + w]);
+        for x in (-(PAD as isize)..0).chain(w as isize..(2 * half - PAD) as isize) {
+            line[(x + PAD as isize) as usize] = line[mirror(x, w) + PAD];
+        }
+        let even = &mut s.even[slot(v) * half..][..half];
+        let odd = &mut s.odd[slot(v) * half..][..half];
+        for ((e, o), two) in even
+            .iter_mut()
+            .zip(odd.iter_mut())
+            .zip(line.chunks_exact(2))
+        {
+            *e = two[0];
+            *o = two[1];
+        }
+    };
+    for v in -2..=2 {
+        fill(s, v);
+    }
+
+    let (mut rgb, mut gray) = (rgb, gray);
+    for y in 0..h {
+        if y > 0 {
+            fill(s, y as isize + 2);
+        }
+        let plane = |dy: isize| Plane {
+            e: &s.even[slot(y as isize + dy) * half..][..half],
+            o: &s.odd[slot(y as isize + dy) * half..][..half],
+        };
+        let rows = Rows {
+            m2: plane(-2),
+            m1: plane(-1),
+            z: plane(0),
+            p1: plane(1),
+            p2: plane(2),
+        };
+        let sites = pattern.sites();
+        let (first, second) = (sites[2 * (y & 1)], sites[2 * (y & 1) + 1]);
+        let g_first = first == BayerChannel::Green;
+        let colour = if g_first { second } else { first };
+        let c_is_red = colour == BayerChannel::Red;
+        let rgb_row = rgb.as_deref_mut().map(|o| &mut o[3 * w * y..][..3 * w]);
+        let gray_row = gray.as_deref_mut().map(|o| &mut o[w * y..][..w]);
+        let mode = (rgb_row.is_some(), gray_row.is_some());
+        let outs = Outputs::split(&mut s.out, pairs);
+        dispatch_row(pass.method, g_first, c_is_red, mode, &rows, pairs, outs);
+        let outs = Outputs::split(&mut s.out, pairs);
+        if let Some(rgb_row) = rgb_row {
+            pack_rgb(&outs, rgb_row);
+        }
+        if let Some(gray_row) = gray_row {
+            pack_gray(&outs, gray_row);
+        }
     }
 }
 
@@ -269,32 +377,110 @@ pub fn demosaic(
     Demosaicer::new(method).demosaic(raw, width, height, pattern, out)
 }
 
-/// The five padded ring rows around the output row; pixel `x` sits at index `x + PAD`.
+/// Even- and odd-index samples of one padded ring row; padded index `i = x + PAD`.
+struct Plane<'a> {
+    e: &'a [u8],
+    o: &'a [u8],
+}
+
+/// The five ring rows around the output row.
 struct Rows<'a> {
-    m2: &'a [u8],
-    m1: &'a [u8],
-    z: &'a [u8],
-    p1: &'a [u8],
-    p2: &'a [u8],
+    m2: Plane<'a>,
+    m1: Plane<'a>,
+    z: Plane<'a>,
+    p1: Plane<'a>,
+    p2: Plane<'a>,
+}
+
+/// Per-pair kernel outputs of one row (each `pairs` long).
+struct Outputs<'a> {
+    r0: &'a mut [u8],
+    g0: &'a mut [u8],
+    b0: &'a mut [u8],
+    r1: &'a mut [u8],
+    g1: &'a mut [u8],
+    b1: &'a mut [u8],
+    y0: &'a mut [u8],
+    y1: &'a mut [u8],
+}
+
+impl<'a> Outputs<'a> {
+    fn split(buf: &'a mut [u8], n: usize) -> Self {
+        let (r0, rest) = buf.split_at_mut(n);
+        let (g0, rest) = rest.split_at_mut(n);
+        let (b0, rest) = rest.split_at_mut(n);
+        let (r1, rest) = rest.split_at_mut(n);
+        let (g1, rest) = rest.split_at_mut(n);
+        let (b1, rest) = rest.split_at_mut(n);
+        let (y0, rest) = rest.split_at_mut(n);
+        let y1 = &mut rest[..n];
+        Outputs {
+            r0,
+            g0,
+            b0,
+            r1,
+            g1,
+            b1,
+            y0,
+            y1,
+        }
+    }
+}
+
+/// Interleaves the per-pair R, G, B outputs into a packed RGB8 row (scalar: a 6-way interleave).
+#[inline(always)]
+fn pack_rgb(o: &Outputs<'_>, row: &mut [u8]) {
+    let full = row.len() / 6;
+    let (head, tail) = row.split_at_mut(6 * full);
+    for (k, px) in head.chunks_exact_mut(6).enumerate() {
+        px.copy_from_slice(&[o.r0[k], o.g0[k], o.b0[k], o.r1[k], o.g1[k], o.b1[k]]);
+    }
+    if !tail.is_empty() {
+        tail.copy_from_slice(&[o.r0[full], o.g0[full], o.b0[full]]);
+    }
+}
+
+/// Interleaves the per-pair gray outputs into a gray row.
+#[inline(always)]
+fn pack_gray(o: &Outputs<'_>, row: &mut [u8]) {
+    let full = row.len() / 2;
+    let (head, tail) = row.split_at_mut(2 * full);
+    for ((px, &a), &b) in head.chunks_exact_mut(2).zip(o.y0.iter()).zip(o.y1.iter()) {
+        px[0] = a;
+        px[1] = b;
+    }
+    if let Some(last) = tail.first_mut() {
+        *last = o.y0[full];
+    }
 }
 
 /// Picks the monomorphised row loop, so the per-pixel code holds no run-time choices.
+#[inline(always)]
 fn dispatch_row(
     method: DemosaicMethod,
     g_first: bool,
     c_is_red: bool,
+    (want_rgb, want_gray): (bool, bool),
     rows: &Rows<'_>,
-    w: usize,
-    rgb: Option<&mut [u8]>,
-    gray: Option<&mut [u8]>,
+    pairs: usize,
+    out: Outputs<'_>,
 ) {
+    macro_rules! modes {
+        ($k:ty, $g:literal, $c:literal) => {
+            match (want_rgb, want_gray) {
+                (true, true) => row_loop::<$k, $g, $c, true, true>(rows, pairs, out),
+                (true, false) => row_loop::<$k, $g, $c, true, false>(rows, pairs, out),
+                (false, _) => row_loop::<$k, $g, $c, false, true>(rows, pairs, out),
+            }
+        };
+    }
     macro_rules! go {
-        ($kernel:ty) => {
+        ($k:ty) => {
             match (g_first, c_is_red) {
-                (false, false) => row_loop::<$kernel, false, false>(rows, w, rgb, gray),
-                (false, true) => row_loop::<$kernel, false, true>(rows, w, rgb, gray),
-                (true, false) => row_loop::<$kernel, true, false>(rows, w, rgb, gray),
-                (true, true) => row_loop::<$kernel, true, true>(rows, w, rgb, gray),
+                (false, false) => modes!($k, false, false),
+                (false, true) => modes!($k, false, true),
+                (true, false) => modes!($k, true, false),
+                (true, true) => modes!($k, true, true),
             }
         };
     }
@@ -304,34 +490,45 @@ fn dispatch_row(
     }
 }
 
+/// The 5x5 neighbourhood of one site (only the taps the kernels use), as 16-bit values.
+struct Nb {
+    c: i16,
+    l1: i16,
+    r1: i16,
+    l2: i16,
+    r2: i16,
+    u1: i16,
+    d1: i16,
+    u2: i16,
+    d2: i16,
+    ul: i16,
+    ur: i16,
+    dl: i16,
+    dr: i16,
+}
+
 /// Interpolation at the two kinds of site of a row whose non-green colour is "C" (the other colour
-/// is "D"). Both return `(c, g, d)` at padded index `i`.
+/// is "D"). Both return `(c, g, d)`, clamped to 0..=255.
 trait Kernel {
-    fn at_colour(r: &Rows<'_>, i: usize) -> (i32, i32, i32);
-    fn at_green(r: &Rows<'_>, i: usize) -> (i32, i32, i32);
+    fn at_colour(n: &Nb) -> (i16, i16, i16);
+    fn at_green(n: &Nb) -> (i16, i16, i16);
 }
 
 struct Bilinear;
 
 impl Kernel for Bilinear {
     #[inline(always)]
-    fn at_colour(r: &Rows<'_>, i: usize) -> (i32, i32, i32) {
-        let z = r.z;
-        let c = z[i] as i32;
-        let g = (r.m1[i] as i32 + r.p1[i] as i32 + z[i - 1] as i32 + z[i + 1] as i32 + 2) >> 2;
-        let d =
-            (r.m1[i - 1] as i32 + r.m1[i + 1] as i32 + r.p1[i - 1] as i32 + r.p1[i + 1] as i32 + 2)
-                >> 2;
-        (c, g, d)
+    fn at_colour(n: &Nb) -> (i16, i16, i16) {
+        let g = (n.u1 + n.d1 + n.l1 + n.r1 + 2) >> 2;
+        let d = (n.ul + n.ur + n.dl + n.dr + 2) >> 2;
+        (n.c, g, d)
     }
 
     #[inline(always)]
-    fn at_green(r: &Rows<'_>, i: usize) -> (i32, i32, i32) {
-        let z = r.z;
-        let g = z[i] as i32;
-        let c = (z[i - 1] as i32 + z[i + 1] as i32 + 1) >> 1;
-        let d = (r.m1[i] as i32 + r.p1[i] as i32 + 1) >> 1;
-        (c, g, d)
+    fn at_green(n: &Nb) -> (i16, i16, i16) {
+        let c = (n.l1 + n.r1 + 1) >> 1;
+        let d = (n.u1 + n.d1 + 1) >> 1;
+        (c, n.c, d)
     }
 }
 
@@ -340,102 +537,147 @@ struct Mhc;
 impl Kernel for Mhc {
     /// G at a colour site: `[4 | 2 x4 cross | -1 x4 at distance 2] / 8`; the other colour:
     /// `[6 | 2 x4 diagonal | -3/2 x4 at distance 2] / 8`, both as published (kept in sixteenths
-    /// for the half-integer taps).
+    /// for the half-integer taps). Sums stay within +-7200, so 16 bits suffice.
     #[inline(always)]
-    fn at_colour(r: &Rows<'_>, i: usize) -> (i32, i32, i32) {
-        let z = r.z;
-        let c = z[i] as i32;
-        let cross = r.m1[i] as i32 + r.p1[i] as i32 + z[i - 1] as i32 + z[i + 1] as i32;
-        let far = r.m2[i] as i32 + r.p2[i] as i32 + z[i - 2] as i32 + z[i + 2] as i32;
-        let diag =
-            r.m1[i - 1] as i32 + r.m1[i + 1] as i32 + r.p1[i - 1] as i32 + r.p1[i + 1] as i32;
-        let g = (4 * c + 2 * cross - far + 4) >> 3;
-        let d = (12 * c + 4 * diag - 3 * far + 8) >> 4;
-        (c, g, d)
+    fn at_colour(n: &Nb) -> (i16, i16, i16) {
+        let cross = n.u1 + n.d1 + n.l1 + n.r1;
+        let far = n.u2 + n.d2 + n.l2 + n.r2;
+        let diag = n.ul + n.ur + n.dl + n.dr;
+        let g = (4 * n.c + 2 * cross - far + 4) >> 3;
+        let d = (12 * n.c + 4 * diag - 3 * far + 8) >> 4;
+        (n.c, clamp8(g), clamp8(d))
     }
 
     /// At a green site, the colour to the left and right: `[5 | 4 x2 horizontal | -1 x2 at
     /// horizontal distance 2 | -1 x4 diagonal | 1/2 x2 at vertical distance 2] / 8`; the colour
     /// above and below uses the transposed kernel.
     #[inline(always)]
-    fn at_green(r: &Rows<'_>, i: usize) -> (i32, i32, i32) {
-        let z = r.z;
-        let g = z[i] as i32;
-        let horiz = z[i - 1] as i32 + z[i + 1] as i32;
-        let vert = r.m1[i] as i32 + r.p1[i] as i32;
-        let far_h = z[i - 2] as i32 + z[i + 2] as i32;
-        let far_v = r.m2[i] as i32 + r.p2[i] as i32;
-        let diag =
-            r.m1[i - 1] as i32 + r.m1[i + 1] as i32 + r.p1[i - 1] as i32 + r.p1[i + 1] as i32;
-        let common = 10 * g - 2 * diag + 8;
+    fn at_green(n: &Nb) -> (i16, i16, i16) {
+        let horiz = n.l1 + n.r1;
+        let vert = n.u1 + n.d1;
+        let far_h = n.l2 + n.r2;
+        let far_v = n.u2 + n.d2;
+        let diag = n.ul + n.ur + n.dl + n.dr;
+        let common = 10 * n.c - 2 * diag + 8;
         let c = (common + 8 * horiz - 2 * far_h + far_v) >> 4;
         let d = (common + 8 * vert - 2 * far_v + far_h) >> 4;
-        (c, g, d)
+        (clamp8(c), n.c, clamp8(d))
     }
 }
 
 #[inline(always)]
-fn clamp_u8(v: i32) -> u8 {
-    v.clamp(0, 255) as u8
+fn clamp8(v: i16) -> i16 {
+    v.clamp(0, 255)
 }
 
 /// Mean of R, G, B rounded to nearest (`(r + g + b + 1) / 3`; a third never ties).
 #[inline(always)]
 pub(crate) fn gray_of(r: u8, g: u8, b: u8) -> u8 {
-    ((r as u32 + g as u32 + b as u32 + 1) / 3) as u8
+    gray16(r as u16 + g as u16 + b as u16)
 }
 
-/// Writes pixel `x` of the row from its `(c, g, d)` interpolation.
+/// `(s + 1) / 3` for sums `s <= 765`, as a multiply-high (exact in that range, checked by a test),
+/// which vectorises where a division does not.
 #[inline(always)]
-fn put<const C_IS_RED: bool>(
-    rgb: &mut Option<&mut [u8]>,
-    gray: &mut Option<&mut [u8]>,
-    x: usize,
-    (c, g, d): (i32, i32, i32),
-) {
-    let (c, g, d) = (clamp_u8(c), clamp_u8(g), clamp_u8(d));
-    let (r, b) = if C_IS_RED { (c, d) } else { (d, c) };
-    if let Some(rgb) = rgb.as_deref_mut() {
-        let px = &mut rgb[3 * x..3 * x + 3];
-        px[0] = r;
-        px[1] = g;
-        px[2] = b;
-    }
-    if let Some(gray) = gray.as_deref_mut() {
-        gray[x] = gray_of(r, g, b);
-    }
+fn gray16(s: u16) -> u8 {
+    (((s + 1) as u32 * 21846) >> 16) as u8
 }
 
-/// One output row: pairs of (colour, green) or (green, colour) sites, then the odd last pixel.
-fn row_loop<K: Kernel, const G_FIRST: bool, const C_IS_RED: bool>(
+/// One output row: kernel outputs for every pixel pair, at unit stride.
+#[inline(always)]
+fn row_loop<
+    K: Kernel,
+    const G_FIRST: bool,
+    const C_IS_RED: bool,
+    const RGB: bool,
+    const GRAY: bool,
+>(
     rows: &Rows<'_>,
-    w: usize,
-    mut rgb: Option<&mut [u8]>,
-    mut gray: Option<&mut [u8]>,
+    pairs: usize,
+    out: Outputs<'_>,
 ) {
-    let at_even = |i: usize| {
-        if G_FIRST {
-            K::at_green(rows, i)
-        } else {
-            K::at_colour(rows, i)
-        }
-    };
-    let at_odd = |i: usize| {
-        if G_FIRST {
-            K::at_colour(rows, i)
-        } else {
-            K::at_green(rows, i)
-        }
-    };
-    let pairs = w / 2;
-    for k in 0..pairs {
-        let x = 2 * k;
-        put::<C_IS_RED>(&mut rgb, &mut gray, x, at_even(x + PAD));
-        put::<C_IS_RED>(&mut rgb, &mut gray, x + 1, at_odd(x + 1 + PAD));
+    let n = pairs;
+    fn at<'a>(p: &Plane<'a>, n: usize) -> (&'a [u8], &'a [u8]) {
+        (&p.e[..n + 2], &p.o[..n + 2])
     }
-    if w % 2 == 1 {
-        let x = w - 1;
-        put::<C_IS_RED>(&mut rgb, &mut gray, x, at_even(x + PAD));
+    let (m2e, m2o) = at(&rows.m2, n);
+    let (m1e, m1o) = at(&rows.m1, n);
+    let (ze, zo) = at(&rows.z, n);
+    let (p1e, p1o) = at(&rows.p1, n);
+    let (p2e, p2o) = at(&rows.p2, n);
+    let Outputs {
+        r0,
+        g0,
+        b0,
+        r1,
+        g1,
+        b1,
+        y0,
+        y1,
+    } = out;
+    let (r0, g0, b0) = (&mut r0[..n], &mut g0[..n], &mut b0[..n]);
+    let (r1, g1, b1) = (&mut r1[..n], &mut g1[..n], &mut b1[..n]);
+    let (y0, y1) = (&mut y0[..n], &mut y1[..n]);
+    let v = |s: &[u8], i: usize| s[i] as i16;
+    for k in 0..n {
+        // Pixel 2k sits at even padded index 2k + 2, pixel 2k + 1 at odd index 2k + 3.
+        let even = Nb {
+            c: v(ze, k + 1),
+            l1: v(zo, k),
+            r1: v(zo, k + 1),
+            l2: v(ze, k),
+            r2: v(ze, k + 2),
+            u1: v(m1e, k + 1),
+            d1: v(p1e, k + 1),
+            u2: v(m2e, k + 1),
+            d2: v(p2e, k + 1),
+            ul: v(m1o, k),
+            ur: v(m1o, k + 1),
+            dl: v(p1o, k),
+            dr: v(p1o, k + 1),
+        };
+        let odd = Nb {
+            c: v(zo, k + 1),
+            l1: v(ze, k + 1),
+            r1: v(ze, k + 2),
+            l2: v(zo, k),
+            r2: v(zo, k + 2),
+            u1: v(m1o, k + 1),
+            d1: v(p1o, k + 1),
+            u2: v(m2o, k + 1),
+            d2: v(p2o, k + 1),
+            ul: v(m1e, k + 1),
+            ur: v(m1e, k + 2),
+            dl: v(p1e, k + 1),
+            dr: v(p1e, k + 2),
+        };
+        let (c0, gg0, d0) = if G_FIRST {
+            K::at_green(&even)
+        } else {
+            K::at_colour(&even)
+        };
+        let (c1, gg1, d1) = if G_FIRST {
+            K::at_colour(&odd)
+        } else {
+            K::at_green(&odd)
+        };
+        let (rr0, bb0, rr1, bb1) = if C_IS_RED {
+            (c0, d0, c1, d1)
+        } else {
+            (d0, c0, d1, c1)
+        };
+        if RGB {
+            r0[k] = rr0 as u8;
+            g0[k] = gg0 as u8;
+            b0[k] = bb0 as u8;
+            r1[k] = rr1 as u8;
+            g1[k] = gg1 as u8;
+            b1[k] = bb1 as u8;
+        }
+        if GRAY {
+            y0[k] = gray16((rr0 + gg0 + bb0) as u16);
+            y1[k] = gray16((rr1 + gg1 + bb1) as u16);
+        }
     }
 }
 
@@ -744,6 +986,39 @@ mod tests {
                 assert_eq!(gray, expect, "{method} {p:?}");
                 assert_eq!(gray_only, expect, "{method} {p:?}");
             }
+        }
+    }
+
+    #[test]
+    fn baseline_and_avx2_builds_agree() {
+        for (w, h) in [(64usize, 48usize), (37, 23), (3, 2)] {
+            let raw = random_bytes(w * h, 31);
+            for method in [DemosaicMethod::Bilinear, DemosaicMethod::Mhc] {
+                let mut base = Demosaicer::new(method).baseline_only();
+                for p in BayerPattern::ALL {
+                    let (mut rgb, mut gray) = (vec![0; 3 * w * h], vec![0; w * h]);
+                    base.demosaic_rgb_gray(&raw, w as u32, h as u32, p, &mut rgb, &mut gray)
+                        .unwrap();
+                    let reference = match method {
+                        DemosaicMethod::Bilinear => naive_bilinear(&raw, w, h, p),
+                        DemosaicMethod::Mhc => naive_mhc(&raw, w, h, p),
+                    };
+                    assert_eq!(rgb, reference, "{method} {p:?} {w}x{h}");
+                    assert_eq!(rgb, run(method, &raw, w, h, p));
+                    let mut fast_gray = vec![0; w * h];
+                    Demosaicer::new(method)
+                        .demosaic_gray(&raw, w as u32, h as u32, p, &mut fast_gray)
+                        .unwrap();
+                    assert_eq!(gray, fast_gray);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn multiply_high_gray_is_the_rounded_mean() {
+        for s in 0..=765u16 {
+            assert_eq!(gray16(s) as u16, (s + 1) / 3, "sum {s}");
         }
     }
 

@@ -25,7 +25,13 @@ pub const GAIN_MAX: f64 = u16::MAX as f64 / GAIN_ONE as f64;
 /// Applies one Q4.12 gain to a dark-subtracted value.
 #[inline(always)]
 fn scale(v: u8, gain: u16) -> u8 {
-    ((v as u32 * gain as u32 + (1 << (GAIN_FRAC_BITS - 1))) >> GAIN_FRAC_BITS).min(255) as u8
+    // `(v * g + 2048) >> 12` as 16-bit lanes: with `v << 4` (fits 12 bits) the product's high half
+    // is `v * g >> 12` and bit 15 of its low half is the rounding bit; the vectoriser maps this to
+    // pmulhuw/pmullw, where a 32-bit product would not vectorise well.
+    let v16 = (v as u16) << (16 - GAIN_FRAC_BITS);
+    let hi = ((v16 as u32 * gain as u32) >> 16) as u16;
+    let lo = v16.wrapping_mul(gain);
+    (hi + (lo >> 15)).min(255) as u8
 }
 
 /// Corrects `src` into `dst` with gains (and dark values) of the same length.

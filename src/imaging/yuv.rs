@@ -58,7 +58,7 @@ impl YuvRange {
     }
 
     /// Encoding rows (16.16) for Y, U, V from R, G, B, and the offset of Y.
-    fn encode(self) -> ([[i64; 3]; 3], i64) {
+    fn encode(self) -> ([[i32; 3]; 3], i32) {
         match self {
             // The full-range matrix scaled by 219/255 (Y) and 224/255 (chroma).
             YuvRange::Video => (
@@ -128,17 +128,31 @@ pub fn yuv420p_to_rgb_with(
     let (y_plane, chroma) = data.split_at(w * h);
     let (u_plane, v_plane) = chroma.split_at(cw * ch);
     let k = range.decode();
+    // Pixels come in pairs sharing one chroma sample: the chroma terms are computed once a pair.
+    let pixel = |px: &mut [u8], yv: u8, rv: i32, guv: i32, bu: i32| {
+        let c = k.ky * (yv as i32 - k.y0) + 32768;
+        px[0] = ((c + rv) >> 16).clamp(0, 255) as u8;
+        px[1] = ((c - guv) >> 16).clamp(0, 255) as u8;
+        px[2] = ((c + bu) >> 16).clamp(0, 255) as u8;
+    };
     for (y, out_row) in out.chunks_exact_mut(3 * w).enumerate() {
         let y_row = &y_plane[y * w..][..w];
         let u_row = &u_plane[(y / 2) * cw..][..cw];
         let v_row = &v_plane[(y / 2) * cw..][..cw];
-        for (x, (px, &yv)) in out_row.chunks_exact_mut(3).zip(y_row).enumerate() {
-            let u = u_row[x / 2] as i32 - 128;
-            let v = v_row[x / 2] as i32 - 128;
-            let c = k.ky * (yv as i32 - k.y0) + 32768;
-            px[0] = ((c + k.rv * v) >> 16).clamp(0, 255) as u8;
-            px[1] = ((c - k.gu * u - k.gv * v) >> 16).clamp(0, 255) as u8;
-            px[2] = ((c + k.bu * u) >> 16).clamp(0, 255) as u8;
+        let (pairs, tail) = out_row.split_at_mut(6 * (w / 2));
+        for ((px, yy), (&u, &v)) in pairs
+            .chunks_exact_mut(6)
+            .zip(y_row.chunks_exact(2))
+            .zip(u_row.iter().zip(v_row))
+        {
+            let (u, v) = (u as i32 - 128, v as i32 - 128);
+            let (rv, guv, bu) = (k.rv * v, k.gu * u + k.gv * v, k.bu * u);
+            pixel(&mut px[..3], yy[0], rv, guv, bu);
+            pixel(&mut px[3..], yy[1], rv, guv, bu);
+        }
+        if !tail.is_empty() {
+            let (u, v) = (u_row[cw - 1] as i32 - 128, v_row[cw - 1] as i32 - 128);
+            pixel(tail, y_row[w - 1], k.rv * v, k.gu * u + k.gv * v, k.bu * u);
         }
     }
     Ok(())
@@ -173,31 +187,34 @@ pub fn rgb_to_yuv420p_with(
     let (u_plane, v_plane) = chroma.split_at_mut(cw * h.div_ceil(2));
 
     for (y_out, px) in y_plane.iter_mut().zip(rgb.chunks_exact(3)) {
-        let acc = m[0][0] * px[0] as i64 + m[0][1] * px[1] as i64 + m[0][2] * px[2] as i64;
-        *y_out = ((y_off << 16) + acc + 32768)
-            .div_euclid(65536)
-            .clamp(0, 255) as u8;
+        let acc = m[0][0] * px[0] as i32 + m[0][1] * px[1] as i32 + m[0][2] * px[2] as i32;
+        *y_out = (((y_off << 16) + acc + 32768) >> 16).clamp(0, 255) as u8;
     }
-    for (i, (u_out, v_out)) in u_plane.iter_mut().zip(v_plane.iter_mut()).enumerate() {
-        let (bx, by) = (2 * (i % cw), 2 * (i / cw));
-        let mut sum = [0i64; 3];
-        let mut n = 0i64;
-        for yy in by..(by + 2).min(h) {
-            for xx in bx..(bx + 2).min(w) {
-                let px = &rgb[3 * (yy * w + xx)..][..3];
-                for c in 0..3 {
-                    sum[c] += px[c] as i64;
+    // Each chroma sample is the mean over its 2x2 block. Edge blocks of odd sizes clamp the
+    // coordinates, which repeats the available pixels equally often, so the sum of four is still
+    // four times their mean.
+    let ch = h.div_ceil(2);
+    for cy in 0..ch {
+        let rows = [2 * cy, (2 * cy + 1).min(h - 1)].map(|y| &rgb[3 * w * y..][..3 * w]);
+        let u_row = &mut u_plane[cy * cw..][..cw];
+        let v_row = &mut v_plane[cy * cw..][..cw];
+        for (cx, (u_out, v_out)) in u_row.iter_mut().zip(v_row.iter_mut()).enumerate() {
+            let xs = [2 * cx, (2 * cx + 1).min(w - 1)];
+            let mut sum = [0i32; 3];
+            for row in rows {
+                for x in xs {
+                    for (c, s) in sum.iter_mut().enumerate() {
+                        *s += row[3 * x + c] as i32;
+                    }
                 }
-                n += 1;
             }
+            let chroma = |m: [i32; 3]| {
+                let acc = m[0] * sum[0] + m[1] * sum[1] + m[2] * sum[2];
+                (128 + ((acc + (1 << 17)) >> 18)).clamp(0, 255) as u8
+            };
+            *u_out = chroma(m[1]);
+            *v_out = chroma(m[2]);
         }
-        let chroma = |row: [i64; 3]| {
-            let acc = row[0] * sum[0] + row[1] * sum[1] + row[2] * sum[2];
-            let unit = n * 65536;
-            (128 + (acc + unit / 2).div_euclid(unit)).clamp(0, 255) as u8
-        };
-        *u_out = chroma(m[1]);
-        *v_out = chroma(m[2]);
     }
     Ok(())
 }
