@@ -40,14 +40,14 @@ fn raw_ranges_absolute_units_and_range_errors() {
     assert_eq!((shutter.raw_min, shutter.raw_max), (1, 4095));
     let abs = shutter.absolute.expect("shutter has absolute control");
     assert_eq!(abs.unit, Unit::Seconds);
-    // 2 us per raw step (the mock's scale), so the absolute range follows the raw range.
-    assert!((abs.min - 2e-6).abs() < 1e-12 && (abs.max - 4095.0 * 2e-6).abs() < 1e-12);
+    // 10 us per raw step (the mock's scale), so the absolute range follows the raw range.
+    assert!((abs.min - 10e-6).abs() < 1e-12 && (abs.max - 4095.0 * 10e-6).abs() < 1e-12);
 
     cam.set_raw(Feature::Shutter, 1600).unwrap();
     assert_eq!(cam.get_raw(Feature::Shutter).unwrap(), 1600);
-    assert!((cam.get_absolute(Feature::Shutter).unwrap() - 0.0032).abs() < 1e-12);
+    assert!((cam.get_absolute(Feature::Shutter).unwrap() - 0.016).abs() < 1e-12);
     cam.set_absolute(Feature::Shutter, 0.004).unwrap();
-    assert_eq!(control.true_value(Feature::Shutter), Some(2000));
+    assert_eq!(control.true_value(Feature::Shutter), Some(400));
 
     let err = cam.set_raw(Feature::Shutter, 5000).unwrap_err();
     assert_eq!(err.kind(), ErrorKind::OutOfRange);
@@ -190,7 +190,7 @@ fn hanging_call_times_out_naming_the_feature() {
 
     // Reconnect abandons the stuck thread and reopens the same device on a fresh one.
     cam.reconnect().unwrap();
-    assert_eq!(cam.get_raw(Feature::Shutter).unwrap(), 500);
+    assert_eq!(cam.get_raw(Feature::Shutter).unwrap(), 100);
     assert_eq!(
         cam.get_raw(Feature::Gain).unwrap_err().kind(),
         ErrorKind::Timeout

@@ -8,8 +8,11 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 
 use brushcam::device::camera::open::{self, CameraSpec};
-use brushcam::device::camera::{CameraHandle, Feature, FeatureMode};
-use brushcam::imaging::{DemosaicMethod, FramePipeline};
+use brushcam::device::camera::{CameraHandle, Feature, FeatureMode, MockControl};
+use brushcam::geometry::Pose;
+use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline};
+use brushcam::sequence::{SequenceInfo, SequenceWriter};
+use brushcam::sim::CameraModel;
 
 #[derive(clap::Args)]
 pub struct CameraArgs {
@@ -61,7 +64,16 @@ fn spec(args: &CameraArgs) -> anyhow::Result<CameraSpec> {
 }
 
 fn open_camera(args: &CameraArgs) -> anyhow::Result<CameraHandle> {
+    Ok(open_camera_with_mock(args)?.0)
+}
+
+/// Opens the camera; for the simulated one also returns its control (for the truth poses).
+fn open_camera_with_mock(args: &CameraArgs) -> anyhow::Result<(CameraHandle, Option<MockControl>)> {
     let spec = spec(args)?;
+    let mock = match &spec {
+        CameraSpec::Mock { model } => Some(open::simulated_mock(model, 1, None)?),
+        _ => None,
+    };
     let profiles = args.profiles.is_dir().then_some(args.profiles.as_path());
     if profiles.is_none() {
         tracing::warn!(
@@ -69,7 +81,9 @@ fn open_camera(args: &CameraArgs) -> anyhow::Result<CameraHandle> {
             args.profiles.display()
         );
     }
-    open::open(&spec, None, profiles).with_context(|| format!("opening {spec}"))
+    let cam =
+        open::open(&spec, mock.clone(), profiles).with_context(|| format!("opening {spec}"))?;
+    Ok((cam, mock))
 }
 
 pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
@@ -95,8 +109,8 @@ pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         CameraCommand::Grab { output, frames } => {
-            let mut cam = open_camera(&args)?;
-            grab(&mut cam, output, *frames)?;
+            let (mut cam, mock) = open_camera_with_mock(&args)?;
+            grab(&mut cam, mock.as_ref(), output, *frames)?;
             Ok(ExitCode::SUCCESS)
         }
     }
@@ -170,7 +184,12 @@ fn set(cam: &mut CameraHandle, feature: &str, value: &str, absolute: bool) -> an
     Ok(())
 }
 
-fn grab(cam: &mut CameraHandle, output: &Path, frames: u32) -> anyhow::Result<()> {
+fn grab(
+    cam: &mut CameraHandle,
+    mock: Option<&MockControl>,
+    output: &Path,
+    frames: u32,
+) -> anyhow::Result<()> {
     let single_png = frames <= 1
         && output
             .extension()
@@ -200,7 +219,15 @@ fn grab(cam: &mut CameraHandle, output: &Path, frames: u32) -> anyhow::Result<()
         grabbed.push(cam.next_frame(wait)?);
     }
     cam.stop()?;
-    write_sequence(output, &grabbed)?;
+    let mode = cam.current_mode()?;
+    let fps = mode.frame_rates.first().copied().unwrap_or(30.0);
+    let truth = mock.map(|m| {
+        grabbed
+            .iter()
+            .filter_map(|f| m.true_pose(f.sequence))
+            .collect::<Vec<_>>()
+    });
+    write_sequence(output, &grabbed, fps, truth.as_deref())?;
     let s = cam.stats();
     println!(
         "wrote {} frames to {} (dropped {}, corrupt {})",
@@ -212,7 +239,40 @@ fn grab(cam: &mut CameraHandle, output: &Path, frames: u32) -> anyhow::Result<()
     Ok(())
 }
 
-fn write_sequence(dir: &Path, frames: &[brushcam::imaging::Frame]) -> anyhow::Result<()> {
-    let _ = (dir, frames);
-    bail!("sequence output is not available yet: the sequence writer has not landed")
+/// Writes frames in the recorded-sequence format, so `brushcam mosaic` can replay a capture.
+fn write_sequence(
+    dir: &Path,
+    frames: &[Frame],
+    fps: f64,
+    truth: Option<&[Pose]>,
+) -> anyhow::Result<()> {
+    let Some(first) = frames.first() else {
+        bail!("no frames to write");
+    };
+    let px_per_mm = match (first.width, first.format) {
+        (1024, brushcam::imaging::PixelFormat::Bayer8(_)) => {
+            truth.map(|_| CameraModel::fo323c().px_per_mm)
+        }
+        (320, brushcam::imaging::PixelFormat::Yuv420p) => {
+            truth.map(|_| CameraModel::webcam().px_per_mm)
+        }
+        _ => None,
+    };
+    let info = SequenceInfo {
+        width: first.width,
+        height: first.height,
+        pixel_format: first.format,
+        fps,
+        px_per_mm,
+        lens: None,
+    };
+    let mut writer = SequenceWriter::create(dir, &info)
+        .with_context(|| format!("creating sequence {}", dir.display()))?;
+    for f in frames {
+        writer.write_frame(f)?;
+    }
+    if let Some(poses) = truth.filter(|t| t.len() == frames.len()) {
+        writer.write_truth(poses)?;
+    }
+    Ok(())
 }

@@ -155,7 +155,7 @@ impl MockSpec {
             Feature::Shutter,
             MockFeature::honest(
                 abs_info(1, 4095, shutter, Unit::Seconds),
-                800,
+                100,
                 Some(shutter),
             ),
         );
@@ -512,7 +512,7 @@ impl MockCamera {
     }
 
     fn device_id(d: &MockDevice) -> String {
-        format!("mock:{}", d.spec.model)
+        d.spec.model.clone()
     }
 
     /// Locks the device, failing with `Lost` when disconnected and blocking first if `feature`
@@ -585,7 +585,10 @@ impl Camera for MockCamera {
     }
 
     fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
-        Ok(self.enter(None)?.spec.mode.clone())
+        let d = self.enter(None)?;
+        let mut mode = d.spec.mode.clone();
+        mode.frame_rates = vec![d.spec.sensor_state().fps];
+        Ok(mode)
     }
 
     fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
