@@ -533,10 +533,7 @@ impl MockCamera {
         Ok(d)
     }
 
-    fn feature<'a>(
-        d: &'a mut MockDevice,
-        feature: Feature,
-    ) -> Result<&'a mut MockFeature, CameraError> {
+    fn feature(d: &mut MockDevice, feature: Feature) -> Result<&mut MockFeature, CameraError> {
         let id = Self::device_id(d);
         d.spec
             .features

@@ -271,8 +271,8 @@ pub fn convert_into(
                 for cx in 0..cw {
                     let i = 4 * cx;
                     // For an odd width the last pair still holds U and V at i+1, i+3.
-                    let u = (r0[i + 1] as u16 + r1[i + 1] as u16 + 1) / 2;
-                    let v = (r0[i + 3] as u16 + r1[i + 3] as u16 + 1) / 2;
+                    let u = (r0[i + 1] as u16 + r1[i + 1] as u16).div_ceil(2);
+                    let v = (r0[i + 3] as u16 + r1[i + 3] as u16).div_ceil(2);
                     uplane[cy * cw + cx] = u as u8;
                     vplane[cy * cw + cx] = v as u8;
                 }
