@@ -49,12 +49,24 @@ fn bench(c: &mut Criterion) {
     let area = Rect::new(0, 0, COLS, ROWS);
     let mut buf = Buffer::empty(area);
     let mut hb = HalfBlock::new();
-    let footprint = [(1000.0, 800.0), (2024.0, 800.0), (2024.0, 1568.0), (1000.0, 1568.0)];
+    let footprint = [
+        (1000.0, 800.0),
+        (2024.0, 800.0),
+        (2024.0, 1568.0),
+        (1000.0, 1568.0),
+    ];
     c.bench_function("halfblock 4000x3000 -> 200x60", |b| {
         b.iter(|| {
             let img = ImageRef::new(MW, MH, &rgb, Some(&covered)).unwrap();
             let vp = Viewport::fit(MW, MH, COLS, ROWS);
-            hb.render(&img, &vp, Some((&footprint, [0, 255, 0])), area, &mut buf, ColorMode::TrueColor);
+            hb.render(
+                &img,
+                &vp,
+                Some((&footprint, [0, 255, 0])),
+                area,
+                &mut buf,
+                ColorMode::TrueColor,
+            );
             black_box(&buf);
         })
     });
@@ -62,7 +74,14 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let img = ImageRef::new(MW, MH, &rgb, Some(&covered)).unwrap();
             let vp = Viewport::fit(MW, MH, COLS, ROWS);
-            hb.render(&img, &vp, Some((&footprint, [0, 255, 0])), area, &mut buf, ColorMode::Indexed256);
+            hb.render(
+                &img,
+                &vp,
+                Some((&footprint, [0, 255, 0])),
+                area,
+                &mut buf,
+                ColorMode::Indexed256,
+            );
             black_box(&buf);
         })
     });

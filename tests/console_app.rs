@@ -62,7 +62,12 @@ fn select(app: &mut App, feature: Feature) {
 fn screen_text(buf: &Buffer) -> String {
     let a = *buf.area();
     (a.y..a.bottom())
-        .map(|y| (a.x..a.right()).map(|x| buf[(x, y)].symbol().to_string()).collect::<String>() + "\n")
+        .map(|y| {
+            (a.x..a.right())
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
         .collect()
 }
 
@@ -77,9 +82,17 @@ fn camera_keys_set_features_through_the_mock_and_show_read_back() {
     key(&mut app, KeyCode::Right);
     let after = mock.true_value(Feature::Gain).unwrap();
     assert_eq!(after, before + 1, "fine step is one raw step of 0..255");
-    assert_eq!(app.state.selected_row().unwrap().raw, Some(after), "read-back shown");
+    assert_eq!(
+        app.state.selected_row().unwrap().raw,
+        Some(after),
+        "read-back shown"
+    );
     key(&mut app, KeyCode::PageUp);
-    assert_eq!(mock.true_value(Feature::Gain).unwrap(), after + 12, "coarse step is 1/20 of the range");
+    assert_eq!(
+        mock.true_value(Feature::Gain).unwrap(),
+        after + 12,
+        "coarse step is 1/20 of the range"
+    );
 
     // Typing an exact shutter in milliseconds.
     select(&mut app, Feature::Shutter);
@@ -89,7 +102,11 @@ fn camera_keys_set_features_through_the_mock_and_show_read_back() {
     let exposure = mock.sensor_state().exposure_s;
     assert!((exposure - 0.0025).abs() < 1e-9, "{exposure}");
     assert_eq!(app.state.selected_row().unwrap().absolute, Some(exposure));
-    assert_eq!(app.state.exposure_s, Some(exposure), "the speed guard follows the shutter");
+    assert_eq!(
+        app.state.exposure_s,
+        Some(exposure),
+        "the speed guard follows the shutter"
+    );
     // The panel shows it.
     let area = Rect::new(0, 0, 60, 18);
     let mut buf = Buffer::empty(area);
@@ -123,7 +140,11 @@ fn light_keys_change_the_mock_controller_and_show_read_back() {
     assert_eq!(emitted.levels()[Segment::North], 8);
     key(&mut app, KeyCode::Right);
     assert_eq!(emitted.levels()[Segment::North], 9, "the LEDs changed");
-    assert_eq!(app.state.light.levels[Segment::North], 9, "read back from the controller");
+    assert_eq!(
+        app.state.light.levels[Segment::North],
+        9,
+        "read back from the controller"
+    );
     // Ring: down three rows (N, E, S, W, ring order), typed level.
     for _ in 0..4 {
         key(&mut app, KeyCode::Down);
@@ -141,8 +162,14 @@ fn light_keys_change_the_mock_controller_and_show_read_back() {
     assert_eq!(emitted.levels()[Segment::Ring], 8);
     assert!(app.state.light.error.is_some());
     key(&mut app, KeyCode::Char('0'));
-    assert_eq!(emitted.levels(), brushcam::device::light::SegmentLevels::OFF);
-    assert_eq!(app.state.light.levels, brushcam::device::light::SegmentLevels::OFF);
+    assert_eq!(
+        emitted.levels(),
+        brushcam::device::light::SegmentLevels::OFF
+    );
+    assert_eq!(
+        app.state.light.levels,
+        brushcam::device::light::SegmentLevels::OFF
+    );
 }
 
 #[test]
@@ -158,7 +185,10 @@ fn steering_moves_the_simulated_scanner() {
     key(&mut app, KeyCode::Char('I'));
     let f = cam.next_frame(Duration::from_secs(5)).unwrap();
     let p = mock.true_pose(f.sequence).unwrap();
-    assert!((p.x - (home.x + 12.0)).abs() < 1e-9 && (p.y - (home.y - 24.0)).abs() < 1e-9, "{p:?}");
+    assert!(
+        (p.x - (home.x + 12.0)).abs() < 1e-9 && (p.y - (home.y - 24.0)).abs() < 1e-9,
+        "{p:?}"
+    );
 }
 
 /// Ticks the app until `done` holds, at most `tries` times (bounded polling, no timing asserts).
@@ -180,7 +210,10 @@ fn mosaicking_saving_and_unsaved_questions() {
     app.rig.set_scripted(true);
     app.start_engine().unwrap();
     // Paused engine: live view and histogram, no mosaic.
-    assert!(tick_until(&mut app, 500, |a| a.state.histogram.is_some()), "no snapshot");
+    assert!(
+        tick_until(&mut app, 500, |a| a.state.histogram.is_some()),
+        "no snapshot"
+    );
     assert!(!app.state.unsaved);
     key(&mut app, KeyCode::Char('q'));
     assert!(app.should_quit(), "nothing to lose: quits at once");
@@ -191,7 +224,8 @@ fn mosaicking_saving_and_unsaved_questions() {
     key(&mut app, KeyCode::Char(' '));
     assert!(app.state.mosaicking);
     assert!(
-        tick_until(&mut app, 1500, |a| a.state.telemetry.frames_processed >= 10 && a.state.overview.is_some()),
+        tick_until(&mut app, 1500, |a| a.state.telemetry.frames_processed >= 10
+            && a.state.overview.is_some()),
         "mosaic did not grow"
     );
     assert!(app.state.unsaved);
@@ -232,11 +266,17 @@ fn mosaicking_saving_and_unsaved_questions() {
     assert_eq!(dims.xppu, 5600, "5.6 px/mm = 5600 px/m");
     let csv = std::fs::read_to_string(saved.join("poses.csv")).unwrap();
     assert!(csv.lines().count() > 10, "{csv}");
-    let settings: toml::Value = toml::from_str(&std::fs::read_to_string(saved.join("settings.toml")).unwrap()).unwrap();
+    let settings: toml::Value =
+        toml::from_str(&std::fs::read_to_string(saved.join("settings.toml")).unwrap()).unwrap();
     assert_eq!(settings["scanner"]["px_per_mm"].as_float(), Some(5.6));
     assert_eq!(settings["light"]["levels"]["north"].as_integer(), Some(8));
-    assert_eq!(settings["engine"]["tracker"]["search_radius"].as_integer(), Some(8));
-    assert!(settings["camera"]["features"]["shutter"]["raw"].as_integer().is_some());
+    assert_eq!(
+        settings["engine"]["tracker"]["search_radius"].as_integer(),
+        Some(8)
+    );
+    assert!(settings["camera"]["features"]["shutter"]["raw"]
+        .as_integer()
+        .is_some());
     // Saved: quit needs no question; `s` in the question saves first.
     key(&mut app, KeyCode::Char('q'));
     assert!(app.should_quit());

@@ -92,14 +92,26 @@ fn preview_of_known_mosaic_cell_by_cell_truecolor_and_256() {
             for cx in 0..6u32 {
                 let cell = &buf[(1 + cx as u16, 1 + cy as u16)];
                 assert_eq!(cell.symbol(), HALF_BLOCK, "cell {cx},{cy}");
-                assert_eq!(cell.fg, col(expected_rgb(&ov, cx, 2 * cy, &pal)), "fg {cx},{cy} {mode:?}");
-                assert_eq!(cell.bg, col(expected_rgb(&ov, cx, 2 * cy + 1, &pal)), "bg {cx},{cy} {mode:?}");
+                assert_eq!(
+                    cell.fg,
+                    col(expected_rgb(&ov, cx, 2 * cy, &pal)),
+                    "fg {cx},{cy} {mode:?}"
+                );
+                assert_eq!(
+                    cell.bg,
+                    col(expected_rgb(&ov, cx, 2 * cy + 1, &pal)),
+                    "bg {cx},{cy} {mode:?}"
+                );
             }
         }
         let r = &panel.renderer;
         assert_eq!(r.kind_at(2, 1), Some(SubPixel::Hole));
         assert_eq!(r.kind_at(3, 1), Some(SubPixel::Hole));
-        assert_eq!(r.kind_at(5, 3), Some(SubPixel::Empty), "outside the scanned region");
+        assert_eq!(
+            r.kind_at(5, 3),
+            Some(SubPixel::Empty),
+            "outside the scanned region"
+        );
         assert_eq!(r.kind_at(0, 0), Some(SubPixel::Covered));
     }
 }
@@ -109,7 +121,9 @@ fn footprint_outline_and_downscale() {
     // A 40x20 gradient shown in 10x5 cells (10x10 sub-pixels): step 4, every 4th pixel sampled
     // at its centre (+2).
     let (w, h) = (40u32, 20u32);
-    let rgb: Vec<u8> = (0..w * h).flat_map(|i| [(i % w) as u8 * 5, (i / w) as u8 * 10, 7]).collect();
+    let rgb: Vec<u8> = (0..w * h)
+        .flat_map(|i| [(i % w) as u8 * 5, (i / w) as u8 * 10, 7])
+        .collect();
     let img = ImageRef::new(w, h, &rgb, None).unwrap();
     let area = Rect::new(0, 0, 10, 5);
     let vp = Viewport::fit(w, h, 10, 5);
@@ -118,7 +132,14 @@ fn footprint_outline_and_downscale() {
     let mut buf = Buffer::empty(area);
     // Outline the box (0,0)-(40,20) shifted: a rectangle from source (8, 4) to (24, 12).
     let corners = [(8.0, 8.0), (24.0, 8.0), (24.0, 16.0), (8.0, 16.0)];
-    hb.render(&img, &vp, Some((&corners, [0, 255, 0])), area, &mut buf, ColorMode::TrueColor);
+    hb.render(
+        &img,
+        &vp,
+        Some((&corners, [0, 255, 0])),
+        area,
+        &mut buf,
+        ColorMode::TrueColor,
+    );
     // Sub-pixel (i, j) samples source (4i + 2 - 0, 4j + 2 - y0); y0 = 10 - 10*4/2 = -10.
     assert_eq!(vp.y0, -10.0);
     for j in 0..10usize {
@@ -137,7 +158,11 @@ fn footprint_outline_and_downscale() {
                 assert_eq!(got, [0, 255, 0], "outline at {i},{j}");
             } else if (0.0..h as f64).contains(&sy) {
                 let s = (sy as u32 * w) as usize + sx;
-                assert_eq!(got, [rgb[3 * s], rgb[3 * s + 1], rgb[3 * s + 2]], "at {i},{j}");
+                assert_eq!(
+                    got,
+                    [rgb[3 * s], rgb[3 * s + 1], rgb[3 * s + 2]],
+                    "at {i},{j}"
+                );
             } else {
                 assert_eq!(got, Palette::default().empty, "outside source at {i},{j}");
             }
@@ -157,7 +182,11 @@ fn light_panel_shows_layout_levels_and_status() {
         .map(|y| (0..44).map(|x| buf[(x, y)].symbol().to_string()).collect())
         .collect();
     assert!(lines[1].contains("N █▌░░░░░░ 03"), "{}", lines[1]);
-    assert!(lines[2].contains("W ███▌░░░░ 07") && lines[2].contains("E ███████▌ 15"), "{}", lines[2]);
+    assert!(
+        lines[2].contains("W ███▌░░░░ 07") && lines[2].contains("E ███████▌ 15"),
+        "{}",
+        lines[2]
+    );
     assert!(lines[3].contains("R ▌░░░░░░░ 01"), "{}", lines[3]);
     assert!(lines[4].contains("S ░░░░░░░░ 00"), "{}", lines[4]);
     // North sits above west/east, south below: the physical layout.
@@ -173,21 +202,40 @@ fn histogram_panel_shows_saturation_counts() {
     // 10 pixels: red saturated in 3, green near-saturated (252) in 2.
     let mut rgb = Vec::new();
     for k in 0..10 {
-        rgb.extend_from_slice(&[if k < 3 { 255 } else { 100 }, if k < 2 { 252 } else { 50 }, 20]);
+        rgb.extend_from_slice(&[
+            if k < 3 { 255 } else { 100 },
+            if k < 2 { 252 } else { 50 },
+            20,
+        ]);
     }
     st.histogram = Some(RgbHistogram::from_rgb(&rgb, 1));
     let area = Rect::new(0, 0, 44, 10);
     let mut buf = Buffer::empty(area);
     HistogramPanel.draw(&st, area, &mut buf);
     let text: String = (0..10)
-        .map(|y| (0..44).map(|x| buf[(x, y)].symbol().to_string()).collect::<String>() + "\n")
+        .map(|y| {
+            (0..44)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
         .collect();
     assert!(text.contains("R:3/3 p255"), "{text}");
     assert!(text.contains("G:0/2 p252"), "{text}");
     assert!(text.contains("B:0/0 p20"), "{text}");
     assert!(text.contains("linear"), "{text}");
     // The plot draws each channel in its colour.
-    let colours: Vec<Color> = buf.content().iter().filter(|c| c.symbol().chars().all(|ch| ('\u{2800}'..='\u{28ff}').contains(&ch)) && c.symbol() != " ").map(|c| c.fg).collect();
+    let colours: Vec<Color> = buf
+        .content()
+        .iter()
+        .filter(|c| {
+            c.symbol()
+                .chars()
+                .all(|ch| ('\u{2800}'..='\u{28ff}').contains(&ch))
+                && c.symbol() != " "
+        })
+        .map(|c| c.fg)
+        .collect();
     for c in [Color::Red, Color::Green, Color::Blue] {
         assert!(colours.contains(&c), "{c:?} missing");
     }
@@ -212,11 +260,19 @@ fn status_panel_shows_rates_track_state_and_speed_warning() {
     let mut buf = Buffer::empty(area);
     StatusPanel.draw(&st, area, &mut buf);
     let text: String = (0..9)
-        .map(|y| (0..70).map(|x| buf[(x, y)].symbol().to_string()).collect::<String>() + "\n")
+        .map(|y| {
+            (0..70)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
         .collect();
     assert!(text.contains("MOSAICKING"), "{text}");
     assert!(text.contains("fps capture 30.0 engine 29.5"), "{text}");
-    assert!(text.contains("trackers 77") && text.contains("inliers 9"), "{text}");
+    assert!(
+        text.contains("trackers 77") && text.contains("inliers 9"),
+        "{text}"
+    );
     assert!(text.contains("speed 6.7 mm/s (limit 6.9)"), "{text}");
     assert!(text.contains("TOO FAST: blur"), "{text}");
     // WEAK in yellow.

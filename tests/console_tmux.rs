@@ -10,7 +10,9 @@ struct Session(String);
 
 impl Drop for Session {
     fn drop(&mut self) {
-        let _ = Command::new("tmux").args(["kill-session", "-t", &self.0]).output();
+        let _ = Command::new("tmux")
+            .args(["kill-session", "-t", &self.0])
+            .output();
     }
 }
 
@@ -78,32 +80,61 @@ fn console_in_tmux_mosaics_saves_and_quits() {
         sessions.display(),
         dir.path().join("console.log").display()
     );
-    tmux(&["new-session", "-d", "-s", &name, "-x", "120", "-y", "40", &cmd]).expect("tmux session");
+    tmux(&[
+        "new-session",
+        "-d",
+        "-s",
+        &name,
+        "-x",
+        "120",
+        "-y",
+        "40",
+        &cmd,
+    ])
+    .expect("tmux session");
     let _guard = Session(name.clone());
 
     let first = wait_for(&name, 200, |t| t.contains("mosaic empty"));
-    assert!(first.is_some(), "console did not come up:\n{}", capture(&name));
+    assert!(
+        first.is_some(),
+        "console did not come up:\n{}",
+        capture(&name)
+    );
     tmux(&["send-keys", "-t", &name, "Space"]).unwrap();
     let started = wait_for(&name, 300, |t| {
-        t.contains("MOSAICKING") && mosaic_size(t).is_some() && engine_fps(t).is_some_and(|f| f > 0.0)
+        t.contains("MOSAICKING")
+            && mosaic_size(t).is_some()
+            && engine_fps(t).is_some_and(|f| f > 0.0)
     })
     .unwrap_or_else(|| panic!("no mosaic or frame rate:\n{}", capture(&name)));
     let (w0, h0) = mosaic_size(&started).unwrap();
     let grown = wait_for(&name, 300, |t| {
         mosaic_size(t).is_some_and(|(w, h)| w as u64 * h as u64 > w0 as u64 * h0 as u64)
     });
-    assert!(grown.is_some(), "the mosaic did not grow from {w0}x{h0}:\n{}", capture(&name));
+    assert!(
+        grown.is_some(),
+        "the mosaic did not grow from {w0}x{h0}:\n{}",
+        capture(&name)
+    );
     assert!(grown.unwrap().contains('▀'), "no half-block preview");
 
     tmux(&["send-keys", "-t", &name, "s"]).unwrap();
-    let saved = wait_for(&name, 200, |t| t.contains("saved ") && t.contains("poses to"));
+    let saved = wait_for(&name, 200, |t| {
+        t.contains("saved ") && t.contains("poses to")
+    });
     assert!(saved.is_some(), "no save message:\n{}", capture(&name));
     let files = saved_files(&sessions);
-    assert_eq!(files, ["mosaic.png", "poses.csv", "settings.toml"], "{files:?}");
+    assert_eq!(
+        files,
+        ["mosaic.png", "poses.csv", "settings.toml"],
+        "{files:?}"
+    );
 
     // Still mosaicking, so the mosaic is unsaved again by now or soon: quit asks, `y` discards.
     tmux(&["send-keys", "-t", &name, "q"]).unwrap();
-    let asked = wait_for(&name, 100, |t| t.contains("Quit?") || !t.contains("Tracking"));
+    let asked = wait_for(&name, 100, |t| {
+        t.contains("Quit?") || !t.contains("Tracking")
+    });
     assert!(asked.is_some(), "{}", capture(&name));
     if asked.unwrap().contains("Quit?") {
         tmux(&["send-keys", "-t", &name, "y"]).unwrap();

@@ -41,7 +41,9 @@ pub struct ConsoleArgs {
 }
 
 pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
-    let data = dirs::data_dir().unwrap_or_else(|| PathBuf::from(".")).join("brushcam");
+    let data = dirs::data_dir()
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join("brushcam");
     let log_file = args.log_file.unwrap_or_else(|| data.join("console.log"));
     let buffer = brushcam::console::logging::init(log, &log_file)
         .with_context(|| format!("cannot open the log file {}", log_file.display()))?;
@@ -51,7 +53,10 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("--colors {other}: expected auto, truecolor or 256"))?,
     };
     let model = MockModel::from_name(&args.mock_camera).with_context(|| {
-        format!("--mock-camera {}: expected fo323c or webcam", args.mock_camera)
+        format!(
+            "--mock-camera {}: expected fo323c or webcam",
+            args.mock_camera
+        )
     })?;
     let engine = match &args.engine_config {
         Some(p) => EngineConfig::load(p)?,

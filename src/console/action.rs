@@ -167,9 +167,18 @@ mod tests {
 
     #[test]
     fn arrows_depend_on_focus() {
-        assert_eq!(default_binding(key(KeyCode::Up), Focus::Camera), Some(Action::Up));
-        assert_eq!(default_binding(key(KeyCode::Up), Focus::Preview), Some(Action::Pan(0, -1)));
-        assert_eq!(default_binding(key(KeyCode::PageDown), Focus::Light), Some(Action::Coarse(-1)));
+        assert_eq!(
+            default_binding(key(KeyCode::Up), Focus::Camera),
+            Some(Action::Up)
+        );
+        assert_eq!(
+            default_binding(key(KeyCode::Up), Focus::Preview),
+            Some(Action::Pan(0, -1))
+        );
+        assert_eq!(
+            default_binding(key(KeyCode::PageDown), Focus::Light),
+            Some(Action::Coarse(-1))
+        );
         assert_eq!(Focus::Camera.next().next().next(), Focus::Camera);
         assert_eq!(Focus::Light.previous(), Focus::Camera);
     }
@@ -181,7 +190,10 @@ mod tests {
                 if k.chars().count() == 1 {
                     let c = k.chars().next().unwrap_or(' ');
                     let ev = KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE);
-                    assert!(default_binding(ev, Focus::Camera).is_some(), "help lists unbound {c:?}");
+                    assert!(
+                        default_binding(ev, Focus::Camera).is_some(),
+                        "help lists unbound {c:?}"
+                    );
                 }
             }
         }

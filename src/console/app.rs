@@ -74,7 +74,11 @@ impl App {
     pub fn new(mut rig: Rig, options: AppOptions, log: LogBuffer) -> Self {
         let mut state = ConsoleState::new(log, options.color_mode);
         state.devices = rig.description.clone();
-        state.camera_identity = format!("{} {}", rig.camera.identity().vendor, rig.camera.identity().model);
+        state.camera_identity = format!(
+            "{} {}",
+            rig.camera.identity().vendor,
+            rig.camera.identity().model
+        );
         state.camera_profile = rig.camera.profile().name();
         state.px_per_mm = rig.px_per_mm;
         state.scripted = rig.is_scripted();
@@ -129,7 +133,11 @@ impl App {
     }
 
     /// Draws the open overlay, if any, over `screen`.
-    pub fn draw_overlay(&mut self, screen: ratatui::layout::Rect, buf: &mut ratatui::buffer::Buffer) {
+    pub fn draw_overlay(
+        &mut self,
+        screen: ratatui::layout::Rect,
+        buf: &mut ratatui::buffer::Buffer,
+    ) {
         if let Some(o) = self.overlay.as_mut() {
             let area = o.area(screen);
             o.draw(&self.state, area, buf);
@@ -182,10 +190,11 @@ impl App {
             KeyCode::Backspace => {
                 text.pop();
             }
-            KeyCode::Char(c) if c.is_ascii_digit() || c == '.' || c == '-' => {
-                if !key.modifiers.contains(KeyModifiers::CONTROL) {
-                    text.push(c);
-                }
+            KeyCode::Char(c)
+                if (c.is_ascii_digit() || c == '.' || c == '-')
+                    && !key.modifiers.contains(KeyModifiers::CONTROL) =>
+            {
+                text.push(c);
             }
             KeyCode::Enter => {
                 let typed = self.state.edit.take().unwrap_or_default();
@@ -233,7 +242,9 @@ impl App {
             Action::ZoomOut => self.state.view.zoom_by(0.5),
             Action::Pan(dx, dy) => {
                 let centre = self.current_view_centre();
-                self.state.view.pan_cells(4.0 * dx as f64, 2.0 * dy as f64, centre);
+                self.state
+                    .view
+                    .pan_cells(4.0 * dx as f64, 2.0 * dy as f64, centre);
             }
             Action::ToggleHistogramLog => self.state.histogram_log = !self.state.histogram_log,
             Action::Steer(dx, dy, dt) => {
@@ -354,8 +365,10 @@ impl App {
                     });
                 }
                 self.state.camera_rows = rows;
-                self.state.camera_selected =
-                    self.state.camera_selected.min(self.state.camera_rows.len().saturating_sub(1));
+                self.state.camera_selected = self
+                    .state
+                    .camera_selected
+                    .min(self.state.camera_rows.len().saturating_sub(1));
             }
             Err(e) => self.state.error(format!("camera features: {e}")),
         }
@@ -391,7 +404,8 @@ impl App {
             .iter()
             .find(|r| r.feature == Feature::Shutter)
             .and_then(|r| r.absolute);
-        self.state.exposure_s = shutter.or_else(|| self.rig.mock.as_ref().map(|m| m.sensor_state().exposure_s));
+        self.state.exposure_s =
+            shutter.or_else(|| self.rig.mock.as_ref().map(|m| m.sensor_state().exposure_s));
         if let Some(fps) = self
             .state
             .camera_rows
@@ -411,17 +425,23 @@ impl App {
                     return;
                 };
                 let span = row.info.raw_max.saturating_sub(row.info.raw_min) as i64;
-                let step = if coarse { (span / 20).max(1) } else { (span / 1000).max(1) };
+                let step = if coarse {
+                    (span / 20).max(1)
+                } else {
+                    (span / 1000).max(1)
+                };
                 let current = row.raw.unwrap_or(row.info.raw_min) as i64;
                 let target = (current + direction * step)
-                    .clamp(row.info.raw_min as i64, row.info.raw_max as i64) as u32;
+                    .clamp(row.info.raw_min as i64, row.info.raw_max as i64)
+                    as u32;
                 self.set_raw(i, target);
             }
             Focus::Light => {
                 let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
                 let top = self.state.light.steps.saturating_sub(1) as i64;
                 let step = if coarse { 4 } else { 1 };
-                let level = (self.state.light.levels[s] as i64 + direction * step).clamp(0, top) as u8;
+                let level =
+                    (self.state.light.levels[s] as i64 + direction * step).clamp(0, top) as u8;
                 self.set_light(s, level);
             }
             Focus::Preview => {}
@@ -434,7 +454,11 @@ impl App {
             return;
         };
         let result = self.rig.camera.set_raw(feature, raw);
-        self.feature_result(index, result.map_err(|e| e.to_string()), &format!("{feature} = {raw}"));
+        self.feature_result(
+            index,
+            result.map_err(|e| e.to_string()),
+            &format!("{feature} = {raw}"),
+        );
     }
 
     fn feature_result(&mut self, index: usize, result: Result<(), String>, what: &str) {
@@ -468,7 +492,11 @@ impl App {
             mode
         };
         let result = self.rig.camera.set_feature_mode(feature, target);
-        self.feature_result(i, result.map_err(|e| e.to_string()), &format!("{feature} {}", target.name()));
+        self.feature_result(
+            i,
+            result.map_err(|e| e.to_string()),
+            &format!("{feature} {}", target.name()),
+        );
     }
 
     fn apply_typed(&mut self, typed: &str) {
@@ -485,18 +513,29 @@ impl App {
                 let result = match row.info.absolute {
                     Some(r) => {
                         // Typed in the unit shown: shutter in milliseconds.
-                        let abs = if r.unit == crate::device::camera::Unit::Seconds { v / 1e3 } else { v };
+                        let abs = if r.unit == crate::device::camera::Unit::Seconds {
+                            v / 1e3
+                        } else {
+                            v
+                        };
                         self.rig.camera.set_absolute(row.feature, abs)
                     }
                     None if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
                         self.rig.camera.set_raw(row.feature, v as u32)
                     }
                     None => {
-                        self.state.error(format!("{}: raw values are whole numbers, got {typed}", row.feature));
+                        self.state.error(format!(
+                            "{}: raw values are whole numbers, got {typed}",
+                            row.feature
+                        ));
                         return;
                     }
                 };
-                self.feature_result(i, result.map_err(|e| e.to_string()), &format!("{} = {typed}", row.feature));
+                self.feature_result(
+                    i,
+                    result.map_err(|e| e.to_string()),
+                    &format!("{} = {typed}", row.feature),
+                );
             }
             Focus::Light => {
                 let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
@@ -609,15 +648,19 @@ impl App {
                 self.state.telemetry.report = Some(report);
             }
             if let Some(snap) = engine.take_snapshot() {
-                self.state.mosaic_size = snap
-                    .overview
-                    .as_ref()
-                    .map(|o| ((o.width as f64 * o.scale).round() as u64, (o.height as f64 * o.scale).round() as u64));
+                self.state.mosaic_size = snap.overview.as_ref().map(|o| {
+                    (
+                        (o.width as f64 * o.scale).round() as u64,
+                        (o.height as f64 * o.scale).round() as u64,
+                    )
+                });
                 if snap.overview.is_some() || !self.state.mosaicking {
                     self.state.overview = snap.overview;
                 }
                 self.state.footprint = Some(snap.footprint);
-                self.state.live = snap.live.map(|(width, height, rgb)| LiveImage { width, height, rgb });
+                self.state.live =
+                    snap.live
+                        .map(|(width, height, rgb)| LiveImage { width, height, rgb });
                 if snap.histogram.is_some() {
                     self.state.histogram = snap.histogram;
                 }
@@ -653,7 +696,10 @@ impl App {
                 Some(_) => {}
             }
         }
-        if self.last_light_poll.is_none_or(|t| now.duration_since(t) >= LIGHT_POLL) {
+        if self
+            .last_light_poll
+            .is_none_or(|t| now.duration_since(t) >= LIGHT_POLL)
+        {
             self.last_light_poll = Some(now);
             if let Ok(s) = self.rig.light.status() {
                 self.state.light.status = Some(s);
@@ -673,7 +719,10 @@ impl App {
         // Keep the pan step in step with the view.
         if let Some(ov) = &self.state.overview {
             let cam = self.state.footprint.map_or((0.0, 0.0), |f| {
-                (f.iter().map(|p| p.0).sum::<f64>() / 4.0, f.iter().map(|p| p.1).sum::<f64>() / 4.0)
+                (
+                    f.iter().map(|p| p.0).sum::<f64>() / 4.0,
+                    f.iter().map(|p| p.1).sum::<f64>() / 4.0,
+                )
             });
             let _ = self.state.view.viewport(ov, cam, cols, rows);
         }
@@ -694,7 +743,11 @@ impl App {
                     FeatureSetting {
                         raw: r.raw,
                         absolute: r.absolute,
-                        unit: r.info.absolute.map(|a| a.unit.symbol().to_string()).unwrap_or_default(),
+                        unit: r
+                            .info
+                            .absolute
+                            .map(|a| a.unit.symbol().to_string())
+                            .unwrap_or_default(),
                         mode: r.mode.map_or("unknown", |m| m.name()).to_string(),
                     },
                 )
@@ -722,11 +775,7 @@ impl App {
             camera: CameraSettings {
                 identity: id.to_string(),
                 profile: self.rig.camera.profile().name(),
-                mode: self
-                    .state
-                    .frame_size
-                    .0
-                    .to_string()
+                mode: self.state.frame_size.0.to_string()
                     + "x"
                     + &self.state.frame_size.1.to_string()
                     + " "
@@ -763,12 +812,15 @@ impl App {
 
     fn try_save(&mut self) -> Result<SavedSession, ConsoleError> {
         let settings = self.settings();
-        let engine = self.engine.as_ref().ok_or(ConsoleError::EngineTimeout {
-            seconds: 0.0,
-        })?;
-        let export = engine.export(EXPORT_TIMEOUT).ok_or(ConsoleError::EngineTimeout {
-            seconds: EXPORT_TIMEOUT.as_secs_f64(),
-        })?;
+        let engine = self
+            .engine
+            .as_ref()
+            .ok_or(ConsoleError::EngineTimeout { seconds: 0.0 })?;
+        let export = engine
+            .export(EXPORT_TIMEOUT)
+            .ok_or(ConsoleError::EngineTimeout {
+                seconds: EXPORT_TIMEOUT.as_secs_f64(),
+            })?;
         save_session(&self.sessions, &export.canvas, &export.poses, &settings)
     }
 

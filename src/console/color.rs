@@ -129,7 +129,9 @@ mod tests {
         for _ in 0..5000 {
             let rgb = [rng.gen(), rng.gen(), rng.gen()];
             let got = xterm256_to_rgb(rgb_to_xterm256(rgb));
-            let d: u32 = (0..3).map(|k| (got[k] as i32 - rgb[k] as i32).pow(2) as u32).sum();
+            let d: u32 = (0..3)
+                .map(|k| (got[k] as i32 - rgb[k] as i32).pow(2) as u32)
+                .sum();
             let best = nearest_brute(rgb);
             // Per-channel nearest cube step plus the gray ramp is within a small margin of the
             // global optimum (the global one may mix a gray and a cube colour's channels).
@@ -140,8 +142,14 @@ mod tests {
     #[test]
     fn mode_names() {
         assert_eq!(ColorMode::from_name("256"), Some(ColorMode::Indexed256));
-        assert_eq!(ColorMode::from_name("truecolor"), Some(ColorMode::TrueColor));
+        assert_eq!(
+            ColorMode::from_name("truecolor"),
+            Some(ColorMode::TrueColor)
+        );
         assert_eq!(ColorMode::TrueColor.color([1, 2, 3]), Color::Rgb(1, 2, 3));
-        assert_eq!(ColorMode::Indexed256.color([255, 0, 0]), Color::Indexed(196));
+        assert_eq!(
+            ColorMode::Indexed256.color([255, 0, 0]),
+            Color::Indexed(196)
+        );
     }
 }

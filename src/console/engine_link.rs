@@ -50,14 +50,23 @@ impl EngineLink {
         let mode = rig.camera.current_mode().map_err(ConsoleError::Camera)?;
         let engine = Engine::new(config, mode.width, mode.height).map_err(ConsoleError::Engine)?;
         let (tx, rx) = drop_oldest(ENGINE_QUEUE);
-        let handle = EngineHandle::spawn(engine, FramePipeline::new(DemosaicMethod::Bilinear, None), rx);
+        let handle = EngineHandle::spawn(
+            engine,
+            FramePipeline::new(DemosaicMethod::Bilinear, None),
+            rx,
+        );
         handle.send(EngineCommand::Pause);
         rig.camera.start().map_err(ConsoleError::Camera)?;
         let stream = rig.camera.stream();
         let stop = Arc::new(AtomicBool::new(false));
         let captured = Arc::new(AtomicU64::new(0));
         let dropped = Arc::new(AtomicU64::new(0));
-        let (s, c, d, st) = (stop.clone(), captured.clone(), dropped.clone(), stream.clone());
+        let (s, c, d, st) = (
+            stop.clone(),
+            captured.clone(),
+            dropped.clone(),
+            stream.clone(),
+        );
         let capture = std::thread::Builder::new()
             .name("brushcam-capture".into())
             .spawn(move || {
@@ -105,7 +114,8 @@ impl EngineLink {
     }
 
     pub fn preview_size(&self, width: u32, height: u32) {
-        self.engine.send(EngineCommand::PreviewSize { width, height });
+        self.engine
+            .send(EngineCommand::PreviewSize { width, height });
     }
 
     /// Reports that arrived since the last call.

@@ -96,6 +96,9 @@ pub enum SubPixel {
     Outline,
 }
 
+/// A polygon in source coordinates and its colour (the camera footprint).
+pub type Outline<'a> = (&'a [(f64, f64)], [u8; 3]);
+
 /// The renderer with its reusable scratch buffers. One per preview panel.
 #[derive(Debug, Default)]
 pub struct HalfBlock {
@@ -257,7 +260,7 @@ impl HalfBlock {
         &mut self,
         src: &ImageRef<'_>,
         view: &Viewport,
-        footprint: Option<(&[(f64, f64)], [u8; 3])>,
+        footprint: Option<Outline<'_>>,
         area: Rect,
         buf: &mut Buffer,
         mode: ColorMode,
@@ -293,7 +296,7 @@ fn clip(a: (f64, f64), b: (f64, f64), w: f64, h: f64) -> Option<((f64, f64), (f6
             }
         }
     }
-    if !(t0 <= t1) || !a.0.is_finite() || !b.0.is_finite() {
+    if t0 > t1 || t0.is_nan() || t1.is_nan() || !a.0.is_finite() || !b.0.is_finite() {
         return None;
     }
     Some((
@@ -319,9 +322,10 @@ mod tests {
 
     #[test]
     fn fit_centres_the_source() {
+        // 10x5 cells are 10x10 square sub-pixels: a 2:1 image fills the width, centred vertically.
         let v = Viewport::fit(100, 50, 10, 5);
         assert_eq!(v.step, 10.0);
-        assert_eq!((v.x0, v.y0), (0.0, 0.0));
+        assert_eq!((v.x0, v.y0), (0.0, -25.0));
         // A tall image in a wide panel: centred horizontally.
         let v = Viewport::fit(10, 20, 10, 5);
         assert_eq!(v.step, 2.0);

@@ -95,8 +95,10 @@ impl<S: Subscriber> Layer<S> for PaneLayer {
     fn on_event(&self, event: &Event<'_>, _ctx: Context<'_, S>) {
         let mut f = Fields::default();
         event.record(&mut f);
-        self.buffer
-            .push(*event.metadata().level(), format!("{}{}", f.message, f.rest));
+        self.buffer.push(
+            *event.metadata().level(),
+            format!("{}{}", f.message, f.rest),
+        );
     }
 }
 
@@ -106,7 +108,10 @@ pub fn init(filter: &str, log_file: &Path) -> std::io::Result<LogBuffer> {
     if let Some(dir) = log_file.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    let file: File = OpenOptions::new().create(true).append(true).open(log_file)?;
+    let file: File = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log_file)?;
     let buffer = LogBuffer::new();
     let env = tracing_subscriber::EnvFilter::try_new(filter)
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));

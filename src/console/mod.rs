@@ -16,21 +16,21 @@
 //! - [`logging`]: `tracing` into the log pane and a log file;
 //! - [`app`], [`ui`], [`run`]: state, layout, and the terminal loop.
 
-pub mod color;
-pub mod halfblock;
-pub mod speed;
-pub mod view;
 pub mod action;
 pub mod app;
+pub mod color;
 pub mod component;
 pub mod devices;
 pub mod engine_link;
+pub mod halfblock;
 pub mod logging;
 pub mod panels;
-pub mod session;
 pub mod run;
+pub mod session;
+pub mod speed;
 pub mod state;
 pub mod ui;
+pub mod view;
 
 use std::path::{Path, PathBuf};
 

@@ -110,7 +110,10 @@ pub fn new_session_dir(root: &Path, now: SystemTime) -> Result<PathBuf, ConsoleE
 }
 
 /// Writes the pose CSV: `frame,sequence,x,y,theta,status` (pixels, radians, `ok`/`weak`/`lost`).
-pub fn write_poses_csv(path: &Path, poses: &[(u64, Pose, TrackStatus)]) -> Result<(), ConsoleError> {
+pub fn write_poses_csv(
+    path: &Path,
+    poses: &[(u64, Pose, TrackStatus)],
+) -> Result<(), ConsoleError> {
     let mut text = String::with_capacity(64 * poses.len() + 64);
     text.push_str("frame,sequence,x,y,theta,status\n");
     for (k, (seq, p, status)) in poses.iter().enumerate() {

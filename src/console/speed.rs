@@ -95,7 +95,13 @@ impl SpeedGuard {
     /// at `fps` frames per second and exposure `exposure_s`. The motion of the frame centre is
     /// what the hand does; a tracker at the frame edge also sees the rotation, which the
     /// demand accounts for with the half-diagonal `radius_px`.
-    pub fn update(&mut self, motion: Rigid2, radius_px: f64, fps: f64, exposure_s: f64) -> SpeedReading {
+    pub fn update(
+        &mut self,
+        motion: Rigid2,
+        radius_px: f64,
+        fps: f64,
+        exposure_s: f64,
+    ) -> SpeedReading {
         let speed_px_s = motion.t.norm() * fps.max(0.0);
         let reference = if self.predict_motion {
             self.previous.unwrap_or(Rigid2::IDENTITY)

@@ -89,7 +89,9 @@ pub fn bar_line(state: &ConsoleState) -> Line<'static> {
         ),
         None => Line::from(vec![
             Span::styled(" ? ", Style::default().fg(Color::Black).bg(Color::Cyan)),
-            Span::raw(" help  Space start/pause  s save  v live  f fit  F follow  Tab focus  q quit"),
+            Span::raw(
+                " help  Space start/pause  s save  v live  f fit  F follow  Tab focus  q quit",
+            ),
         ]),
     }
 }

@@ -71,7 +71,10 @@ impl PreviewView {
         let w = (cols.max(1) as f64 * z).round() as u32;
         let h = (2.0 * rows.max(1) as f64 * z).round() as u32;
         let k = (w.max(h) as f64 / MAX_OVERVIEW_SIDE as f64).max(1.0);
-        (((w as f64 / k) as u32).max(1), ((h as f64 / k) as u32).max(1))
+        (
+            ((w as f64 / k) as u32).max(1),
+            ((h as f64 / k) as u32).max(1),
+        )
     }
 
     /// World point at the panel centre for this overview and camera position.
@@ -86,7 +89,13 @@ impl PreviewView {
     }
 
     /// The viewport over `ov`'s pixels for a `cols` x `rows` cell panel.
-    pub fn viewport(&mut self, ov: &Overview, camera: (f64, f64), cols: u16, rows: u16) -> Viewport {
+    pub fn viewport(
+        &mut self,
+        ov: &Overview,
+        camera: (f64, f64),
+        cols: u16,
+        rows: u16,
+    ) -> Viewport {
         let (sw, sh) = (cols.max(1) as f64, 2.0 * rows.max(1) as f64);
         let world_w = ov.width as f64 * ov.scale;
         let world_h = ov.height as f64 * ov.scale;
@@ -103,7 +112,10 @@ impl PreviewView {
 
     /// World point to overview pixel coordinates.
     pub fn world_to_overview(ov: &Overview, p: (f64, f64)) -> (f64, f64) {
-        ((p.0 - ov.origin_x) / ov.scale, (p.1 - ov.origin_y) / ov.scale)
+        (
+            (p.0 - ov.origin_x) / ov.scale,
+            (p.1 - ov.origin_y) / ov.scale,
+        )
     }
 }
 
@@ -128,11 +140,25 @@ mod tests {
         let o = ov(100, 50, (-500.0, -250.0), 10.0);
         let mut v = PreviewView::default();
         let vp = v.viewport(&o, (0.0, 0.0), 100, 25);
-        assert_eq!(vp, Viewport { x0: 0.0, y0: 0.0, step: 1.0 });
+        assert_eq!(
+            vp,
+            Viewport {
+                x0: 0.0,
+                y0: 0.0,
+                step: 1.0
+            }
+        );
         v.zoom_by(2.0);
         let vp = v.viewport(&o, (0.0, 0.0), 100, 25);
         // Half the world across the panel, centred on the mosaic's centre.
-        assert_eq!(vp, Viewport { x0: 25.0, y0: 12.5, step: 0.5 });
+        assert_eq!(
+            vp,
+            Viewport {
+                x0: 25.0,
+                y0: 12.5,
+                step: 0.5
+            }
+        );
         v.toggle_follow();
         let vp = v.viewport(&o, (100.0, 0.0), 100, 25);
         assert!((vp.x0 - 35.0).abs() < 1e-9 && (vp.y0 - 12.5).abs() < 1e-9);

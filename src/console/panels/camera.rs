@@ -39,7 +39,9 @@ pub fn range_text(row: &CameraRow) -> String {
     match row.info.absolute {
         Some(r) => format!(
             "{}..{}",
-            format_value(r.min, r.unit).trim_end_matches(r.unit.symbol()).trim(),
+            format_value(r.min, r.unit)
+                .trim_end_matches(r.unit.symbol())
+                .trim(),
             format_value(r.max, r.unit)
         ),
         None => format!("{}..{}", row.info.raw_min, row.info.raw_max),
@@ -115,12 +117,17 @@ impl Component for CameraPanel {
         StatefulWidget::render(table, table_area, buf, &mut self.table);
         let foot_line = match (&state.edit, state.focus, state.selected_row()) {
             (Some(text), Focus::Camera, Some(row)) => Line::from(vec![
-                Span::styled(format!("{} = ", row.feature.name()), Style::default().fg(Color::Yellow)),
+                Span::styled(
+                    format!("{} = ", row.feature.name()),
+                    Style::default().fg(Color::Yellow),
+                ),
                 Span::raw(format!("{text}_")),
             ]),
             (_, _, Some(row)) => match (&row.error, &row.quirk) {
                 (Some(e), _) => Line::styled(e.clone(), Style::default().fg(Color::Red)),
-                (None, Some(q)) => Line::styled(format!("! {q}"), Style::default().fg(Color::Yellow)),
+                (None, Some(q)) => {
+                    Line::styled(format!("! {q}"), Style::default().fg(Color::Yellow))
+                }
                 (None, None) => Line::styled(
                     format!("profile: {}", state.camera_profile),
                     Style::default().fg(Color::DarkGray),

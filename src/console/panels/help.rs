@@ -16,9 +16,9 @@ pub struct HelpOverlay;
 impl Component for HelpOverlay {
     fn draw(&mut self, _state: &ConsoleState, area: Rect, buf: &mut Buffer) {
         Clear.render(area, buf);
-        let rows = HELP.iter().map(|(k, d)| {
-            Row::new(vec![k.to_string(), d.to_string()])
-        });
+        let rows = HELP
+            .iter()
+            .map(|(k, d)| Row::new(vec![k.to_string(), d.to_string()]));
         Table::new(rows, [Constraint::Length(18), Constraint::Min(10)])
             .block(
                 Block::default()

@@ -23,7 +23,11 @@ pub fn plotted(h: &RgbHistogram, c: usize, log: bool) -> Vec<(f64, f64)> {
         .iter()
         .enumerate()
         .map(|(v, &n)| {
-            let y = if log { (1.0 + n as f64).log10() } else { n as f64 };
+            let y = if log {
+                (1.0 + n as f64).log10()
+            } else {
+                n as f64
+            };
             (v as f64, y)
         })
         .collect()
@@ -40,7 +44,12 @@ pub fn saturation_line(h: &RgbHistogram) -> Line<'static> {
             Style::default().fg(CHANNEL_COLORS[c])
         };
         spans.push(Span::styled(
-            format!("{name}:{}/{} p{} ", s.saturated, s.near_saturated, h.percentile(c, 0.999)),
+            format!(
+                "{name}:{}/{} p{} ",
+                s.saturated,
+                s.near_saturated,
+                h.percentile(c, 0.999)
+            ),
             style,
         ));
     }
@@ -53,7 +62,8 @@ pub struct HistogramPanel;
 impl Component for HistogramPanel {
     fn draw(&mut self, state: &ConsoleState, area: Rect, buf: &mut Buffer) {
         let scale = if state.histogram_log { "log" } else { "linear" };
-        let block = panel_block(" Histogram ", false).title_bottom(format!(" {scale} (g) · sat/>=250 p99.9 "));
+        let block = panel_block(" Histogram ", false)
+            .title_bottom(format!(" {scale} (g) · sat/>=250 p99.9 "));
         let inner = block.inner(area);
         block.render(area, buf);
         let Some(h) = &state.histogram else {
@@ -62,7 +72,8 @@ impl Component for HistogramPanel {
         };
         let [chart_area, text_area] =
             Layout::vertical([Constraint::Min(1), Constraint::Length(1)]).areas(inner);
-        let data: Vec<Vec<(f64, f64)>> = (0..3).map(|c| plotted(h, c, state.histogram_log)).collect();
+        let data: Vec<Vec<(f64, f64)>> =
+            (0..3).map(|c| plotted(h, c, state.histogram_log)).collect();
         let top = data
             .iter()
             .flat_map(|d| d.iter().map(|p| p.1))

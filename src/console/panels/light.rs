@@ -101,7 +101,11 @@ impl Component for LightPanel {
                 Span::raw("   "),
                 item(Segment::East, "E"),
             ]),
-            Line::from(vec![Span::raw("  ring "), item(Segment::Ring, "R"), Span::raw(edit)]),
+            Line::from(vec![
+                Span::raw("  ring "),
+                item(Segment::Ring, "R"),
+                Span::raw(edit),
+            ]),
             Line::from(vec![Span::raw("       "), item(Segment::South, "S")]),
         ];
         match (&l.error, &l.status) {

@@ -29,7 +29,10 @@ impl Component for LogPanel {
                     Level::INFO => Color::Gray,
                     _ => Color::DarkGray,
                 };
-                Line::styled(format!("{:5} {}", l.level, l.text), Style::default().fg(color))
+                Line::styled(
+                    format!("{:5} {}", l.level, l.text),
+                    Style::default().fg(color),
+                )
             })
             .collect();
         Paragraph::new(lines).block(block).render(area, buf);

@@ -18,7 +18,9 @@ use super::action::Focus;
 /// A panel frame, highlighted when it has the focus.
 pub fn panel_block(title: &str, focused: bool) -> Block<'_> {
     let style = if focused {
-        Style::default().fg(Color::Cyan).add_modifier(Modifier::BOLD)
+        Style::default()
+            .fg(Color::Cyan)
+            .add_modifier(Modifier::BOLD)
     } else {
         Style::default().fg(Color::DarkGray)
     };

@@ -66,7 +66,11 @@ impl Component for PreviewPanel {
         }
         let mode = state.color_mode;
         if state.view.live {
-            match state.live.as_ref().and_then(|l| ImageRef::new(l.width, l.height, &l.rgb, None)) {
+            match state
+                .live
+                .as_ref()
+                .and_then(|l| ImageRef::new(l.width, l.height, &l.rgb, None))
+            {
                 Some(img) => {
                     let vp = Viewport::fit(img.width, img.height, inner.width, inner.height);
                     self.renderer.render(&img, &vp, None, inner, buf, mode);

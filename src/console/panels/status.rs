@@ -44,7 +44,10 @@ pub fn status_lines(state: &ConsoleState) -> Vec<Line<'static>> {
             Style::default().fg(Color::Black).bg(Color::Cyan),
         )
     } else {
-        Span::styled(" PAUSED ", Style::default().fg(Color::Black).bg(Color::Gray))
+        Span::styled(
+            " PAUSED ",
+            Style::default().fg(Color::Black).bg(Color::Gray),
+        )
     };
     let unsaved = if state.unsaved {
         Span::styled(" unsaved", Style::default().fg(Color::Yellow))
