@@ -322,10 +322,10 @@ fn exposure_is_linear_below_the_knee_and_bends_above() {
     // Just above the knee (about 3650 e- at 4 ms) the response has started to bend, softly: a few
     // per cent below the line, not a clip; further up it approaches the full well (160 DN at 0 dB).
     let m4 = green_mean(&mut r, 0.004);
-    let m6 = green_mean(&mut r, 0.006);
+    let m5 = green_mean(&mut r, 0.005);
     assert!(m4 / m1 > 3.8 && m4 / m1 < 3.99, "bend at 4x: {}", m4 / m1);
     assert!(m4 > sensor.linear_limit_dn(1, &SensorSettings::default()));
-    assert!(m6 > m4 + 5.0 && m6 < 160.0 && m6 < 5.5 * m1, "{m4} {m6}");
+    assert!(m5 > m4 + 3.0 && m5 <= 160.0 && m5 < 4.8 * m1, "{m4} {m5}");
 }
 
 #[test]

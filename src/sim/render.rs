@@ -192,29 +192,28 @@ impl Renderer {
                     None => unreachable!("update_field always sets the field"),
                 };
                 // The sensor output goes back into `refl` as 8-bit values held in f32.
-                for c in 0..3 {
+                for (c, plane) in refl.iter_mut().enumerate() {
                     let rate = (self.sensor.channel_sensitivity[c] * self.sensor.electrons_per_s)
                         as f32
                         * chain.exposure;
-                    let plane = &mut refl[c];
-                    for (i, r) in plane.iter_mut().enumerate() {
-                        let e = *r * field.planes[c][i] * rate;
+                    for (r, f) in plane.iter_mut().zip(&field.planes[c]) {
+                        let e = *r * f * rate;
                         let d = chain.dn(e, chain.dn_gain[c], noise.next());
                         *r = self.gamma_lut.quantise(d) as f32;
                     }
                 }
                 match format {
                     PixelFormat::Rgb8 => {
-                        for i in 0..n {
-                            for c in 0..3 {
-                                frame.data[3 * i + c] = refl[c][i] as u8;
-                            }
+                        for (i, px) in frame.data.chunks_exact_mut(3).enumerate() {
+                            px[0] = refl[0][i] as u8;
+                            px[1] = refl[1][i] as u8;
+                            px[2] = refl[2][i] as u8;
                         }
                     }
                     PixelFormat::Gray8 => {
-                        for i in 0..n {
+                        for (i, o) in frame.data.iter_mut().enumerate() {
                             let s = refl[0][i] + refl[1][i] + refl[2][i];
-                            frame.data[i] = (s / 3.0 + 0.5) as u8;
+                            *o = (s / 3.0 + 0.5) as u8;
                         }
                     }
                     _ => rgb_planes_to_yuv420p(w, h, &refl, &mut frame.data),
@@ -530,7 +529,7 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
         -3.969683028665376e+01,
         2.209460984245205e+02,
         -2.759285104469687e+02,
-        1.383577518672690e+02,
+        1.383_577_518_672_69e2,
         -3.066479806614716e+01,
         2.506628277459239e+00,
     ];

@@ -79,9 +79,8 @@ impl Surface {
             .map(|i| (srgb_to_linear(i as f32 / 4096.0) * 65535.0 + 0.5) as u16)
             .collect();
         for (i, px) in rgb.pixels().enumerate() {
-            for c in 0..3 {
-                let v = px.0[c].clamp(0.0, 1.0);
-                planes[c][i] = lut[(v * 4096.0 + 0.5) as usize];
+            for (plane, &v) in planes.iter_mut().zip(&px.0) {
+                plane[i] = lut[(v.clamp(0.0, 1.0) * 4096.0 + 0.5) as usize];
             }
         }
         tracing::debug!(path = %path.display(), w, h, scale, "loaded surface image");
@@ -414,9 +413,7 @@ fn print_text(planes: &mut [Vec<f32>; 3], w: usize, h: usize, rng: &mut ChaCha8R
             let heading = rng.gen_bool(0.06);
             let (gw, gh, _) = sizes[heading as usize];
             let atlas = &atlases[heading as usize];
-            let ink = if heading {
-                inks[rng.gen_range(0..inks.len())]
-            } else if rng.gen_bool(0.04) {
+            let ink = if heading || rng.gen_bool(0.04) {
                 inks[rng.gen_range(0..inks.len())]
             } else {
                 black
