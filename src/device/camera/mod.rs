@@ -12,6 +12,7 @@
 //! - [`config`]: the `[camera]` table of a device configuration file.
 
 pub mod backend;
+pub mod config;
 pub mod error;
 pub mod feature;
 pub mod handle;
