@@ -120,9 +120,9 @@ fn bayer_benches(c: &mut Criterion) {
             black_box(out).ok();
         },
     );
-    // Budget: 0.1 ms (a streaming pass over 0.8 MB).
+    // Budget: 0.2 ms (a streaming pass over 4 MB of raw, gains, dark and output: memory-bound).
     let mut corrected = vec![0u8; n];
-    bench(c, "flat field apply_raw 1024x768 [budget 0.1 ms]", || {
+    bench(c, "flat field apply_raw 1024x768 [budget 0.2 ms]", || {
         black_box(ff.apply_raw(black_box(&raw), &mut corrected)).ok();
     });
     // Budget: 1.0 ms, the fused kernel plus a little bookkeeping.

@@ -235,6 +235,42 @@ fn pass_avx2<F: FnMut(usize, &[u8], &mut [u8])>(
     run_pass(pass, s, rgb, gray, prepare)
 }
 
+/// Ring slot of virtual row `v` (rows `y - 2 ..= y + 2` occupy distinct slots).
+#[inline(always)]
+fn slot(v: isize) -> usize {
+    (v + 2).rem_euclid(RING as isize) as usize
+}
+
+/// Prepares raw row `mirror(v)` into its ring slot: corrected, mirror-padded, split even/odd.
+/// A plain function rather than a closure so it inlines into the AVX2 build.
+#[inline(always)]
+fn fill_ring_row<F: FnMut(usize, &[u8], &mut [u8])>(
+    s: &mut Scratch,
+    v: isize,
+    raw: &[u8],
+    w: usize,
+    h: usize,
+    prepare: &mut F,
+) {
+    let half = s.pairs + 2;
+    let src_y = mirror(v, h);
+    let line = &mut s.line[..2 * half];
+    prepare(src_y, &raw[src_y * w..][..w], &mut line[PAD..PAD + w]);
+    for x in (-(PAD as isize)..0).chain(w as isize..(2 * half - PAD) as isize) {
+        line[(x + PAD as isize) as usize] = line[mirror(x, w) + PAD];
+    }
+    let even = &mut s.even[slot(v) * half..][..half];
+    let odd = &mut s.odd[slot(v) * half..][..half];
+    for ((e, o), two) in even
+        .iter_mut()
+        .zip(odd.iter_mut())
+        .zip(line.chunks_exact(2))
+    {
+        *e = two[0];
+        *o = two[1];
+    }
+}
+
 /// The row loop of a pass (buffers already checked and sized).
 #[inline(always)]
 fn run_pass<F: FnMut(usize, &[u8], &mut [u8])>(
@@ -249,34 +285,14 @@ fn run_pass<F: FnMut(usize, &[u8], &mut [u8])>(
     } = *pass;
     let pairs = s.pairs;
     let half = pairs + 2;
-    let slot = |v: isize| (v + 2).rem_euclid(RING as isize) as usize;
-
-    let mut fill = |s: &mut Scratch, v: isize| {
-        let src_y = mirror(v, h);
-        let line = &mut s.line[..2 * half];
-        prepare(src_y, &raw[src_y * w..][..w], &mut line[PAD..PAD + w]);
-        for x in (-(PAD as isize)..0).chain(w as isize..(2 * half - PAD) as isize) {
-            line[(x + PAD as isize) as usize] = line[mirror(x, w) + PAD];
-        }
-        let even = &mut s.even[slot(v) * half..][..half];
-        let odd = &mut s.odd[slot(v) * half..][..half];
-        for ((e, o), two) in even
-            .iter_mut()
-            .zip(odd.iter_mut())
-            .zip(line.chunks_exact(2))
-        {
-            *e = two[0];
-            *o = two[1];
-        }
-    };
     for v in -2..=2 {
-        fill(s, v);
+        fill_ring_row(s, v, raw, w, h, prepare);
     }
 
     let (mut rgb, mut gray) = (rgb, gray);
     for y in 0..h {
         if y > 0 {
-            fill(s, y as isize + 2);
+            fill_ring_row(s, y as isize + 2, raw, w, h, prepare);
         }
         let plane = |dy: isize| Plane {
             e: &s.even[slot(y as isize + dy) * half..][..half],

@@ -35,7 +35,7 @@ fn scale(v: u8, gain: u16) -> u8 {
 }
 
 /// Corrects `src` into `dst` with gains (and dark values) of the same length.
-#[inline]
+#[inline(always)]
 fn correct_slice(src: &[u8], dst: &mut [u8], gains: &[u16], dark: Option<&[u8]>) {
     match dark {
         Some(dark) => {
@@ -49,6 +49,24 @@ fn correct_slice(src: &[u8], dst: &mut [u8], gains: &[u16], dark: Option<&[u8]>)
             }
         }
     }
+}
+
+/// [`correct_slice`] on a whole frame, in the AVX2 build where the CPU has it (16 lanes of the
+/// 16-bit multiply instead of 8).
+fn correct_frame(src: &[u8], dst: &mut [u8], gains: &[u16], dark: Option<&[u8]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has just been checked to support AVX2.
+        unsafe { correct_frame_avx2(src, dst, gains, dark) };
+        return;
+    }
+    correct_slice(src, dst, gains, dark)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn correct_frame_avx2(src: &[u8], dst: &mut [u8], gains: &[u16], dark: Option<&[u8]>) {
+    correct_slice(src, dst, gains, dark)
 }
 
 /// A per-pixel gain map with an optional dark frame, for frames of one size.
@@ -183,7 +201,7 @@ impl FlatField {
     }
 
     /// Corrects raw row `y` (one value a pixel: a Bayer or gray8 row) into `dst`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn correct_row(&self, y: usize, src: &[u8], dst: &mut [u8]) {
         let w = self.width as usize;
         let gains = &self.gains[y * w..][..w];
@@ -209,7 +227,7 @@ impl FlatField {
             len,
             out.len(),
         )?;
-        correct_slice(raw, out, &self.gains, self.dark.as_deref());
+        correct_frame(raw, out, &self.gains, self.dark.as_deref());
         Ok(())
     }
 
