@@ -48,6 +48,8 @@ pub struct Renderer {
     /// Standard-normal quantiles at (i + 0.5) / 65536: a table lookup per noise sample.
     normals: Vec<f32>,
     gamma_lut: GammaLut,
+    /// Packed RGB8 scratch for the YUV420P conversion.
+    rgb8: Vec<u8>,
 }
 
 impl Renderer {
@@ -77,6 +79,7 @@ impl Renderer {
             refl: [vec![0.0; n], Vec::new(), Vec::new()],
             normals: normal_table(),
             gamma_lut: GammaLut::new(1.0),
+            rgb8: Vec::new(),
         }
     }
 
@@ -216,7 +219,20 @@ impl Renderer {
                             *o = (s / 3.0 + 0.5) as u8;
                         }
                     }
-                    _ => rgb_planes_to_yuv420p(w, h, &refl, &mut frame.data),
+                    _ => {
+                        // Video-range BT.601, the imaging pipeline's (and the webcams') default.
+                        self.rgb8.resize(3 * n, 0);
+                        for (i, px) in self.rgb8.chunks_exact_mut(3).enumerate() {
+                            px[0] = refl[0][i] as u8;
+                            px[1] = refl[1][i] as u8;
+                            px[2] = refl[2][i] as u8;
+                        }
+                        if let Err(e) =
+                            crate::imaging::rgb_to_yuv420p(&self.rgb8, w, h, &mut frame.data)
+                        {
+                            tracing::error!(error = %e, "YUV420P conversion of a simulated frame");
+                        }
+                    }
                 }
                 self.refl = refl;
             }
@@ -351,15 +367,25 @@ impl Renderer {
                 channel_index(pattern.channel_at(1, y as u32)),
             ];
             let row = &mut out[y * w..(y + 1) * w];
-            match (&self.ideal, affines.as_slice()) {
-                (None, [(a, b)]) => {
-                    let (u0, v0) = (a[0] + a[2] * y as f64, b[0] + b[2] * y as f64);
-                    for (x, o) in row.iter_mut().enumerate() {
-                        let xf = x as f64;
-                        *o = surface.sample_texel_coords(cs[x & 1], u0 + a[1] * xf, v0 + b[1] * xf);
+            row.fill(0.0);
+            match &self.ideal {
+                None => {
+                    // Each pose is a straight line of texel coordinates per row and Bayer phase.
+                    for (a, b) in &affines {
+                        let (u0, v0) = (a[0] + a[2] * y as f64, b[0] + b[2] * y as f64);
+                        for (phase, &channel) in cs.iter().enumerate() {
+                            let p = phase as f64;
+                            surface.accumulate_line(
+                                channel,
+                                (u0 + a[1] * p, v0 + b[1] * p),
+                                (2.0 * a[1], 2.0 * b[1]),
+                                inv_k,
+                                row.iter_mut().skip(phase).step_by(2),
+                            );
+                        }
                     }
                 }
-                _ => {
+                Some(_) => {
                     for (x, o) in row.iter_mut().enumerate() {
                         let (px, py) = self.ideal_pixel(x, y);
                         let mut acc = 0.0;
@@ -380,19 +406,35 @@ impl Renderer {
         let affines = self.affines(poses);
         let inv_k = 1.0 / affines.len() as f32;
         let surface = &*self.surface;
-        for y in 0..h {
-            for x in 0..w {
-                let (px, py) = self.ideal_pixel(x, y);
-                let mut acc = [0.0f32; 3];
-                for (a, b) in &affines {
-                    let u = a[0] + a[1] * px + a[2] * py;
-                    let v = b[0] + b[1] * px + b[2] * py;
-                    for (c, acc_c) in acc.iter_mut().enumerate() {
-                        *acc_c += surface.sample_texel_coords(c, u, v);
+        for (c, plane) in out.iter_mut().enumerate() {
+            plane.resize(w * h, 0.0);
+            for y in 0..h {
+                let row = &mut plane[y * w..(y + 1) * w];
+                row.fill(0.0);
+                match &self.ideal {
+                    None => {
+                        for (a, b) in &affines {
+                            surface.accumulate_line(
+                                c,
+                                (a[0] + a[2] * y as f64, b[0] + b[2] * y as f64),
+                                (a[1], b[1]),
+                                inv_k,
+                                row.iter_mut(),
+                            );
+                        }
                     }
-                }
-                for c in 0..3 {
-                    out[c][y * w + x] = acc[c] * inv_k;
+                    Some(_) => {
+                        for (x, o) in row.iter_mut().enumerate() {
+                            let (px, py) = self.ideal_pixel(x, y);
+                            let mut acc = 0.0;
+                            for (a, b) in &affines {
+                                let u = a[0] + a[1] * px + a[2] * py;
+                                let v = b[0] + b[1] * px + b[2] * py;
+                                acc += surface.sample_texel_coords(c, u, v);
+                            }
+                            *o = acc * inv_k;
+                        }
+                    }
                 }
             }
         }
@@ -570,37 +612,6 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
     }
 }
 
-/// BT.601 full-range (JFIF) RGB to I420: chroma from the mean of each 2x2 block.
-fn rgb_planes_to_yuv420p(w: u32, h: u32, rgb: &[Vec<f32>; 3], out: &mut [u8]) {
-    let (w, h) = (w as usize, h as usize);
-    let (cw, ch) = (w.div_ceil(2), h.div_ceil(2));
-    let (y_plane, chroma) = out.split_at_mut(w * h);
-    let (u_plane, v_plane) = chroma.split_at_mut(cw * ch);
-    for i in 0..w * h {
-        let (r, g, b) = (rgb[0][i], rgb[1][i], rgb[2][i]);
-        y_plane[i] = (0.299 * r + 0.587 * g + 0.114 * b + 0.5).clamp(0.0, 255.0) as u8;
-    }
-    for cy in 0..ch {
-        for cx in 0..cw {
-            let (mut r, mut g, mut b, mut k) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
-            for y in 2 * cy..(2 * cy + 2).min(h) {
-                for x in 2 * cx..(2 * cx + 2).min(w) {
-                    let i = y * w + x;
-                    r += rgb[0][i];
-                    g += rgb[1][i];
-                    b += rgb[2][i];
-                    k += 1.0;
-                }
-            }
-            let (r, g, b) = (r / k, g / k, b / k);
-            let u = -0.168_736 * r - 0.331_264 * g + 0.5 * b + 128.0;
-            let v = 0.5 * r - 0.418_688 * g - 0.081_312 * b + 128.0;
-            u_plane[cy * cw + cx] = (u + 0.5).clamp(0.0, 255.0) as u8;
-            v_plane[cy * cw + cx] = (v + 0.5).clamp(0.0, 255.0) as u8;
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -632,18 +643,5 @@ mod tests {
         }
         assert_eq!(GammaLut::new(1.0).quantise(300.0), 255);
         assert_eq!(GammaLut::new(1.0).quantise(-3.0), 0);
-    }
-
-    #[test]
-    fn yuv_of_gray_and_red() {
-        let rgb = [vec![200.0f32; 4], vec![200.0; 4], vec![200.0; 4]];
-        let mut out = vec![0u8; 6];
-        rgb_planes_to_yuv420p(2, 2, &rgb, &mut out);
-        assert_eq!(out, vec![200, 200, 200, 200, 128, 128]);
-        let rgb = [vec![255.0f32; 4], vec![0.0; 4], vec![0.0; 4]];
-        rgb_planes_to_yuv420p(2, 2, &rgb, &mut out);
-        assert_eq!(out[0], 76);
-        assert_eq!(out[4], 85);
-        assert_eq!(out[5], 255);
     }
 }

@@ -191,6 +191,60 @@ impl Surface {
         (col[0] * wx[0] + col[1] * wx[1] + col[2] * wx[2] + col[3] * wx[3]) * U16_SCALE
     }
 
+    /// Adds `weight` times the bicubic samples along a line of texel coordinates
+    /// `(u0 + k du, v0 + k dv)`, k = 0, 1, ..., to the outputs in order. The interior test is made
+    /// once for the whole line (the coordinates are affine in k), so the common case runs without
+    /// a per-sample mirror branch.
+    #[inline]
+    pub(crate) fn accumulate_line<'a>(
+        &self,
+        channel: usize,
+        (u0, v0): (f64, f64),
+        (du, dv): (f64, f64),
+        weight: f32,
+        out: impl ExactSizeIterator<Item = &'a mut f32>,
+    ) {
+        let n = out.len();
+        if n == 0 {
+            return;
+        }
+        let last = (n - 1) as f64;
+        let (u1, v1) = (u0 + du * last, v0 + dv * last);
+        let (w, h) = (self.width as f64, self.height as f64);
+        let interior =
+            u0.min(u1) >= 1.0 && v0.min(v1) >= 1.0 && u0.max(u1) < w - 3.0 && v0.max(v1) < h - 3.0;
+        if !interior {
+            for (k, o) in out.enumerate() {
+                let kf = k as f64;
+                *o += weight * self.sample_texel_coords(channel, u0 + du * kf, v0 + dv * kf);
+            }
+            return;
+        }
+        let plane = &self.planes[channel][..];
+        let stride = self.width as usize;
+        let scale = weight * U16_SCALE;
+        for (k, o) in out.enumerate() {
+            let kf = k as f64;
+            let (u, v) = (u0 + du * kf, v0 + dv * kf);
+            // Interior: u, v >= 1, so truncation is the floor.
+            let (x0, y0) = (u as usize, v as usize);
+            let wx = catmull_rom((u - x0 as f64) as f32);
+            let wy = catmull_rom((v - y0 as f64) as f32);
+            let base = (y0 - 1) * stride + x0 - 1;
+            let mut col = [0.0f32; 4];
+            for (r, &wyr) in wy.iter().enumerate() {
+                let row: &[u16; 4] = match plane[base + r * stride..][..4].try_into() {
+                    Ok(row) => row,
+                    Err(_) => unreachable!("a 4-element range converts to [u16; 4]"),
+                };
+                for k in 0..4 {
+                    col[k] += row[k] as f32 * wyr;
+                }
+            }
+            *o += (col[0] * wx[0] + col[1] * wx[1] + col[2] * wx[2] + col[3] * wx[3]) * scale;
+        }
+    }
+
     fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5e_55ed_5eed_cafe);
         let (w, h) = (width as usize, height as usize);
