@@ -57,7 +57,14 @@ impl RgbHistogram {
         let bins = &self.bins[c.min(2)];
         let n: u64 = bins.iter().map(|&b| b as u64).sum();
         if n == 0 {
-            return ChannelStats { mean: 0.0, std: 0.0, min: 0, max: 0, saturated: 0, near_saturated: 0 };
+            return ChannelStats {
+                mean: 0.0,
+                std: 0.0,
+                min: 0,
+                max: 0,
+                saturated: 0,
+                near_saturated: 0,
+            };
         }
         let mut sum = 0.0;
         let mut sum2 = 0.0;
@@ -75,7 +82,10 @@ impl RgbHistogram {
             min,
             max,
             saturated: bins[255] as u64,
-            near_saturated: bins[NEAR_SATURATION as usize..].iter().map(|&b| b as u64).sum(),
+            near_saturated: bins[NEAR_SATURATION as usize..]
+                .iter()
+                .map(|&b| b as u64)
+                .sum(),
         }
     }
 
