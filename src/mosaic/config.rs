@@ -48,6 +48,9 @@ pub struct TrackerConfig {
     pub template_size: u32,
     /// Exhaustive search covers +-radius pixels around the predicted position.
     pub search_radius: u32,
+    /// Search radius while no motion prediction exists (the first frame after the trackers are
+    /// initialised), so that a scan that starts in motion is acquired.
+    pub acquire_radius: u32,
     /// A tracker whose best match has a mean squared error per template pixel above this
     /// (gray levels squared) has failed and is removed.
     pub max_mse: f32,
@@ -115,8 +118,9 @@ impl Default for CornerConfig {
 impl Default for TrackerConfig {
     fn default() -> Self {
         TrackerConfig {
-            template_size: 11,
+            template_size: 15,
             search_radius: 8,
+            acquire_radius: 24,
             max_mse: 600.0,
             predict_motion: true,
             subpixel: super::tracker::Subpixel::InverseSse,
@@ -202,6 +206,13 @@ impl EngineConfig {
             format!(
                 "tracker.search_radius = {} must be within 1..=64",
                 t.search_radius
+            ),
+        )?;
+        check(
+            t.acquire_radius >= t.search_radius && t.acquire_radius <= 100,
+            format!(
+                "tracker.acquire_radius = {} must be within tracker.search_radius ({})..=100",
+                t.acquire_radius, t.search_radius
             ),
         )?;
         check(

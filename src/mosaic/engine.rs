@@ -127,6 +127,8 @@ pub struct Engine {
     canvas: Canvas,
     pose: Pose,
     velocity: Rigid2,
+    /// Whether `velocity` was measured (false right after the trackers were initialised).
+    velocity_known: bool,
     frames: u64,
     tracked_since_paste: u32,
     // Per-frame scratch, reused.
@@ -167,6 +169,7 @@ impl Engine {
             canvas: Canvas::new(config.mosaic.tile_size),
             pose: Pose::ORIGIN,
             velocity: Rigid2::IDENTITY,
+            velocity_known: false,
             frames: 0,
             tracked_since_paste: 0,
             matches: Vec::new(),
@@ -216,6 +219,7 @@ impl Engine {
         self.trackers.clear();
         self.pose = Pose::ORIGIN;
         self.velocity = Rigid2::IDENTITY;
+        self.velocity_known = false;
         self.frames = 0;
         self.rng = ChaCha8Rng::seed_from_u64(self.config.ransac.seed);
     }
@@ -227,6 +231,7 @@ impl Engine {
         self.trackers.clear();
         self.pose = pose;
         self.velocity = Rigid2::IDENTITY;
+        self.velocity_known = false;
         self.frames = 0;
     }
 
@@ -266,10 +271,16 @@ impl Engine {
             }
             let (r, tvec) = (predicted.rotation(), predicted.t);
             report.searched = self.trackers.len() as u32;
-            report.losses = self.trackers.track(
+            let radius = if self.velocity_known || !self.config.tracker.predict_motion {
+                self.config.tracker.search_radius
+            } else {
+                self.config.tracker.acquire_radius
+            } as usize;
+            report.losses = self.trackers.track_within(
                 gray,
                 w,
                 h,
+                radius,
                 |x, y| {
                     let p = r * Vector2::new(x - c.x, y - c.y) + tvec;
                     (p.x + c.x, p.y + c.y)
@@ -307,6 +318,7 @@ impl Engine {
                     } else {
                         res.motion
                     };
+                    self.velocity_known = true;
                     for (m, &inlier) in self.matches.iter().zip(self.ransac.inlier_mask()) {
                         if inlier {
                             self.survivors.push((m.index, m.to));
@@ -322,6 +334,7 @@ impl Engine {
                 None => {
                     report.status = TrackStatus::Lost;
                     self.velocity = Rigid2::IDENTITY;
+                    self.velocity_known = false;
                 }
             }
             // Outliers and failed trackers go; survivors get templates from this frame.

@@ -52,6 +52,8 @@ pub struct TrackLosses {
     pub left_view: u32,
     /// The best match was above the SSE threshold.
     pub poor_match: u32,
+    /// The best match was on the search window's edge: the true minimum is probably outside.
+    pub edge_minimum: u32,
 }
 
 /// All trackers of the engine with their templates in one arena (no per-tracker allocation).
@@ -157,6 +159,23 @@ impl TrackerSet {
         gray: &[u8],
         width: usize,
         height: usize,
+        predict: F,
+        out: &mut Vec<TrackMatch>,
+    ) -> TrackLosses
+    where
+        F: FnMut(f64, f64) -> (f64, f64),
+    {
+        self.track_within(gray, width, height, self.radius, predict, out)
+    }
+
+    /// As [`TrackerSet::track`] with another search radius (a wider one to acquire motion when no
+    /// prediction exists yet).
+    pub fn track_within<F>(
+        &mut self,
+        gray: &[u8],
+        width: usize,
+        height: usize,
+        radius: usize,
         mut predict: F,
         out: &mut Vec<TrackMatch>,
     ) -> TrackLosses
@@ -165,7 +184,7 @@ impl TrackerSet {
     {
         out.clear();
         let mut losses = TrackLosses::default();
-        let (n, r) = (self.n, self.radius as i64);
+        let (n, r) = (self.n, radius.min((max_window(self.n) - 1) / 2) as i64);
         let h = (n / 2) as i64;
         let area = (n * n) as f32;
         for (index, t) in self.trackers.iter().enumerate() {

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use brushcam::geometry::Pose;
-use brushcam::imaging::{DemosaicMethod, Demosaicer, Frame, PixelFormat};
+use brushcam::imaging::{DemosaicMethod, FlatField, Frame, FramePipeline, PixelFormat};
 use brushcam::mosaic::metrics::{compare, TrackMetrics};
 use brushcam::mosaic::{Engine, EngineConfig, TrackStatus};
 use brushcam::sim::{
@@ -62,30 +62,54 @@ pub fn centred(poses: Vec<Pose>, surface: &Surface) -> Vec<Pose> {
         .collect()
 }
 
-/// Runs the engine over every frame; returns the estimated track and the engine.
-pub fn run_engine(
+/// Runs the engine over every frame (optionally flat-field corrected); returns the estimated
+/// track and the engine.
+pub fn run_engine_with(
     config: EngineConfig,
+    flat: Option<FlatField>,
     frames: impl Iterator<Item = Frame>,
 ) -> (Vec<(Pose, TrackStatus)>, Option<Engine>) {
     let mut engine: Option<Engine> = None;
-    let mut demosaicer = Demosaicer::new(DemosaicMethod::Bilinear);
-    let (mut rgb, mut gray) = (Vec::new(), Vec::new());
+    let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, flat);
     let mut track = Vec::new();
     for frame in frames {
         let (w, h) = (frame.width, frame.height);
         let e = engine.get_or_insert_with(|| Engine::new(config.clone(), w, h).expect("engine"));
-        rgb.resize((3 * w * h) as usize, 0);
-        gray.resize((w * h) as usize, 0);
-        match frame.format {
-            PixelFormat::Bayer8(pattern) => demosaicer
-                .demosaic_rgb_gray(&frame.data, w, h, pattern, &mut rgb, &mut gray)
-                .expect("demosaic"),
-            other => panic!("test helper handles Bayer only, got {other}"),
-        }
-        let report = e.process(&gray, &rgb, 1).expect("engine accepts frame");
+        let p = pipeline.process(&frame).expect("frame converts");
+        let report = e.process(p.gray, p.rgb, 1).expect("engine accepts frame");
         track.push((report.pose, report.status));
     }
     (track, engine)
+}
+
+pub fn run_engine(
+    config: EngineConfig,
+    frames: impl Iterator<Item = Frame>,
+) -> (Vec<(Pose, TrackStatus)>, Option<Engine>) {
+    run_engine_with(config, None, frames)
+}
+
+/// The flat field a perfect calibration would find: the simulator's true illumination per Bayer
+/// site, normalised per channel.
+pub fn true_flat_field(renderer: &mut Renderer, lights: &LightLevels) -> FlatField {
+    let cam = renderer.camera().clone();
+    let PixelFormat::Bayer8(pattern) = cam.format else {
+        panic!("true_flat_field is for Bayer cameras")
+    };
+    let field = renderer.illumination_field(lights).bayer_plane(pattern);
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    // Mean per Bayer site so that the correction keeps each channel's level.
+    let mut sums = [0f64; 4];
+    for y in 0..h {
+        for x in 0..w {
+            sums[(y & 1) * 2 + (x & 1)] += field[y * w + x] as f64;
+        }
+    }
+    let means = sums.map(|s| s / (w * h / 4) as f64);
+    let gains: Vec<f32> = (0..w * h)
+        .map(|i| (means[((i / w) & 1) * 2 + ((i % w) & 1)] / field[i] as f64) as f32)
+        .collect();
+    FlatField::from_gains(cam.width, cam.height, 1, &gains, None).expect("valid gains")
 }
 
 /// Runs the engine over a scan and compares with its truth.
