@@ -1,6 +1,7 @@
 //! Scene-simulator speed: building the builtin surface and rendering frames at the real sizes.
 //! Budget: a 1024x768 Bayer frame in about 10 ms or less (the mock camera renders at 30 fr/s and the
-//! engine tests render hundreds of frames); the builtin surface in under about 1 s.
+//! engine tests render hundreds of frames); the builtin surface in under about 1 s. Poses stay on
+//! the surface (off it, the mirrored sampling takes a slower path).
 
 use std::sync::Arc;
 
@@ -29,7 +30,7 @@ fn bench(c: &mut Criterion) {
     let mut x = 2000.0;
     g.bench_function("render_bayer_1024x768", |b| {
         b.iter(|| {
-            x += 7.3;
+            x = 1200.0 + (x + 7.3 - 1200.0) % 1600.0;
             r.render_into(
                 Pose::new(x, 1500.3, 0.01),
                 None,
@@ -41,7 +42,7 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("render_bayer_1024x768_motion_blur_12px", |b| {
         b.iter(|| {
-            x += 7.3;
+            x = 1200.0 + (x + 7.3 - 1200.0) % 1600.0;
             let prev = Pose::new(x - 12.0, 1500.3, 0.01);
             let s = SensorSettings {
                 exposure_s: 1.0 / 60.0,
@@ -65,7 +66,7 @@ fn bench(c: &mut Criterion) {
     let mut wf = w.render(Pose::new(2000.0, 1500.0, 0.0), None, &settings, &lights);
     g.bench_function("render_yuv420p_320x240_lens", |b| {
         b.iter(|| {
-            x += 3.1;
+            x = 1200.0 + (x + 3.1 - 1200.0) % 1600.0;
             w.render_into(
                 Pose::new(x, 1500.3, 0.02),
                 None,

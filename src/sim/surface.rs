@@ -231,17 +231,17 @@ impl Surface {
             let wx = catmull_rom((u - x0 as f64) as f32);
             let wy = catmull_rom((v - y0 as f64) as f32);
             let base = (y0 - 1) * stride + x0 - 1;
-            let mut col = [0.0f32; 4];
-            for (r, &wyr) in wy.iter().enumerate() {
-                let row: &[u16; 4] = match plane[base + r * stride..][..4].try_into() {
-                    Ok(row) => row,
-                    Err(_) => unreachable!("a 4-element range converts to [u16; 4]"),
-                };
-                for k in 0..4 {
-                    col[k] += row[k] as f32 * wyr;
-                }
-            }
-            *o += (col[0] * wx[0] + col[1] * wx[1] + col[2] * wx[2] + col[3] * wx[3]) * scale;
+            // One bounds check for the whole 4x4 neighbourhood, then horizontal dot products.
+            let block = &plane[base..base + 3 * stride + 4];
+            let dot = |r: usize| {
+                let t = &block[r * stride..r * stride + 4];
+                t[0] as f32 * wx[0]
+                    + t[1] as f32 * wx[1]
+                    + t[2] as f32 * wx[2]
+                    + t[3] as f32 * wx[3]
+            };
+            let acc = dot(0) * wy[0] + dot(1) * wy[1] + dot(2) * wy[2] + dot(3) * wy[3];
+            *o += acc * scale;
         }
     }
 
