@@ -11,6 +11,7 @@
 //! - [`calibration`]: the guided white-target calibration and its profiles;
 //! - [`console`]: the terminal instrument console;
 //! - [`script`]: scripted device tests;
+//! - [`session`]: crash-safe scan journals, checkpoints and recovery;
 //! - [`stream`]: the bounded, drop-oldest hand-off between capture, engine and console threads.
 
 pub mod calibration;
@@ -21,5 +22,6 @@ pub mod imaging;
 pub mod mosaic;
 pub mod script;
 pub mod sequence;
+pub mod session;
 pub mod sim;
 pub mod stream;

@@ -1,0 +1,301 @@
+//! Checkpoints of the covered mosaic: each dirty tile is written to its own file through a
+//! temporary file and a rename, then the manifest (`checkpoint.toml`) naming every tile's file is
+//! replaced the same way. The manifest is the commit point: a process killed before it leaves the
+//! previous checkpoint whole, since superseded tile files are removed only after it.
+//!
+//! Tile files are a small binary format (header, RGB, coverage, FNV-1a checksum): no image crate
+//! stores the coverage mask and the tile key together, and PNG encoding would cost more time per
+//! checkpoint than the write itself.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Pose;
+use crate::mosaic::canvas::Tile;
+use crate::mosaic::Canvas;
+
+use super::{SessionError, CHECKPOINT_FILE, TILES_DIR};
+
+const TILE_MAGIC: &[u8; 8] = b"BCTILE1\n";
+const HEADER_LEN: usize = 8 + 4 + 8 + 8 + 8 + 8;
+
+/// The manifest of one complete checkpoint.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Checkpoint {
+    /// Increases by one per checkpoint; 0 means none yet.
+    pub generation: u64,
+    /// Journal rows (processed frames) the mosaic of this checkpoint includes.
+    pub frames: u64,
+    /// Camera sequence number of the last of them.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sequence: Option<u64>,
+    /// Camera pose after the last of them: `[x, y, theta]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<[f64; 3]>,
+    /// Every tile of the mosaic: `[tile x, tile y, generation of its file]`.
+    #[serde(default)]
+    pub tiles: Vec<[i64; 3]>,
+}
+
+impl Checkpoint {
+    /// Sequence number and pose of the last checkpointed frame.
+    pub fn last(&self) -> Option<(u64, Pose)> {
+        match (self.sequence, self.pose) {
+            (Some(s), Some([x, y, t])) => Some((s, Pose::new(x, y, t))),
+            _ => None,
+        }
+    }
+
+    /// Reads `checkpoint.toml`; `None` when the session has none yet.
+    pub fn load(dir: &Path) -> Result<Option<Self>, SessionError> {
+        let path = dir.join(CHECKPOINT_FILE);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(SessionError::io(&path, e)),
+        };
+        toml::from_str(&text)
+            .map(Some)
+            .map_err(|e| SessionError::BadManifest {
+                message: toml_message(&text, &e),
+                path,
+            })
+    }
+}
+
+/// A TOML error as `line N: message`.
+pub(crate) fn toml_message(text: &str, e: &toml::de::Error) -> String {
+    match e.span() {
+        Some(s) => format!(
+            "line {}: {}",
+            text[..s.start.min(text.len())].matches('\n').count() + 1,
+            e.message()
+        ),
+        None => e.message().to_string(),
+    }
+}
+
+/// What one checkpoint wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CheckpointStats {
+    pub generation: u64,
+    pub tiles_written: usize,
+    pub tiles_total: usize,
+    pub bytes_written: u64,
+}
+
+/// FNV-1a, 64 bit: a checksum that catches a torn or damaged tile file, not an adversary.
+fn fnv1a(parts: &[&[u8]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for p in parts {
+        for &b in *p {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h
+}
+
+pub(crate) fn tile_path(dir: &Path, key: (i64, i64), generation: u64) -> PathBuf {
+    dir.join(TILES_DIR)
+        .join(format!("{}_{}.{generation}.tile", key.0, key.1))
+}
+
+/// Encodes a tile file.
+pub fn encode_tile(key: (i64, i64), generation: u64, size: usize, tile: &Tile) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER_LEN + tile.rgb.len() + tile.covered.len());
+    out.extend_from_slice(TILE_MAGIC);
+    out.extend_from_slice(&(size as u32).to_le_bytes());
+    out.extend_from_slice(&key.0.to_le_bytes());
+    out.extend_from_slice(&key.1.to_le_bytes());
+    out.extend_from_slice(&generation.to_le_bytes());
+    out.extend_from_slice(&fnv1a(&[&tile.rgb, &tile.covered]).to_le_bytes());
+    out.extend_from_slice(&tile.rgb);
+    out.extend_from_slice(&tile.covered);
+    out
+}
+
+/// Decodes a tile file written for tile `key` of side `size`.
+pub fn decode_tile(
+    bytes: &[u8],
+    key: (i64, i64),
+    size: usize,
+    path: &Path,
+) -> Result<Tile, SessionError> {
+    let bad = |message: String| SessionError::BadTile {
+        path: path.to_path_buf(),
+        message,
+    };
+    let n = size * size;
+    let expected = HEADER_LEN + 4 * n;
+    if bytes.len() < HEADER_LEN || &bytes[..8] != TILE_MAGIC {
+        return Err(bad("not a brushcam tile file".into()));
+    }
+    let u32_at = |o: usize| u32::from_le_bytes(bytes[o..o + 4].try_into().unwrap_or([0; 4]));
+    let u64_at = |o: usize| u64::from_le_bytes(bytes[o..o + 8].try_into().unwrap_or([0; 8]));
+    let file_size = u32_at(8) as usize;
+    if file_size != size {
+        return Err(bad(format!(
+            "tile side {file_size}, the session uses {size}"
+        )));
+    }
+    let (x, y) = (u64_at(12) as i64, u64_at(20) as i64);
+    if (x, y) != key {
+        return Err(bad(format!(
+            "holds tile ({x}, {y}), the manifest expects ({}, {})",
+            key.0, key.1
+        )));
+    }
+    if bytes.len() != expected {
+        return Err(bad(format!(
+            "{} bytes, a {size}x{size} tile has {expected}",
+            bytes.len()
+        )));
+    }
+    let rgb = &bytes[HEADER_LEN..HEADER_LEN + 3 * n];
+    let covered = &bytes[HEADER_LEN + 3 * n..];
+    if fnv1a(&[rgb, covered]) != u64_at(36) {
+        return Err(bad("checksum mismatch".into()));
+    }
+    Ok(Tile {
+        rgb: rgb.to_vec(),
+        covered: covered.to_vec(),
+        dirty: false,
+    })
+}
+
+/// Writes `bytes` to `path` through `path.partial`, fsyncs it, renames it into place and fsyncs
+/// the folder so the rename itself survives a power cut.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = PathBuf::from(tmp);
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
+        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))?;
+    sync_dir(path.parent().unwrap_or(Path::new(".")));
+    Ok(())
+}
+
+fn sync_dir(dir: &Path) {
+    // Directory fsync is how POSIX makes a rename durable; where it is refused it is not needed.
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+/// Writes the dirty tiles of `canvas` and a new manifest after `checkpoint`, which it updates.
+pub(crate) fn write_checkpoint(
+    dir: &Path,
+    canvas: &mut Canvas,
+    checkpoint: &mut Checkpoint,
+    frames: u64,
+    last: Option<(u64, Pose)>,
+) -> Result<CheckpointStats, SessionError> {
+    let generation = checkpoint.generation + 1;
+    let size = canvas.tile_size();
+    let old: BTreeMap<(i64, i64), u64> = checkpoint
+        .tiles
+        .iter()
+        .map(|&[x, y, g]| ((x, y), g.max(0) as u64))
+        .collect();
+    let mut files = BTreeMap::new();
+    let mut written = BTreeSet::new();
+    let mut bytes_written = 0u64;
+    for (&key, tile) in canvas.tiles() {
+        match old.get(&key) {
+            Some(&g) if !tile.dirty => {
+                files.insert(key, g);
+            }
+            _ => {
+                let bytes = encode_tile(key, generation, size, tile);
+                let path = tile_path(dir, key, generation);
+                write_atomic_nosync_dir(&path, &bytes)?;
+                bytes_written += bytes.len() as u64;
+                files.insert(key, generation);
+                written.insert(key);
+            }
+        }
+    }
+    sync_dir(&dir.join(TILES_DIR));
+    let manifest = Checkpoint {
+        generation,
+        frames,
+        sequence: last.map(|l| l.0),
+        pose: last.map(|(_, p)| [p.x, p.y, p.theta]),
+        tiles: files.iter().map(|(&(x, y), &g)| [x, y, g as i64]).collect(),
+    };
+    let path = dir.join(CHECKPOINT_FILE);
+    let text = toml::to_string(&manifest).map_err(|e| SessionError::io(&path, e))?;
+    write_atomic(&path, text.as_bytes())?;
+    // Committed: the written tiles are clean, the files they replace are garbage.
+    for (key, tile) in canvas.tiles_mut() {
+        if written.contains(key) {
+            tile.dirty = false;
+        }
+    }
+    for (key, g) in &old {
+        if files.get(key) != Some(g) {
+            let _ = std::fs::remove_file(tile_path(dir, *key, *g));
+        }
+    }
+    *checkpoint = manifest;
+    Ok(CheckpointStats {
+        generation,
+        tiles_written: written.len(),
+        tiles_total: files.len(),
+        bytes_written,
+    })
+}
+
+/// As [`write_atomic`], leaving the folder fsync to the caller (once for many tiles).
+fn write_atomic_nosync_dir(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = PathBuf::from(tmp);
+    {
+        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
+        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
+        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mosaic::config::BlendMode;
+
+    #[test]
+    fn tile_files_round_trip_and_damage_is_named() {
+        let mut c = Canvas::new(16);
+        let frame: Vec<u8> = (0..20 * 10 * 3).map(|i| (i % 251) as u8).collect();
+        c.paste(&frame, 20, 10, Pose::ORIGIN, BlendMode::Overwrite, 0);
+        let (&key, tile) = c.tiles().next().unwrap();
+        let bytes = encode_tile(key, 7, 16, tile);
+        let p = Path::new("t.tile");
+        let back = decode_tile(&bytes, key, 16, p).unwrap();
+        assert_eq!(
+            (back.rgb.clone(), back.covered.clone()),
+            (tile.rgb.clone(), tile.covered.clone())
+        );
+        let mut damaged = bytes.clone();
+        damaged[HEADER_LEN + 5] ^= 1;
+        let e = decode_tile(&damaged, key, 16, p).unwrap_err();
+        assert!(e.to_string().contains("checksum"), "{e}");
+        let e = decode_tile(&bytes[..bytes.len() - 1], key, 16, p).unwrap_err();
+        assert!(e.to_string().contains("bytes"), "{e}");
+        let e = decode_tile(&bytes, (key.0 + 1, key.1), 16, p).unwrap_err();
+        assert!(e.to_string().contains("manifest expects"), "{e}");
+        let e = decode_tile(&bytes, key, 32, p).unwrap_err();
+        assert!(e.to_string().contains("tile side"), "{e}");
+        assert!(decode_tile(b"garbage", key, 16, p).is_err());
+    }
+}

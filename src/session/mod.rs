@@ -1,0 +1,265 @@
+//! Crash-safe scan sessions: while a scan runs, its poses are journalled (appended, fsynced
+//! periodically) and the covered mosaic tiles are checkpointed (written to a temporary file, then
+//! renamed) every few seconds, so that a killed process loses at most the last few seconds.
+//! [`recover`] rebuilds the mosaic of the last complete checkpoint; [`reacquire`] registers the
+//! first frame after a reconnect against that mosaic, so scanning resumes onto it.
+//!
+//! A session folder:
+//! ```text
+//! DIR/session.toml        what was scanned (frame size, tile size, px/mm, source), written once
+//! DIR/poses.journal       `sequence,x,y,theta,status` per processed frame, appended
+//! DIR/tiles/X_Y.G.tile    tile (X, Y) as of checkpoint generation G (binary, checksummed)
+//! DIR/checkpoint.toml     the last complete checkpoint: generation, frames, pose, tile list
+//! DIR/finished            present once the scan was stopped cleanly
+//! DIR/recovered/          what `brushcam recover` writes: mosaic.png, poses.csv
+//! ```
+//! A checkpoint writes its new tiles first and the manifest last; the manifest names the exact
+//! tile generation to read, so a checkpoint interrupted half-way leaves the previous one whole.
+
+pub mod checkpoint;
+pub mod journal;
+pub mod reacquire;
+pub mod recover;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+
+use crate::geometry::Pose;
+use crate::mosaic::{Canvas, FrameReport};
+
+pub use checkpoint::{Checkpoint, CheckpointStats};
+pub use journal::{JournalRow, PoseJournal};
+pub use reacquire::{reacquire, Reacquired};
+pub use recover::{recover, unfinished_sessions, write_recovered, Recovered, RecoveredFiles};
+
+pub const INFO_FILE: &str = "session.toml";
+pub const JOURNAL_FILE: &str = "poses.journal";
+pub const TILES_DIR: &str = "tiles";
+pub const CHECKPOINT_FILE: &str = "checkpoint.toml";
+pub const FINISHED_FILE: &str = "finished";
+pub const RECOVERED_DIR: &str = "recovered";
+
+/// Errors of session folders; each names the file and, for text files, the line.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SessionError {
+    /// A file or folder could not be read or written.
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+    /// The folder is not a session folder (no `session.toml`).
+    #[error("{path}: not a scan session folder (no {INFO_FILE})")]
+    NotASession { path: PathBuf },
+    /// A new session was asked for in a folder that already holds one.
+    #[error("{path}: already holds a scan session; refusing to overwrite it")]
+    AlreadyExists { path: PathBuf },
+    /// `session.toml` or `checkpoint.toml` is malformed.
+    #[error("{path}: {message}")]
+    BadManifest { path: PathBuf, message: String },
+    /// A journal row is malformed (not the torn last row, which is dropped).
+    #[error("{path}, line {line}: {message}")]
+    Journal {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    /// A tile file is damaged or does not match the session's tile size.
+    #[error("{path}: damaged tile: {message}")]
+    BadTile { path: PathBuf, message: String },
+}
+
+impl SessionError {
+    pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> Self {
+        SessionError::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    }
+}
+
+/// What a session scanned, written once at its start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionInfo {
+    pub frame_width: u32,
+    pub frame_height: u32,
+    /// Canvas tile side, pixels.
+    pub tile_size: u32,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub px_per_mm: Option<f64>,
+    /// RFC 3339 time the scan started.
+    pub started: String,
+    /// Devices or script that produced the scan, for people reading the folder.
+    #[serde(default)]
+    pub source: String,
+}
+
+/// How often a session makes its work durable.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SessionOptions {
+    /// Time between checkpoints of the dirty tiles.
+    pub checkpoint_every: Duration,
+    /// Journal rows between fsyncs (a checkpoint always fsyncs the journal).
+    pub fsync_every: u32,
+}
+
+impl Default for SessionOptions {
+    fn default() -> Self {
+        SessionOptions {
+            checkpoint_every: Duration::from_secs(3),
+            fsync_every: 30,
+        }
+    }
+}
+
+/// A scan in progress with its journal and checkpoints.
+pub struct ScanSession {
+    dir: PathBuf,
+    info: SessionInfo,
+    journal: PoseJournal,
+    options: SessionOptions,
+    checkpoint: Checkpoint,
+    last_checkpoint: Instant,
+    frames: u64,
+    last: Option<(u64, Pose)>,
+}
+
+impl ScanSession {
+    /// Starts a new session in `dir` (created if needed; refused if it already holds one).
+    pub fn create(
+        dir: &Path,
+        info: SessionInfo,
+        options: SessionOptions,
+    ) -> Result<Self, SessionError> {
+        std::fs::create_dir_all(dir.join(TILES_DIR))
+            .map_err(|e| SessionError::io(&dir.join(TILES_DIR), e))?;
+        let info_path = dir.join(INFO_FILE);
+        if info_path.exists() {
+            return Err(SessionError::AlreadyExists {
+                path: dir.to_path_buf(),
+            });
+        }
+        let text = toml::to_string_pretty(&info).map_err(|e| SessionError::io(&info_path, e))?;
+        checkpoint::write_atomic(&info_path, text.as_bytes())?;
+        let journal = PoseJournal::create(&dir.join(JOURNAL_FILE), options.fsync_every)?;
+        Ok(ScanSession {
+            dir: dir.to_path_buf(),
+            info,
+            journal,
+            options,
+            checkpoint: Checkpoint::default(),
+            last_checkpoint: Instant::now(),
+            frames: 0,
+            last: None,
+        })
+    }
+
+    /// Continues a recovered session: the journal is appended to and the next checkpoint builds
+    /// on the recovered one. The caller puts `recovered.canvas` back into its engine.
+    pub fn resume(
+        dir: &Path,
+        recovered: &Recovered,
+        options: SessionOptions,
+    ) -> Result<Self, SessionError> {
+        let finished = dir.join(FINISHED_FILE);
+        if finished.exists() {
+            std::fs::remove_file(&finished).map_err(|e| SessionError::io(&finished, e))?;
+        }
+        let journal = PoseJournal::append(
+            &dir.join(JOURNAL_FILE),
+            options.fsync_every,
+            recovered.journal_bytes,
+        )?;
+        let checkpoint = recovered.checkpoint.clone().unwrap_or_default();
+        Ok(ScanSession {
+            dir: dir.to_path_buf(),
+            info: recovered.info.clone(),
+            journal,
+            options,
+            last: recovered
+                .poses
+                .last()
+                .map(|r| (r.sequence, r.pose))
+                .or(checkpoint.last()),
+            frames: recovered.poses.len() as u64,
+            checkpoint,
+            last_checkpoint: Instant::now(),
+        })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    pub fn info(&self) -> &SessionInfo {
+        &self.info
+    }
+
+    /// Frames journalled so far.
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+
+    /// The last complete checkpoint.
+    pub fn last_checkpoint(&self) -> &Checkpoint {
+        &self.checkpoint
+    }
+
+    /// Journals one processed frame.
+    pub fn record(&mut self, sequence: u64, report: &FrameReport) -> Result<(), SessionError> {
+        self.journal.append_row(&JournalRow {
+            sequence,
+            pose: report.pose,
+            status: report.status,
+        })?;
+        self.frames += 1;
+        self.last = Some((sequence, report.pose));
+        Ok(())
+    }
+
+    pub fn checkpoint_due(&self, now: Instant) -> bool {
+        now.duration_since(self.last_checkpoint) >= self.options.checkpoint_every
+    }
+
+    /// Checkpoints if one is due.
+    pub fn maybe_checkpoint(
+        &mut self,
+        canvas: &mut Canvas,
+        now: Instant,
+    ) -> Result<Option<CheckpointStats>, SessionError> {
+        if !self.checkpoint_due(now) {
+            return Ok(None);
+        }
+        self.checkpoint(canvas).map(Some)
+    }
+
+    /// Writes the dirty tiles and a new manifest now; clears the tiles' dirty flags.
+    pub fn checkpoint(&mut self, canvas: &mut Canvas) -> Result<CheckpointStats, SessionError> {
+        self.journal.sync()?;
+        let stats = checkpoint::write_checkpoint(
+            &self.dir,
+            canvas,
+            &mut self.checkpoint,
+            self.frames,
+            self.last,
+        )?;
+        self.last_checkpoint = Instant::now();
+        tracing::debug!(
+            dir = %self.dir.display(),
+            generation = stats.generation,
+            tiles = stats.tiles_written,
+            frames = self.frames,
+            "checkpoint"
+        );
+        Ok(stats)
+    }
+
+    /// Ends the scan cleanly: a last checkpoint and the `finished` marker.
+    pub fn finish(mut self, canvas: &mut Canvas) -> Result<CheckpointStats, SessionError> {
+        let stats = self.checkpoint(canvas)?;
+        let path = self.dir.join(FINISHED_FILE);
+        checkpoint::write_atomic(&path, b"scan stopped cleanly\n")?;
+        Ok(stats)
+    }
+}
