@@ -1,1 +1,81 @@
-//! Scripted device tests: the script language, its parser and its runner.
+//! Scripted device tests: a small line-based language (documented in `tests/scripts/README.md`),
+//! its parser, the runner that drives the camera, the LED controller, the engine and the
+//! simulated scanner step by step, and JUnit XML reports.
+//!
+//! - [`parse`]: [`Script`], [`Step`], [`Command`] and [`ParseError`] (file:line:column);
+//! - [`rig`]: the devices (lockstep mock camera, simulated LED controller behind a pty);
+//! - [`run`]: [`Runner`], [`StepOutcome`], [`ScriptReport`];
+//! - [`junit`]: JUnit XML for CI.
+
+pub mod junit;
+pub mod parse;
+pub mod rig;
+pub mod run;
+
+use std::path::PathBuf;
+
+pub use parse::{load, parse, Command, ParseError, Script, Step};
+pub use run::{RunOptions, Runner, ScriptReport, StepOutcome, StepStatus};
+
+/// Errors of running a script step; each names the device, file or value involved.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScriptError {
+    #[error(transparent)]
+    Camera(#[from] crate::device::camera::CameraError),
+    #[error(transparent)]
+    Light(#[from] crate::device::light::LightError),
+    #[error(transparent)]
+    Engine(#[from] crate::mosaic::EngineError),
+    #[error(transparent)]
+    Session(#[from] crate::session::SessionError),
+    #[error(transparent)]
+    Sequence(#[from] crate::sequence::SequenceError),
+    /// A configuration file is unusable for a script.
+    #[error("{}: {message}", path.display())]
+    Config { path: PathBuf, message: String },
+    /// The step needs something this rig or build does not have.
+    #[error("{what}")]
+    Unsupported { what: String },
+    /// The step needs devices and none are connected.
+    #[error("no devices connected (add `connect mock` or run with --mock / --config)")]
+    NotConnected,
+    /// A file could not be written.
+    #[error("{}: {message}", path.display())]
+    Io { path: PathBuf, message: String },
+    /// The camera produced no frame in time.
+    #[error("no frame from the camera within {seconds} s")]
+    NoFrame { seconds: f64 },
+}
+
+impl ScriptError {
+    /// The error class `expect fail KIND` matches.
+    pub fn fail_kind(&self) -> parse::FailKind {
+        use crate::device::camera::ErrorKind as C;
+        use crate::device::light::ErrorKind as L;
+        use parse::FailKind as F;
+        match self {
+            ScriptError::Camera(e) => match e.kind() {
+                C::Timeout => F::Timeout,
+                C::NotConnected => F::NotConnected,
+                C::OutOfRange => F::OutOfRange,
+                C::NotSupported => F::NotSupported,
+                C::Lost => F::Lost,
+                C::Config => F::Config,
+                _ => F::Device,
+            },
+            ScriptError::Light(e) => match e.kind() {
+                L::Timeout => F::Timeout,
+                L::NotConnected => F::NotConnected,
+                L::OutOfRange => F::OutOfRange,
+                L::Config => F::Config,
+                _ => F::Device,
+            },
+            ScriptError::Config { .. } => F::Config,
+            ScriptError::NotConnected => F::NotConnected,
+            ScriptError::NoFrame { .. } => F::Timeout,
+            ScriptError::Unsupported { .. } => F::NotSupported,
+            _ => F::Device,
+        }
+    }
+}

@@ -1,0 +1,1181 @@
+//! The script runner: executes steps in order against a [`Rig`], feeding every camera frame
+//! through the imaging pipeline (histogram) and, while a scan runs, the engine (mosaic, pose
+//! error against the simulator's truth, crash-safe session). Prints nothing: each step yields a
+//! [`StepOutcome`] the caller prints or reports.
+//!
+//! The engine runs on the runner's thread, one frame at a time, so a script run is reproducible.
+//! `fault engine slow` puts a drop-oldest queue between capture and engine on a simulated clock
+//! (frames arrive one per frame period; the engine needs `factor` periods per frame): the same
+//! queue the console uses, with the same counting, but deterministic.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use crate::device::camera::{CameraEvent, CameraHandle};
+use crate::device::light::{LightConfig, LightController, SegmentLevels};
+use crate::geometry::Pose;
+use crate::imaging::histogram::RgbHistogram;
+use crate::imaging::{DemosaicMethod, Frame, FramePipeline};
+use crate::mosaic::{Canvas, Engine, EngineConfig, FrameReport, TrackStatus};
+use crate::session::{reacquire, Reacquired, ScanSession, SessionInfo, SessionOptions};
+use crate::stream::{drop_oldest, DropReceiver, DropSender};
+
+use super::parse::{
+    Channel, Command, Compare, ConnectTarget, Counter, Expectation, FailKind, Fault, HistStat,
+    LightSet, MosaicMeasure, MoveCommand, PoseErrorKind, ScanCommand, Script, TrackingWord,
+};
+use super::rig::Rig;
+use super::ScriptError;
+
+/// How a script run is set up.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Devices used when a step needs them before any `connect` step.
+    pub connect: ConnectTarget,
+    pub engine: EngineConfig,
+    /// Relative output paths (grab folders, sessions, saves) are taken from here.
+    pub work_dir: PathBuf,
+    /// Carry on after a failed expectation (errors still end the script).
+    pub keep_going: bool,
+    /// Longest wait for one frame.
+    pub frame_timeout: Duration,
+    /// Freeze the scan after this many processed frames (to reproduce a checkpoint exactly).
+    pub stop_scan_after: Option<u64>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            connect: ConnectTarget::default(),
+            engine: EngineConfig::default(),
+            work_dir: PathBuf::from("."),
+            keep_going: false,
+            frame_timeout: Duration::from_secs(30),
+            stop_scan_after: None,
+        }
+    }
+}
+
+/// How a step ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepStatus {
+    Passed,
+    /// An expectation did not hold.
+    Failed,
+    /// The step could not be carried out.
+    Error,
+    /// Not run: an earlier step ended the script.
+    Skipped,
+}
+
+/// One step's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutcome {
+    pub line: usize,
+    pub text: String,
+    pub status: StepStatus,
+    /// What was measured or done, or why it failed.
+    pub message: String,
+    pub duration: Duration,
+}
+
+/// One script's results.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScriptReport {
+    pub path: PathBuf,
+    pub steps: Vec<StepOutcome>,
+    pub duration: Duration,
+}
+
+impl ScriptReport {
+    pub fn passed(&self) -> bool {
+        self.steps
+            .iter()
+            .all(|s| matches!(s.status, StepStatus::Passed))
+    }
+
+    pub fn failures(&self) -> impl Iterator<Item = &StepOutcome> {
+        self.steps
+            .iter()
+            .filter(|s| matches!(s.status, StepStatus::Failed | StepStatus::Error))
+    }
+}
+
+/// Why a step did not pass.
+#[derive(Debug)]
+pub enum StepFailure {
+    Expectation(String),
+    Error(ScriptError),
+}
+
+impl From<ScriptError> for StepFailure {
+    fn from(e: ScriptError) -> Self {
+        StepFailure::Error(e)
+    }
+}
+
+macro_rules! from_error {
+    ($($t:ty),*) => {$(
+        impl From<$t> for StepFailure {
+            fn from(e: $t) -> Self {
+                StepFailure::Error(e.into())
+            }
+        }
+    )*};
+}
+from_error!(
+    crate::device::camera::CameraError,
+    crate::device::light::LightError,
+    crate::mosaic::EngineError,
+    crate::session::SessionError,
+    crate::sequence::SequenceError
+);
+
+type StepResult = Result<String, StepFailure>;
+
+/// Counts kept by the runner.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub frames: u64,
+    pub rejected: u64,
+    pub queue_dropped: u64,
+    pub queue_peak: u64,
+}
+
+/// The scan in progress (or last stopped).
+#[derive(Default)]
+struct Scan {
+    active: bool,
+    frozen: bool,
+    session: Option<ScanSession>,
+    processed: u64,
+    lost: u64,
+    checkpoints: u64,
+    last_sequence: Option<u64>,
+    last_pose: Pose,
+    needs_reacquire: bool,
+    truth_origin: Option<Pose>,
+    err_sum2: f64,
+    err_max: f64,
+    err_last: f64,
+    err_count: u64,
+    poses: Vec<(u64, Pose, TrackStatus)>,
+}
+
+/// The simulated capture -> engine queue of `fault engine slow`.
+struct SlowEngine {
+    factor: f64,
+    tx: DropSender<(Frame, f64)>,
+    rx: DropReceiver<(Frame, f64)>,
+    free_at: f64,
+}
+
+/// Executes scripts.
+pub struct Runner {
+    options: RunOptions,
+    rig: Option<Rig>,
+    engine: Option<Engine>,
+    pipeline: FramePipeline,
+    scan: Scan,
+    counters: Counters,
+    last_report: Option<FrameReport>,
+    histogram: Option<RgbHistogram>,
+    slow: Option<SlowEngine>,
+    clock: f64,
+    camera_lost: Option<String>,
+    last_true: Option<Pose>,
+    reacquired: Option<Reacquired>,
+    script_dir: PathBuf,
+    script_name: String,
+}
+
+/// Frames of the simulated scanner's path are one frame period apart at this rate.
+fn fps_of(mode: &crate::device::camera::VideoMode) -> f64 {
+    mode.frame_rates.first().copied().unwrap_or(30.0).max(0.1)
+}
+
+impl Runner {
+    pub fn new(options: RunOptions) -> Self {
+        Runner {
+            options,
+            rig: None,
+            engine: None,
+            pipeline: FramePipeline::new(DemosaicMethod::Bilinear, None),
+            scan: Scan::default(),
+            counters: Counters::default(),
+            last_report: None,
+            histogram: None,
+            slow: None,
+            clock: 0.0,
+            camera_lost: None,
+            last_true: None,
+            reacquired: None,
+            script_dir: PathBuf::from("."),
+            script_name: String::new(),
+        }
+    }
+
+    /// Runs every step of `script`, calling `on_step` after each. Stops at the first error, and
+    /// at the first failed expectation unless `keep_going`.
+    pub fn run(&mut self, script: &Script, on_step: &mut dyn FnMut(&StepOutcome)) -> ScriptReport {
+        let started = Instant::now();
+        self.script_dir = script
+            .path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        self.script_name = script.path.display().to_string();
+        let mut steps = Vec::with_capacity(script.steps.len());
+        let mut stop = false;
+        for step in &script.steps {
+            if stop {
+                steps.push(StepOutcome {
+                    line: step.line,
+                    text: step.text.clone(),
+                    status: StepStatus::Skipped,
+                    message: "not run: an earlier step failed".into(),
+                    duration: Duration::ZERO,
+                });
+                continue;
+            }
+            let t0 = Instant::now();
+            let (status, message) = match self.step(&step.command) {
+                Ok(m) => (StepStatus::Passed, m),
+                Err(StepFailure::Expectation(m)) => {
+                    stop = !self.options.keep_going;
+                    (StepStatus::Failed, m)
+                }
+                Err(StepFailure::Error(e)) => {
+                    stop = true;
+                    (StepStatus::Error, e.to_string())
+                }
+            };
+            let outcome = StepOutcome {
+                line: step.line,
+                text: step.text.clone(),
+                status,
+                message,
+                duration: t0.elapsed(),
+            };
+            on_step(&outcome);
+            steps.push(outcome);
+        }
+        ScriptReport {
+            path: script.path.clone(),
+            steps,
+            duration: started.elapsed(),
+        }
+    }
+
+    /// The mosaic of the current (or last) scan.
+    pub fn canvas(&self) -> Option<&Canvas> {
+        self.engine.as_ref().map(Engine::canvas)
+    }
+
+    /// The devices, once connected.
+    pub fn rig(&self) -> Option<&Rig> {
+        self.rig.as_ref()
+    }
+
+    pub fn rig_mut(&mut self) -> Option<&mut Rig> {
+        self.rig.as_mut()
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Poses of the current (or last) scan: (camera sequence, pose, status).
+    pub fn scan_poses(&self) -> &[(u64, Pose, TrackStatus)] {
+        &self.scan.poses
+    }
+
+    /// The last re-acquisition after a reconnect.
+    pub fn last_reacquisition(&self) -> Option<Reacquired> {
+        self.reacquired
+    }
+
+    fn out_path(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            p.to_path_buf()
+        } else {
+            self.options.work_dir.join(p)
+        }
+    }
+
+    fn in_path(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() || p.exists() {
+            p.to_path_buf()
+        } else {
+            self.script_dir.join(p)
+        }
+    }
+
+    fn connect(&mut self, target: &ConnectTarget) -> Result<String, ScriptError> {
+        // Old devices go first: the simulated controller and camera are rebuilt from scratch.
+        self.finish_scan();
+        self.rig = None;
+        let rig = match target {
+            ConnectTarget::Mock { model, seed, white } => {
+                let light = LightConfig {
+                    first_seq: 0,
+                    timeout: Duration::from_millis(50),
+                    ..LightConfig::default()
+                };
+                Rig::simulated(model, *seed, *white, &light, None)?
+            }
+            ConnectTarget::Config(p) => Rig::from_config(&self.in_path(p))?,
+        };
+        let (w, h) = (rig.mode.width, rig.mode.height);
+        self.engine = Some(Engine::new(self.options.engine.clone(), w, h)?);
+        self.camera_lost = None;
+        self.counters = Counters::default();
+        self.scan = Scan::default();
+        let msg = format!("{}: {}", rig.description, rig.camera.identity());
+        self.rig = Some(rig);
+        Ok(msg)
+    }
+
+    fn rig_or_connect(&mut self) -> Result<&mut Rig, ScriptError> {
+        if self.rig.is_none() {
+            let target = self.options.connect.clone();
+            self.connect(&target)?;
+        }
+        self.rig.as_mut().ok_or(ScriptError::NotConnected)
+    }
+
+    /// Runs one command.
+    pub fn step(&mut self, command: &Command) -> StepResult {
+        match command {
+            Command::Connect(t) => Ok(self.connect(t)?),
+            Command::Echo(t) => Ok(t.clone()),
+            Command::SetCamera {
+                feature,
+                value,
+                raw,
+            } => {
+                let rig = self.rig_or_connect()?;
+                let cam = &mut rig.camera;
+                let info = cam.feature_info(*feature)?;
+                if *raw || info.absolute.is_none() {
+                    if value.fract() != 0.0 || *value < 0.0 {
+                        return Err(StepFailure::Error(ScriptError::Unsupported {
+                            what: format!("{feature} takes whole raw values, got {value}"),
+                        }));
+                    }
+                    cam.set_raw(*feature, *value as u32)?;
+                    Ok(format!("{feature} raw {} read back", cam.get_raw(*feature)?))
+                } else {
+                    cam.set_absolute(*feature, *value)?;
+                    let unit = info.absolute.map(|a| a.unit.symbol()).unwrap_or_default();
+                    Ok(format!(
+                        "{feature} read back {} {unit}",
+                        cam.get_absolute(*feature)?
+                    ))
+                }
+            }
+            Command::SetLight(set) => {
+                let rig = self.rig_or_connect()?;
+                let r = match set {
+                    LightSet::One(s, l) => rig.light.set(*s, *l),
+                    LightSet::All(v) => rig.light.set_all(SegmentLevels(*v)),
+                    LightSet::Off => rig.light.all_off(),
+                };
+                match r {
+                    Ok(()) => {
+                        let back = rig.light.get()?;
+                        Ok(format!("read back {}", levels_text(&back)))
+                    }
+                    Err(e) => {
+                        // Find out what the lights are at now; if that fails too the belief
+                        // stays unknown and `expect light unknown` says so.
+                        let now = rig.light.get();
+                        tracing::warn!("light: {e}; re-read: {now:?}");
+                        Err(StepFailure::Error(e.into()))
+                    }
+                }
+            }
+            Command::WaitFrames(n) => self.frames(*n),
+            Command::WaitSeconds(s) => {
+                let fps = fps_of(&self.rig_or_connect()?.mode);
+                if self.rig.as_ref().is_some_and(|r| r.mock.is_some()) {
+                    let n = (s * fps).round() as u64;
+                    self.frames(n)
+                } else {
+                    let deadline = Instant::now() + Duration::from_secs_f64(*s);
+                    let mut got = 0u64;
+                    while Instant::now() < deadline {
+                        self.frames(1)?;
+                        got += 1;
+                    }
+                    Ok(format!("{got} frames in {s} s"))
+                }
+            }
+            Command::Grab { frames, dir } => self.grab(*frames, dir),
+            Command::Expect(e) => self.expect(e),
+            Command::ExpectFail { kind, step } => match self.step(step) {
+                Ok(m) => Err(StepFailure::Expectation(format!(
+                    "expected the step to fail, it passed: {m}"
+                ))),
+                Err(StepFailure::Expectation(m)) if *kind == FailKind::Any => {
+                    Ok(format!("failed as expected: {m}"))
+                }
+                Err(StepFailure::Expectation(m)) => Err(StepFailure::Expectation(format!(
+                    "expected a {kind:?} error, the expectation failed instead: {m}"
+                ))),
+                Err(StepFailure::Error(e)) => {
+                    if *kind == FailKind::Any || e.fail_kind() == *kind {
+                        Ok(format!("failed as expected: {e}"))
+                    } else {
+                        Err(StepFailure::Expectation(format!(
+                            "expected a {kind:?} error, got {:?}: {e}",
+                            e.fail_kind()
+                        )))
+                    }
+                }
+            },
+            Command::Calibrate { .. } => Err(StepFailure::Error(ScriptError::Unsupported {
+                what: "the white calibration workflow is not in this build yet (src/calibration, issue 6)".into(),
+            })),
+            Command::Scan(s) => self.scan_command(s),
+            Command::Move(m) => self.move_command(m),
+            Command::Fault(f) => self.fault(f),
+            Command::ReconnectCamera => {
+                let rig = self.rig_or_connect()?;
+                rig.hangs.clear();
+                rig.camera.reconnect()?;
+                if let Some((_, rx)) = &rig.credits {
+                    while rx.try_recv().is_ok() {}
+                }
+                while rig.camera.events().try_recv().is_ok() {}
+                self.camera_lost = None;
+                if self.scan.active {
+                    self.scan.needs_reacquire = true;
+                }
+                Ok(format!("reconnected {}", self.rig.as_ref().map_or(String::new(), |r| r.camera.identity().to_string())))
+            }
+        }
+    }
+
+    // ---- frames -----------------------------------------------------------------------------
+
+    /// Takes `n` frames (fewer if the camera is lost).
+    fn frames(&mut self, n: u64) -> StepResult {
+        self.rig_or_connect()?;
+        let (before_lost, before_processed) = (self.scan.lost, self.scan.processed);
+        for k in 0..n {
+            match self.next_frame()? {
+                Some(frame) => self.arrive(frame)?,
+                None => {
+                    return Ok(format!(
+                        "camera lost after {k} of {n} frames: {}",
+                        self.camera_lost.clone().unwrap_or_default()
+                    ))
+                }
+            }
+        }
+        let mut msg = format!("{n} frames");
+        if self.scan.active {
+            msg += &format!(
+                ", {} processed, {} lost, pose {}",
+                self.scan.processed - before_processed,
+                self.scan.lost - before_lost,
+                pose_text(self.scan.last_pose)
+            );
+        }
+        Ok(msg)
+    }
+
+    /// One frame from the camera; `None` when the camera is (or just got) lost. Corrupt frames
+    /// are counted by the camera handle and skipped here.
+    fn next_frame(&mut self) -> Result<Option<Frame>, ScriptError> {
+        if self.camera_lost.is_some() {
+            return Ok(None);
+        }
+        let timeout = self.options.frame_timeout;
+        let Some(rig) = self.rig.as_mut() else {
+            return Err(ScriptError::NotConnected);
+        };
+        if let Some(reason) = rig.camera.needs_reconnect() {
+            self.camera_lost = Some(reason.to_string());
+            return Ok(None);
+        }
+        let deadline = Instant::now() + timeout;
+        loop {
+            // One credit per attempt: a corrupt frame uses its credit up.
+            if let Some((tx, _)) = &rig.credits {
+                let _ = tx.send(());
+            }
+            let outcome = wait_frame(&rig.camera, deadline);
+            match outcome {
+                Waited::Frame(f) => {
+                    if let Some(m) = &rig.mock {
+                        self.last_true = m.true_pose(f.sequence).or(self.last_true);
+                    }
+                    return Ok(Some(f));
+                }
+                Waited::Corrupt => continue,
+                Waited::Lost(reason) => {
+                    if let Some((_, rx)) = &rig.credits {
+                        while rx.try_recv().is_ok() {}
+                    }
+                    tracing::warn!("camera lost: {reason}");
+                    self.camera_lost = Some(reason);
+                    if self.scan.active {
+                        self.scan.needs_reacquire = true;
+                    }
+                    return Ok(None);
+                }
+                Waited::Timeout => {
+                    return Err(ScriptError::NoFrame {
+                        seconds: timeout.as_secs_f64(),
+                    })
+                }
+            }
+        }
+    }
+
+    /// A frame arrives at the engine, directly or through the slow-engine queue.
+    fn arrive(&mut self, frame: Frame) -> Result<(), ScriptError> {
+        self.counters.frames += 1;
+        let now = self.clock;
+        self.clock += 1.0;
+        let Some(slow) = self.slow.as_mut() else {
+            return self.process(frame);
+        };
+        if slow.tx.send((frame, now)).is_some() {
+            self.counters.queue_dropped += 1;
+        }
+        self.counters.queue_peak = self.counters.queue_peak.max(slow.rx.len() as u64);
+        let mut ready = Vec::new();
+        while slow.free_at <= now {
+            let Some((f, t)) = slow.rx.try_recv() else {
+                break;
+            };
+            slow.free_at = slow.free_at.max(t) + slow.factor;
+            ready.push(f);
+        }
+        for f in ready {
+            self.process(f)?;
+        }
+        Ok(())
+    }
+
+    /// Pipeline, histogram and (while scanning) the engine and the session journal.
+    fn process(&mut self, frame: Frame) -> Result<(), ScriptError> {
+        let converted = match self.pipeline.process(&frame) {
+            Ok(c) => c,
+            Err(e) => {
+                self.counters.rejected += 1;
+                tracing::warn!(sequence = frame.sequence, "frame rejected: {e}");
+                return Ok(());
+            }
+        };
+        self.histogram = Some(RgbHistogram::from_rgb(converted.rgb, 4));
+        if !self.scan.active || self.scan.frozen {
+            return Ok(());
+        }
+        let Some(engine) = self.engine.as_mut() else {
+            return Ok(());
+        };
+        let mut gap = match self.scan.last_sequence {
+            Some(prev) if frame.sequence > prev => {
+                (frame.sequence - prev).min(u32::MAX as u64) as u32
+            }
+            _ => 1,
+        };
+        if self.scan.needs_reacquire {
+            self.scan.needs_reacquire = false;
+            gap = 1;
+            let (w, h) = engine.frame_size();
+            let found = if engine.canvas().bounds().is_some() {
+                reacquire(
+                    engine.canvas(),
+                    converted.gray,
+                    converted.rgb,
+                    w,
+                    h,
+                    self.scan.last_pose,
+                    w.max(h) / 3,
+                    &self.options.engine,
+                )
+            } else {
+                None
+            };
+            match found {
+                Some(r) => {
+                    tracing::info!(
+                        "re-acquired on the mosaic at {} (shift {:?}, {} inliers)",
+                        pose_text(r.pose),
+                        r.shift,
+                        r.inliers
+                    );
+                    engine.resume_at(r.pose);
+                    self.reacquired = Some(r);
+                }
+                None => {
+                    tracing::warn!(
+                        "could not re-acquire against the mosaic; resuming at the last pose"
+                    );
+                    engine.resume_at(self.scan.last_pose);
+                    self.reacquired = None;
+                }
+            }
+        }
+        let report = match engine.process(converted.gray, converted.rgb, gap) {
+            Ok(r) => r,
+            Err(e) => {
+                self.counters.rejected += 1;
+                tracing::warn!(sequence = frame.sequence, "engine refused frame: {e}");
+                return Ok(());
+            }
+        };
+        let scan = &mut self.scan;
+        scan.processed += 1;
+        if report.status == TrackStatus::Lost {
+            scan.lost += 1;
+        }
+        scan.last_sequence = Some(frame.sequence);
+        scan.last_pose = report.pose;
+        scan.poses
+            .push((frame.sequence, report.pose, report.status));
+        if let Some(truth) = self
+            .rig
+            .as_ref()
+            .and_then(|r| r.mock.as_ref())
+            .and_then(|m| m.true_pose(frame.sequence))
+        {
+            let origin = *scan.truth_origin.get_or_insert(truth);
+            let t = truth.relative_to(origin);
+            let e = (report.pose.x - t.x).hypot(report.pose.y - t.y);
+            scan.err_sum2 += e * e;
+            scan.err_max = scan.err_max.max(e);
+            scan.err_last = e;
+            scan.err_count += 1;
+        }
+        if let Some(session) = scan.session.as_mut() {
+            session.record(frame.sequence, &report)?;
+            if session
+                .maybe_checkpoint(engine.canvas_mut(), Instant::now())?
+                .is_some()
+            {
+                scan.checkpoints += 1;
+            }
+        }
+        if self.options.stop_scan_after == Some(scan.processed) {
+            scan.frozen = true;
+        }
+        self.last_report = Some(report);
+        Ok(())
+    }
+
+    fn grab(&mut self, n: u64, dir: &Path) -> StepResult {
+        let out = self.out_path(dir);
+        let rig = self.rig_or_connect()?;
+        let info = crate::sequence::SequenceInfo {
+            width: rig.mode.width,
+            height: rig.mode.height,
+            pixel_format: rig.mode.format,
+            fps: fps_of(&rig.mode),
+            px_per_mm: Some(rig.px_per_mm),
+            lens: None,
+        };
+        let mut writer = crate::sequence::SequenceWriter::create(&out, &info)?;
+        let mut truth = Vec::new();
+        for _ in 0..n {
+            let Some(frame) = self.next_frame()? else {
+                break;
+            };
+            writer.write_frame(&frame)?;
+            if let Some(t) = self
+                .rig
+                .as_ref()
+                .and_then(|r| r.mock.as_ref())
+                .and_then(|m| m.true_pose(frame.sequence))
+            {
+                truth.push(t);
+            }
+            self.arrive(frame)?;
+        }
+        if truth.len() == writer.len() && !truth.is_empty() {
+            let origin = truth[0];
+            let rel: Vec<Pose> = truth.iter().map(|p| p.relative_to(origin)).collect();
+            writer.write_truth(&rel)?;
+        }
+        Ok(format!("{} frames to {}", writer.len(), out.display()))
+    }
+
+    // ---- scan -------------------------------------------------------------------------------
+
+    fn finish_scan(&mut self) {
+        if let (Some(session), Some(engine)) = (self.scan.session.take(), self.engine.as_mut()) {
+            if let Err(e) = session.finish(engine.canvas_mut()) {
+                tracing::error!("finishing the scan session: {e}");
+            }
+        }
+        self.scan.active = false;
+    }
+
+    fn scan_command(&mut self, s: &ScanCommand) -> StepResult {
+        self.rig_or_connect()?;
+        match s {
+            ScanCommand::Start {
+                session,
+                checkpoint_s,
+            } => {
+                self.finish_scan();
+                let (w, h, px_per_mm) = {
+                    let rig = self.rig.as_ref().ok_or(ScriptError::NotConnected)?;
+                    (rig.mode.width, rig.mode.height, rig.px_per_mm)
+                };
+                let engine =
+                    self.engine
+                        .get_or_insert(Engine::new(self.options.engine.clone(), w, h)?);
+                engine.reset();
+                self.scan = Scan {
+                    active: true,
+                    ..Scan::default()
+                };
+                if let Some(dir) = session {
+                    let dir = self.out_path(dir);
+                    let info = SessionInfo {
+                        frame_width: w,
+                        frame_height: h,
+                        tile_size: self.options.engine.mosaic.tile_size,
+                        px_per_mm: Some(px_per_mm),
+                        started: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+                            .to_string(),
+                        source: format!("brushcam script {}", self.script_name),
+                    };
+                    let options = SessionOptions {
+                        checkpoint_every: Duration::from_secs_f64(checkpoint_s.unwrap_or(3.0)),
+                        ..SessionOptions::default()
+                    };
+                    self.scan.session = Some(ScanSession::create(&dir, info, options)?);
+                    return Ok(format!("scanning, session {}", dir.display()));
+                }
+                Ok("scanning".into())
+            }
+            ScanCommand::Stop => {
+                let had_session = self.scan.session.is_some();
+                self.finish_scan();
+                Ok(format!(
+                    "stopped after {} frames{}",
+                    self.scan.processed,
+                    if had_session {
+                        ", session finished"
+                    } else {
+                        ""
+                    }
+                ))
+            }
+            ScanCommand::Reset => {
+                if let Some(e) = self.engine.as_mut() {
+                    e.reset();
+                }
+                let active = self.scan.active;
+                let session = self.scan.session.take();
+                self.scan = Scan {
+                    active,
+                    session,
+                    ..Scan::default()
+                };
+                Ok("mosaic reset".into())
+            }
+            ScanCommand::Save(dir) => {
+                let dir = self.out_path(dir);
+                let canvas = self.canvas().ok_or(ScriptError::NotConnected)?;
+                std::fs::create_dir_all(&dir).map_err(|e| ScriptError::Io {
+                    path: dir.clone(),
+                    message: e.to_string(),
+                })?;
+                let px = self.rig.as_ref().map(|r| r.px_per_mm);
+                let (w, h) = crate::mosaic::export::save_png(canvas, &dir.join("mosaic.png"), px)
+                    .map_err(|e| ScriptError::Io {
+                    path: dir.join("mosaic.png"),
+                    message: e.to_string(),
+                })?;
+                crate::console::session::write_poses_csv(&dir.join("poses.csv"), &self.scan.poses)
+                    .map_err(|e| ScriptError::Io {
+                        path: dir.join("poses.csv"),
+                        message: e.to_string(),
+                    })?;
+                Ok(format!(
+                    "saved {w}x{h} mosaic and {} poses to {}",
+                    self.scan.poses.len(),
+                    dir.display()
+                ))
+            }
+        }
+    }
+
+    fn move_command(&mut self, m: &MoveCommand) -> StepResult {
+        let last_true = self.last_true;
+        let rig = self.rig_or_connect()?;
+        let Some(mock) = rig.mock.clone() else {
+            return Err(StepFailure::Error(ScriptError::Unsupported {
+                what: "moving needs the simulated scanner".into(),
+            }));
+        };
+        let (cx, cy) = rig.centre;
+        let here = last_true.unwrap_or(Pose::new(cx, cy, 0.0));
+        match *m {
+            MoveCommand::Raster { frames } => {
+                let poses = crate::sim::path::raster(&crate::sim::path::Raster {
+                    frames,
+                    view: (rig.mode.width, rig.mode.height),
+                    centre: (cx, cy),
+                    ..Default::default()
+                });
+                let n = poses.len();
+                let mut start = None;
+                mock.set_path(Box::new(move |tick| {
+                    let t0 = *start.get_or_insert(tick);
+                    let k = ((tick - t0) as usize).min(n - 1);
+                    poses[k]
+                }));
+                Ok(format!("raster path of {n} frames"))
+            }
+            MoveCommand::Line { dx, dy, dtheta } => {
+                let mut start = None;
+                mock.set_path(Box::new(move |tick| {
+                    let t0 = *start.get_or_insert(tick);
+                    let k = (tick - t0 + 1) as f64;
+                    Pose::new(here.x + dx * k, here.y + dy * k, here.theta + dtheta * k)
+                }));
+                Ok(format!(
+                    "moving {dx} {dy} px per frame from {}",
+                    pose_text(here)
+                ))
+            }
+            MoveCommand::Stationary => {
+                mock.set_pose(here);
+                Ok(format!("holding at {}", pose_text(here)))
+            }
+            MoveCommand::To { x, y, theta } => {
+                mock.set_pose(Pose::new(cx + x, cy + y, theta));
+                Ok(format!(
+                    "at {}",
+                    pose_text(Pose::new(cx + x, cy + y, theta))
+                ))
+            }
+            MoveCommand::By { dx, dy, dtheta } => {
+                let to = Pose::new(here.x + dx, here.y + dy, here.theta + dtheta);
+                mock.set_pose(to);
+                self.last_true = Some(to);
+                Ok(format!("at {}", pose_text(to)))
+            }
+        }
+    }
+
+    fn fault(&mut self, f: &Fault) -> StepResult {
+        if let Fault::EngineSlow { factor, queue } = f {
+            let (tx, rx) = drop_oldest(*queue);
+            self.slow = Some(SlowEngine {
+                factor: *factor,
+                tx,
+                rx,
+                free_at: self.clock,
+            });
+            return Ok(format!(
+                "engine needs {factor} frame periods per frame, queue of {queue}"
+            ));
+        }
+        if let Fault::EngineNormal = f {
+            if let Some(slow) = self.slow.take() {
+                let mut rest = Vec::new();
+                while let Some((frame, _)) = slow.rx.try_recv() {
+                    rest.push(frame);
+                }
+                let n = rest.len();
+                for frame in rest {
+                    self.process(frame)?;
+                }
+                return Ok(format!("engine at full speed; {n} queued frames processed"));
+            }
+            return Ok("engine at full speed".into());
+        }
+        let rig = self.rig_or_connect()?;
+        let mock = || {
+            rig.mock.clone().ok_or(ScriptError::Unsupported {
+                what: "camera faults need the simulated camera".into(),
+            })
+        };
+        let msg = match f {
+            Fault::CameraDrop(n) => {
+                mock()?.drop_frames(*n);
+                format!("the next {n} frames are lost")
+            }
+            Fault::CameraCorrupt(n) => {
+                let m = mock()?;
+                for _ in 0..*n {
+                    m.corrupt_next();
+                }
+                format!("the next {n} frames arrive truncated")
+            }
+            Fault::CameraHang(feature) => {
+                let gate = mock()?.hang_on(*feature);
+                rig.hangs.push(gate);
+                format!("calls on {feature} hang")
+            }
+            Fault::CameraRelease => {
+                rig.hangs.clear();
+                "hung calls released".into()
+            }
+            Fault::CameraDisconnect => {
+                mock()?.disconnect();
+                "the camera bus jams".into()
+            }
+            Fault::LightSilent | Fault::LightTalk | Fault::LightUnplug => {
+                match &mut rig.light {
+                    #[cfg(unix)]
+                    super::rig::LightLink::Pty { mock, .. } => match f {
+                        Fault::LightSilent => mock.set_silent(true),
+                        Fault::LightTalk => mock.set_silent(false),
+                        _ => mock.unplug(),
+                    },
+                    super::rig::LightLink::Serial(_) => {
+                        return Err(StepFailure::Error(ScriptError::Unsupported {
+                            what: "light faults need the simulated light controller".into(),
+                        }))
+                    }
+                }
+                match f {
+                    Fault::LightSilent => "the light controller stops answering",
+                    Fault::LightTalk => "the light controller answers again",
+                    _ => "the light controller's cable is pulled",
+                }
+                .into()
+            }
+            Fault::LightCorrupt(p) => {
+                rig.set_light_plan(|plan| {
+                    plan.to_device.corrupt = *p;
+                    plan.to_host.corrupt = *p;
+                })?;
+                format!("{p} of the serial bytes are corrupted, both ways")
+            }
+            Fault::LightClean => {
+                rig.set_light_plan(|plan| {
+                    plan.to_device = Default::default();
+                    plan.to_host = Default::default();
+                })?;
+                "serial line clean".into()
+            }
+            Fault::EngineSlow { .. } | Fault::EngineNormal => unreachable!("handled above"),
+        };
+        Ok(msg)
+    }
+
+    // ---- expectations -----------------------------------------------------------------------
+
+    fn expect(&mut self, e: &Expectation) -> StepResult {
+        let check = |what: String, v: f64, c: &Compare| -> StepResult {
+            if c.holds(v) {
+                Ok(format!("{what} = {v}"))
+            } else {
+                Err(StepFailure::Expectation(format!(
+                    "{what} = {v}, expected {c}"
+                )))
+            }
+        };
+        match e {
+            Expectation::Histogram(ch, stat, c) => {
+                let h = self.histogram.as_ref().ok_or_else(|| {
+                    StepFailure::Expectation("no frame yet: wait for frames first".into())
+                })?;
+                let i = match ch {
+                    Channel::Red => 0,
+                    Channel::Green => 1,
+                    Channel::Blue => 2,
+                };
+                let s = h.stats(i);
+                let px = h.pixels.max(1) as f64;
+                let v = match stat {
+                    HistStat::Mean => s.mean,
+                    HistStat::Std => s.std,
+                    HistStat::Min => s.min as f64,
+                    HistStat::Max => s.max as f64,
+                    HistStat::Saturated => s.saturated as f64 / px,
+                    HistStat::NearSaturated => s.near_saturated as f64 / px,
+                };
+                check(format!("{ch:?} {stat:?}").to_lowercase(), v, c)
+            }
+            Expectation::Feature {
+                feature,
+                raw,
+                compare,
+            } => {
+                let cam = &mut self.rig_or_connect()?.camera;
+                let v = if *raw {
+                    cam.get_raw(*feature)? as f64
+                } else {
+                    cam.get_absolute(*feature)?
+                };
+                check(feature.to_string(), v, compare)
+            }
+            Expectation::CameraConnected(want) => {
+                let known = self.camera_lost.clone();
+                let rig = self.rig_or_connect()?;
+                let lost = known.or_else(|| rig.camera.needs_reconnect().map(str::to_string));
+                match (want, lost) {
+                    (true, None) => Ok("camera connected".into()),
+                    (false, Some(r)) => Ok(format!("camera lost: {r}")),
+                    (true, Some(r)) => Err(StepFailure::Expectation(format!("camera lost: {r}"))),
+                    (false, None) => Err(StepFailure::Expectation("camera still connected".into())),
+                }
+            }
+            Expectation::LightLevel(s, c) => {
+                let levels = self.rig_or_connect()?.light.get()?;
+                check(format!("light {s}"), levels[*s] as f64, c)
+            }
+            Expectation::LightKnown(want) => {
+                let rig = self.rig_or_connect()?;
+                let belief = rig.light.believed();
+                let text = belief
+                    .as_ref()
+                    .map_or("unknown".to_string(), |l| format!("{:?}", l.as_slice()));
+                if belief.is_some() == *want {
+                    Ok(format!("host believes the lights are at {text}"))
+                } else {
+                    Err(StepFailure::Expectation(format!(
+                        "host believes the lights are at {text}"
+                    )))
+                }
+            }
+            Expectation::Tracking(word) => {
+                let r = self.last_report.as_ref().ok_or_else(|| {
+                    StepFailure::Expectation(
+                        "no frame processed yet (scan start, then wait)".into(),
+                    )
+                })?;
+                let ok = match word {
+                    TrackingWord::Ok => r.status == TrackStatus::Ok,
+                    TrackingWord::Weak => r.status == TrackStatus::Weak,
+                    TrackingWord::Lost => r.status == TrackStatus::Lost,
+                    TrackingWord::Tracked => r.status.is_tracked(),
+                };
+                let text = format!(
+                    "tracking {:?} ({} inliers, {} trackers)",
+                    r.status, r.inliers, r.alive
+                );
+                if ok {
+                    Ok(text)
+                } else {
+                    Err(StepFailure::Expectation(text))
+                }
+            }
+            Expectation::Counter(counter, c) => {
+                let stats = self.rig_or_connect()?.camera.stats();
+                let retries = self.rig.as_ref().map_or(0, |r| r.light.retries());
+                let v = match counter {
+                    Counter::Frames => self.counters.frames,
+                    Counter::Processed => self.scan.processed,
+                    Counter::Lost => self.scan.lost,
+                    Counter::Dropped => stats.dropped,
+                    Counter::Corrupt => stats.corrupt,
+                    Counter::Rejected => self.counters.rejected,
+                    Counter::QueueDropped => self.counters.queue_dropped,
+                    Counter::QueuePeak => self.counters.queue_peak,
+                    Counter::Reconnects => stats.reconnects,
+                    Counter::LightRetries => retries,
+                    Counter::Checkpoints => self.scan.checkpoints,
+                };
+                check(format!("{counter:?}").to_lowercase(), v as f64, c)
+            }
+            Expectation::Mosaic(m, c) => {
+                let canvas = self
+                    .canvas()
+                    .ok_or_else(|| StepFailure::Expectation("no mosaic".into()))?;
+                let b = canvas.bounds();
+                let v = match m {
+                    MosaicMeasure::Coverage => canvas.covered_pixels() as f64,
+                    MosaicMeasure::Width => b.map_or(0, |b| b.width()) as f64,
+                    MosaicMeasure::Height => b.map_or(0, |b| b.height()) as f64,
+                    MosaicMeasure::Tiles => canvas.tile_count() as f64,
+                };
+                check(format!("mosaic {m:?}").to_lowercase(), v, c)
+            }
+            Expectation::PoseError(k, c) => {
+                let s = &self.scan;
+                if s.err_count == 0 {
+                    return Err(StepFailure::Expectation(
+                        "no pose error: needs a scan on the simulated scanner".into(),
+                    ));
+                }
+                let v = match k {
+                    PoseErrorKind::Rms => (s.err_sum2 / s.err_count as f64).sqrt(),
+                    PoseErrorKind::Max => s.err_max,
+                    PoseErrorKind::Final => s.err_last,
+                };
+                check(format!("pose error {k:?} (px)").to_lowercase(), v, c)
+            }
+            Expectation::Reacquired => match self.reacquired {
+                Some(r) if r.inliers > 0 => Ok(format!(
+                    "re-acquired at {} (shift {:?}, {} inliers, overlap {:.2})",
+                    pose_text(r.pose),
+                    r.shift,
+                    r.inliers,
+                    r.overlap
+                )),
+                Some(r) => Err(StepFailure::Expectation(format!(
+                    "only a whole-pixel re-acquisition at {} (fine registration failed)",
+                    pose_text(r.pose)
+                ))),
+                None => Err(StepFailure::Expectation(
+                    "no re-acquisition against the mosaic".into(),
+                )),
+            },
+        }
+    }
+}
+
+impl Drop for Runner {
+    fn drop(&mut self) {
+        self.finish_scan();
+    }
+}
+
+enum Waited {
+    Frame(Frame),
+    Corrupt,
+    Lost(String),
+    Timeout,
+}
+
+/// Waits for a frame or the camera event that replaces it.
+fn wait_frame(camera: &CameraHandle, deadline: Instant) -> Waited {
+    let stream = camera.stream();
+    loop {
+        match stream.recv_timeout(Duration::from_millis(10)) {
+            Ok(f) => return Waited::Frame(f),
+            Err(crate::stream::RecvError::Closed) => {
+                return Waited::Lost("frame queue closed".into())
+            }
+            Err(crate::stream::RecvError::Timeout) => {}
+        }
+        while let Ok(ev) = camera.events().try_recv() {
+            match ev {
+                CameraEvent::Corrupt(e) => {
+                    tracing::info!("{e}");
+                    return Waited::Corrupt;
+                }
+                CameraEvent::Lost(e) | CameraEvent::Hung(e) => return Waited::Lost(e.to_string()),
+                CameraEvent::Reconnected => {}
+            }
+        }
+        if Instant::now() >= deadline {
+            return Waited::Timeout;
+        }
+    }
+}
+
+fn pose_text(p: Pose) -> String {
+    format!("({:.1}, {:.1}, {:.2} deg)", p.x, p.y, p.theta.to_degrees())
+}
+
+fn levels_text(l: &SegmentLevels) -> String {
+    l.iter()
+        .map(|(s, v)| format!("{s} {v}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
