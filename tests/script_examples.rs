@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use brushcam::script::{load, RunOptions, Runner, StepStatus};
 
 fn run(name: &str) {
-    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/scripts").join(name);
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/scripts")
+        .join(name);
     let script = load(&path).expect("example script parses");
     let out = tempfile::tempdir().unwrap();
     let mut runner = Runner::new(RunOptions {
@@ -14,7 +16,10 @@ fn run(name: &str) {
         ..RunOptions::default()
     });
     let report = runner.run(&script, &mut |s| {
-        eprintln!("{:?} {}:{} {} -- {}", s.status, name, s.line, s.text, s.message)
+        eprintln!(
+            "{:?} {}:{} {} -- {}",
+            s.status, name, s.line, s.text, s.message
+        )
     });
     let failed: Vec<String> = report
         .failures()
@@ -52,7 +57,10 @@ fn every_example_is_documented() {
     for e in std::fs::read_dir(&dir).unwrap().flatten() {
         let name = e.file_name().to_string_lossy().to_string();
         if name.ends_with(".bscr") {
-            assert!(readme.contains(&name), "{name} is not described in README.md");
+            assert!(
+                readme.contains(&name),
+                "{name} is not described in README.md"
+            );
         }
     }
 }
