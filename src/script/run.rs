@@ -229,13 +229,15 @@ impl Runner {
         let mut stop = false;
         for step in &script.steps {
             if stop {
-                steps.push(StepOutcome {
+                let outcome = StepOutcome {
                     line: step.line,
                     text: step.text.clone(),
                     status: StepStatus::Skipped,
                     message: "not run: an earlier step failed".into(),
                     duration: Duration::ZERO,
-                });
+                };
+                on_step(&outcome);
+                steps.push(outcome);
                 continue;
             }
             let t0 = Instant::now();
