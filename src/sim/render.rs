@@ -380,21 +380,27 @@ impl Renderer {
                                 (u0 + a[1] * p, v0 + b[1] * p),
                                 (2.0 * a[1], 2.0 * b[1]),
                                 inv_k,
-                                row.iter_mut().skip(phase).step_by(2),
+                                row,
+                                phase,
+                                2,
                             );
                         }
                     }
                 }
-                Some(_) => {
-                    for (x, o) in row.iter_mut().enumerate() {
-                        let (px, py) = self.ideal_pixel(x, y);
-                        let mut acc = 0.0;
-                        for (a, b) in &affines {
-                            let u = a[0] + a[1] * px + a[2] * py;
-                            let v = b[0] + b[1] * px + b[2] * py;
-                            acc += surface.sample_texel_coords(cs[x & 1], u, v);
+                Some(map) => {
+                    let points = &map[y * w..(y + 1) * w];
+                    for (a, b) in &affines {
+                        for (phase, &channel) in cs.iter().enumerate() {
+                            surface.accumulate_points(
+                                channel,
+                                (a, b),
+                                points,
+                                inv_k,
+                                row,
+                                phase,
+                                2,
+                            );
                         }
-                        *o = acc * inv_k;
                     }
                 }
             }
@@ -419,35 +425,20 @@ impl Renderer {
                                 (a[0] + a[2] * y as f64, b[0] + b[2] * y as f64),
                                 (a[1], b[1]),
                                 inv_k,
-                                row.iter_mut(),
+                                row,
+                                0,
+                                1,
                             );
                         }
                     }
-                    Some(_) => {
-                        for (x, o) in row.iter_mut().enumerate() {
-                            let (px, py) = self.ideal_pixel(x, y);
-                            let mut acc = 0.0;
-                            for (a, b) in &affines {
-                                let u = a[0] + a[1] * px + a[2] * py;
-                                let v = b[0] + b[1] * px + b[2] * py;
-                                acc += surface.sample_texel_coords(c, u, v);
-                            }
-                            *o = acc * inv_k;
+                    Some(map) => {
+                        let points = &map[y * w..(y + 1) * w];
+                        for (a, b) in &affines {
+                            surface.accumulate_points(c, (a, b), points, inv_k, row, 0, 1);
                         }
                     }
                 }
             }
-        }
-    }
-
-    #[inline]
-    fn ideal_pixel(&self, x: usize, y: usize) -> (f64, f64) {
-        match &self.ideal {
-            Some(map) => {
-                let p = map[y * self.camera.width as usize + x];
-                (p[0], p[1])
-            }
-            None => (x as f64, y as f64),
         }
     }
 }

@@ -192,57 +192,227 @@ impl Surface {
     }
 
     /// Adds `weight` times the bicubic samples along a line of texel coordinates
-    /// `(u0 + k du, v0 + k dv)`, k = 0, 1, ..., to the outputs in order. The interior test is made
-    /// once for the whole line (the coordinates are affine in k), so the common case runs without
-    /// a per-sample mirror branch.
-    #[inline]
-    pub(crate) fn accumulate_line<'a>(
+    /// `(u0 + k du, v0 + k dv)`, k = 0, 1, ..., to `out[phase + k step]` for every such index in
+    /// `out` (the Bayer renderer samples one phase of a row at a time with `step` 2).
+    ///
+    /// The coordinates are affine in k, so the samples whose 4x4 neighbourhood lies inside the
+    /// image form one run of k, found once per line: that run goes through the interior kernel
+    /// (no mirror, no bounds check per sample; AVX2 + FMA where the CPU has them), only the few
+    /// samples before and after it through the mirrored [`Surface::sample_texel_coords`].
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn accumulate_line(
         &self,
         channel: usize,
-        (u0, v0): (f64, f64),
-        (du, dv): (f64, f64),
+        start: (f64, f64),
+        delta: (f64, f64),
         weight: f32,
-        out: impl ExactSizeIterator<Item = &'a mut f32>,
+        out: &mut [f32],
+        phase: usize,
+        step: usize,
     ) {
-        let n = out.len();
-        if n == 0 {
+        self.accumulate_line_with(
+            simd_available(),
+            channel,
+            (start, delta),
+            weight,
+            out,
+            (phase, step),
+        );
+    }
+
+    /// [`Surface::accumulate_line`] with the interior kernel chosen by the caller (`simd` only
+    /// where [`simd_available`]), so that tests can compare both kernels with the reference.
+    fn accumulate_line_with(
+        &self,
+        simd: bool,
+        channel: usize,
+        (start, delta): ((f64, f64), (f64, f64)),
+        weight: f32,
+        out: &mut [f32],
+        (phase, step): (usize, usize),
+    ) {
+        let step = step.max(1);
+        let n = if out.len() > phase {
+            (out.len() - phase).div_ceil(step)
+        } else {
+            0
+        };
+        let (k0, k1) = self.interior_run(start, delta, n);
+        let at = |k: usize| {
+            let kf = k as f64;
+            (start.0 + delta.0 * kf, start.1 + delta.1 * kf)
+        };
+        for k in (0..k0).chain(k1..n) {
+            let (u, v) = at(k);
+            out[phase + k * step] += weight * self.sample_texel_coords(channel, u, v);
+        }
+        if k0 >= k1 {
             return;
         }
-        let last = (n - 1) as f64;
-        let (u1, v1) = (u0 + du * last, v0 + dv * last);
-        let (w, h) = (self.width as f64, self.height as f64);
-        let interior =
-            u0.min(u1) >= 1.0 && v0.min(v1) >= 1.0 && u0.max(u1) < w - 3.0 && v0.max(v1) < h - 3.0;
-        if !interior {
-            for (k, o) in out.enumerate() {
-                let kf = k as f64;
-                *o += weight * self.sample_texel_coords(channel, u0 + du * kf, v0 + dv * kf);
+        let line = Line {
+            plane: &self.planes[channel],
+            stride: self.width as usize,
+            start,
+            delta,
+            scale: weight * U16_SCALE,
+        };
+        #[cfg(target_arch = "x86_64")]
+        {
+            if simd && simd_available() {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above); every k in k0..k1 is
+                // interior (`interior_run`) and phase + (n - 1) step < out.len() by the choice of n.
+                unsafe { line_interior_avx2(&line, out, phase, step, k0, k1) };
+                return;
             }
-            return;
         }
+        line_interior_generic(&line, out, phase, step, k0, k1);
+    }
+
+    /// Adds `weight` times the bicubic samples at texel coordinates `u = a[0] + a[1] px + a[2] py`,
+    /// `v = b[0] + b[1] px + b[2] py` of the points `(px, py) = points[phase + k step]` to
+    /// `out[phase + k step]`: the lens path, where each output pixel has its own ideal point.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn accumulate_points(
+        &self,
+        channel: usize,
+        affine: (&[f64; 3], &[f64; 3]),
+        points: &[[f64; 2]],
+        weight: f32,
+        out: &mut [f32],
+        phase: usize,
+        step: usize,
+    ) {
+        self.accumulate_points_with(
+            simd_available(),
+            channel,
+            affine,
+            points,
+            weight,
+            out,
+            (phase, step),
+        );
+    }
+
+    /// [`Surface::accumulate_points`] with the interior kernel chosen by the caller.
+    #[allow(clippy::too_many_arguments)]
+    fn accumulate_points_with(
+        &self,
+        simd: bool,
+        channel: usize,
+        affine: (&[f64; 3], &[f64; 3]),
+        points: &[[f64; 2]],
+        weight: f32,
+        out: &mut [f32],
+        (phase, step): (usize, usize),
+    ) {
+        let step = step.max(1);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if simd && simd_available() {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                unsafe { points_avx2(self, channel, affine, points, weight, out, phase, step) };
+                return;
+            }
+        }
+        self.points_loop(
+            channel,
+            affine,
+            points,
+            weight,
+            out,
+            (phase, step),
+            sample_interior_generic,
+        );
+    }
+
+    /// The lens-path loop shared by the kernels: interior points through `sample`, the rest
+    /// mirrored.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn points_loop(
+        &self,
+        channel: usize,
+        (a, b): (&[f64; 3], &[f64; 3]),
+        points: &[[f64; 2]],
+        weight: f32,
+        out: &mut [f32],
+        (phase, step): (usize, usize),
+        sample: impl Fn(&[u16], usize, f64, f64) -> f32,
+    ) {
         let plane = &self.planes[channel][..];
         let stride = self.width as usize;
         let scale = weight * U16_SCALE;
-        for (k, o) in out.enumerate() {
+        let (lo_u, hi_u) = (
+            1.0 + INTERIOR_MARGIN,
+            self.width as f64 - 2.0 - INTERIOR_MARGIN,
+        );
+        let (lo_v, hi_v) = (
+            1.0 + INTERIOR_MARGIN,
+            self.height as f64 - 2.0 - INTERIOR_MARGIN,
+        );
+        for (o, p) in out.iter_mut().zip(points).skip(phase).step_by(step) {
+            let u = a[0] + a[1] * p[0] + a[2] * p[1];
+            let v = b[0] + b[1] * p[0] + b[2] * p[1];
+            if u >= lo_u && u <= hi_u && v >= lo_v && v <= hi_v {
+                *o += sample(plane, stride, u, v) * scale;
+            } else {
+                *o += weight * self.sample_texel_coords(channel, u, v);
+            }
+        }
+    }
+
+    /// The run `k0..k1` of line samples `k < n` whose bicubic neighbourhood is inside the image.
+    /// Empty (`k0 >= k1`) when there is none.
+    fn interior_run(&self, (u0, v0): (f64, f64), (du, dv): (f64, f64), n: usize) -> (usize, usize) {
+        let (lo_u, hi_u) = (
+            1.0 + INTERIOR_MARGIN,
+            self.width as f64 - 2.0 - INTERIOR_MARGIN,
+        );
+        let (lo_v, hi_v) = (
+            1.0 + INTERIOR_MARGIN,
+            self.height as f64 - 2.0 - INTERIOR_MARGIN,
+        );
+        let inside = |k: usize| {
             let kf = k as f64;
             let (u, v) = (u0 + du * kf, v0 + dv * kf);
-            // Interior: u, v >= 1, so truncation is the floor.
-            let (x0, y0) = (u as usize, v as usize);
-            let wx = catmull_rom((u - x0 as f64) as f32);
-            let wy = catmull_rom((v - y0 as f64) as f32);
-            let base = (y0 - 1) * stride + x0 - 1;
-            // One bounds check for the whole 4x4 neighbourhood, then horizontal dot products.
-            let block = &plane[base..base + 3 * stride + 4];
-            let dot = |r: usize| {
-                let t = &block[r * stride..r * stride + 4];
-                t[0] as f32 * wx[0]
-                    + t[1] as f32 * wx[1]
-                    + t[2] as f32 * wx[2]
-                    + t[3] as f32 * wx[3]
-            };
-            let acc = dot(0) * wy[0] + dot(1) * wy[1] + dot(2) * wy[2] + dot(3) * wy[3];
-            *o += acc * scale;
+            u >= lo_u && u <= hi_u && v >= lo_v && v <= hi_v
+        };
+        // The k interval where lo <= c0 + dc k <= hi, as reals clamped to 0..=n.
+        let span = |c0: f64, dc: f64, lo: f64, hi: f64| -> (f64, f64) {
+            if dc == 0.0 {
+                if c0 >= lo && c0 <= hi {
+                    (0.0, n as f64)
+                } else {
+                    (0.0, -1.0)
+                }
+            } else {
+                let (a, b) = ((lo - c0) / dc, (hi - c0) / dc);
+                (a.min(b), a.max(b))
+            }
+        };
+        let (au, bu) = span(u0, du, lo_u, hi_u);
+        let (av, bv) = span(v0, dv, lo_v, hi_v);
+        let (a, b) = (au.max(av).max(0.0), bu.min(bv).min(n as f64 - 1.0));
+        if !(a <= b) {
+            return (0, 0);
         }
+        let mut k0 = a.ceil() as usize;
+        let mut k1 = (b.floor() as usize + 1).min(n);
+        // The real-valued bounds can be off by one sample in floating point; the coordinates
+        // are monotone in k, so checking the two ends makes the whole run exact.
+        while k0 < k1 && !inside(k0) {
+            k0 += 1;
+        }
+        while k1 > k0 && !inside(k1 - 1) {
+            k1 -= 1;
+        }
+        if k0 > 0 && k0 < k1 && inside(k0 - 1) {
+            k0 -= 1;
+        }
+        if k1 < n && k0 < k1 && inside(k1) {
+            k1 += 1;
+        }
+        (k0, k1)
     }
 
     fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
@@ -297,6 +467,354 @@ pub(crate) fn fast_floor(v: f64) -> i64 {
 pub(crate) fn mirror(i: i64, n: i64) -> usize {
     let m = i.rem_euclid(2 * n);
     (if m >= n { 2 * n - 1 - m } else { m }) as usize
+}
+
+/// Whether the AVX2 + FMA kernels can run on this CPU (the detection result is cached by std).
+#[inline]
+fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Inside this margin of the interior bounds, evaluations of a line coordinate that differ by an
+/// ulp (with or without FMA contraction) cannot disagree on the floor.
+const INTERIOR_MARGIN: f64 = 1e-6;
+
+/// One line of samples for the interior kernels: texel coordinates `start + k delta` in `plane`.
+struct Line<'a> {
+    plane: &'a [u16],
+    stride: usize,
+    start: (f64, f64),
+    delta: (f64, f64),
+    /// Line weight times the u16-to-reflectance scale.
+    scale: f32,
+}
+
+/// The interior line loop shared by the kernels; `sample` gets texel coordinates whose 4x4
+/// neighbourhood is inside the plane.
+#[inline(always)]
+fn line_loop(
+    line: &Line,
+    out: &mut [f32],
+    phase: usize,
+    step: usize,
+    (k0, k1): (usize, usize),
+    sample: impl Fn(&[u16], usize, f64, f64) -> f32,
+) {
+    for k in k0..k1 {
+        let kf = k as f64;
+        let u = line.start.0 + line.delta.0 * kf;
+        let v = line.start.1 + line.delta.1 * kf;
+        out[phase + k * step] += sample(line.plane, line.stride, u, v) * line.scale;
+    }
+}
+
+fn line_interior_generic(
+    line: &Line,
+    out: &mut [f32],
+    phase: usize,
+    step: usize,
+    k0: usize,
+    k1: usize,
+) {
+    line_loop(line, out, phase, step, (k0, k1), sample_interior_generic);
+}
+
+/// # Safety
+/// The CPU must have AVX2 and FMA, and every sample `k0..k1` of the line must be interior (as
+/// [`Surface::interior_run`] finds).
+///
+/// Eight samples at a time: their coordinates, floors, fractions, texel offsets and the
+/// Catmull-Rom weights are computed across the eight in SIMD lanes (a scalar f64 floor and
+/// saturating casts per sample cost more than the taps); each sample's four rows are weighted
+/// vertically into a column vector, and the eight column vectors are transposed so that the
+/// horizontal weights apply lane-wise as well: no horizontal sum per sample.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn line_interior_avx2(
+    line: &Line,
+    out: &mut [f32],
+    phase: usize,
+    step: usize,
+    k0: usize,
+    k1: usize,
+) {
+    use std::arch::x86_64::*;
+    let stride = line.stride;
+    let plane = line.plane;
+    let mut k = k0;
+    // Texel offsets travel in i32 lanes.
+    if plane.len() < i32::MAX as usize && k0 < k1 {
+        // The texels a few dozen samples ahead, as a constant offset (the line is affine): the
+        // leading rows of a rotated line are new cache lines every few samples, too scattered
+        // for the hardware prefetcher.
+        const AHEAD: f64 = 24.0;
+        let ahead = (AHEAD * line.delta.0).round() as isize
+            + (AHEAD * line.delta.1).round() as isize * stride as isize;
+        let (u0, du) = (_mm256_set1_pd(line.start.0), _mm256_set1_pd(line.delta.0));
+        let (v0, dv) = (_mm256_set1_pd(line.start.1), _mm256_set1_pd(line.delta.1));
+        let lanes = _mm256_setr_pd(0.0, 1.0, 2.0, 3.0);
+        let four = _mm256_set1_pd(4.0);
+        let stride8 = _mm256_set1_epi32(stride as i32);
+        let one8 = _mm256_set1_epi32(1);
+        let scale = _mm256_set1_ps(line.scale);
+        let mut offsets = [0i32; 8];
+        let mut wy = [[0.0f32; 8]; 4];
+        let mut sums = [0.0f32; 8];
+        while k + 8 <= k1 {
+            let ka = _mm256_add_pd(_mm256_set1_pd(k as f64), lanes);
+            let kb = _mm256_add_pd(ka, four);
+            let (ua, ub) = (_mm256_fmadd_pd(du, ka, u0), _mm256_fmadd_pd(du, kb, u0));
+            let (va, vb) = (_mm256_fmadd_pd(dv, ka, v0), _mm256_fmadd_pd(dv, kb, v0));
+            let (fua, fub) = (_mm256_floor_pd(ua), _mm256_floor_pd(ub));
+            let (fva, fvb) = (_mm256_floor_pd(va), _mm256_floor_pd(vb));
+            let tx = _mm256_set_m128(
+                _mm256_cvtpd_ps(_mm256_sub_pd(ub, fub)),
+                _mm256_cvtpd_ps(_mm256_sub_pd(ua, fua)),
+            );
+            let ty = _mm256_set_m128(
+                _mm256_cvtpd_ps(_mm256_sub_pd(vb, fvb)),
+                _mm256_cvtpd_ps(_mm256_sub_pd(va, fva)),
+            );
+            let xi = _mm256_set_m128i(_mm256_cvttpd_epi32(fub), _mm256_cvttpd_epi32(fua));
+            let yi = _mm256_set_m128i(_mm256_cvttpd_epi32(fvb), _mm256_cvttpd_epi32(fva));
+            let base = _mm256_add_epi32(
+                _mm256_mullo_epi32(_mm256_sub_epi32(yi, one8), stride8),
+                _mm256_sub_epi32(xi, one8),
+            );
+            // SAFETY: stores into local arrays of exactly the register's size.
+            unsafe { _mm256_storeu_si256(offsets.as_mut_ptr() as *mut __m256i, base) };
+            let wyr = catmull_rom8(ty);
+            for (dst, w) in wy.iter_mut().zip(wyr) {
+                // SAFETY: as above.
+                unsafe { _mm256_storeu_ps(dst.as_mut_ptr(), w) };
+            }
+            let wx = catmull_rom8(tx);
+            let prefetch = plane
+                .as_ptr()
+                .wrapping_add(offsets[0] as usize)
+                .wrapping_offset(ahead) as *const i8;
+            for r in 0..4 {
+                // A prefetch never faults; the address uses wrapping arithmetic only.
+                _mm_prefetch::<_MM_HINT_T0>(prefetch.wrapping_add(2 * r * stride));
+            }
+            let mut cols = [_mm_setzero_ps(); 8];
+            for (s, col) in cols.iter_mut().enumerate() {
+                // SAFETY: interior samples (this function's contract): the 4x4 neighbourhood
+                // at `offsets[s]` lies inside `plane`, so the four 8-byte row loads do too.
+                let (r0, r1, r2, r3) = unsafe {
+                    let p = plane.as_ptr().add(offsets[s] as usize);
+                    (
+                        _mm_loadl_epi64(p as *const __m128i),
+                        _mm_loadl_epi64(p.add(stride) as *const __m128i),
+                        _mm_loadl_epi64(p.add(2 * stride) as *const __m128i),
+                        _mm_loadl_epi64(p.add(3 * stride) as *const __m128i),
+                    )
+                };
+                let f01 = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_unpacklo_epi64(r0, r1)));
+                let f23 = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_unpacklo_epi64(r2, r3)));
+                let w01 = _mm256_blend_ps::<0xf0>(
+                    _mm256_broadcast_ss(&wy[0][s]),
+                    _mm256_broadcast_ss(&wy[1][s]),
+                );
+                let w23 = _mm256_blend_ps::<0xf0>(
+                    _mm256_broadcast_ss(&wy[2][s]),
+                    _mm256_broadcast_ss(&wy[3][s]),
+                );
+                let v = _mm256_fmadd_ps(f23, w23, _mm256_mul_ps(f01, w01));
+                *col = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+            }
+            // Columns of samples s and s + 4 share a register; a 4x4 transpose per 128-bit half
+            // then gives each tap column c across the eight samples in order.
+            let c04 = _mm256_set_m128(cols[4], cols[0]);
+            let c15 = _mm256_set_m128(cols[5], cols[1]);
+            let c26 = _mm256_set_m128(cols[6], cols[2]);
+            let c37 = _mm256_set_m128(cols[7], cols[3]);
+            let t0 = _mm256_castps_pd(_mm256_unpacklo_ps(c04, c15));
+            let t1 = _mm256_castps_pd(_mm256_unpackhi_ps(c04, c15));
+            let t2 = _mm256_castps_pd(_mm256_unpacklo_ps(c26, c37));
+            let t3 = _mm256_castps_pd(_mm256_unpackhi_ps(c26, c37));
+            let tap0 = _mm256_castpd_ps(_mm256_unpacklo_pd(t0, t2));
+            let tap1 = _mm256_castpd_ps(_mm256_unpackhi_pd(t0, t2));
+            let tap2 = _mm256_castpd_ps(_mm256_unpacklo_pd(t1, t3));
+            let tap3 = _mm256_castpd_ps(_mm256_unpackhi_pd(t1, t3));
+            let acc = _mm256_fmadd_ps(
+                tap3,
+                wx[3],
+                _mm256_fmadd_ps(
+                    tap2,
+                    wx[2],
+                    _mm256_fmadd_ps(tap1, wx[1], _mm256_mul_ps(tap0, wx[0])),
+                ),
+            );
+            let acc = _mm256_mul_ps(acc, scale);
+            let first = phase + k * step;
+            if step == 1 {
+                let dst = &mut out[first..first + 8];
+                // SAFETY: `dst` is eight floats long.
+                unsafe {
+                    let cur = _mm256_loadu_ps(dst.as_ptr());
+                    _mm256_storeu_ps(dst.as_mut_ptr(), _mm256_add_ps(cur, acc));
+                }
+            } else {
+                // SAFETY: a local array of exactly the register's size.
+                unsafe { _mm256_storeu_ps(sums.as_mut_ptr(), acc) };
+                for (o, s) in out[first..].iter_mut().step_by(step).zip(sums) {
+                    *o += s;
+                }
+            }
+            k += 8;
+        }
+    }
+    line_loop(line, out, phase, step, (k, k1), |plane, stride, u, v| {
+        // SAFETY: AVX2 + FMA (this function's contract) and interior (the caller's run).
+        unsafe { sample_interior_avx2(plane, stride, u, v) }
+    });
+}
+
+/// Catmull-Rom weights of the taps at -1, 0, 1, 2 for eight fractions at once (Horner's rule).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+fn catmull_rom8(t: std::arch::x86_64::__m256) -> [std::arch::x86_64::__m256; 4] {
+    use std::arch::x86_64::*;
+    let c = _mm256_set1_ps;
+    let horner = |a: f32, b: f32, cc: f32, d: f32| {
+        _mm256_fmadd_ps(
+            _mm256_fmadd_ps(_mm256_fmadd_ps(c(a), t, c(b)), t, c(cc)),
+            t,
+            c(d),
+        )
+    };
+    [
+        horner(-0.5, 1.0, -0.5, 0.0),
+        horner(1.5, -2.5, 0.0, 1.0),
+        horner(-1.5, 2.0, 0.5, 0.0),
+        horner(0.5, -0.5, 0.0, 0.0),
+    ]
+}
+
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn points_avx2(
+    surface: &Surface,
+    channel: usize,
+    affine: (&[f64; 3], &[f64; 3]),
+    points: &[[f64; 2]],
+    weight: f32,
+    out: &mut [f32],
+    phase: usize,
+    step: usize,
+) {
+    surface.points_loop(
+        channel,
+        affine,
+        points,
+        weight,
+        out,
+        (phase, step),
+        |plane, stride, u, v| {
+            // SAFETY: AVX2 + FMA (this function's contract); `points_loop` passes only interior
+            // coordinates.
+            unsafe { sample_interior_avx2(plane, stride, u, v) }
+        },
+    );
+}
+
+/// Bicubic sample (in u16 units) at interior texel coordinates: `1 <= u <= width - 2`, same for
+/// `v`, so truncation is the floor and the 4x4 neighbourhood is inside the plane.
+#[inline(always)]
+fn sample_interior_generic(plane: &[u16], stride: usize, u: f64, v: f64) -> f32 {
+    let (xi, yi) = (u as i64, v as i64);
+    let wx = catmull_rom((u - xi as f64) as f32);
+    let wy = catmull_rom((v - yi as f64) as f32);
+    let (x0, y0) = (xi as usize, yi as usize);
+    let base = (y0 - 1) * stride + x0 - 1;
+    // One bounds check for the whole 4x4 neighbourhood, then horizontal dot products.
+    let block = &plane[base..base + 3 * stride + 4];
+    let dot = |r: usize| {
+        let t = &block[r * stride..r * stride + 4];
+        t[0] as f32 * wx[0] + t[1] as f32 * wx[1] + t[2] as f32 * wx[2] + t[3] as f32 * wx[3]
+    };
+    dot(0) * wy[0] + dot(1) * wy[1] + dot(2) * wy[2] + dot(3) * wy[3]
+}
+
+/// [`sample_interior_generic`] in AVX2: the four rows of four taps in two registers, the
+/// Catmull-Rom weights by Horner's rule with per-lane coefficients (exact weights, no table), the
+/// vertical pass as two FMAs and one horizontal dot product.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA, and `(u, v)` must be interior as for
+/// [`sample_interior_generic`] with `plane` at least `stride * height` long.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+unsafe fn sample_interior_avx2(plane: &[u16], stride: usize, u: f64, v: f64) -> f32 {
+    use std::arch::x86_64::*;
+    // SSE4.1 `roundsd` floors here; through i64 the conversions are single instructions (the
+    // usize ones need a saturating sequence).
+    let (fu, fv) = (u.floor(), v.floor());
+    let (tx, ty) = ((u - fu) as f32, (v - fv) as f32);
+    let (x0, y0) = (fu as i64 as usize, fv as i64 as usize);
+    let base = (y0 - 1) * stride + x0 - 1;
+    debug_assert!(base + 3 * stride + 4 <= plane.len());
+    // SAFETY: interior coordinates keep all four 8-byte row loads inside `plane`.
+    let p = unsafe { plane.as_ptr().add(base) };
+    let (r0, r1, r2, r3) = unsafe {
+        (
+            _mm_loadl_epi64(p as *const __m128i),
+            _mm_loadl_epi64(p.add(stride) as *const __m128i),
+            _mm_loadl_epi64(p.add(2 * stride) as *const __m128i),
+            _mm_loadl_epi64(p.add(3 * stride) as *const __m128i),
+        )
+    };
+    let f01 = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_unpacklo_epi64(r0, r1)));
+    let f23 = _mm256_cvtepi32_ps(_mm256_cvtepu16_epi32(_mm_unpacklo_epi64(r2, r3)));
+    // Row weights broadcast over each row's four lanes: w_r(t) = ((A t + B) t + C) t + D.
+    let t8 = _mm256_set1_ps(ty);
+    let horner8 = |a: __m256, b: __m256, c: __m256, d: __m256| {
+        _mm256_fmadd_ps(_mm256_fmadd_ps(_mm256_fmadd_ps(a, t8, b), t8, c), t8, d)
+    };
+    let wy01 = horner8(
+        _mm256_setr_ps(-0.5, -0.5, -0.5, -0.5, 1.5, 1.5, 1.5, 1.5),
+        _mm256_setr_ps(1.0, 1.0, 1.0, 1.0, -2.5, -2.5, -2.5, -2.5),
+        _mm256_setr_ps(-0.5, -0.5, -0.5, -0.5, 0.0, 0.0, 0.0, 0.0),
+        _mm256_setr_ps(0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0),
+    );
+    let wy23 = horner8(
+        _mm256_setr_ps(-1.5, -1.5, -1.5, -1.5, 0.5, 0.5, 0.5, 0.5),
+        _mm256_setr_ps(2.0, 2.0, 2.0, 2.0, -0.5, -0.5, -0.5, -0.5),
+        _mm256_setr_ps(0.5, 0.5, 0.5, 0.5, 0.0, 0.0, 0.0, 0.0),
+        _mm256_setzero_ps(),
+    );
+    let s = _mm256_fmadd_ps(f23, wy23, _mm256_mul_ps(f01, wy01));
+    let col = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps::<1>(s));
+    let t4 = _mm_set1_ps(tx);
+    let wx = _mm_fmadd_ps(
+        _mm_fmadd_ps(
+            _mm_fmadd_ps(
+                _mm_setr_ps(-0.5, 1.5, -1.5, 0.5),
+                t4,
+                _mm_setr_ps(1.0, -2.5, 2.0, -0.5),
+            ),
+            t4,
+            _mm_setr_ps(-0.5, 0.0, 0.5, 0.0),
+        ),
+        t4,
+        _mm_setr_ps(0.0, 1.0, 0.0, 0.0),
+    );
+    let d = _mm_mul_ps(col, wx);
+    let pairs = _mm_add_ps(d, _mm_movehdup_ps(d));
+    _mm_cvtss_f32(_mm_add_ss(pairs, _mm_movehl_ps(pairs, pairs)))
 }
 
 /// Catmull-Rom (Keys a = -0.5) weights of the four taps at -1, 0, 1, 2 for fraction `t`.
@@ -580,6 +1098,184 @@ fn print_halftone(planes: &mut [Vec<f32>; 3], w: usize, h: usize, rng: &mut ChaC
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The straightforward reference the kernels must reproduce: f64 Catmull-Rom weights and a
+    /// mirrored fetch for every one of the 16 taps.
+    pub(crate) fn reference_sample(s: &Surface, c: usize, u: f64, v: f64) -> f64 {
+        let (x0, y0) = (u.floor(), v.floor());
+        let weights = |t: f64| {
+            [
+                ((-0.5 * t + 1.0) * t - 0.5) * t,
+                (1.5 * t - 2.5) * t * t + 1.0,
+                ((-1.5 * t + 2.0) * t + 0.5) * t,
+                (0.5 * t - 0.5) * t * t,
+            ]
+        };
+        let (wx, wy) = (weights(u - x0), weights(v - y0));
+        let mut acc = 0.0;
+        for (j, wyj) in wy.iter().enumerate() {
+            for (i, wxi) in wx.iter().enumerate() {
+                let t = s.texel(c, x0 as i64 - 1 + i as i64, y0 as i64 - 1 + j as i64);
+                acc += wyj * wxi * t as f64;
+            }
+        }
+        acc
+    }
+
+    /// Full-range random texels: the worst case for the f32 kernels' rounding.
+    fn random_surface(w: u32, h: u32, rng: &mut ChaCha8Rng) -> Surface {
+        let n = (w * h) as usize;
+        let planes = [0, 1, 2].map(|_| (0..n).map(|_| rng.gen::<f32>()).collect::<Vec<_>>());
+        Surface::from_linear_planes(w, h, planes, 1.0).unwrap()
+    }
+
+    fn kernels() -> Vec<bool> {
+        if simd_available() {
+            vec![false, true]
+        } else {
+            vec![false]
+        }
+    }
+
+    #[test]
+    fn line_kernels_match_reference_at_random_rotations_and_borders() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let s = random_surface(83, 57, &mut rng);
+        let mut worst = 0.0f64;
+        let mut interior_samples = 0usize;
+        for case in 0..600 {
+            let theta = rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let len = [1.0, 2.0, 0.37, 1.9][case % 4];
+            let delta = (len * theta.cos(), len * theta.sin());
+            // Mostly inside, sometimes starting off the surface, so that lines cross borders.
+            let start = (rng.gen_range(-12.0..95.0), rng.gen_range(-12.0..69.0));
+            let (phase, step) = [(0, 1), (0, 2), (1, 2)][case % 3];
+            let n_out: usize = rng.gen_range(1..160);
+            let channel = case % 3;
+            let weight = rng.gen_range(0.05f32..1.0);
+            let init: Vec<f32> = (0..n_out).map(|_| rng.gen()).collect();
+            let (k0, k1) =
+                s.interior_run(start, delta, (n_out.saturating_sub(phase)).div_ceil(step));
+            interior_samples += k1.saturating_sub(k0);
+            for simd in kernels() {
+                let mut out = init.clone();
+                s.accumulate_line_with(
+                    simd,
+                    channel,
+                    (start, delta),
+                    weight,
+                    &mut out,
+                    (phase, step),
+                );
+                for (i, (&got, &before)) in out.iter().zip(&init).enumerate() {
+                    let want = if i >= phase && (i - phase) % step == 0 {
+                        let k = ((i - phase) / step) as f64;
+                        let (u, v) = (start.0 + delta.0 * k, start.1 + delta.1 * k);
+                        before as f64 + weight as f64 * reference_sample(&s, channel, u, v)
+                    } else {
+                        before as f64
+                    };
+                    let err = (got as f64 - want).abs();
+                    worst = worst.max(err);
+                    assert!(
+                        err < 1e-6,
+                        "case {case} simd {simd} sample {i}: {got} vs {want} ({err:e})"
+                    );
+                }
+            }
+        }
+        // Both paths were exercised in bulk.
+        assert!(interior_samples > 5_000, "{interior_samples}");
+        assert!(worst > 0.0);
+    }
+
+    #[test]
+    fn point_kernels_match_reference() {
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let s = random_surface(64, 48, &mut rng);
+        for case in 0..200 {
+            let theta = rng.gen_range(-3.2..3.2f64);
+            let (sn, cs) = theta.sin_cos();
+            let a = [rng.gen_range(-10.0..70.0), cs, -sn];
+            let b = [rng.gen_range(-10.0..55.0), sn, cs];
+            let points: Vec<[f64; 2]> = (0..70)
+                .map(|_| [rng.gen_range(-8.0..40.0), rng.gen_range(-8.0..40.0)])
+                .collect();
+            let (phase, step) = [(0, 1), (1, 2)][case % 2];
+            let init: Vec<f32> = (0..points.len()).map(|_| rng.gen()).collect();
+            for simd in kernels() {
+                let mut out = init.clone();
+                s.accumulate_points_with(
+                    simd,
+                    case % 3,
+                    (&a, &b),
+                    &points,
+                    0.5,
+                    &mut out,
+                    (phase, step),
+                );
+                for (i, p) in points.iter().enumerate() {
+                    let want = if i >= phase && (i - phase) % step == 0 {
+                        let u = a[0] + a[1] * p[0] + a[2] * p[1];
+                        let v = b[0] + b[1] * p[0] + b[2] * p[1];
+                        init[i] as f64 + 0.5 * reference_sample(&s, case % 3, u, v)
+                    } else {
+                        init[i] as f64
+                    };
+                    let err = (out[i] as f64 - want).abs();
+                    assert!(err < 1e-6, "case {case} simd {simd} point {i}: {err:e}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn interior_run_is_the_exact_interior() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let s = random_surface(40, 30, &mut rng);
+        let inside = |u: f64, v: f64| {
+            u.floor() >= 1.0
+                && u.floor() + 2.0 <= 39.0
+                && v.floor() >= 1.0
+                && v.floor() + 2.0 <= 29.0
+        };
+        for _ in 0..2000 {
+            let theta = rng.gen_range(-3.2..3.2f64);
+            let len = rng.gen_range(0.0..2.5);
+            let delta = if rng.gen_bool(0.1) {
+                (len, 0.0)
+            } else {
+                (len * theta.cos(), len * theta.sin())
+            };
+            let start = (rng.gen_range(-20.0..60.0), rng.gen_range(-20.0..50.0));
+            let n = rng.gen_range(0..80);
+            let (k0, k1) = s.interior_run(start, delta, n);
+            for k in 0..n {
+                let (u, v) = (start.0 + delta.0 * k as f64, start.1 + delta.1 * k as f64);
+                if (k0..k1).contains(&k) {
+                    assert!(inside(u, v), "{start:?} {delta:?} k {k} in {k0}..{k1}");
+                } else if k0 < k1 {
+                    // Outside the run: either truly outside, or within the margin of a bound.
+                    let near = |c: f64| (c - c.round()).abs() < 1e-5;
+                    assert!(
+                        !inside(u, v) || near(u) || near(v),
+                        "{start:?} {delta:?} k {k}"
+                    );
+                }
+            }
+            if k0 >= k1 {
+                // An empty run: no sample may be (robustly) interior.
+                for k in 0..n {
+                    let (u, v) = (start.0 + delta.0 * k as f64, start.1 + delta.1 * k as f64);
+                    let near = |c: f64| (c - c.round()).abs() < 1e-5;
+                    assert!(
+                        !inside(u, v) || near(u) || near(v),
+                        "{start:?} {delta:?} k {k}"
+                    );
+                }
+            }
+        }
+    }
 
     #[test]
     fn catmull_rom_weights_partition_unity_and_interpolate() {
