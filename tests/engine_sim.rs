@@ -1,75 +1,166 @@
-//! Whole-engine tests on simulated sequences whose truth is known: the thesis' experiments (raster
-//! sweep, loop closing, stationary drift, operational limits) measured as pose error.
+//! Whole-engine tests on simulated 1024x768 Bayer sequences over a real photograph, whose truth is
+//! known: the thesis' experiments (raster sweep, loop closing, stationary drift, operational
+//! limits), each run with the thesis' method (`EngineConfig::thesis()`, issue 2's baseline) and
+//! with the default keyframe method (issue 8's targets) on the same frames.
+//!
+//! The photograph is placed as if printed at 300 dpi (scale 1.5, see ../shared/surfaces/README).
 
 mod common;
 
+use brushcam::mosaic::metrics::{compare, first_step_failure};
 use brushcam::mosaic::EngineConfig;
 use brushcam::sim::path;
 use common::*;
 
-fn thesis() -> EngineConfig {
-    EngineConfig::default()
+fn surface() -> Option<std::sync::Arc<brushcam::sim::Surface>> {
+    photograph(1.5)
+}
+
+/// The scan with the flat field a calibration finds (the simulator's true illumination), as on a
+/// calibrated instrument (issue 6 recovers it within 0.2 %).
+fn calibrated(
+    mut s: brushcam::sim::Scan,
+) -> (brushcam::sim::Scan, Option<brushcam::imaging::FlatField>) {
+    let lights = brushcam::sim::LightLevels::square(0.6);
+    let flat = true_flat_field(s.renderer_mut(), &lights);
+    (s, Some(flat))
 }
 
 #[test]
-fn raster_sweep_over_printed_page() {
-    let Some(surface) = photograph(4.0) else {
-        return;
-    };
+fn raster_sweep() {
+    let Some(surface) = surface() else { return };
     let poses = centred(path::raster(&path::Raster::default()), &surface);
-    let (m, _, _) = measure(thesis(), scan(surface, poses, 11));
-    eprintln!("raster sweep: {m}");
-    assert_eq!(m.lost, 0, "{m}");
-    assert!(m.position_rmse < 6.0, "{m}");
+    let s = scan(surface, poses, 11);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    let (thesis, _) = run_engine_with(EngineConfig::thesis(), flat.clone(), frames.iter().cloned());
+    let t = compare(&thesis, &truth, 1024, 768);
+    eprintln!("raster sweep, thesis: {t}");
+    assert_eq!(t.lost, 0, "{t}");
+    assert!(t.position_rmse < 10.0, "{t}");
+    let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
+    let k = compare(&kf, &truth, 1024, 768);
+    eprintln!("raster sweep, keyframe: {k}");
+    assert_eq!(k.lost, 0, "{k}");
+    assert!(k.position_rmse <= 0.15, "{k}");
+    assert!(
+        k.position_rmse * 20.0 < t.position_rmse,
+        "keyframe {k} vs thesis {t}"
+    );
 }
 
 #[test]
-fn closed_loop_over_photograph() {
-    let Some(surface) = photograph(4.0) else {
-        return;
-    };
+fn closed_loop() {
+    let Some(surface) = surface() else { return };
     let poses = centred(path::closed_loop(&path::ClosedLoop::default()), &surface);
-    let (m, _, _) = measure(thesis(), scan(surface, poses, 12));
-    eprintln!("closed loop: {m}");
-    assert_eq!(m.lost, 0, "{m}");
-    assert!(m.final_error < 4.0, "{m}");
+    let s = scan(surface, poses, 12);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    let (thesis, _) = run_engine_with(EngineConfig::thesis(), flat.clone(), frames.iter().cloned());
+    let t = compare(&thesis, &truth, 1024, 768);
+    eprintln!("closed loop, thesis: {t}");
+    assert_eq!(t.lost, 0, "{t}");
+    assert!(t.final_error < 4.5, "{t}");
+    // Without loop closure: the keyframes' drift alone.
+    let mut open = EngineConfig::default();
+    open.keyframes.loop_every = 0;
+    let (kf_open, _) = run_engine_with(open, flat.clone(), frames.iter().cloned());
+    let o = compare(&kf_open, &truth, 1024, 768);
+    eprintln!("closed loop, keyframe without loop closure: {o}");
+    assert!(o.final_error <= 0.2, "{o}");
+    let (kf, engine) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
+    let k = compare(&kf, &truth, 1024, 768);
+    eprintln!("closed loop, keyframe with loop closure: {k}");
+    assert_eq!(k.lost, 0);
+    assert!(k.final_error <= 0.05, "{k}");
+    assert!(
+        k.final_error * 10.0 <= o.final_error,
+        "closed {k} vs open {o}"
+    );
+    assert!(engine.is_some());
 }
 
 #[test]
 fn stationary_drift() {
-    let Some(surface) = photograph(4.0) else {
-        return;
-    };
+    let Some(surface) = surface() else { return };
     let (cx, cy) = surface.world_centre();
-    let poses = path::stationary(300, (cx, cy));
-    let (m, _, _) = measure(thesis(), scan(surface, poses, 13));
-    eprintln!("stationary: {m}");
-    assert_eq!(m.lost, 0);
-    assert!(m.drift < 0.2, "{m}");
+    let s = scan(surface, path::stationary(300, (cx, cy)), 13);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    let (thesis, _) = run_engine_with(EngineConfig::thesis(), flat.clone(), frames.iter().cloned());
+    let t = compare(&thesis, &truth, 1024, 768);
+    eprintln!("stationary, thesis: {t}");
+    assert!(t.drift < 0.6, "{t}");
+    let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
+    let k = compare(&kf, &truth, 1024, 768);
+    eprintln!("stationary, keyframe: {k}");
+    assert_eq!(k.lost, 0);
+    // The keyframe never changes: what remains is each frame's registration noise.
+    assert!(k.final_error < 0.005 && k.drift < 0.01, "{k}");
 }
 
 #[test]
-fn speed_ramp_with_prediction() {
-    let Some(surface) = photograph(4.0) else {
-        return;
+fn speed_ramp() {
+    let Some(surface) = surface() else { return };
+    let p = path::SpeedRamp {
+        end_speed: 200.0,
+        ..path::SpeedRamp::default()
     };
-    let poses = centred(path::speed_ramp(&path::SpeedRamp::default()), &surface);
-    let (m, _, _) = measure(thesis(), scan(surface, poses, 14));
-    eprintln!("speed ramp to 60 px/frame: {m}");
-    assert_eq!(m.lost, 0, "{m}");
+    let poses = centred(path::speed_ramp(&p), &surface);
+    let s = scan(surface, poses, 14);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    let (thesis, _) = run_engine_with(EngineConfig::thesis(), flat.clone(), frames.iter().cloned());
+    let tf = first_step_failure(&thesis, &truth, 1.0);
+    eprintln!("speed ramp 2 -> 200 px/frame, thesis: first failure {tf:?}");
+    let t60 = truth
+        .iter()
+        .zip(truth.iter().skip(1))
+        .take_while(|(a, b)| (b.x - a.x).hypot(b.y - a.y) < 60.0)
+        .count();
+    assert!(
+        tf.is_none_or(|(k, _)| k > t60),
+        "thesis method fails below 60 px/frame: {tf:?}"
+    );
+    let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
+    let kf_fail = first_step_failure(&kf, &truth, 1.0);
+    eprintln!("speed ramp 2 -> 200 px/frame, keyframe: first failure {kf_fail:?}");
+    assert!(kf_fail.is_none_or(|(_, v)| v >= 150.0), "{kf_fail:?}");
 }
 
 #[test]
-fn rotation_up_to_three_degrees_per_frame() {
-    let Some(surface) = photograph(4.0) else {
-        return;
-    };
+fn rotation_ramp() {
+    let Some(surface) = surface() else { return };
     let p = path::RotationRamp {
-        max_rate_deg: 3.0,
+        max_rate_deg: 5.0,
         ..path::RotationRamp::default()
     };
     let poses = centred(path::rotation_ramp(&p), &surface);
-    let (m, _, _) = measure(thesis(), scan(surface, poses, 15));
-    eprintln!("rotation ramp to 3 deg/frame: {m}");
-    assert_eq!(m.lost, 0, "{m}");
+    let s = scan(surface, poses, 15);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    // The thesis' method up to 3 deg/frame: no lost frame.
+    let upto3 = truth
+        .iter()
+        .zip(truth.iter().skip(1))
+        .take_while(|(a, b)| (b.theta - a.theta).abs().to_degrees() < 3.0)
+        .count();
+    let (thesis, _) = run_engine_with(
+        EngineConfig::thesis(),
+        flat.clone(),
+        frames.iter().take(upto3).cloned(),
+    );
+    let t = compare(&thesis, &truth[..upto3], 1024, 768);
+    eprintln!("rotation ramp to 3 deg/frame, thesis: {t}");
+    assert_eq!(t.lost, 0, "{t}");
+    let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
+    let k = compare(&kf, &truth, 1024, 768);
+    eprintln!("rotation ramp to 5 deg/frame, keyframe: {k}");
+    assert_eq!(k.lost, 0, "{k}");
+    assert!(k.corner_max < 2.0, "{k}");
 }

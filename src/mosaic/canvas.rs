@@ -334,19 +334,32 @@ impl Canvas {
             let mut fy = ((sy0 + ka as f64 * stepy + 0.5) * ONE) as i64;
             let (dfx, dfy) = ((stepx * ONE) as i64, (stepy * ONE) as i64);
             let (wmax, hmax) = (w as i64 - 1, h as i64 - 1);
-            for k in ka..kb {
-                let px = (fx >> 16).clamp(0, wmax) as usize;
-                let py = (fy >> 16).clamp(0, hmax) as usize;
-                fx += dfx;
-                fy += dfy;
-                let src = 3 * (py * w + px);
-                let di = row + (lx0 + k) as usize;
-                let dst = &mut tile.rgb[3 * di..3 * di + 3];
-                match blend {
-                    BlendMode::Overwrite => dst.copy_from_slice(&rgb[src..src + 3]),
-                    BlendMode::Feather => {
+            let row_start = row + (lx0 + ka) as usize;
+            let count = (kb - ka) as usize;
+            let dst_rgb = &mut tile.rgb[3 * row_start..3 * (row_start + count)];
+            let dst_cov = &mut tile.covered[row_start..row_start + count];
+            match blend {
+                BlendMode::Overwrite => {
+                    // The hot loop: a nearest-neighbour copy along the row, no branches.
+                    for (dst, cov) in dst_rgb.chunks_exact_mut(3).zip(dst_cov.iter_mut()) {
+                        let px = (fx >> 16).clamp(0, wmax) as usize;
+                        let py = (fy >> 16).clamp(0, hmax) as usize;
+                        fx += dfx;
+                        fy += dfy;
+                        let src = 3 * (py * w + px);
+                        dst.copy_from_slice(&rgb[src..src + 3]);
+                        *cov = 255;
+                    }
+                }
+                BlendMode::Feather => {
+                    for (dst, cov) in dst_rgb.chunks_exact_mut(3).zip(dst_cov.iter_mut()) {
+                        let px = (fx >> 16).clamp(0, wmax) as usize;
+                        let py = (fy >> 16).clamp(0, hmax) as usize;
+                        fx += dfx;
+                        fy += dfy;
+                        let src = 3 * (py * w + px);
                         let edge = px.min(py).min(w - 1 - px).min(h - 1 - py) as u32;
-                        let a = if tile.covered[di] == 0 || feather == 0 {
+                        let a = if *cov == 0 || feather == 0 {
                             256
                         } else {
                             ((edge + 1) * 256 / feather.max(1)).min(256)
@@ -356,9 +369,9 @@ impl Canvas {
                             let new = rgb[src + ch] as u32;
                             dst[ch] = ((old * (256 - a) + new * a + 128) >> 8) as u8;
                         }
+                        *cov = 255;
                     }
                 }
-                tile.covered[di] = 255;
             }
             let (x_start, x_end) = (ox + lx0 + ka, ox + lx0 + kb);
             let y = oy + ly;

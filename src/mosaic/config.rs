@@ -11,10 +11,61 @@ use super::EngineError;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EngineConfig {
+    /// How motion is measured: `keyframe` (direct registration against keyframes, the default) or
+    /// `thesis` (the thesis' point trackers and RANSAC, frame to frame).
+    pub method: Method,
+    pub keyframes: KeyframeConfig,
+    pub direct: super::direct::DirectConfig,
     pub corners: CornerConfig,
     pub tracker: TrackerConfig,
     pub ransac: RansacConfig,
     pub mosaic: MosaicConfig,
+}
+
+/// The motion-measuring method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Thesis section 4: point trackers, RANSAC, Umeyama, frame-to-frame composition.
+    Thesis,
+    /// Direct coarse-to-fine registration against keyframes, with loop closure.
+    Keyframe,
+}
+
+/// Keyframe management and loop closure of the `keyframe` method.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KeyframeConfig {
+    /// A new keyframe is taken when less than this fraction of the current keyframe's points
+    /// still lands inside the frame.
+    pub min_overlap: f32,
+    /// A registration whose RMS residual exceeds this (gray levels) has failed.
+    pub max_rms: f32,
+    /// A registration with fewer than this fraction of points inside has failed.
+    pub min_inside: f32,
+    /// Loop closure: look for an older keyframe overlapping the frame every this many frames
+    /// (0 disables loop closure).
+    pub loop_every: u32,
+    /// Only keyframes at least this many frames old are loop-closure candidates.
+    pub loop_min_age: u32,
+    /// An old keyframe is used when its predicted overlap is at least this.
+    pub loop_overlap: f32,
+    /// Keyframes kept for loop closure at most (the oldest beyond this are forgotten).
+    pub max_stored: u32,
+}
+
+impl Default for KeyframeConfig {
+    fn default() -> Self {
+        KeyframeConfig {
+            min_overlap: 0.5,
+            max_rms: 20.0,
+            min_inside: 0.25,
+            loop_every: 5,
+            loop_min_age: 60,
+            loop_overlap: 0.6,
+            max_stored: 400,
+        }
+    }
 }
 
 /// Shi-Tomasi corner detection (thesis Eq. 4-9), used when trackers are resurrected.
@@ -156,6 +207,9 @@ impl Default for MosaicConfig {
 impl Default for EngineConfig {
     fn default() -> Self {
         EngineConfig {
+            method: Method::Keyframe,
+            keyframes: KeyframeConfig::default(),
+            direct: super::direct::DirectConfig::default(),
             corners: CornerConfig::default(),
             tracker: TrackerConfig::default(),
             ransac: RansacConfig::default(),
@@ -165,6 +219,27 @@ impl Default for EngineConfig {
 }
 
 impl EngineConfig {
+    /// The thesis' method with its parameters, selectable as `--preset thesis`, so that its
+    /// results can be reproduced and compared.
+    pub fn thesis() -> Self {
+        EngineConfig {
+            method: Method::Thesis,
+            ..EngineConfig::default()
+        }
+    }
+
+    /// A named preset: `default` (keyframe method) or `thesis`.
+    pub fn preset(name: &str) -> Result<Self, EngineError> {
+        match name {
+            "default" | "keyframe" => Ok(EngineConfig::default()),
+            "thesis" => Ok(EngineConfig::thesis()),
+            other => Err(EngineError::Config {
+                origin: "--preset".into(),
+                message: format!("unknown preset `{other}` (expected default or thesis)"),
+            }),
+        }
+    }
+
     /// Parses and validates a TOML engine config; `origin` names the source in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, EngineError> {
         let config: EngineConfig = toml::from_str(text).map_err(|e| EngineError::Config {
@@ -193,6 +268,8 @@ impl EngineConfig {
         let c = &self.corners;
         let r = &self.ransac;
         let m = &self.mosaic;
+        let k = &self.keyframes;
+        let d = &self.direct;
         let check = |ok: bool, msg: String| if ok { Ok(()) } else { Err(msg) };
         check(
             t.template_size % 2 == 1 && (3..=63).contains(&t.template_size),
@@ -272,6 +349,53 @@ impl EngineConfig {
                 "ransac.accept_inliers = {} must be >= ransac.min_inliers = {}",
                 r.accept_inliers, r.min_inliers
             ),
+        )?;
+        check(
+            (0.05..=0.99).contains(&k.min_overlap),
+            format!(
+                "keyframes.min_overlap = {} must be within 0.05..=0.99",
+                k.min_overlap
+            ),
+        )?;
+        check(
+            k.max_rms.is_finite() && k.max_rms > 0.0,
+            format!("keyframes.max_rms = {} must be positive", k.max_rms),
+        )?;
+        check(
+            (0.01..=1.0).contains(&k.min_inside),
+            format!(
+                "keyframes.min_inside = {} must be within 0.01..=1",
+                k.min_inside
+            ),
+        )?;
+        check(
+            (0.05..=1.0).contains(&k.loop_overlap),
+            format!(
+                "keyframes.loop_overlap = {} must be within 0.05..=1",
+                k.loop_overlap
+            ),
+        )?;
+        check(
+            (1..=8).contains(&d.levels),
+            format!("direct.levels = {} must be within 1..=8", d.levels),
+        )?;
+        check(
+            (1..=64).contains(&d.cell),
+            format!("direct.cell = {} must be within 1..=64", d.cell),
+        )?;
+        check(
+            d.iterations >= 1 && d.iterations <= 100,
+            format!(
+                "direct.iterations = {} must be within 1..=100",
+                d.iterations
+            ),
+        )?;
+        check(
+            d.huber.is_finite()
+                && d.huber > 0.0
+                && d.min_gradient2.is_finite()
+                && d.min_gradient2 >= 0.0,
+            "direct.huber must be positive and direct.min_gradient2 non-negative".to_string(),
         )?;
         check(
             m.tile_size.is_power_of_two() && (16..=4096).contains(&m.tile_size),

@@ -9,8 +9,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::canvas::Canvas;
-use super::config::EngineConfig;
+use super::config::{EngineConfig, Method};
 use super::corners::{Corner, CornerDetector};
+use super::keyframe::KeyframeTracker;
 use super::ransac::Ransac;
 use super::tracker::{Subpixel, TrackLosses, TrackMatch, TrackerSet};
 use super::EngineError;
@@ -88,6 +89,11 @@ pub struct FrameReport {
     pub ransac_attempts: u32,
     /// Whether the frame was pasted into the mosaic.
     pub pasted: bool,
+    /// Keyframe method: the keyframe registered against, whether this frame became one, and the
+    /// pose correction when an older keyframe closed a loop.
+    pub keyframe: Option<u32>,
+    pub new_keyframe: bool,
+    pub loop_correction: Option<f64>,
     pub times: StageTimes,
 }
 
@@ -110,6 +116,9 @@ impl FrameReport {
             resurrected: 0,
             ransac_attempts: 0,
             pasted: false,
+            keyframe: None,
+            new_keyframe: false,
+            loop_correction: None,
             times: StageTimes::default(),
         }
     }
@@ -121,6 +130,7 @@ pub struct Engine {
     width: u32,
     height: u32,
     trackers: TrackerSet,
+    keyframes: KeyframeTracker,
     detector: CornerDetector,
     ransac: Ransac,
     rng: ChaCha8Rng,
@@ -163,6 +173,7 @@ impl Engine {
                 t.max_mse,
                 t.subpixel,
             ),
+            keyframes: KeyframeTracker::new(),
             detector: CornerDetector::new(config.corners.clone()),
             ransac: Ransac::new(config.ransac.clone()),
             rng: ChaCha8Rng::seed_from_u64(config.ransac.seed),
@@ -217,6 +228,7 @@ impl Engine {
     pub fn reset(&mut self) {
         self.canvas.clear();
         self.trackers.clear();
+        self.keyframes.reset();
         self.pose = Pose::ORIGIN;
         self.velocity = Rigid2::IDENTITY;
         self.velocity_known = false;
@@ -229,6 +241,7 @@ impl Engine {
     /// re-acquisition against the mosaic is the caller's job.
     pub fn resume_at(&mut self, pose: Pose) {
         self.trackers.clear();
+        self.keyframes.restart();
         self.pose = pose;
         self.velocity = Rigid2::IDENTITY;
         self.velocity_known = false;
@@ -254,6 +267,46 @@ impl Engine {
             });
         }
         let mut report = FrameReport::idle(self.frames, self.pose);
+        if self.config.method == Method::Keyframe {
+            let t0 = Instant::now();
+            let step = self.keyframes.step(
+                gray,
+                w,
+                h,
+                self.pose,
+                self.frames,
+                frame_gap,
+                &self.config.direct,
+                &self.config.keyframes,
+            );
+            report.times.track = t0.elapsed();
+            report.keyframe = Some(step.keyframe);
+            report.new_keyframe = step.new_keyframe;
+            report.loop_correction = step.loop_correction;
+            report.motion = step.motion;
+            if let Some(a) = step.alignment {
+                report.inliers = a.points;
+                report.matched = a.points;
+                report.residual_rms = a.rms as f64;
+            }
+            match step.pose {
+                Some(p) => {
+                    self.pose = p;
+                    report.status = match step.alignment {
+                        Some(a) if a.inside < 2.0 * self.config.keyframes.min_inside => {
+                            TrackStatus::Weak
+                        }
+                        _ => TrackStatus::Ok,
+                    };
+                }
+                None => report.status = TrackStatus::Lost,
+            }
+            report.pose = self.pose;
+            let first = self.frames == 0;
+            self.paste_if_tracked(rgb, first, &mut report);
+            self.frames += 1;
+            return Ok(report);
+        }
         let c = frame_centre(self.width, self.height);
         let first = self.frames == 0 || self.trackers.is_empty();
         if first && self.frames > 0 {
@@ -359,6 +412,12 @@ impl Engine {
         report.times.resurrect = t2.elapsed();
         report.alive = self.trackers.len() as u32;
         report.pose = self.pose;
+        self.paste_if_tracked(rgb, first, &mut report);
+        self.frames += 1;
+        Ok(report)
+    }
+
+    fn paste_if_tracked(&mut self, rgb: &[u8], first: bool, report: &mut FrameReport) {
         if report.status.is_tracked() {
             self.tracked_since_paste += 1;
             if self.tracked_since_paste >= self.config.mosaic.paste_every || first {
@@ -376,8 +435,6 @@ impl Engine {
                 report.times.paste = t3.elapsed();
             }
         }
-        self.frames += 1;
-        Ok(report)
     }
 }
 

@@ -84,6 +84,24 @@ pub fn compare(
     }
 }
 
+/// The first frame whose frame-to-frame motion estimate is off by more than `threshold` pixels
+/// (at the frame centre) or whose track is lost: the operational limit of a ramp experiment.
+/// Returns the frame index and the true speed there (pixels per frame).
+pub fn first_step_failure(
+    estimate: &[(Pose, TrackStatus)],
+    truth: &[Pose],
+    threshold: f64,
+) -> Option<(usize, f64)> {
+    let n = estimate.len().min(truth.len());
+    (1..n).find_map(|k| {
+        let (e0, e1) = (estimate[k - 1].0, estimate[k].0);
+        let (t0, t1) = (truth[k - 1], truth[k]);
+        let speed = (t1.x - t0.x).hypot(t1.y - t0.y);
+        let err = ((e1.x - e0.x) - (t1.x - t0.x)).hypot((e1.y - e0.y) - (t1.y - t0.y));
+        (estimate[k].1 == TrackStatus::Lost || err > threshold).then_some((k, speed))
+    })
+}
+
 impl std::fmt::Display for TrackMetrics {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
@@ -105,6 +123,20 @@ impl std::fmt::Display for TrackMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn step_failure_finds_first_bad_step() {
+        let truth: Vec<Pose> = (0..5)
+            .map(|k| Pose::new(10.0 * k as f64, 0.0, 0.0))
+            .collect();
+        let mut est: Vec<(Pose, TrackStatus)> =
+            truth.iter().map(|p| (*p, TrackStatus::Ok)).collect();
+        assert_eq!(first_step_failure(&est, &truth, 0.5), None);
+        est[3].0.x += 0.7;
+        assert_eq!(first_step_failure(&est, &truth, 0.5), Some((3, 10.0)));
+        est[2].1 = TrackStatus::Lost;
+        assert_eq!(first_step_failure(&est, &truth, 0.5), Some((2, 10.0)));
+    }
 
     #[test]
     fn closed_form_figures() {

@@ -7,9 +7,12 @@
 pub mod canvas;
 pub mod config;
 pub mod corners;
+pub mod direct;
 pub mod engine;
 pub mod export;
+pub mod keyframe;
 pub mod metrics;
+pub mod pyramid;
 pub mod ransac;
 pub mod rigid;
 pub mod runner;
