@@ -26,6 +26,10 @@ pub struct MosaicArgs {
     /// Engine config (TOML); defaults to the built-in values of configs/engine.toml.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// A named engine preset: `default` (keyframe method) or `thesis` (the thesis' method, for
+    /// reproducing and comparing its results). Not together with --config.
+    #[arg(long)]
+    preset: Option<String>,
     /// Flat-field calibration profile (TOML) to correct the frames with.
     #[arg(long)]
     flat_field: Option<PathBuf>,
@@ -45,9 +49,11 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     }
     let seq = Sequence::open(&args.input)?;
     let info = seq.info().clone();
-    let config = match &args.config {
-        Some(p) => EngineConfig::load(p)?,
-        None => EngineConfig::default(),
+    let config = match (&args.config, &args.preset) {
+        (Some(_), Some(_)) => bail!("give either --config or --preset, not both"),
+        (Some(p), None) => EngineConfig::load(p)?,
+        (None, Some(name)) => EngineConfig::preset(name)?,
+        (None, None) => EngineConfig::default(),
     };
     let flat = match &args.flat_field {
         Some(p) => {
