@@ -70,87 +70,106 @@ pub fn read_frame(frame: &Frame) -> Result<FrameReading, CalibrationError> {
 /// middle, relative to a reference frame taken at a low light level at the same position.
 ///
 /// The thesis saw the non-linearity as the channel histograms' envelopes narrowing (Fig. 16): the
-/// brightest pixels stop growing in step with the rest. Here that is measured directly: with
-/// `ratio = frame / reference` per pixel (both box-smoothed against noise, same position so the
-/// target's texture cancels), `compression = median ratio of the brightest 1 % / median ratio of
-/// the middle 20 %`. A linear response (or any power law, such as the light's own
-/// brighter-is-redder tint) gives 1; the saturation-like bend gives less.
+/// brightest pixels stop growing in step with the rest. Here that is measured directly: the
+/// brightest 0.5 % and the middle 20 % of each plane are picked on a heavily smoothed reference (so
+/// that the choice does not favour pixels whose noise happened to be high), and
+/// `compression = (sum of the frame / sum of the reference over the brightest) / (the same over
+/// the middle)`. Same position, so the target's texture cancels; sums over thousands of pixels,
+/// so the noise does. A linear response (or any power law, such as the light's own
+/// brighter-is-redder tint) gives 1; the saturation-like bend gives less. Only the channel with
+/// the most signal is judged: with neutral white balance and minimum gain it holds the most
+/// electrons, so its well bends first, and it is the least noisy.
 pub struct LinearityProbe {
-    reference: Planes,
-    /// Per plane: indices of the brightest pixels and of the middle ones (by the reference).
+    w: usize,
+    h: usize,
+    layout: Layout,
+    /// Per plane: the brightest pixels and the middle ones, and the reference's sums over each.
     bright: Vec<Vec<usize>>,
     middle: Vec<Vec<usize>>,
+    reference_sums: Vec<(f64, f64)>,
+    /// The planes of the channel judged.
+    judged: Vec<usize>,
 }
 
-/// Box radius of the smoothing, plane pixels.
-const SMOOTH_RADIUS: usize = 4;
+/// Box radius of the smoothing that picks the pixel sets, plane pixels.
+const SELECT_RADIUS: usize = 12;
 
-fn smoothed(p: &Planes) -> Planes {
-    let mut out = p.clone();
-    let mut tmp = Vec::new();
-    for plane in out.planes.iter_mut() {
-        planes::box_blur(plane, p.w, p.h, SMOOTH_RADIUS, &mut tmp);
-        std::mem::swap(plane, &mut tmp);
-    }
-    out
+fn set_sum(plane: &[f32], set: &[usize]) -> f64 {
+    set.iter().map(|&i| plane[i] as f64).sum()
 }
 
 impl LinearityProbe {
     pub fn new(reference: &Frame) -> Result<Self, CalibrationError> {
-        let r = smoothed(&Planes::from_frame(reference)?);
+        let r = Planes::from_frame(reference)?;
         // Stay away from the border, where the box is clipped.
-        let m = 2 * SMOOTH_RADIUS;
+        let m = SELECT_RADIUS;
         let mut bright = Vec::new();
         let mut middle = Vec::new();
+        let mut sums = Vec::new();
+        let mut smooth = Vec::new();
         for plane in &r.planes {
+            planes::box_blur(plane, r.w, r.h, SELECT_RADIUS, &mut smooth);
             let mut idx: Vec<usize> = (0..plane.len())
                 .filter(|&i| {
                     let (x, y) = (i % r.w, i / r.w);
                     x >= m && y >= m && x + m < r.w && y + m < r.h
                 })
                 .collect();
-            idx.sort_unstable_by(|&a, &b| plane[a].total_cmp(&plane[b]));
+            if idx.len() < 100 {
+                return Err(CalibrationError::Frame {
+                    sequence: reference.sequence,
+                    reason: "too small to measure linearity".into(),
+                });
+            }
+            idx.sort_unstable_by(|&a, &b| smooth[a].total_cmp(&smooth[b]));
             let n = idx.len();
-            bright.push(idx[n - n / 100 - 1..].to_vec());
-            middle.push(idx[2 * n / 5..3 * n / 5].to_vec());
+            let b = idx[n - n / 200 - 1..].to_vec();
+            let mid = idx[2 * n / 5..3 * n / 5].to_vec();
+            sums.push((set_sum(plane, &b), set_sum(plane, &mid)));
+            bright.push(b);
+            middle.push(mid);
         }
+        let means = r.channel_means();
+        let top = (0..3)
+            .filter(|&c| means[c].is_some())
+            .max_by(|&a, &b| means[a].unwrap_or(0.0).total_cmp(&means[b].unwrap_or(0.0)))
+            .unwrap_or(1);
+        let judged = (0..r.planes.len())
+            .filter(|&k| r.layout.channel(k) == top)
+            .collect();
         Ok(LinearityProbe {
-            reference: r,
+            judged,
+            w: r.w,
+            h: r.h,
+            layout: r.layout,
             bright,
             middle,
+            reference_sums: sums,
         })
     }
 
-    /// Compression of each plane's brightest pixels relative to its middle ones, and the smallest.
+    /// Compression of each plane's brightest pixels relative to its middle ones, and the mean over
+    /// the judged channel's planes.
     pub fn compression(&self, frame: &Frame) -> Result<(Vec<f64>, f64), CalibrationError> {
-        let f = smoothed(&Planes::from_frame(frame)?);
-        if (f.w, f.h, f.layout) != (self.reference.w, self.reference.h, self.reference.layout) {
+        let f = Planes::from_frame(frame)?;
+        if (f.w, f.h, f.layout) != (self.w, self.h, self.layout) {
             return Err(CalibrationError::Mismatch {
                 what: format!(
-                    "frame {}x{} does not match the linearity reference {}x{}",
-                    f.frame_w, f.frame_h, self.reference.frame_w, self.reference.frame_h
+                    "frame {}x{} does not match the linearity reference",
+                    f.frame_w, f.frame_h
                 ),
             });
         }
         let mut per_plane = Vec::new();
         for (k, plane) in f.planes.iter().enumerate() {
-            let reference = &self.reference.planes[k];
-            let ratios = |set: &[usize]| -> f64 {
-                let v: Vec<f64> = set
-                    .iter()
-                    .map(|&i| plane[i] as f64 / (reference[i] as f64).max(0.5))
-                    .collect();
-                planes::median(&v)
-            };
-            let mid = ratios(&self.middle[k]);
-            per_plane.push(if mid > 0.0 {
-                ratios(&self.bright[k]) / mid
-            } else {
-                1.0
-            });
+            let (rb, rm) = self.reference_sums[k];
+            let b = set_sum(plane, &self.bright[k]) / rb.max(1e-9);
+            let m = set_sum(plane, &self.middle[k]) / rm.max(1e-9);
+            per_plane.push(if m > 0.0 { b / m } else { 1.0 });
         }
-        let worst = per_plane.iter().copied().fold(f64::MAX, f64::min);
-        Ok((per_plane, worst))
+        let judged = self.judged.iter().map(|&k| per_plane[k]).sum::<f64>()
+            / self.judged.len().max(1) as f64;
+        Ok((per_plane, judged))
     }
 }
 
@@ -179,7 +198,7 @@ mod tests {
 
     #[test]
     fn compression_is_one_for_a_scaled_frame_and_below_for_a_clipped_one() {
-        let (w, h) = (64u32, 48u32);
+        let (w, h) = (96u32, 80u32);
         let field =
             |x: u32, y: u32| 40.0 + 60.0 * (x as f64 / w as f64) + 20.0 * (y as f64 / h as f64);
         let make = |k: f64, clip: f64| {

@@ -153,7 +153,7 @@ impl Default for WorkflowOptions {
             px_per_mm: 18.0,
             blur_delta_px: None,
             p999_target: 250,
-            linearity_tolerance: 0.004,
+            linearity_tolerance: 0.002,
             segments: Segment::SQUARE.to_vec(),
             other_level: 0,
             settle_frames: 2,
@@ -826,7 +826,7 @@ impl IllumTask {
         let clipped = r.any_saturated();
         let compression = match &self.probe {
             None => {
-                if r.mean.iter().copied().fold(0.0, f64::max) >= 16.0 && !clipped {
+                if r.mean.iter().copied().fold(0.0, f64::max) >= 32.0 && !clipped {
                     self.probe = Some(LinearityProbe::new(frame)?);
                     self.reference_level = self.level;
                 }
@@ -876,6 +876,7 @@ impl IllumTask {
 /// target with nothing at 255.
 #[derive(Default)]
 struct GainTask {
+    min: u32,
     lo: u32,
     hi: u32,
     probing: u32,
@@ -900,6 +901,7 @@ impl GainTask {
             self.stage = GainStage::Final;
             return Ok(ctx.settle());
         }
+        self.min = info.raw_min;
         self.lo = info.raw_min;
         self.hi = info.raw_max;
         self.probing = info.raw_min;
@@ -907,8 +909,13 @@ impl GainTask {
         Ok(ctx.settle())
     }
 
+    /// Within the target: the 99.9th percentile at most the target, nothing at 255, and next to
+    /// nothing at 250 and above (noise at high gain throws single pixels up).
     fn ok(ctx: &Ctx, r: &FrameReading) -> bool {
-        r.p999_max() <= ctx.target() && !r.any_saturated()
+        let near: u64 = (0..3).map(|c| r.histogram.stats(c).near_saturated).sum();
+        r.p999_max() <= ctx.target()
+            && !r.any_saturated()
+            && (near as f64) <= 1e-5 * r.histogram.pixels as f64
     }
 
     fn set(&mut self, ctx: &mut Ctx, raw: u32) -> Result<Next, CalibrationError> {
@@ -953,7 +960,14 @@ impl GainTask {
                 }
                 self.bisect_next(ctx)
             }
-            GainStage::Final => Ok(Next::Done(self.done(ctx, r)?)),
+            GainStage::Final => {
+                if !self.absent && r.any_saturated() && self.probing > self.min {
+                    // The chosen gain still lets a pixel reach 255 now and then: one notch down.
+                    let down = self.probing - 1;
+                    return self.set(ctx, down);
+                }
+                Ok(Next::Done(self.done(ctx, r)?))
+            }
         }
     }
 
@@ -1154,6 +1168,8 @@ fn channel_name(c: usize) -> &'static str {
 struct ExposureTask {
     stage: ExposureStage,
     lines: Vec<String>,
+    /// The camera's white balance, set aside while the light search runs at neutral.
+    balance: Vec<(Feature, u32)>,
 }
 
 #[derive(Default)]
@@ -1230,6 +1246,17 @@ impl ExposureTask {
             1e3 * current,
             1e3 * t
         ));
+        // The search judges the channel with the most signal as the one with the most electrons,
+        // which holds only at neutral white balance: set the balance aside meanwhile.
+        self.balance.clear();
+        for f in WB_FEATURES {
+            let info = ctx.cam.feature_info(f)?;
+            if info.present && info.modes.manual {
+                self.balance.push((f, ctx.cam.get_raw(f)?));
+                let mid = info.raw_min + (info.raw_max - info.raw_min).div_ceil(2);
+                ctx.cam.set_raw(f, mid)?;
+            }
+        }
         let mut illum = IllumTask::default();
         let next = illum.start(ctx)?;
         self.stage = ExposureStage::Illumination(illum);
@@ -1255,6 +1282,9 @@ impl ExposureTask {
             ExposureStage::Illumination(t) => match t.on_frame(ctx, frame, r)? {
                 Next::Done(lines) => {
                     self.lines.extend(lines.into_iter().take(1));
+                    for &(f, raw) in &self.balance {
+                        ctx.cam.set_raw(f, raw)?;
+                    }
                     let mut g = GainTask::default();
                     let next = g.start(ctx)?;
                     self.stage = ExposureStage::Gain(g);
