@@ -113,10 +113,52 @@ impl App {
     /// Starts capture and the engine thread (paused: the live view and histogram run, mosaicking
     /// waits for Space).
     pub fn start_engine(&mut self) -> Result<(), ConsoleError> {
-        let link = EngineLink::start(&mut self.rig, self.config.clone())?;
+        let restored = self.restore_killed_sessions();
+        let link = EngineLink::start_with(&mut self.rig, self.config.clone(), restored)?;
         self.state.frame_size = link.frame_size();
         self.engine = Some(link);
         Ok(())
+    }
+
+    /// Recovers every scan session under the sessions folder that was killed mid-way
+    /// (`crate::session`): each gets `recovered/mosaic.png` and `poses.csv`, and the newest one's
+    /// mosaic, if its frame size matches the camera, is where mosaicking continues.
+    fn restore_killed_sessions(
+        &mut self,
+    ) -> Option<(crate::mosaic::Canvas, crate::geometry::Pose)> {
+        let mut restored = None;
+        let frame = self
+            .rig
+            .camera
+            .current_mode()
+            .ok()
+            .map(|m| (m.width, m.height));
+        for dir in crate::session::unfinished_sessions(&self.sessions) {
+            let result = crate::session::recover(&dir).and_then(|r| {
+                crate::session::write_recovered(&r)?;
+                Ok(r)
+            });
+            match result {
+                Ok(r) => {
+                    self.state.info(format!(
+                        "restored killed scan {}: {} tiles, {} poses (recovered/ written)",
+                        dir.display(),
+                        r.canvas.tile_count(),
+                        r.poses.len()
+                    ));
+                    let fits = frame == Some((r.info.frame_width, r.info.frame_height));
+                    if let (true, Some(pose)) = (fits && r.canvas.bounds().is_some(), r.last_pose())
+                    {
+                        self.state.unsaved = true;
+                        restored = Some((r.canvas, pose));
+                    }
+                }
+                Err(e) => self
+                    .state
+                    .error(format!("cannot restore {}: {e}", dir.display())),
+            }
+        }
+        restored
     }
 
     pub fn should_quit(&self) -> bool {

@@ -47,8 +47,27 @@ pub struct EngineLink {
 impl EngineLink {
     /// Starts the camera streaming, the capture thread and the engine (paused).
     pub fn start(rig: &mut Rig, config: EngineConfig) -> Result<EngineLink, ConsoleError> {
+        Self::start_with(rig, config, None)
+    }
+
+    /// As [`EngineLink::start`], continuing onto a restored mosaic from the given pose (a killed
+    /// scan recovered from its session folder).
+    pub fn start_with(
+        rig: &mut Rig,
+        config: EngineConfig,
+        restored: Option<(crate::mosaic::Canvas, crate::geometry::Pose)>,
+    ) -> Result<EngineLink, ConsoleError> {
         let mode = rig.camera.current_mode().map_err(ConsoleError::Camera)?;
-        let engine = Engine::new(config, mode.width, mode.height).map_err(ConsoleError::Engine)?;
+        let mut engine =
+            Engine::new(config, mode.width, mode.height).map_err(ConsoleError::Engine)?;
+        if let Some((canvas, pose)) = restored {
+            if canvas.tile_size() == engine.canvas().tile_size() {
+                *engine.canvas_mut() = canvas;
+                engine.resume_at(pose);
+            } else {
+                tracing::warn!("restored mosaic has another tile size; starting a new one");
+            }
+        }
         let (tx, rx) = drop_oldest(ENGINE_QUEUE);
         let handle = EngineHandle::spawn(
             engine,
