@@ -341,15 +341,19 @@ impl Canvas {
             match blend {
                 BlendMode::Overwrite => {
                     // The hot loop: a nearest-neighbour copy along the row, no branches.
-                    for (dst, cov) in dst_rgb.chunks_exact_mut(3).zip(dst_cov.iter_mut()) {
+                    // Fixed-size copies: a `copy_from_slice` of a 3-byte chunk is a memcpy call.
+                    for dst in dst_rgb.chunks_exact_mut(3) {
                         let px = (fx >> 16).clamp(0, wmax) as usize;
                         let py = (fy >> 16).clamp(0, hmax) as usize;
                         fx += dfx;
                         fy += dfy;
                         let src = 3 * (py * w + px);
-                        dst.copy_from_slice(&rgb[src..src + 3]);
-                        *cov = 255;
+                        let s = &rgb[src..src + 3];
+                        dst[0] = s[0];
+                        dst[1] = s[1];
+                        dst[2] = s[2];
                     }
+                    dst_cov.fill(255);
                 }
                 BlendMode::Feather => {
                     for (dst, cov) in dst_rgb.chunks_exact_mut(3).zip(dst_cov.iter_mut()) {

@@ -1,0 +1,161 @@
+//! `brushcam mosaic` end to end through the real binary: a simulated sequence in, a mosaic PNG
+//! with its DPI and a pose CSV out, accuracy printed against truth.csv; bad input refused with a
+//! message naming the problem, and existing output never overwritten without --force.
+
+use std::path::Path;
+use std::process::Command;
+
+fn brushcam() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_brushcam"))
+}
+
+fn simulate(dir: &Path, path: &str, frames: u32) {
+    let out = brushcam()
+        .args([
+            "simulate",
+            "--path",
+            path,
+            "--frames",
+            &frames.to_string(),
+            "--seed",
+            "5",
+            "--output",
+        ])
+        .arg(dir)
+        .output()
+        .expect("runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn sequence_to_mosaic_and_poses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    simulate(&seq, "loop", 60);
+    let (poses, png) = (tmp.path().join("poses.csv"), tmp.path().join("mosaic.png"));
+    for preset in ["default", "thesis"] {
+        let out = brushcam()
+            .args(["mosaic", "--force", "--preset", preset, "--input"])
+            .arg(&seq)
+            .arg("--poses")
+            .arg(&poses)
+            .arg("--output")
+            .arg(&png)
+            .output()
+            .expect("runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{preset}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(stdout.contains("60 frames"), "{stdout}");
+        assert!(
+            stdout.contains("position RMSE"),
+            "accuracy against truth.csv printed: {stdout}"
+        );
+        let csv = std::fs::read_to_string(&poses).unwrap();
+        let mut lines = csv.lines();
+        assert_eq!(lines.next(), Some("frame,x,y,theta,status"));
+        assert_eq!(lines.count(), 60);
+        // Frame 0 is the origin.
+        assert!(
+            csv.lines().nth(1).unwrap().starts_with("0,0,0,0,ok"),
+            "{csv}"
+        );
+        let decoder = png::Decoder::new(std::fs::File::open(&png).unwrap());
+        let reader = decoder.read_info().unwrap();
+        let info = reader.info();
+        assert!(
+            info.width > 1024 && info.height >= 768,
+            "{}x{}",
+            info.width,
+            info.height
+        );
+        // 18 px/mm of the FO323C model.
+        assert_eq!(info.pixel_dims.map(|d| d.xppu), Some(18_000));
+    }
+}
+
+#[test]
+fn refuses_to_overwrite_and_names_bad_input() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    simulate(&seq, "stationary", 5);
+    let png = tmp.path().join("mosaic.png");
+    std::fs::write(&png, b"operator's earlier mosaic").unwrap();
+    let out = brushcam()
+        .args(["mosaic", "--input"])
+        .arg(&seq)
+        .arg("--poses")
+        .arg(tmp.path().join("p.csv"))
+        .arg("--output")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("exists"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(std::fs::read(&png).unwrap(), b"operator's earlier mosaic");
+
+    let missing = tmp.path().join("nope");
+    let out = brushcam()
+        .args(["mosaic", "--input"])
+        .arg(&missing)
+        .args(["--poses", "/dev/null/x", "--output", "/dev/null/y"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("nope"), "names the folder: {err}");
+
+    let bad_cfg = tmp.path().join("engine.toml");
+    std::fs::write(&bad_cfg, "[tracker]\ntemplate_size = 10\n").unwrap();
+    let out = brushcam()
+        .args(["mosaic", "--input"])
+        .arg(&seq)
+        .arg("--config")
+        .arg(&bad_cfg)
+        .arg("--poses")
+        .arg(tmp.path().join("p.csv"))
+        .arg("--output")
+        .arg(tmp.path().join("m.png"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("engine.toml") && err.contains("template_size"),
+        "{err}"
+    );
+
+    // A corrupt frame in the middle is reported and skipped, not fatal.
+    std::fs::write(seq.join("frames/000002.pgm"), b"P5\n1024 768\n255\n").unwrap();
+    let out = brushcam()
+        .args(["mosaic", "--input"])
+        .arg(&seq)
+        .arg("--poses")
+        .arg(tmp.path().join("p2.csv"))
+        .arg("--output")
+        .arg(tmp.path().join("m2.png"))
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("1 corrupt"), "{stdout}");
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("000002"),
+        "the skipped frame is named"
+    );
+}
