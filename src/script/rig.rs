@@ -93,6 +93,8 @@ impl Camera for Lockstep {
 }
 
 /// The light controller of a rig.
+// One per rig, built once and never moved in a loop: boxing the large variant buys nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum LightLink {
     /// The simulated controller behind a pseudo-terminal, with line faults.
     #[cfg(unix)]
@@ -102,7 +104,7 @@ pub enum LightLink {
         plan: FaultPlan,
     },
     /// A real controller on a serial port.
-    Serial(SerialLightController),
+    Serial(Box<SerialLightController>),
 }
 
 impl LightLink {
@@ -292,7 +294,7 @@ impl Rig {
                 let link = if light.is_mock() {
                     pty_light(&light, camera.seed)?
                 } else {
-                    LightLink::Serial(SerialLightController::open(&light)?)
+                    LightLink::Serial(Box::new(SerialLightController::open(&light)?))
                 };
                 let mut handle =
                     crate::device::camera::open::open(spec, None, Some(&camera.profiles))?;

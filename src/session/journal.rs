@@ -222,7 +222,7 @@ mod tests {
         JournalRow {
             sequence: k * 2,
             pose: Pose::new(k as f64 * 0.1 + 1e-9, -(k as f64) / 3.0, 0.001 * k as f64),
-            status: if k % 3 == 0 {
+            status: if k.is_multiple_of(3) {
                 TrackStatus::Weak
             } else {
                 TrackStatus::Ok

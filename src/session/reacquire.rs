@@ -50,7 +50,7 @@ fn predicted_view(canvas: &Canvas, pose: Pose, w: u32, h: u32) -> (Vec<u8>, Vec<
         }
     }
     // Uncovered pixels take the mean level: black would put strong false corners on the border.
-    let fill = if count > 0 { (sum / count) as u8 } else { 0 };
+    let fill = sum.checked_div(count).unwrap_or(0) as u8;
     for i in 0..n {
         if !mask[i] {
             gray[i] = fill;
