@@ -476,7 +476,7 @@ impl Workflow {
                     self.data.readings.push((self.step, r.clone()));
                 }
                 for l in &lines {
-                    tracing::info!(step = %self.step, "{l}");
+                    tracing::debug!(step = %self.step, "{l}");
                 }
                 self.outcomes.push(StepOutcome {
                     step: self.step,

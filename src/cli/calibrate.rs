@@ -1,10 +1,260 @@
-//! `brushcam calibrate` (being built; see its issue).
+//! `brushcam calibrate`: the guided white-target calibration, headless, printing each step's
+//! result; or the list of saved profiles.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+
+use anyhow::Context;
+use rand::{Rng, SeedableRng};
+
+use brushcam::calibration::profile::{default_dir, set_active};
+use brushcam::calibration::{
+    CalibrationCamera, CalibrationProfile, DirectCamera, Workflow, WorkflowOptions,
+};
+use brushcam::device::camera::config::CameraConfig;
+use brushcam::device::camera::mock::{controller_lights, fixed_lights};
+use brushcam::device::camera::open::{self, CameraSpec};
+use brushcam::device::camera::{CameraProfile, MockControl, MockSpec, ProfileLibrary};
+use brushcam::device::light::{
+    LightConfig, LightController, MockLightController, SerialLightController,
+};
+use brushcam::geometry::Pose;
+use brushcam::sim::{LightLevels, SensorModel, Surface};
 
 #[derive(clap::Args)]
-pub struct CalibrateArgs {}
+pub struct CalibrateArgs {
+    /// Calibrate the simulated scanner (FO323C, or `webcam`) on a simulated paper stack.
+    #[arg(long, num_args = 0..=1, default_missing_value = "fo323c", conflicts_with = "config")]
+    mock: Option<String>,
+    /// Device configuration file (`configs/devices/*.toml`): its [light] and [camera] tables.
+    #[arg(long, value_name = "DEVICES")]
+    config: Option<PathBuf>,
+    /// White-target snapshots for the flat field.
+    #[arg(long, default_value_t = 16)]
+    snapshots: usize,
+    /// The operator's fastest hand movement, mm/s (sets the exposure bound, Eq. 22).
+    #[arg(long, value_name = "MM_S", default_value_t = 50.0)]
+    max_speed: f64,
+    /// Camera pixels per millimetre on the surface (the simulated cameras know theirs).
+    #[arg(long)]
+    px_per_mm: Option<f64>,
+    /// Ceiling of the 99.9th percentile in step 3.
+    #[arg(long, default_value_t = 250)]
+    target: u8,
+    /// Take a dark frame with the lights off before the snapshots.
+    #[arg(long)]
+    dark: bool,
+    /// Seed of the simulated scanner.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where to write the profile (a folder, or a .toml file); default: a new folder in the
+    /// user's profile directory. Never overwritten.
+    #[arg(long, value_name = "PROFILE")]
+    output: Option<PathBuf>,
+    /// Do not mark the new profile as the active one.
+    #[arg(long)]
+    no_activate: bool,
+    /// List the profiles in the profile directory (or in --output) and exit.
+    #[arg(long)]
+    list: bool,
+    /// Camera quirk profiles (for --mock).
+    #[arg(long, default_value = "configs/cameras")]
+    profiles: PathBuf,
+}
 
-pub fn run(_args: CalibrateArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("`brushcam calibrate` is not built yet")
+pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    super::init_stderr_logging("warn");
+    if args.list {
+        let dir = match &args.output {
+            Some(d) => d.clone(),
+            None => default_dir()?,
+        };
+        let active = brushcam::calibration::profile::active(&dir);
+        for p in CalibrationProfile::list(&dir)? {
+            let mark = if active.as_deref() == Some(p.path.as_path()) {
+                "*"
+            } else {
+                " "
+            };
+            println!(
+                "{mark} {}  {}  {}x{}  {}",
+                p.created,
+                p.camera,
+                p.size.0,
+                p.size.1,
+                p.path.display()
+            );
+        }
+        return Ok(ExitCode::SUCCESS);
+    }
+    let (mut camera, mut light, mock, px_per_mm): (
+        Box<dyn CalibrationCamera>,
+        Box<dyn LightController>,
+        Option<MockControl>,
+        f64,
+    ) = match (&args.mock, &args.config) {
+        (Some(model), _) => {
+            let light = MockLightController::default();
+            let (cam, control, px) =
+                simulated(model, &args, controller_lights(light.light_state()))?;
+            (cam, Box::new(light), Some(control), px)
+        }
+        (None, Some(path)) => devices(path, &args)?,
+        (None, None) => anyhow::bail!("say which devices: --mock or --config DEVICES"),
+    };
+    let options = WorkflowOptions {
+        snapshots: args.snapshots,
+        max_speed_mm_s: args.max_speed,
+        px_per_mm: args.px_per_mm.unwrap_or(px_per_mm),
+        p999_target: args.target,
+        dark_frame: args.dark,
+        output: args.output.clone(),
+        // A simulated camera renders on request: nothing is in flight after a change.
+        settle_frames: if mock.is_some() { 0 } else { 2 },
+        ..WorkflowOptions::default()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(17));
+    let mut mover = move |i: usize| match &mock {
+        // The simulated operator puts the scanner somewhere new on the paper stack.
+        Some(c) => c.set_pose(Pose::new(
+            rng.gen_range(0.0..4096.0),
+            rng.gen_range(0.0..4096.0),
+            rng.gen_range(-3.1..3.1),
+        )),
+        None => eprintln!(
+            "snapshot {}: move the scanner to a new place on the white target",
+            i + 1
+        ),
+    };
+    let mut wf = Workflow::new(options);
+    wf.run_to_end(&mut *camera, &mut *light, &mut mover, &mut |o| {
+        println!("{}", o.step);
+        for l in &o.lines {
+            println!("    {l}");
+        }
+    })
+    .context("calibration")?;
+    let saved = wf
+        .data()
+        .saved
+        .clone()
+        .context("the profile was not written")?;
+    if !args.no_activate {
+        let dir = default_dir()?;
+        set_active(&dir, &saved)?;
+        println!("active profile: {}", saved.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn quirks(dir: &Path, spec: &MockSpec) -> CameraProfile {
+    let id = brushcam::device::camera::CameraIdentity {
+        backend: "mock".into(),
+        id: spec.model.clone(),
+        vendor: spec.vendor.clone(),
+        model: spec.model.clone(),
+        serial: spec.serial.clone(),
+    };
+    match ProfileLibrary::load_dir(dir) {
+        Ok(lib) => lib.find(&id),
+        Err(e) => {
+            tracing::warn!(
+                "no quirk profiles from {}: {e}; believing the camera",
+                dir.display()
+            );
+            CameraProfile::neutral()
+        }
+    }
+}
+
+/// The simulated camera over a paper stack, driven in this thread.
+fn simulated(
+    model: &str,
+    args: &CalibrateArgs,
+    lights: brushcam::device::camera::mock::LightSource,
+) -> anyhow::Result<(Box<dyn CalibrationCamera>, MockControl, f64)> {
+    let spec = CameraSpec::mock_spec(model)?;
+    let px = if spec.mode.format == brushcam::imaging::PixelFormat::Yuv420p {
+        brushcam::sim::CameraModel::webcam().px_per_mm
+    } else {
+        brushcam::sim::CameraModel::fo323c().px_per_mm
+    };
+    let profile = quirks(&args.profiles, &spec);
+    let control = MockControl::simulated(
+        spec,
+        Arc::new(Surface::white_paper(args.seed)),
+        SensorModel::default(),
+        args.seed,
+        lights,
+    );
+    control.set_pose(Pose::new(1024.0, 1024.0, 0.0));
+    Ok((
+        Box::new(DirectCamera::new(control.camera(), profile)),
+        control,
+        px,
+    ))
+}
+
+type Devices = (
+    Box<dyn CalibrationCamera>,
+    Box<dyn LightController>,
+    Option<MockControl>,
+    f64,
+);
+
+/// The devices of a configuration file.
+fn devices(path: &Path, args: &CalibrateArgs) -> anyhow::Result<Devices> {
+    let light_config = LightConfig::from_file(path)?;
+    let (light, lights): (Box<dyn LightController>, _) = if light_config.is_mock() {
+        let l = MockLightController::from_config(&light_config);
+        let s = controller_lights(l.light_state());
+        (Box::new(l), s)
+    } else {
+        let l = SerialLightController::open(&light_config)
+            .with_context(|| format!("opening the light controller on {}", light_config.port))?;
+        (Box::new(l), fixed_lights(LightLevels::default()))
+    };
+    let camera_config = CameraConfig::load(path)?
+        .with_context(|| format!("{} has no [camera] table", path.display()))?;
+    match &camera_config.camera {
+        CameraSpec::Mock { model } => {
+            let a = CalibrateArgs {
+                profiles: camera_config.profiles.clone(),
+                seed: camera_config.seed,
+                ..clone_args(args)
+            };
+            let (cam, control, px) = simulated(model, &a, lights)?;
+            Ok((cam, light, Some(control), px))
+        }
+        spec => {
+            let profiles = camera_config
+                .profiles
+                .is_dir()
+                .then_some(camera_config.profiles.as_path());
+            let handle =
+                open::open(spec, None, profiles).with_context(|| format!("opening {spec}"))?;
+            let px = args
+                .px_per_mm
+                .context("a real camera needs --px-per-mm (camera pixels per mm on the surface)")?;
+            Ok((Box::new(handle), light, None, px))
+        }
+    }
+}
+
+fn clone_args(a: &CalibrateArgs) -> CalibrateArgs {
+    CalibrateArgs {
+        mock: a.mock.clone(),
+        config: a.config.clone(),
+        snapshots: a.snapshots,
+        max_speed: a.max_speed,
+        px_per_mm: a.px_per_mm,
+        target: a.target,
+        dark: a.dark,
+        seed: a.seed,
+        output: a.output.clone(),
+        no_activate: a.no_activate,
+        list: a.list,
+        profiles: a.profiles.clone(),
+    }
 }

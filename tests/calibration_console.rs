@@ -1,0 +1,104 @@
+//! The console's calibration wizard (`c`, issue 6) on the simulated webcam rig: it runs every step
+//! from the UI tick with the engine running, shows the histogram and each step's measurement,
+//! accepts with Enter, saves the profile, applies it and marks it active.
+
+use std::time::Instant;
+
+use brushcam::calibration::profile::active;
+use brushcam::calibration::{CalibrationProfile, Step, WorkflowOptions};
+use brushcam::console::app::{App, AppOptions};
+use brushcam::console::color::ColorMode;
+use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::logging::LogBuffer;
+use brushcam::console::panels::calibration::CalibrationOverlay;
+use brushcam::mosaic::EngineConfig;
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+
+fn screen_text(app: &mut App) -> String {
+    let area = Rect::new(0, 0, 120, 40);
+    let mut buf = Buffer::empty(area);
+    app.draw_overlay(area, &mut buf);
+    (0..area.height)
+        .map(|y| {
+            (0..area.width)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = Rig::simulated(&RigOptions {
+        model: MockModel::Webcam,
+        seed: 3,
+        paced: false,
+        profiles: None,
+        scripted: false,
+    })
+    .unwrap();
+    let mut app = App::new(
+        rig,
+        AppOptions {
+            sessions: dir.path().join("sessions"),
+            engine: EngineConfig::default(),
+            color_mode: ColorMode::TrueColor,
+        },
+        LogBuffer::new(),
+    );
+    app.start_engine().unwrap();
+    let out = dir.path().join("profiles").join("webcam");
+    let overlay = CalibrationOverlay::with_options(WorkflowOptions {
+        snapshots: 4,
+        px_per_mm: app.state.px_per_mm,
+        output: Some(out.clone()),
+        frame_timeout: std::time::Duration::from_millis(20),
+        ..WorkflowOptions::default()
+    })
+    .with_profiles_dir(dir.path().join("profiles"));
+    app.open_overlay(Box::new(overlay));
+    let enter = KeyEvent::new(KeyCode::Enter, KeyModifiers::NONE);
+    let mut seen_steps = Vec::new();
+    let mut histogram_drawn = false;
+    let mut ticks = 0u32;
+    while app.overlay_open() {
+        ticks += 1;
+        assert!(ticks < 200_000, "the wizard did not finish");
+        app.tick(Instant::now());
+        let text = screen_text(&mut app);
+        if text.contains("result (Enter accept") {
+            // A step's measurement is on screen: note it and accept.
+            let title = Step::ALL
+                .iter()
+                .find(|s| text.contains(&format!("step {} of 8", s.number())))
+                .copied()
+                .unwrap();
+            seen_steps.push(title);
+            histogram_drawn |= text.contains("p") && text.contains("R:");
+            app.handle_key(enter);
+        } else if text.contains("calibrated: Enter applies") {
+            app.handle_key(enter);
+        } else if text.contains("failed:") {
+            panic!("{text}");
+        }
+    }
+    assert_eq!(seen_steps, Step::ALL.to_vec());
+    assert!(
+        histogram_drawn,
+        "the histogram's saturation line was never drawn"
+    );
+    let notice = app.state.notice.clone().unwrap();
+    assert!(notice.text.contains("calibration applied"), "{notice:?}");
+    let saved = out.join("calibration.toml");
+    let profile = CalibrationProfile::load(&saved).unwrap();
+    assert_eq!(profile.camera.model, "mock webcam");
+    assert_eq!(profile.flat_field().channels(), 3);
+    assert_eq!(active(&dir.path().join("profiles")), Some(saved));
+    // The webcam's controls have no absolute scale: step 5 says so instead of guessing.
+    assert!(profile.exposure.unwrap().exposure_s.is_none());
+    app.shutdown();
+}
