@@ -204,6 +204,7 @@ impl App {
                 let mut host = OverlayHost {
                     rig: &mut self.rig,
                     state: &mut self.state,
+                    engine: self.engine.as_ref(),
                 };
                 overlay.key(key, &mut host)
             };
@@ -334,9 +335,14 @@ impl App {
                 let r = self.rig.light.all_off();
                 self.light_result(r.map(|_| ()), "all lights off");
             }
-            Action::Calibrate => self
-                .state
-                .error("calibration wizard not available yet (issue 6)"),
+            Action::Calibrate => {
+                if let Some(engine) = &self.engine {
+                    engine.set_mosaicking(false);
+                    self.state.mosaicking = false;
+                }
+                let overlay = super::panels::calibration::CalibrationOverlay::new(&self.state);
+                self.open_overlay(Box::new(overlay));
+            }
             Action::Reconnect => match self.rig.camera.reconnect() {
                 Ok(()) => {
                     self.state.info("camera reconnected");
@@ -657,6 +663,7 @@ impl App {
             let mut host = OverlayHost {
                 rig: &mut self.rig,
                 state: &mut self.state,
+                engine: self.engine.as_ref(),
             };
             overlay.tick(&mut host);
             self.overlay = Some(overlay);

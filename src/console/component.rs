@@ -30,6 +30,8 @@ pub enum OverlayOutcome {
 pub struct OverlayHost<'a> {
     pub rig: &'a mut Rig,
     pub state: &'a mut ConsoleState,
+    /// The running engine, when there is one (the wizard taps raw frames and applies its map).
+    pub engine: Option<&'a super::engine_link::EngineLink>,
 }
 
 /// A modal component over the panels.

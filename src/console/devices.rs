@@ -84,6 +84,9 @@ pub struct Rig {
     scripted: bool,
     /// What the console says the devices are.
     pub description: String,
+    /// The simulated scanner's surface (the calibration wizard puts a paper stack under the
+    /// simulated camera meanwhile, and this back afterwards).
+    pub surface: Option<Arc<Surface>>,
 }
 
 /// The shipped quirk profiles, if this is a source checkout.
@@ -131,8 +134,13 @@ impl Rig {
             // A real controller's light cannot reach the simulated camera: a fixed square light.
             None => fixed_lights(LightLevels::default()),
         };
-        let control =
-            MockControl::simulated(spec, surface, SensorModel::default(), options.seed, lights);
+        let control = MockControl::simulated(
+            spec,
+            surface.clone(),
+            SensorModel::default(),
+            options.seed,
+            lights,
+        );
         control.set_pose(home);
         let path = Arc::new(crate::sim::path::raster(&crate::sim::path::Raster {
             // An endless back-and-forth sweep: the raster, then the same poses backwards.
@@ -166,6 +174,7 @@ impl Rig {
             path,
             scripted: false,
             description,
+            surface: Some(surface),
         };
         rig.neutral_start()?;
         if options.scripted {

@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::imaging::{DemosaicMethod, FramePipeline};
+use crate::imaging::{DemosaicMethod, FlatField, Frame, FramePipeline};
 use crate::mosaic::runner::{EngineCommand, EngineHandle, MosaicExport, Snapshot};
 use crate::mosaic::{Engine, EngineConfig, FrameReport};
-use crate::stream::drop_oldest;
+use crate::stream::{drop_oldest, Latest};
 
 use super::devices::Rig;
 use super::ConsoleError;
@@ -42,6 +42,9 @@ pub struct EngineLink {
     engine_queue_dropped: Arc<AtomicU64>,
     stream: crate::device::camera::FrameStream,
     frame_size: (u32, u32),
+    /// A copy of the newest raw frame for the calibration wizard, while it asks for one.
+    tap: Arc<Latest<Frame>>,
+    tap_on: Arc<AtomicBool>,
 }
 
 impl EngineLink {
@@ -80,12 +83,15 @@ impl EngineLink {
         let stop = Arc::new(AtomicBool::new(false));
         let captured = Arc::new(AtomicU64::new(0));
         let dropped = Arc::new(AtomicU64::new(0));
+        let tap = Arc::new(Latest::new());
+        let tap_on = Arc::new(AtomicBool::new(false));
         let (s, c, d, st) = (
             stop.clone(),
             captured.clone(),
             dropped.clone(),
             stream.clone(),
         );
+        let (tp, tp_on) = (tap.clone(), tap_on.clone());
         let capture = std::thread::Builder::new()
             .name("brushcam-capture".into())
             .spawn(move || {
@@ -93,6 +99,9 @@ impl EngineLink {
                     match st.recv_timeout(Duration::from_millis(50)) {
                         Ok(frame) => {
                             c.fetch_add(1, Ordering::Relaxed);
+                            if tp_on.load(Ordering::Acquire) {
+                                tp.publish(frame.clone());
+                            }
                             if tx.send(frame).is_some() {
                                 d.fetch_add(1, Ordering::Relaxed);
                             }
@@ -113,7 +122,27 @@ impl EngineLink {
             engine_queue_dropped: dropped,
             stream,
             frame_size: (mode.width, mode.height),
+            tap,
+            tap_on,
         })
+    }
+
+    /// Starts or stops copying raw frames for the calibration wizard.
+    pub fn set_frame_tap(&self, on: bool) {
+        self.tap_on.store(on, Ordering::Release);
+        if !on {
+            let _ = self.tap.take();
+        }
+    }
+
+    /// The newest raw frame copied since the last call (see [`EngineLink::set_frame_tap`]).
+    pub fn tapped_frame(&self) -> Option<Frame> {
+        self.tap.take()
+    }
+
+    /// Replaces the engine's flat-field correction (a calibration profile's gain map).
+    pub fn set_flat_field(&self, flat: Option<FlatField>) {
+        self.engine.send(EngineCommand::SetFlatField(flat));
     }
 
     pub fn frame_size(&self) -> (u32, u32) {

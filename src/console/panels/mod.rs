@@ -1,6 +1,7 @@
 //! The console's panels, each a [`super::component::Component`] drawn from
 //! [`super::state::ConsoleState`].
 
+pub mod calibration;
 pub mod camera;
 pub mod confirm;
 pub mod help;
