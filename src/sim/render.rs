@@ -50,6 +50,9 @@ pub struct Renderer {
     gamma_lut: GammaLut,
     /// Packed RGB8 scratch for the YUV420P conversion.
     rgb8: Vec<u8>,
+    /// One row of standard-normal noise samples and one row of 8-bit output (colour formats).
+    noise_row: Vec<f32>,
+    row8: Vec<u8>,
 }
 
 impl Renderer {
@@ -80,6 +83,8 @@ impl Renderer {
             normals: normal_table(),
             gamma_lut: GammaLut::new(1.0),
             rgb8: Vec::new(),
+            noise_row: Vec::new(),
+            row8: Vec::new(),
         }
     }
 
@@ -166,19 +171,27 @@ impl Renderer {
                 self.sample_bayer(&subposes, pattern, &mut refl);
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let w = w as usize;
+                self.noise_row.resize(w, 0.0);
                 for y in 0..h as usize {
-                    let row = y * w as usize;
+                    let row = y * w..(y + 1) * w;
                     let cs = [
                         channel_index(pattern.channel_at(0, y as u32)),
                         channel_index(pattern.channel_at(1, y as u32)),
                     ];
                     let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
-                    for x in 0..w as usize {
-                        let i = row + x;
-                        let e = refl[i] * self.site_rate[i] * chain.exposure;
-                        let d = chain.dn(e, gains[x & 1], noise.next());
-                        frame.data[i] = self.gamma_lut.quantise(d);
-                    }
+                    noise.fill(&mut self.noise_row);
+                    chain.row(
+                        &self.gamma_lut,
+                        (
+                            &refl[row.clone()],
+                            &self.site_rate[row.clone()],
+                            chain.exposure,
+                        ),
+                        gains,
+                        &self.noise_row,
+                        &mut frame.data[row],
+                    );
                 }
                 self.refl[0] = refl;
             }
@@ -195,14 +208,29 @@ impl Renderer {
                     None => unreachable!("update_field always sets the field"),
                 };
                 // The sensor output goes back into `refl` as 8-bit values held in f32.
+                let wu = w as usize;
+                self.noise_row.resize(wu, 0.0);
+                self.row8.resize(wu, 0);
                 for (c, plane) in refl.iter_mut().enumerate() {
                     let rate = (self.sensor.channel_sensitivity[c] * self.sensor.electrons_per_s)
                         as f32
                         * chain.exposure;
-                    for (r, f) in plane.iter_mut().zip(&field.planes[c]) {
-                        let e = *r * f * rate;
-                        let d = chain.dn(e, chain.dn_gain[c], noise.next());
-                        *r = self.gamma_lut.quantise(d) as f32;
+                    let gain = chain.dn_gain[c];
+                    for (r, f) in plane
+                        .chunks_exact_mut(wu)
+                        .zip(field.planes[c].chunks_exact(wu))
+                    {
+                        noise.fill(&mut self.noise_row);
+                        chain.row(
+                            &self.gamma_lut,
+                            (r, f, rate),
+                            [gain, gain],
+                            &self.noise_row,
+                            &mut self.row8,
+                        );
+                        for (v, &q) in r.iter_mut().zip(&self.row8) {
+                            *v = q as f32;
+                        }
                     }
                 }
                 match format {
@@ -471,11 +499,131 @@ impl Chain {
     #[inline]
     fn dn(&self, e: f32, dn_gain: f32, normal: f32) -> f32 {
         let e = e.max(0.0);
-        let mut well = e + (e + self.read2).sqrt() * normal;
-        if well > self.knee {
-            well = self.knee + self.room * (1.0 - (-(well - self.knee) / self.room).exp());
-        }
+        let well = self.bend(e + (e + self.read2).sqrt() * normal);
         well * dn_gain + self.brightness
+    }
+
+    /// The soft knee: electrons in the well above the linear limit approach full well.
+    #[inline]
+    fn bend(&self, well: f32) -> f32 {
+        if well > self.knee {
+            self.knee + self.room * (1.0 - (-(well - self.knee) / self.room).exp())
+        } else {
+            well
+        }
+    }
+
+    /// One row of sensor output: `out[x] = quantise(dn(a[x] b[x] c, gains[x % 2], noise[x]))`,
+    /// with `a` the reflectance, `b c` the electron rate. Bit-identical to that per-pixel
+    /// expression (same operations in the same order), eight pixels at a time with AVX2.
+    fn row(
+        &self,
+        lut: &GammaLut,
+        (a, b, c): (&[f32], &[f32], f32),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { self.row_avx2(lut, (a, b, c), gains, noise, out) };
+                return;
+            }
+        }
+        self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
+    }
+
+    /// The per-pixel chain from pixel `from` to the end of the row.
+    fn row_scalar(
+        &self,
+        lut: &GammaLut,
+        (a, b, c): (&[f32], &[f32], f32),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+        from: usize,
+    ) {
+        for x in from..out.len() {
+            let d = self.dn(a[x] * b[x] * c, gains[x & 1], noise[x]);
+            out[x] = lut.quantise(d);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_avx2(
+        &self,
+        lut: &GammaLut,
+        (a, b, c): (&[f32], &[f32], f32),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        use std::arch::x86_64::*;
+        let n = out.len().min(a.len()).min(b.len()).min(noise.len());
+        let vc = _mm256_set1_ps(c);
+        let zero = _mm256_setzero_ps();
+        let read2 = _mm256_set1_ps(self.read2);
+        let knee = _mm256_set1_ps(self.knee);
+        let g = _mm256_setr_ps(
+            gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
+        );
+        let bright = _mm256_set1_ps(self.brightness);
+        let (half, top) = (_mm256_set1_ps(0.5), _mm256_set1_ps(255.0));
+        let mut lanes = [0.0f32; 8];
+        let mut x = 0;
+        while x + 8 <= n {
+            let (a8, b8, n8) = (&a[x..x + 8], &b[x..x + 8], &noise[x..x + 8]);
+            // SAFETY: each slice is eight floats long.
+            let (va, vb, vn) = unsafe {
+                (
+                    _mm256_loadu_ps(a8.as_ptr()),
+                    _mm256_loadu_ps(b8.as_ptr()),
+                    _mm256_loadu_ps(n8.as_ptr()),
+                )
+            };
+            // `f32::max(e, 0)` and `maxps(e, 0)` agree, NaN included (both give 0).
+            let e = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(va, vb), vc), zero);
+            let mut well = _mm256_add_ps(
+                e,
+                _mm256_mul_ps(_mm256_sqrt_ps(_mm256_add_ps(e, read2)), vn),
+            );
+            if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
+                // Above the knee (rare in normal exposures): the exact curve, lane by lane.
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
+                for v in lanes.iter_mut() {
+                    *v = self.bend(*v);
+                }
+                // SAFETY: as above.
+                well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
+            }
+            let d = _mm256_add_ps(_mm256_mul_ps(well, g), bright);
+            if lut.table.is_empty() {
+                // quantise(): clamp to 0..=255, + 0.5, min 255, truncate.
+                let q = _mm256_min_ps(
+                    _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, zero), top), half),
+                    top,
+                );
+                let i = _mm256_cvttps_epi32(q);
+                let w16 =
+                    _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
+                let w8 = _mm_packus_epi16(w16, w16);
+                let dst = &mut out[x..x + 8];
+                // SAFETY: `dst` is eight bytes long.
+                unsafe { _mm_storel_epi64(dst.as_mut_ptr() as *mut __m128i, w8) };
+            } else {
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
+                for (o, &v) in out[x..x + 8].iter_mut().zip(&lanes) {
+                    *o = lut.quantise(v);
+                }
+            }
+            x += 8;
+        }
+        self.row_scalar(lut, (a, b, c), gains, noise, out, x);
     }
 }
 
@@ -534,6 +682,13 @@ impl<'a> NoiseSource<'a> {
             rng,
             word: 0,
             left: 0,
+        }
+    }
+
+    /// The next `out.len()` samples, in order.
+    fn fill(&mut self, out: &mut [f32]) {
+        for v in out.iter_mut() {
+            *v = self.next();
         }
     }
 
@@ -606,6 +761,219 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::imaging::BayerPattern;
+    use crate::sim::surface::reference_sample;
+    use rand::Rng;
+
+    /// Full-range random texels at `scale` camera pixels per texel.
+    fn random_surface(w: u32, h: u32, scale: f64, seed: u64) -> Arc<Surface> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = (w * h) as usize;
+        let planes = [0, 1, 2].map(|_| (0..n).map(|_| rng.gen::<f32>()).collect::<Vec<_>>());
+        Arc::new(Surface::from_linear_planes(w, h, planes, scale).unwrap())
+    }
+
+    fn bayer_camera(width: u32, height: u32) -> CameraModel {
+        CameraModel {
+            name: "test".into(),
+            width,
+            height,
+            format: PixelFormat::Bayer8(BayerPattern::Grbg),
+            px_per_mm: 18.0,
+            fps: 30.0,
+            lens: None,
+        }
+    }
+
+    /// Reflectance the reference sampler gives at camera pixel `(x, y)` for `pose`, through the
+    /// geometry module's pose (not the renderer's affine map), averaged over `poses`.
+    fn reference_pixel(
+        s: &Surface,
+        c: usize,
+        poses: &[Pose],
+        px: f64,
+        py: f64,
+        w: u32,
+        h: u32,
+    ) -> f64 {
+        let (sx, sy) = s.scale();
+        poses
+            .iter()
+            .map(|p| {
+                let (wx, wy) = p.pixel_to_world(px, py, w, h);
+                reference_sample(s, c, wx / sx - 0.5, wy / sy - 0.5)
+            })
+            .sum::<f64>()
+            / poses.len() as f64
+    }
+
+    #[test]
+    fn bayer_sampling_matches_reference_at_random_subpixel_rotated_poses() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        // Odd phase lengths (51 and 50 samples) leave tails after the eight-sample blocks.
+        let (w, h) = (101u32, 61u32);
+        for (scale, seed) in [(1.0, 1u64), (1.7, 2)] {
+            let surface = random_surface(190, 150, scale, seed);
+            let (ww, wh) = surface.world_size();
+            let r = Renderer::new(
+                surface.clone(),
+                bayer_camera(w, h),
+                SensorModel::default(),
+                1,
+            );
+            let mut out = Vec::new();
+            let mut worst = 0.0f64;
+            for case in 0..24 {
+                // Sub-pixel positions anywhere, some views hanging over the surface's edges.
+                let pose = Pose::new(
+                    rng.gen_range(0.1 * ww..0.9 * ww),
+                    rng.gen_range(0.1 * wh..0.9 * wh),
+                    rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI),
+                );
+                let poses = if case % 4 == 3 {
+                    // Motion blur: the sub-poses of a fast rotating move.
+                    let prev = Pose::new(pose.x - 9.3, pose.y + 4.1, pose.theta - 0.02);
+                    r.blur_poses(pose, Some(prev), 1.0 / 60.0)
+                } else {
+                    vec![pose]
+                };
+                r.sample_bayer(&poses, BayerPattern::Grbg, &mut out);
+                for y in 0..h {
+                    for x in 0..w {
+                        let c = channel_index(BayerPattern::Grbg.channel_at(x, y));
+                        let want = reference_pixel(&surface, c, &poses, x as f64, y as f64, w, h);
+                        let got = out[(y * w + x) as usize] as f64;
+                        worst = worst.max((got - want).abs());
+                    }
+                }
+            }
+            // An 8-bit step is 3.9e-3; the kernels are f32 throughout.
+            assert!(worst < 2e-6, "scale {scale}: worst {worst:e}");
+        }
+    }
+
+    #[test]
+    fn lens_and_colour_sampling_match_reference() {
+        let surface = random_surface(200, 160, 1.0, 3);
+        let lens = crate::sim::LensDistortion {
+            fx: 60.0,
+            fy: 60.0,
+            cx: 31.5,
+            cy: 23.5,
+            k1: -0.08,
+            k2: 0.01,
+            p1: 0.001,
+            p2: -0.002,
+        };
+        let (w, h) = (64u32, 48u32);
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        for lens in [None, Some(lens)] {
+            for format in [PixelFormat::Bayer8(BayerPattern::Bggr), PixelFormat::Rgb8] {
+                let cam = CameraModel {
+                    format,
+                    lens,
+                    ..bayer_camera(w, h)
+                };
+                let mut r = Renderer::new(surface.clone(), cam, SensorModel::default(), 1);
+                for _ in 0..6 {
+                    let pose = Pose::new(
+                        rng.gen_range(20.0..180.0),
+                        rng.gen_range(20.0..140.0),
+                        rng.gen_range(-3.2..3.2),
+                    );
+                    let ideal = |x: u32, y: u32| match lens {
+                        Some(l) => l.undistort_pixel(x as f64, y as f64),
+                        None => (x as f64, y as f64),
+                    };
+                    let mut worst = 0.0f64;
+                    if let PixelFormat::Bayer8(p) = format {
+                        let mut out = Vec::new();
+                        r.sample_bayer(&[pose], p, &mut out);
+                        for y in 0..h {
+                            for x in 0..w {
+                                let c = channel_index(p.channel_at(x, y));
+                                let (px, py) = ideal(x, y);
+                                let want = reference_pixel(&surface, c, &[pose], px, py, w, h);
+                                worst = worst.max((out[(y * w + x) as usize] as f64 - want).abs());
+                            }
+                        }
+                    } else {
+                        let img = r.sample_reflectance(pose, None, 0.001);
+                        for c in 0..3 {
+                            for y in 0..h {
+                                for x in 0..w {
+                                    let (px, py) = ideal(x, y);
+                                    let want = reference_pixel(&surface, c, &[pose], px, py, w, h);
+                                    let got = img.planes[c][(y * w + x) as usize] as f64;
+                                    worst = worst.max((got - want).abs());
+                                }
+                            }
+                        }
+                    }
+                    assert!(
+                        worst < 2e-6,
+                        "{format:?} lens {}: {worst:e}",
+                        lens.is_some()
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sensor_rows_are_bit_identical_to_the_per_pixel_chain() {
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let sensor = SensorModel::default();
+        let normals = normal_table();
+        let (mut seen_dark, mut seen_knee, mut seen_saturated) = (false, false, false);
+        for (gamma, gain_db, exposure_s) in [(1.0, 0.0, 0.01), (2.2, 6.0, 0.02), (1.0, 12.0, 0.2)] {
+            let settings = SensorSettings {
+                gamma,
+                gain_db,
+                exposure_s,
+                ..SensorSettings::default()
+            };
+            let chain = Chain::new(&sensor, &settings);
+            let lut = GammaLut::new(gamma);
+            let n = 203;
+            // Reflectance with some negatives; rates up to well past the knee.
+            let a: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.1..1.2)).collect();
+            let b: Vec<f32> = (0..n)
+                .map(|_| rng.gen_range(0.0..3.0 * sensor.electrons_per_s as f32))
+                .collect();
+            let noise: Vec<f32> = (0..n)
+                .map(|_| normals[rng.gen_range(0..normals.len())])
+                .collect();
+            let gains = [chain.dn_gain[0], chain.dn_gain[1]];
+            let want: Vec<u8> = (0..n)
+                .map(|x| {
+                    lut.quantise(chain.dn(a[x] * b[x] * chain.exposure, gains[x & 1], noise[x]))
+                })
+                .collect();
+            let mut got = vec![0u8; n];
+            chain.row(&lut, (&a, &b, chain.exposure), gains, &noise, &mut got);
+            assert_eq!(got, want, "gamma {gamma} gain {gain_db}");
+            let mut scalar = vec![0u8; n];
+            chain.row_scalar(
+                &lut,
+                (&a, &b, chain.exposure),
+                gains,
+                &noise,
+                &mut scalar,
+                0,
+            );
+            assert_eq!(scalar, want);
+            seen_dark |= want.contains(&0);
+            seen_saturated |= want.contains(&255);
+            seen_knee |= (0..n).any(|x| {
+                let e = a[x] * b[x] * chain.exposure;
+                e > chain.knee && e < chain.knee + chain.room
+            });
+        }
+        // The cases cover dark clipping, the knee and saturation.
+        assert!(seen_dark && seen_knee && seen_saturated);
+    }
 
     #[test]
     fn normal_quantiles_match_known_values() {

@@ -22,7 +22,11 @@ const U16_SCALE: f32 = 1.0 / 65535.0;
 pub struct Surface {
     width: u32,
     height: u32,
-    planes: [Vec<u16>; 3],
+    /// The three planes in one buffer, rows `stride` texels apart (see [`row_pitch`]), plane
+    /// `c` starting at `offsets[c]`.
+    data: Vec<u16>,
+    offsets: [usize; 3],
+    stride: usize,
     /// Camera pixels per texel along x and y.
     scale: (f64, f64),
 }
@@ -46,12 +50,12 @@ impl Surface {
                 .map(|&v| (v.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
                 .collect()
         };
-        Ok(Surface {
+        Ok(Surface::from_u16_planes(
             width,
             height,
-            planes: [to_u16(&planes[0]), to_u16(&planes[1]), to_u16(&planes[2])],
-            scale: (scale, scale),
-        })
+            [to_u16(&planes[0]), to_u16(&planes[1]), to_u16(&planes[2])],
+            (scale, scale),
+        ))
     }
 
     /// Loads an image file (PNG, JPEG, TIFF; gray or colour; sRGB-encoded 8/16-bit values are
@@ -84,12 +88,42 @@ impl Surface {
             }
         }
         tracing::debug!(path = %path.display(), w, h, scale, "loaded surface image");
-        Ok(Surface {
-            width: w,
-            height: h,
-            planes,
-            scale: scale_xy,
-        })
+        Ok(Surface::from_u16_planes(w, h, planes, scale_xy))
+    }
+
+    /// Lays three row-major `width` x `height` planes out in the padded buffer.
+    fn from_u16_planes(width: u32, height: u32, planes: [Vec<u16>; 3], scale: (f64, f64)) -> Self {
+        let (w, h) = (width as usize, height as usize);
+        let stride = row_pitch(w);
+        let plane_len = stride * h;
+        // Plane starts a third of a 4 KiB page apart (mod 4 KiB): the same texel of the R, G
+        // and B planes would otherwise share an L1 set too.
+        let gap = (1344 + 4096 - (2 * plane_len) % 4096) % 4096 / 2;
+        let offsets = [0, plane_len + gap, 2 * (plane_len + gap)];
+        let mut data = vec![0u16; offsets[2] + plane_len];
+        for (plane, &off) in planes.iter().zip(&offsets) {
+            for (dst, src) in data[off..off + plane_len]
+                .chunks_exact_mut(stride)
+                .zip(plane.chunks_exact(w))
+            {
+                dst[..w].copy_from_slice(src);
+            }
+        }
+        Surface {
+            width,
+            height,
+            data,
+            offsets,
+            stride,
+            scale,
+        }
+    }
+
+    /// One channel's texels, rows `self.stride` apart.
+    #[inline]
+    fn plane(&self, channel: usize) -> &[u16] {
+        let off = self.offsets[channel];
+        &self.data[off..off + self.stride * self.height as usize]
     }
 
     /// A generated printed-paper-like surface of 4096x3072 texels at scale 1 (about 228x171 mm at
@@ -133,7 +167,7 @@ impl Surface {
     pub fn texel(&self, channel: usize, i: i64, j: i64) -> f32 {
         let x = mirror(i, self.width as i64);
         let y = mirror(j, self.height as i64);
-        self.planes[channel][y * self.width as usize + x] as f32 * U16_SCALE
+        self.plane(channel)[y * self.stride + x] as f32 * U16_SCALE
     }
 
     /// Bicubic (Catmull-Rom) reflectance at world point `(wx, wy)`.
@@ -155,14 +189,14 @@ impl Surface {
         let (x0, y0) = (fast_floor(u), fast_floor(v));
         let wx = catmull_rom((u - x0 as f64) as f32);
         let wy = catmull_rom((v - y0 as f64) as f32);
-        let plane = &self.planes[channel];
+        let plane = self.plane(channel);
         let w = self.width as i64;
         let h = self.height as i64;
+        let stride = self.stride;
         // Vertical pass first: four columns of four taps, written so LLVM can keep `col` in one
         // SIMD register; then one horizontal dot product.
         let mut col = [0.0f32; 4];
         if x0 >= 1 && y0 >= 1 && x0 + 2 < w && y0 + 2 < h {
-            let stride = w as usize;
             let base = (y0 as usize - 1) * stride + x0 as usize - 1;
             for (r, &wyr) in wy.iter().enumerate() {
                 let start = base + r * stride;
@@ -182,7 +216,7 @@ impl Surface {
                 mirror(x0 + 2, w),
             ];
             for (r, &wyr) in wy.iter().enumerate() {
-                let row = mirror(y0 - 1 + r as i64, h) * w as usize;
+                let row = mirror(y0 - 1 + r as i64, h) * stride;
                 for k in 0..4 {
                     col[k] += plane[row + xs[k]] as f32 * wyr;
                 }
@@ -250,8 +284,8 @@ impl Surface {
             return;
         }
         let line = Line {
-            plane: &self.planes[channel],
-            stride: self.width as usize,
+            plane: self.plane(channel),
+            stride: self.stride,
             start,
             delta,
             scale: weight * U16_SCALE,
@@ -339,8 +373,8 @@ impl Surface {
         (phase, step): (usize, usize),
         sample: impl Fn(&[u16], usize, f64, f64) -> f32,
     ) {
-        let plane = &self.planes[channel][..];
-        let stride = self.width as usize;
+        let plane = self.plane(channel);
+        let stride = self.stride;
         let scale = weight * U16_SCALE;
         let (lo_u, hi_u) = (
             1.0 + INTERIOR_MARGIN,
@@ -393,7 +427,8 @@ impl Surface {
         let (au, bu) = span(u0, du, lo_u, hi_u);
         let (av, bv) = span(v0, dv, lo_v, hi_v);
         let (a, b) = (au.max(av).max(0.0), bu.min(bv).min(n as f64 - 1.0));
-        if !(a <= b) {
+        // NaN coordinates give NaN bounds: no run.
+        if a.partial_cmp(&b).is_none_or(|o| o == std::cmp::Ordering::Greater) {
             return (0, 0);
         }
         let mut k0 = a.ceil() as usize;
@@ -453,6 +488,25 @@ fn check_scale(scale: f64) -> Result<(), SimError> {
         return Err(SimError::BadScale { scale });
     }
     Ok(())
+}
+
+/// Row pitch in texels for rows of `width`. A pitch that is a multiple of 4 KiB in bytes (the
+/// builtin surface's 4096-texel rows are 8 KiB) maps the four rows of every bicubic neighbourhood,
+/// and the rows the previous output rows used, to one L1 cache set, and the render then waits on
+/// L2 (measured: about 10 % of a Bayer render). Padding until the first eight rows fall in
+/// different 64-byte sets costs well under 1 % memory.
+fn row_pitch(width: usize) -> usize {
+    let mut s = width.max(1);
+    loop {
+        let m = (2 * s) % 4096;
+        if (1..8).all(|k| {
+            let d = (k * m) % 4096;
+            (64..=4096 - 64).contains(&d)
+        }) {
+            return s;
+        }
+        s += 1;
+    }
 }
 
 /// Floor without a libm call (the x86-64 baseline has no SSE4.1 `roundsd`).
@@ -554,7 +608,7 @@ unsafe fn line_interior_avx2(
         // The texels a few dozen samples ahead, as a constant offset (the line is affine): the
         // leading rows of a rotated line are new cache lines every few samples, too scattered
         // for the hardware prefetcher.
-        const AHEAD: f64 = 24.0;
+        const AHEAD: f64 = 48.0;
         let ahead = (AHEAD * line.delta.0).round() as isize
             + (AHEAD * line.delta.1).round() as isize * stride as isize;
         let (u0, du) = (_mm256_set1_pd(line.start.0), _mm256_set1_pd(line.delta.0));
@@ -1095,31 +1149,64 @@ fn print_halftone(planes: &mut [Vec<f32>; 3], w: usize, h: usize, rng: &mut ChaC
     }
 }
 
+/// The straightforward reference the kernels must reproduce: f64 Catmull-Rom weights and a
+/// mirrored fetch for every one of the 16 taps.
+#[cfg(test)]
+pub(crate) fn reference_sample(s: &Surface, c: usize, u: f64, v: f64) -> f64 {
+    let (x0, y0) = (u.floor(), v.floor());
+    let weights = |t: f64| {
+        [
+            ((-0.5 * t + 1.0) * t - 0.5) * t,
+            (1.5 * t - 2.5) * t * t + 1.0,
+            ((-1.5 * t + 2.0) * t + 0.5) * t,
+            (0.5 * t - 0.5) * t * t,
+        ]
+    };
+    let (wx, wy) = (weights(u - x0), weights(v - y0));
+    let mut acc = 0.0;
+    for (j, wyj) in wy.iter().enumerate() {
+        for (i, wxi) in wx.iter().enumerate() {
+            let t = s.texel(c, x0 as i64 - 1 + i as i64, y0 as i64 - 1 + j as i64);
+            acc += wyj * wxi * t as f64;
+        }
+    }
+    acc
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The straightforward reference the kernels must reproduce: f64 Catmull-Rom weights and a
-    /// mirrored fetch for every one of the 16 taps.
-    pub(crate) fn reference_sample(s: &Surface, c: usize, u: f64, v: f64) -> f64 {
-        let (x0, y0) = (u.floor(), v.floor());
-        let weights = |t: f64| {
-            [
-                ((-0.5 * t + 1.0) * t - 0.5) * t,
-                (1.5 * t - 2.5) * t * t + 1.0,
-                ((-1.5 * t + 2.0) * t + 0.5) * t,
-                (0.5 * t - 0.5) * t * t,
-            ]
-        };
-        let (wx, wy) = (weights(u - x0), weights(v - y0));
-        let mut acc = 0.0;
-        for (j, wyj) in wy.iter().enumerate() {
-            for (i, wxi) in wx.iter().enumerate() {
-                let t = s.texel(c, x0 as i64 - 1 + i as i64, y0 as i64 - 1 + j as i64);
-                acc += wyj * wxi * t as f64;
+    impl Surface {
+        /// One channel's reflectances in row-major order, without the row padding.
+        fn values(&self, c: usize) -> Vec<f32> {
+            let (w, h) = (self.width as i64, self.height as i64);
+            (0..h)
+                .flat_map(|j| (0..w).map(move |i| (i, j)))
+                .map(|(i, j)| self.texel(c, i, j))
+                .collect()
+        }
+    }
+
+    #[test]
+    fn row_pitch_breaks_cache_set_aliasing() {
+        assert_eq!(row_pitch(4096), 4128);
+        for w in [1usize, 7, 320, 1000, 1024, 2048, 3000, 4096, 5000] {
+            let s = row_pitch(w);
+            assert!(s >= w && s < w + 64, "{w} -> {s}");
+            for k in 1..8 {
+                let d = (2 * s * k) % 4096;
+                assert!((64..=4032).contains(&d), "{w} -> {s}, row {k}: {d}");
             }
         }
-        acc
+        // Planes are laid out whole and apart: every texel reads back.
+        let planes = [0, 1, 2].map(|c| (0..35).map(|i| (i * 3 + c) as f32 / 128.0).collect());
+        let s = Surface::from_linear_planes(7, 5, planes, 1.0).unwrap();
+        for c in 0..3 {
+            for (i, v) in s.values(c).iter().enumerate() {
+                assert!((v - (i * 3 + c) as f32 / 128.0).abs() < 1e-4);
+            }
+        }
     }
 
     /// Full-range random texels: the worst case for the f32 kernels' rounding.
@@ -1319,9 +1406,9 @@ mod tests {
         let a = Surface::generate(7, 512, 384, true);
         let b = Surface::generate(7, 512, 384, true);
         let c = Surface::generate(8, 512, 384, true);
-        assert_eq!(a.planes[1], b.planes[1]);
-        assert_ne!(a.planes[1], c.planes[1]);
-        let g: Vec<f32> = a.planes[1].iter().map(|&v| v as f32 * U16_SCALE).collect();
+        assert_eq!(a.values(1), b.values(1));
+        assert_ne!(a.values(1), c.values(1));
+        let g = a.values(1);
         let mean = g.iter().sum::<f32>() / g.len() as f32;
         let var = g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32;
         assert!(mean > 0.3 && mean < 0.9, "mean {mean}");
@@ -1331,10 +1418,7 @@ mod tests {
             var.sqrt()
         );
         let white = Surface::generate(7, 256, 256, false);
-        let g: Vec<f32> = white.planes[1]
-            .iter()
-            .map(|&v| v as f32 * U16_SCALE)
-            .collect();
+        let g = white.values(1);
         let mean = g.iter().sum::<f32>() / g.len() as f32;
         let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32).sqrt();
         assert!(
