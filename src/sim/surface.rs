@@ -45,17 +45,18 @@ impl Surface {
             return Err(SimError::SurfaceSize { width, height });
         }
         check_scale(scale)?;
-        let to_u16 = |p: &Vec<f32>| -> Vec<u16> {
-            p.iter()
-                .map(|&v| (v.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
-                .collect()
-        };
-        Ok(Surface::from_u16_planes(
-            width,
-            height,
-            [to_u16(&planes[0]), to_u16(&planes[1]), to_u16(&planes[2])],
-            (scale, scale),
-        ))
+        let mut surface = Surface::empty(width, height, (scale, scale));
+        let (w, stride) = (width as usize, surface.stride);
+        for (c, plane) in planes.iter().enumerate() {
+            let off = surface.offsets[c];
+            let dst = &mut surface.data[off..off + stride * height as usize];
+            for (d, src) in dst.chunks_exact_mut(stride).zip(plane.chunks_exact(w)) {
+                for (t, &v) in d.iter_mut().zip(src) {
+                    *t = (v.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16;
+                }
+            }
+        }
+        Ok(surface)
     }
 
     /// Loads an image file (PNG, JPEG, TIFF; gray or colour; sRGB-encoded 8/16-bit values are
@@ -93,26 +94,30 @@ impl Surface {
 
     /// Lays three row-major `width` x `height` planes out in the padded buffer.
     fn from_u16_planes(width: u32, height: u32, planes: [Vec<u16>; 3], scale: (f64, f64)) -> Self {
-        let (w, h) = (width as usize, height as usize);
-        let stride = row_pitch(w);
-        let plane_len = stride * h;
+        let mut surface = Surface::empty(width, height, scale);
+        let (w, stride) = (width as usize, surface.stride);
+        for (c, plane) in planes.iter().enumerate() {
+            let off = surface.offsets[c];
+            let dst = &mut surface.data[off..off + stride * height as usize];
+            for (d, src) in dst.chunks_exact_mut(stride).zip(plane.chunks_exact(w)) {
+                d[..w].copy_from_slice(src);
+            }
+        }
+        surface
+    }
+
+    /// A black surface in the padded layout.
+    fn empty(width: u32, height: u32, scale: (f64, f64)) -> Self {
+        let stride = row_pitch(width as usize);
+        let plane_len = stride * height as usize;
         // Plane starts a third of a 4 KiB page apart (mod 4 KiB): the same texel of the R, G
         // and B planes would otherwise share an L1 set too.
         let gap = (1344 + 4096 - (2 * plane_len) % 4096) % 4096 / 2;
         let offsets = [0, plane_len + gap, 2 * (plane_len + gap)];
-        let mut data = vec![0u16; offsets[2] + plane_len];
-        for (plane, &off) in planes.iter().zip(&offsets) {
-            for (dst, src) in data[off..off + plane_len]
-                .chunks_exact_mut(stride)
-                .zip(plane.chunks_exact(w))
-            {
-                dst[..w].copy_from_slice(src);
-            }
-        }
         Surface {
             width,
             height,
-            data,
+            data: vec![0u16; offsets[2] + plane_len],
             offsets,
             stride,
             scale,
@@ -428,7 +433,9 @@ impl Surface {
         let (av, bv) = span(v0, dv, lo_v, hi_v);
         let (a, b) = (au.max(av).max(0.0), bu.min(bv).min(n as f64 - 1.0));
         // NaN coordinates give NaN bounds: no run.
-        if a.partial_cmp(&b).is_none_or(|o| o == std::cmp::Ordering::Greater) {
+        if a.partial_cmp(&b)
+            .is_none_or(|o| o == std::cmp::Ordering::Greater)
+        {
             return (0, 0);
         }
         let mut k0 = a.ceil() as usize;
