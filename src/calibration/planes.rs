@@ -119,7 +119,8 @@ impl Planes {
                     }
                     _ => frame.data.clone(),
                 };
-                let mut planes = vec![Vec::with_capacity(fw * fh); 3];
+                let mut planes: Vec<Vec<f32>> =
+                    (0..3).map(|_| Vec::with_capacity(fw * fh)).collect();
                 for px in rgb.chunks_exact(3) {
                     for c in 0..3 {
                         planes[c].push(px[c] as f32);
@@ -308,10 +309,8 @@ pub fn local_linear_smooth(src: &[f32], w: usize, h: usize, sigma: f64) -> Vec<f
     let s_yf = conv_y(&x0, 1);
     let s_xf = conv_y(&x1, 0);
     let mut out = vec![0f32; w * h];
-    for y in 0..h {
-        let b = by[y];
-        for x in 0..w {
-            let a = ax[x];
+    for (y, b) in by.iter().enumerate() {
+        for (x, a) in ax.iter().enumerate() {
             let i = y * w + x;
             // Normal equations of the weighted plane fit (weights separable).
             let m = [
@@ -377,7 +376,7 @@ pub fn median(values: &[f64]) -> f64 {
     let mid = v.len() / 2;
     let (_, m, _) = v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b));
     let m = *m;
-    if v.len() % 2 == 0 {
+    if v.len().is_multiple_of(2) {
         let lower = v[..mid].iter().copied().fold(f64::MIN, f64::max);
         0.5 * (m + lower)
     } else {
@@ -434,7 +433,8 @@ mod tests {
         // A plain clipped box mean is biased at the border of the same ramp.
         let mut boxed = Vec::new();
         box_blur(&src, w, h, 4, &mut boxed);
-        assert!((boxed[0] - src[0]).abs() > 0.5);
+        // Top-right corner: the window lies left of and below it, both slopes pull the same way.
+        assert!((boxed[w - 1] - src[w - 1]).abs() > 0.9);
     }
 
     #[test]

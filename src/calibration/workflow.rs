@@ -1383,8 +1383,10 @@ impl RecheckTask {
                 q[2],
                 100.0 * off
             ));
-            let mut t = WbTask::default();
-            t.neutral = r.mean;
+            let mut t = WbTask {
+                neutral: r.mean,
+                ..WbTask::default()
+            };
             let next = t.begin_channel(ctx)?;
             self.stage = RecheckStage::Balance(t);
             return Ok(next);

@@ -65,7 +65,7 @@ impl CalibrationOverlay {
     pub fn with_options(options: WorkflowOptions) -> Self {
         CalibrationOverlay {
             workflow: Workflow::new(options),
-            rng: ChaCha8Rng::seed_from_u64(0x0ca1_1b),
+            rng: ChaCha8Rng::seed_from_u64(0x000c_a11b),
             on_paper: false,
             was_scripted: false,
             started: false,
