@@ -47,6 +47,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             sessions: dir.path().join("sessions"),
             engine: EngineConfig::default(),
             color_mode: ColorMode::TrueColor,
+            calibration: None,
         },
         LogBuffer::new(),
     );
@@ -101,4 +102,40 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     // The webcam's controls have no absolute scale: step 5 says so instead of guessing.
     assert!(profile.exposure.unwrap().exposure_s.is_none());
     app.shutdown();
+
+    // A new console on the same camera applies the active profile when its engine starts; on
+    // another camera model it says so and leaves the frames uncorrected.
+    for (model, applied) in [(MockModel::Webcam, true), (MockModel::Fo323c, false)] {
+        let rig = Rig::simulated(&RigOptions {
+            model,
+            seed: 3,
+            paced: false,
+            profiles: None,
+            scripted: false,
+        })
+        .unwrap();
+        let mut again = App::new(
+            rig,
+            AppOptions {
+                sessions: dir.path().join("sessions2"),
+                engine: EngineConfig::default(),
+                color_mode: ColorMode::TrueColor,
+                calibration: Some(dir.path().join("profiles")),
+            },
+            LogBuffer::new(),
+        );
+        again.start_engine().unwrap();
+        let notice = again
+            .state
+            .notice
+            .clone()
+            .expect("a notice about the profile");
+        assert_eq!(
+            !notice.text.contains("not applied"),
+            applied,
+            "{model:?}: {notice:?}"
+        );
+        assert!(notice.text.contains("calibration"), "{notice:?}");
+        again.shutdown();
+    }
 }

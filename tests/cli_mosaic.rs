@@ -82,6 +82,57 @@ fn sequence_to_mosaic_and_poses() {
 }
 
 #[test]
+fn white_frames_give_the_flat_field_by_default() {
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    let out = brushcam()
+        .args([
+            "simulate",
+            "--path",
+            "stationary",
+            "--frames",
+            "4",
+            "--white",
+            "12",
+            "--seed",
+            "2",
+            "--output",
+        ])
+        .arg(&seq)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let run = |extra: &[&str], name: &str| {
+        let mut cmd = brushcam();
+        cmd.args(["mosaic", "--input"])
+            .arg(&seq)
+            .arg("--poses")
+            .arg(tmp.path().join(format!("{name}.csv")))
+            .arg("--output")
+            .arg(tmp.path().join(format!("{name}.png")))
+            .args(extra);
+        let out = cmd.output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout).to_string()
+    };
+    let with = run(&[], "with");
+    assert!(
+        with.contains("flat field from") && with.contains("white frames"),
+        "{with}"
+    );
+    let without = run(&["--no-flat-field"], "without");
+    assert!(!without.contains("flat field from"), "{without}");
+}
+
+#[test]
 fn refuses_to_overwrite_and_names_bad_input() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = tmp.path().join("seq");

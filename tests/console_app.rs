@@ -34,6 +34,7 @@ fn app(model: MockModel, sessions: &std::path::Path) -> App {
             sessions: sessions.to_path_buf(),
             engine: EngineConfig::default(),
             color_mode: ColorMode::TrueColor,
+            calibration: None,
         },
         LogBuffer::new(),
     )

@@ -56,6 +56,7 @@ fn the_console_restores_a_killed_scan_on_start() {
             sessions: root.path().to_path_buf(),
             engine: config,
             color_mode: ColorMode::TrueColor,
+            calibration: None,
         },
         LogBuffer::new(),
     );

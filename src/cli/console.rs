@@ -80,6 +80,7 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
             sessions: args.sessions.unwrap_or_else(default_sessions_dir),
             engine,
             color_mode,
+            calibration: brushcam::calibration::profile::default_dir().ok(),
         },
         buffer,
     );

@@ -33,6 +33,9 @@ pub struct MosaicArgs {
     /// Flat-field calibration profile (TOML) to correct the frames with.
     #[arg(long)]
     flat_field: Option<PathBuf>,
+    /// Do not build a flat field from the sequence's `white/` frames.
+    #[arg(long)]
+    no_flat_field: bool,
     /// Demosaicing method for Bayer frames: bilinear or mhc.
     #[arg(long, default_value = "bilinear")]
     demosaic: DemosaicMethod,
@@ -68,6 +71,7 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             }
             Some(profile.flat_field)
         }
+        None if !args.no_flat_field && seq.white_len() > 0 => Some(white_flat_field(&seq)?),
         None => None,
     };
     let mut pipeline = FramePipeline::new(args.demosaic, flat);
@@ -159,6 +163,36 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         print_accuracy(&track, &truth, info.width, info.height, &args.input);
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The flat field from the sequence's white-target frames (robust average, as the calibration
+/// workflow does). White frames of a recording may come from one spot, so the same-position
+/// screening is off.
+fn white_flat_field(seq: &Sequence) -> anyhow::Result<brushcam::imaging::FlatField> {
+    let frames = seq
+        .white_frames()
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("{}: reading white/", seq.dir().display()))?;
+    let options = brushcam::calibration::FlatFieldOptions {
+        max_same_position_correlation: None,
+        ..Default::default()
+    };
+    let (flat, stats) = brushcam::calibration::flat_field_from_white_frames(&frames, &options)
+        .with_context(|| {
+            format!(
+                "{}: flat field from white/ (use --no-flat-field to skip)",
+                seq.dir().display()
+            )
+        })?;
+    println!(
+        "flat field from {} of {} white frames: non-uniformity R {:.1} % G {:.1} % B {:.1} %",
+        stats.used,
+        stats.snapshots,
+        100.0 * stats.nonuniformity[0],
+        100.0 * stats.nonuniformity[1],
+        100.0 * stats.nonuniformity[2]
+    );
+    Ok(flat)
 }
 
 fn print_accuracy(track: &[(Pose, TrackStatus)], truth: &[Pose], w: u32, h: u32, dir: &Path) {

@@ -41,6 +41,9 @@ pub struct AppOptions {
     pub sessions: PathBuf,
     pub engine: EngineConfig,
     pub color_mode: ColorMode,
+    /// Calibration profiles folder whose active profile's gain map the engine applies on start
+    /// (`None`: start uncorrected).
+    pub calibration: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -61,6 +64,7 @@ pub struct App {
     speed: SpeedGuard,
     config: EngineConfig,
     sessions: PathBuf,
+    calibration: Option<PathBuf>,
     mark: Option<RateMark>,
     draws: u64,
     last_light_poll: Option<Instant>,
@@ -99,6 +103,7 @@ impl App {
             speed,
             config: options.engine,
             sessions: options.sessions,
+            calibration: options.calibration,
             mark: None,
             draws: 0,
             last_light_poll: None,
@@ -116,8 +121,50 @@ impl App {
         let restored = self.restore_killed_sessions();
         let link = EngineLink::start_with(&mut self.rig, self.config.clone(), restored)?;
         self.state.frame_size = link.frame_size();
+        self.apply_active_calibration(&link);
         self.engine = Some(link);
         Ok(())
+    }
+
+    /// Hands the active calibration profile's gain map to the engine, if there is one and it was
+    /// taken with this camera model in this video mode; otherwise says why it is not applied.
+    fn apply_active_calibration(&mut self, link: &EngineLink) {
+        let Some(dir) = self.calibration.clone() else {
+            return;
+        };
+        let Some(path) = crate::calibration::profile::active(&dir) else {
+            return;
+        };
+        let profile = match crate::calibration::CalibrationProfile::load(&path) {
+            Ok(p) => p,
+            Err(e) => {
+                self.state
+                    .error(format!("active calibration not applied: {e}"));
+                return;
+            }
+        };
+        let ident = self.rig.camera.identity().clone();
+        let mode = self.rig.camera.current_mode().ok();
+        let flat = profile.flat_field();
+        let fits = mode.as_ref().is_some_and(|m| {
+            m.format == profile.flat.pixel_format
+                && (m.width, m.height) == (flat.width(), flat.height())
+        });
+        if profile.camera.vendor != ident.vendor || profile.camera.model != ident.model || !fits {
+            self.state.info(format!(
+                "active calibration {} is for {} {} ({}x{} {}), not this camera: not applied",
+                path.display(),
+                profile.camera.vendor,
+                profile.camera.model,
+                flat.width(),
+                flat.height(),
+                profile.flat.pixel_format
+            ));
+            return;
+        }
+        link.set_flat_field(Some(flat.clone()));
+        self.state
+            .info(format!("calibration {} applied", path.display()));
     }
 
     /// Recovers every scan session under the sessions folder that was killed mid-way
