@@ -17,11 +17,8 @@ use rand_chacha::ChaCha8Rng;
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
-use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
-use ratatui::widgets::{
-    Axis, Block, Borders, Chart, Clear, Dataset, GraphType, Paragraph, Widget, Wrap,
-};
+use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 
 use crate::calibration::workflow::Phase;
 use crate::calibration::{CalibrationCamera, Step, Workflow, WorkflowOptions};
@@ -36,7 +33,7 @@ use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
 use super::super::engine_link::EngineLink;
 use super::super::state::ConsoleState;
-use super::histogram::{plotted, saturation_line, CHANNEL_COLORS};
+use super::histogram::{draw_chart, saturation_line};
 
 /// The wizard.
 pub struct CalibrationOverlay {
@@ -324,26 +321,7 @@ impl Component for CalibrationOverlay {
         .areas(body);
         match wf.histogram() {
             Some(h) => {
-                let log = state.histogram_log;
-                let data: Vec<Vec<(f64, f64)>> = (0..3).map(|c| plotted(h, c, log)).collect();
-                let top = data
-                    .iter()
-                    .flat_map(|d| d.iter().map(|p| p.1))
-                    .fold(0.0f64, f64::max)
-                    .max(1e-9);
-                let sets: Vec<Dataset> = (0..3)
-                    .map(|c| {
-                        Dataset::default()
-                            .marker(Marker::Braille)
-                            .graph_type(GraphType::Line)
-                            .style(Style::default().fg(CHANNEL_COLORS[c]))
-                            .data(&data[c])
-                    })
-                    .collect();
-                Chart::new(sets)
-                    .x_axis(Axis::default().bounds([0.0, 255.0]))
-                    .y_axis(Axis::default().bounds([0.0, top]))
-                    .render(chart_area, buf);
+                draw_chart(h, state.histogram_log, chart_area, buf);
                 Paragraph::new(saturation_line(h)).render(sat_area, buf);
             }
             None => Paragraph::new("no frame measured yet").render(chart_area, buf),

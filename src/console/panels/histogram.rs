@@ -56,6 +56,30 @@ pub fn saturation_line(h: &RgbHistogram) -> Line<'static> {
     Line::from(spans)
 }
 
+/// The three channel curves of `h` over 0..=255, scaled to the highest bin (shared by this panel
+/// and the calibration wizard).
+pub fn draw_chart(h: &RgbHistogram, log: bool, area: Rect, buf: &mut Buffer) {
+    let data: Vec<Vec<(f64, f64)>> = (0..3).map(|c| plotted(h, c, log)).collect();
+    let top = data
+        .iter()
+        .flat_map(|d| d.iter().map(|p| p.1))
+        .fold(0.0f64, f64::max)
+        .max(1e-9);
+    let sets: Vec<Dataset> = (0..3)
+        .map(|c| {
+            Dataset::default()
+                .marker(Marker::Braille)
+                .graph_type(GraphType::Line)
+                .style(Style::default().fg(CHANNEL_COLORS[c]))
+                .data(&data[c])
+        })
+        .collect();
+    Chart::new(sets)
+        .x_axis(Axis::default().bounds([0.0, 255.0]))
+        .y_axis(Axis::default().bounds([0.0, top]))
+        .render(area, buf);
+}
+
 #[derive(Debug, Default)]
 pub struct HistogramPanel;
 
@@ -72,26 +96,7 @@ impl Component for HistogramPanel {
         };
         let [chart_area, text_area] =
             Layout::vertical([Constraint::Min(1), Constraint::Length(1)]).areas(inner);
-        let data: Vec<Vec<(f64, f64)>> =
-            (0..3).map(|c| plotted(h, c, state.histogram_log)).collect();
-        let top = data
-            .iter()
-            .flat_map(|d| d.iter().map(|p| p.1))
-            .fold(0.0f64, f64::max)
-            .max(1e-9);
-        let sets: Vec<Dataset> = (0..3)
-            .map(|c| {
-                Dataset::default()
-                    .marker(Marker::Braille)
-                    .graph_type(GraphType::Line)
-                    .style(Style::default().fg(CHANNEL_COLORS[c]))
-                    .data(&data[c])
-            })
-            .collect();
-        Chart::new(sets)
-            .x_axis(Axis::default().bounds([0.0, 255.0]))
-            .y_axis(Axis::default().bounds([0.0, top]))
-            .render(chart_area, buf);
+        draw_chart(h, state.histogram_log, chart_area, buf);
         Paragraph::new(saturation_line(h)).render(text_area, buf);
     }
 }
