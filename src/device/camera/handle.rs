@@ -9,7 +9,7 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError};
 
@@ -691,7 +691,17 @@ impl CameraHandle {
     /// reset where the backend has one, else a reopen; a thread stuck in a hung call is abandoned.
     /// Streaming resumes if it was on.
     pub fn reconnect(&mut self) -> Result<(), CameraError> {
-        let stuck = self.worker.state.busy.load(Ordering::Acquire);
+        let mut stuck = self.worker.state.busy.load(Ordering::Acquire);
+        if stuck {
+            // A call that was just released finishes on its own within moments; give it that
+            // chance first, because abandoning the thread races with its last act on the device
+            // (seen as a stream that did not resume after a released hang under load).
+            let deadline = Instant::now() + Duration::from_millis(500);
+            while stuck && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(2));
+                stuck = self.worker.state.busy.load(Ordering::Acquire);
+            }
+        }
         if stuck {
             tracing::warn!(
                 device = self.device(),
