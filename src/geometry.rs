@@ -21,6 +21,12 @@ pub struct Rigid2 {
     pub t: Vector2<f64>,
 }
 
+impl Default for Rigid2 {
+    fn default() -> Self {
+        Rigid2::IDENTITY
+    }
+}
+
 impl Rigid2 {
     pub const IDENTITY: Rigid2 = Rigid2 {
         theta: 0.0,

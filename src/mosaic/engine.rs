@@ -13,7 +13,7 @@ use super::config::{EngineConfig, Method};
 use super::corners::{Corner, CornerDetector};
 use super::keyframe::KeyframeTracker;
 use super::ransac::Ransac;
-use super::tracker::{Subpixel, TrackLosses, TrackMatch, TrackerSet};
+use super::tracker::{TrackLosses, TrackMatch, TrackerSet};
 use super::EngineError;
 use crate::geometry::{frame_centre, Pose, Rigid2};
 
@@ -437,6 +437,3 @@ impl Engine {
         }
     }
 }
-
-/// The thesis' subpixel method, for presets.
-pub const THESIS_SUBPIXEL: Subpixel = Subpixel::InverseSse;

@@ -42,23 +42,13 @@ pub struct KeyframeTracker {
     /// Index into `keyframes` of the current one.
     current: Option<usize>,
     /// Current keyframe's points to the previous frame's points.
-    to_prev: Rigid2Opt,
+    to_prev: Rigid2,
     /// Frame-to-frame motion of the last tracked frame.
     velocity: Option<Rigid2>,
     pyramid: Pyramid,
     aligner: Aligner,
     next_id: u32,
     since_loop_check: u32,
-}
-
-/// `Rigid2` has no `Default`; identity is the natural one here.
-#[derive(Debug, Clone, Copy)]
-struct Rigid2Opt(Rigid2);
-
-impl Default for Rigid2Opt {
-    fn default() -> Self {
-        Rigid2Opt(Rigid2::IDENTITY)
-    }
 }
 
 impl KeyframeTracker {
@@ -74,7 +64,7 @@ impl KeyframeTracker {
     pub fn reset(&mut self) {
         self.keyframes.clear();
         self.current = None;
-        self.to_prev = Rigid2Opt::default();
+        self.to_prev = Rigid2::IDENTITY;
         self.velocity = None;
         self.since_loop_check = 0;
     }
@@ -115,7 +105,7 @@ impl KeyframeTracker {
             };
         };
         // Constant-velocity prediction over the gap.
-        let mut predicted = self.to_prev.0;
+        let mut predicted = self.to_prev;
         if let Some(v) = self.velocity {
             for _ in 0..gap.max(1) {
                 predicted = v.compose(&predicted);
@@ -141,14 +131,14 @@ impl KeyframeTracker {
         };
         let key_pose = key.pose;
         let key_id = key.id;
-        let motion = a.motion.compose(&self.to_prev.0.inverse());
+        let motion = a.motion.compose(&self.to_prev.inverse());
         let k = gap.max(1) as f64;
         self.velocity = Some(if gap > 1 {
             Rigid2::new(motion.theta / k, motion.t.x / k, motion.t.y / k)
         } else {
             motion
         });
-        self.to_prev = Rigid2Opt(a.motion);
+        self.to_prev = a.motion;
         let mut new_pose = key_pose.compose_motion(&a.motion);
         let mut step = KeyframeStep {
             pose: Some(new_pose),
@@ -177,7 +167,7 @@ impl KeyframeTracker {
                 step.alignment = Some(b);
                 step.keyframe = old.id;
                 self.current = Some(idx);
-                self.to_prev = Rigid2Opt(b.motion);
+                self.to_prev = b.motion;
                 return step;
             }
         }
@@ -244,7 +234,7 @@ impl KeyframeTracker {
             self.keyframes.drain(..excess);
         }
         self.current = Some(self.keyframes.len() - 1);
-        self.to_prev = Rigid2Opt::default();
+        self.to_prev = Rigid2::IDENTITY;
         self.since_loop_check = 0;
         id
     }
