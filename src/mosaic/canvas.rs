@@ -340,19 +340,7 @@ impl Canvas {
             let dst_cov = &mut tile.covered[row_start..row_start + count];
             match blend {
                 BlendMode::Overwrite => {
-                    // The hot loop: a nearest-neighbour copy along the row, no branches.
-                    // Fixed-size copies: a `copy_from_slice` of a 3-byte chunk is a memcpy call.
-                    for dst in dst_rgb.chunks_exact_mut(3) {
-                        let px = (fx >> 16).clamp(0, wmax) as usize;
-                        let py = (fy >> 16).clamp(0, hmax) as usize;
-                        fx += dfx;
-                        fy += dfy;
-                        let src = 3 * (py * w + px);
-                        let s = &rgb[src..src + 3];
-                        dst[0] = s[0];
-                        dst[1] = s[1];
-                        dst[2] = s[2];
-                    }
+                    copy_row_nearest(dst_rgb, rgb, w, (fx, fy), (dfx, dfy), (wmax, hmax));
                     dst_cov.fill(255);
                 }
                 BlendMode::Feather => {
@@ -483,9 +471,123 @@ impl Canvas {
     }
 }
 
+/// Nearest-neighbour copy of one mosaic row from the frame: destination pixel `k` takes source
+/// pixel `((fx + k dfx) >> 16, (fy + k dfy) >> 16)`, clamped into the frame (16.16 fixed point).
+///
+/// The hot loop of the rough mosaic. For the usual small rotations the source positions form runs
+/// of consecutive pixels on one source row, so whole runs are copied at once (a memcpy of up to a
+/// few hundred bytes) instead of pixel by pixel: the run ends where the source row changes or
+/// where `dfx < 1.0` makes a source pixel repeat, both found in closed form. The result is
+/// exactly that of [`copy_row_nearest_per_pixel`] (a test compares them over random poses); per
+/// pixel it was 43 % of a whole `brushcam mosaic` run.
+#[inline]
+fn copy_row_nearest(
+    dst: &mut [u8],
+    rgb: &[u8],
+    w: usize,
+    (mut fx, mut fy): (i64, i64),
+    (dfx, dfy): (i64, i64),
+    (wmax, hmax): (i64, i64),
+) {
+    const ONE: i64 = 1 << 16;
+    // Runs need the source x to advance by at most one pixel a step and never go back.
+    if dfx <= 0 || dfx > ONE {
+        copy_row_nearest_per_pixel(dst, rgb, w, (fx, fy), (dfx, dfy), (wmax, hmax));
+        return;
+    }
+    let e = ONE - dfx;
+    let total = dst.len() / 3;
+    let mut k = 0usize;
+    while k < total {
+        let (px, py) = (fx >> 16, fy >> 16);
+        if px < 0 || px > wmax || py < 0 || py > hmax {
+            // Rounding at the very ends of the row: the clamped pixel, one at a time.
+            let (cx, cy) = (px.clamp(0, wmax) as usize, py.clamp(0, hmax) as usize);
+            let src = 3 * (cy * w + cx);
+            dst[3 * k..3 * k + 3].copy_from_slice(&rgb[src..src + 3]);
+            fx += dfx;
+            fy += dfy;
+            k += 1;
+            continue;
+        }
+        // Steps (from this one) that stay on source row `py`.
+        let ny = match dfy.cmp(&0) {
+            std::cmp::Ordering::Equal => i64::MAX,
+            std::cmp::Ordering::Greater => ((py + 1) * ONE - fy + dfy - 1) / dfy,
+            std::cmp::Ordering::Less => (fy - py * ONE) / (-dfy) + 1,
+        };
+        // Steps whose source x is exactly `px + j`: while `frac - j e >= 0`.
+        let nx = if e == 0 {
+            i64::MAX
+        } else {
+            (fx - px * ONE) / e + 1
+        };
+        let n = ny.min(nx).min(wmax - px + 1).min((total - k) as i64).max(1) as usize;
+        let src = 3 * (py as usize * w + px as usize);
+        dst[3 * k..3 * (k + n)].copy_from_slice(&rgb[src..src + 3 * n]);
+        fx += n as i64 * dfx;
+        fy += n as i64 * dfy;
+        k += n;
+    }
+}
+
+/// The plain per-pixel form of [`copy_row_nearest`]: used for large rotations, and the reference
+/// the run form is tested against.
+fn copy_row_nearest_per_pixel(
+    dst: &mut [u8],
+    rgb: &[u8],
+    w: usize,
+    (mut fx, mut fy): (i64, i64),
+    (dfx, dfy): (i64, i64),
+    (wmax, hmax): (i64, i64),
+) {
+    for d in dst.chunks_exact_mut(3) {
+        let px = (fx >> 16).clamp(0, wmax) as usize;
+        let py = (fy >> 16).clamp(0, hmax) as usize;
+        fx += dfx;
+        fy += dfy;
+        let src = 3 * (py * w + px);
+        let s = &rgb[src..src + 3];
+        d[0] = s[0];
+        d[1] = s[1];
+        d[2] = s[2];
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn run_copy_equals_per_pixel_copy() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (w, h) = (97usize, 61usize);
+        let rgb: Vec<u8> = (0..w * h * 3).map(|_| rng.gen()).collect();
+        let (wmax, hmax) = (w as i64 - 1, h as i64 - 1);
+        for case in 0..20_000 {
+            let theta: f64 = match case % 4 {
+                0 => 0.0,
+                1 => rng.gen_range(-0.05..0.05),
+                2 => rng.gen_range(-3.2..3.2),
+                _ => rng.gen_range(-0.000_1..0.000_1),
+            };
+            let (s, c) = theta.sin_cos();
+            let (dfx, dfy) = ((c * 65536.0) as i64, (-s * 65536.0) as i64);
+            // Starts a little outside too, where the clamps act.
+            let fx = (rng.gen_range(-1.0..w as f64) * 65536.0) as i64;
+            let fy = (rng.gen_range(-1.0..h as f64) * 65536.0) as i64;
+            let n = rng.gen_range(1..3 * w);
+            let mut a = vec![0u8; 3 * n];
+            let mut b = vec![0u8; 3 * n];
+            copy_row_nearest(&mut a, &rgb, w, (fx, fy), (dfx, dfy), (wmax, hmax));
+            copy_row_nearest_per_pixel(&mut b, &rgb, w, (fx, fy), (dfx, dfy), (wmax, hmax));
+            assert_eq!(
+                a, b,
+                "case {case}: theta {theta}, start ({fx}, {fy}), {n} px"
+            );
+        }
+    }
 
     fn gradient_frame(w: usize, h: usize) -> Vec<u8> {
         let mut v = Vec::with_capacity(w * h * 3);

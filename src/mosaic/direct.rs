@@ -10,7 +10,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::pyramid::{Level, Pyramid};
+use super::pyramid::{Plane, Pyramid};
 use crate::geometry::Rigid2;
 
 /// One selected keyframe pixel at one pyramid level.
@@ -99,17 +99,16 @@ pub struct Alignment {
 impl KeyTemplate {
     /// Selects points and precomputes Jacobians from the keyframe's pyramid.
     pub fn build(pyramid: &Pyramid, config: &DirectConfig) -> Self {
-        let mut levels = Vec::with_capacity(pyramid.levels.len());
-        for (l, level) in pyramid.levels.iter().enumerate() {
+        let mut levels = Vec::with_capacity(pyramid.len());
+        for l in 0..pyramid.len() {
             let cell = ((config.cell as usize) >> l).max(2);
             let border = ((config.border as usize) >> l).max(2);
-            levels.push(select_points(
-                level,
-                cell,
-                border,
-                config.min_gradient2,
-                1.0 / (1u64 << l) as f64,
-            ));
+            let scale = 1.0 / (1u64 << l) as f64;
+            let g2 = config.min_gradient2;
+            levels.push(match l {
+                0 => select_points(&pyramid.base, cell, border, g2, scale),
+                _ => select_points(&pyramid.coarse[l - 1], cell, border, g2, scale),
+            });
         }
         KeyTemplate { levels }
     }
@@ -147,10 +146,16 @@ impl KeyTemplate {
     }
 }
 
-fn select_points(level: &Level, cell: usize, border: usize, min_g2: f32, scale: f64) -> KeyLevel {
-    let (w, h) = (level.width, level.height);
+fn select_points<P: Plane>(
+    level: &P,
+    cell: usize,
+    border: usize,
+    min_g2: f32,
+    scale: f64,
+) -> KeyLevel {
+    let (w, h) = (level.width(), level.height());
     let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
-    let d = &level.data;
+    let d = |i: usize| level.at(i);
     let mut points = Vec::new();
     let b = border.max(1);
     let mut y0 = b;
@@ -163,8 +168,8 @@ fn select_points(level: &Level, cell: usize, border: usize, min_g2: f32, scale: 
             for y in y0..y1 {
                 for x in x0..x1 {
                     let i = y * w + x;
-                    let gx = 0.5 * (d[i + 1] - d[i - 1]);
-                    let gy = 0.5 * (d[i + w] - d[i - w]);
+                    let gx = 0.5 * (d(i + 1) - d(i - 1));
+                    let gy = 0.5 * (d(i + w) - d(i - w));
                     let g2 = gx * gx + gy * gy;
                     if g2 > best.0 {
                         best = (g2, i, gx, gy);
@@ -178,7 +183,7 @@ fn select_points(level: &Level, cell: usize, border: usize, min_g2: f32, scale: 
                 points.push(KeyPoint {
                     x: px,
                     y: py,
-                    value: d[i],
+                    value: d(i),
                     jac: [gy * px - gx * py, gx, gy],
                 });
             }
@@ -212,7 +217,7 @@ impl Aligner {
         initial: Rigid2,
         config: &DirectConfig,
     ) -> Option<Alignment> {
-        let nlev = key.levels.len().min(frame.levels.len());
+        let nlev = key.levels.len().min(frame.len());
         if nlev == 0 {
             return None;
         }
@@ -221,8 +226,11 @@ impl Aligner {
         let mut result = None;
         for l in (0..nlev).rev() {
             let kl = &key.levels[l];
-            let fl = &frame.levels[l];
-            if kl.points.len() < 8 || fl.width != kl.width || fl.height != kl.height {
+            let (fw, fh) = match l {
+                0 => (frame.base.width, frame.base.height),
+                _ => (frame.coarse[l - 1].width, frame.coarse[l - 1].height),
+            };
+            if kl.points.len() < 8 || fw != kl.width || fh != kl.height {
                 continue;
             }
             let s = kl.scale;
@@ -232,7 +240,7 @@ impl Aligner {
             let mut last = None;
             for _ in 0..config.iterations {
                 total_iter += 1;
-                let Some((delta, stats)) = self.step(kl, fl, &ml, config.huber) else {
+                let Some((delta, stats)) = self.step_at(kl, frame, l, &ml, config.huber) else {
                     break;
                 };
                 last = Some(stats);
@@ -246,7 +254,7 @@ impl Aligner {
             m = Rigid2::new(ml.theta, ml.t.x / s, ml.t.y / s);
             if l == 0 {
                 let stats = self
-                    .step(kl, fl, &ml, config.huber)
+                    .step_at(kl, frame, l, &ml, config.huber)
                     .map(|(_, st)| st)
                     .or(last)?;
                 result = Some(Alignment {
@@ -263,11 +271,26 @@ impl Aligner {
         result
     }
 
-    /// One Gauss-Newton step at one level: the update `dp` and the residual statistics.
-    fn step(
+    /// [`Self::step`] on level `l` of `frame`.
+    fn step_at(
         &mut self,
         kl: &KeyLevel,
-        fl: &Level,
+        frame: &Pyramid,
+        l: usize,
+        m: &Rigid2,
+        huber: f32,
+    ) -> Option<(Rigid2, StepStats)> {
+        match l {
+            0 => self.step(kl, &frame.base, m, huber),
+            _ => self.step(kl, &frame.coarse[l - 1], m, huber),
+        }
+    }
+
+    /// One Gauss-Newton step at one level: the update `dp` and the residual statistics.
+    fn step<P: Plane>(
+        &mut self,
+        kl: &KeyLevel,
+        fl: &P,
         m: &Rigid2,
         huber: f32,
     ) -> Option<(Rigid2, StepStats)> {
