@@ -12,6 +12,7 @@ pub mod pipeline;
 pub mod profile;
 #[cfg(test)]
 mod testutil;
+pub mod undistort;
 pub mod yuv;
 
 pub use bayer::{demosaic, demosaic_bilinear, demosaic_mhc, DemosaicMethod, Demosaicer};
@@ -20,6 +21,7 @@ pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
 pub use gray::{bayer_to_gray, gray_to_rgb, rgb_to_gray};
 pub use pipeline::{FramePipeline, GrayView, ProcessedFrame};
 pub use profile::FlatFieldProfile;
+pub use undistort::{LensModel, UndistortError, UndistortMap};
 pub use yuv::{rgb_to_yuv420p, rgb_to_yuv420p_with, yuv420p_to_rgb, yuv420p_to_rgb_with, YuvRange};
 
 use std::path::PathBuf;

@@ -5,10 +5,15 @@
 //! Bayer frames take the fused path: flat-field correction, demosaicing and grayscale in one pass
 //! over the raw rows. Gray8 frames are corrected per pixel; rgb8 and YUV420P frames are converted to
 //! RGB first and corrected per pixel (or per channel, with a three-channel map).
+//!
+//! With a lens model ([`FramePipeline::set_undistort`]) both outputs are then remapped through
+//! the [`UndistortMap`] into a second pair of buffers, so that the trackers and the mosaic see the
+//! frame an ideal pinhole camera would have taken.
 
 use super::bayer::Demosaicer;
 use super::flatfield::FlatField;
 use super::gray::{gray_to_rgb, rgb_to_gray};
+use super::undistort::UndistortMap;
 use super::yuv::{yuv420p_to_rgb_with, YuvRange};
 use super::{DemosaicMethod, Frame, ImagingError, PixelFormat};
 
@@ -56,6 +61,10 @@ pub struct FramePipeline {
     yuv_range: YuvRange,
     rgb: Vec<u8>,
     gray: Vec<u8>,
+    undistort: Option<UndistortMap>,
+    /// Lens-corrected outputs (used only with `undistort`).
+    rgb_u: Vec<u8>,
+    gray_u: Vec<u8>,
 }
 
 impl FramePipeline {
@@ -67,7 +76,50 @@ impl FramePipeline {
             yuv_range: YuvRange::Video,
             rgb: Vec::new(),
             gray: Vec::new(),
+            undistort: None,
+            rgb_u: Vec::new(),
+            gray_u: Vec::new(),
         }
+    }
+
+    /// Builder: corrects every frame's lens distortion with `map` (see [`Self::set_undistort`]).
+    pub fn with_undistort(mut self, map: Option<UndistortMap>) -> Self {
+        self.undistort = map;
+        self
+    }
+
+    /// Sets or removes the lens correction applied after conversion and flat-field correction
+    /// (the flat field is per camera pixel, so it is applied before the pixels move). Frames must
+    /// then have the map's size.
+    pub fn set_undistort(&mut self, map: Option<UndistortMap>) {
+        self.undistort = map;
+    }
+
+    pub fn undistort(&self) -> Option<&UndistortMap> {
+        self.undistort.as_ref()
+    }
+
+    /// Checks the frame against the lens map and sizes the corrected buffers (no allocation for
+    /// frames of the same size).
+    fn prepare_undistort(&mut self, frame: &Frame, rgb: bool) -> Result<(), ImagingError> {
+        let Some(map) = &self.undistort else {
+            return Ok(());
+        };
+        if (map.width(), map.height()) != (frame.width, frame.height) {
+            return Err(ImagingError::SizeMismatch {
+                what: "frame for the lens correction".into(),
+                expected_w: map.width(),
+                expected_h: map.height(),
+                actual_w: frame.width,
+                actual_h: frame.height,
+            });
+        }
+        let n = frame.width as usize * frame.height as usize;
+        if rgb {
+            self.rgb_u.resize(3 * n, 0);
+        }
+        self.gray_u.resize(n, 0);
+        Ok(())
     }
 
     /// Sets the quantisation range YUV420P frames use (video range unless told otherwise).
@@ -118,8 +170,32 @@ impl FramePipeline {
         Ok((w, h))
     }
 
-    /// Turns `frame` into RGB8 and gray8 (flat-field corrected when the pipeline has a map).
+    /// Turns `frame` into RGB8 and gray8 (flat-field corrected when the pipeline has a map, lens
+    /// corrected when it has a lens map).
     pub fn process(&mut self, frame: &Frame) -> Result<ProcessedFrame<'_>, ImagingError> {
+        self.prepare_undistort(frame, true)?;
+        self.convert(frame)?;
+        let (width, height) = (frame.width, frame.height);
+        if let Some(map) = &self.undistort {
+            map.remap_rgb(&self.rgb, &mut self.rgb_u)?;
+            map.remap_gray(&self.gray, &mut self.gray_u)?;
+            return Ok(ProcessedFrame {
+                width,
+                height,
+                rgb: &self.rgb_u,
+                gray: &self.gray_u,
+            });
+        }
+        Ok(ProcessedFrame {
+            width,
+            height,
+            rgb: &self.rgb,
+            gray: &self.gray,
+        })
+    }
+
+    /// The camera-pixel conversion into `rgb` and `gray`.
+    fn convert(&mut self, frame: &Frame) -> Result<(), ImagingError> {
         self.prepare(frame, true)?;
         let (width, height) = (frame.width, frame.height);
         let FramePipeline {
@@ -128,6 +204,7 @@ impl FramePipeline {
             yuv_range,
             rgb,
             gray,
+            ..
         } = self;
         let flat = flat.as_ref();
         match frame.format {
@@ -161,18 +238,14 @@ impl FramePipeline {
                 rgb_to_gray(rgb, gray)?;
             }
         }
-        Ok(ProcessedFrame {
-            width,
-            height,
-            rgb: &self.rgb,
-            gray: &self.gray,
-        })
+        Ok(())
     }
 
     /// Only the gray image: Bayer and gray8 frames skip the RGB buffer entirely (the tracker's
     /// fast path); rgb8 and YUV420P frames still go through RGB.
     pub fn process_gray(&mut self, frame: &Frame) -> Result<GrayView<'_>, ImagingError> {
         let (width, height) = (frame.width, frame.height);
+        self.prepare_undistort(frame, false)?;
         match frame.format {
             PixelFormat::Bayer8(pattern) => {
                 self.prepare(frame, false)?;
@@ -200,8 +273,16 @@ impl FramePipeline {
                 correct_gray(self.flat.as_ref(), &frame.data, &mut self.gray)?;
             }
             PixelFormat::Rgb8 | PixelFormat::Yuv420p => {
-                self.process(frame)?;
+                self.convert(frame)?;
             }
+        }
+        if let Some(map) = &self.undistort {
+            map.remap_gray(&self.gray, &mut self.gray_u)?;
+            return Ok(GrayView {
+                width,
+                height,
+                gray: &self.gray_u,
+            });
         }
         Ok(GrayView {
             width,
@@ -337,6 +418,61 @@ mod tests {
             let now = (out.rgb.as_ptr(), out.gray.as_ptr());
             assert_eq!(*ptrs.get_or_insert(now), now, "frame {seed} reallocated");
         }
+    }
+
+    #[test]
+    fn lens_correction_follows_conversion() {
+        use crate::imaging::undistort::{LensModel, UndistortMap};
+        let (w, h) = (40u32, 30u32);
+        let lens = LensModel {
+            fx: 40.0,
+            fy: 40.0,
+            cx: 19.5,
+            cy: 14.5,
+            k1: -0.06,
+            k2: 0.0,
+            p1: 0.0005,
+            p2: 0.0,
+        };
+        let map = UndistortMap::new(&lens, w, h).unwrap();
+        let n = (w * h) as usize;
+        let frames = [
+            Frame::new(
+                PixelFormat::Bayer8(BayerPattern::Rggb),
+                w,
+                h,
+                random_bytes(n, 11),
+            )
+            .unwrap(),
+            Frame::new(PixelFormat::Gray8, w, h, random_bytes(n, 12)).unwrap(),
+            Frame::new(PixelFormat::Rgb8, w, h, random_bytes(3 * n, 13)).unwrap(),
+        ];
+        for frame in &frames {
+            let mut plain = FramePipeline::new(DemosaicMethod::Bilinear, None);
+            let out = plain.process(frame).unwrap();
+            let (mut rgb, mut gray) = (vec![0; 3 * n], vec![0; n]);
+            map.remap_rgb(out.rgb, &mut rgb).unwrap();
+            map.remap_gray(out.gray, &mut gray).unwrap();
+            let mut p = FramePipeline::new(DemosaicMethod::Bilinear, None)
+                .with_undistort(Some(map.clone()));
+            let out = p.process(frame).unwrap();
+            assert_eq!(out.rgb, &rgb[..], "{}", frame.format);
+            assert_eq!(out.gray, &gray[..], "{}", frame.format);
+            let ptr = out.gray.as_ptr();
+            let g = p.process_gray(frame).unwrap();
+            assert_eq!(g.gray, &gray[..], "{}", frame.format);
+            assert_eq!(g.gray.as_ptr(), ptr, "corrected buffer reused");
+        }
+        let mut p = FramePipeline::new(DemosaicMethod::Bilinear, None).with_undistort(Some(map));
+        let small = Frame::new(PixelFormat::Gray8, 20, 30, vec![0; 600]).unwrap();
+        let e = p.process(&small).unwrap_err();
+        assert!(
+            e.to_string().contains("lens") && e.to_string().contains("20x30"),
+            "{e}"
+        );
+        assert!(p.process_gray(&small).is_err());
+        p.set_undistort(None);
+        assert!(p.process(&small).is_ok() && p.undistort().is_none());
     }
 
     #[test]

@@ -62,6 +62,36 @@ impl LensDistortion {
     }
 }
 
+impl From<LensDistortion> for crate::imaging::LensModel {
+    fn from(l: LensDistortion) -> Self {
+        crate::imaging::LensModel {
+            fx: l.fx,
+            fy: l.fy,
+            cx: l.cx,
+            cy: l.cy,
+            k1: l.k1,
+            k2: l.k2,
+            p1: l.p1,
+            p2: l.p2,
+        }
+    }
+}
+
+impl From<crate::imaging::LensModel> for LensDistortion {
+    fn from(l: crate::imaging::LensModel) -> Self {
+        LensDistortion {
+            fx: l.fx,
+            fy: l.fy,
+            cx: l.cx,
+            cy: l.cy,
+            k1: l.k1,
+            k2: l.k2,
+            p1: l.p1,
+            p2: l.p2,
+        }
+    }
+}
+
 /// What the simulated camera is: size, output format, frame rate and optics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraModel {

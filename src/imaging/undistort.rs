@@ -1,0 +1,777 @@
+//! Lens correction: OpenCV's radial-tangential ("plumb bob") lens model with two radial and two
+//! tangential terms, read from a `[lens]` table (`model = "opencv_radial"`) of a camera profile or
+//! `sequence.toml`, and the remap LUT that turns each camera frame into the frame an ideal pinhole
+//! camera with the same intrinsics would have taken, so that the trackers measure and the mosaic
+//! pastes undistorted pixels.
+//!
+//! The model is OpenCV's exactly: an ideal pixel `(u, v)` has normalised coordinates
+//! `x = (u - cx) / fx`, `y = (v - cy) / fy`; with `r^2 = x^2 + y^2`
+//!
+//! ```text
+//! x' = x (1 + k1 r^2 + k2 r^4) + 2 p1 x y + p2 (r^2 + 2 x^2)
+//! y' = y (1 + k1 r^2 + k2 r^4) + p1 (r^2 + 2 y^2) + 2 p2 x y
+//! ```
+//!
+//! and the camera records it at `(fx x' + cx, fy y' + cy)`. The corrected frame keeps the camera
+//! matrix (OpenCV's `initUndistortRectifyMap` with `newCameraMatrix = K`), so its pixels keep the
+//! camera's scale on the surface and poses stay in camera pixels.
+//!
+//! The remap is written here rather than taken from a crate: `imageproc`'s warps evaluate a
+//! projective map per pixel in floating point, while the per-frame path wants the map built once
+//! and applied with fixed-point bilinear weights into reused buffers.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::ImagingError;
+
+/// The `model` value of a `[lens]` table this module understands.
+pub const MODEL_NAME: &str = "opencv_radial";
+
+/// Fractional bits of the remap's source positions: 1/128 px steps (OpenCV's `remap` uses 5 bits);
+/// the largest position error is 1/256 px.
+pub const FRACTION_BITS: u32 = 7;
+const ONE: u32 = 1 << FRACTION_BITS;
+const WEIGHT_SHIFT: u32 = 2 * FRACTION_BITS;
+const ROUND: u32 = 1 << (WEIGHT_SHIFT - 1);
+
+/// Errors of the lens model and the remap map.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum UndistortError {
+    /// A `[lens]` table that is not a table of numbers with the required keys.
+    #[error("{origin}: [lens] {message}")]
+    Table { origin: String, message: String },
+    /// A `[lens]` table naming a model other than `opencv_radial`.
+    #[error("{origin}: [lens] model {model:?} is not supported (expected \"opencv_radial\")")]
+    UnsupportedModel { origin: String, model: String },
+    /// A lens parameter that is not finite, or a focal length that is not positive.
+    #[error("{origin}: [lens] {name} = {value} is invalid ({reason})")]
+    InvalidParameter {
+        origin: String,
+        name: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    /// Bilinear remapping needs at least 2x2 pixels.
+    #[error("an undistortion map needs a frame of at least 2x2 pixels, not {width}x{height}")]
+    FrameTooSmall { width: u32, height: u32 },
+}
+
+/// OpenCV's radial-tangential lens model, in pixels (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LensModel {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub k1: f64,
+    pub k2: f64,
+    pub p1: f64,
+    pub p2: f64,
+}
+
+impl LensModel {
+    /// Checks that every parameter is finite and the focal lengths are positive; `origin` names
+    /// the source in the error.
+    pub fn validate(&self, origin: &str) -> Result<(), UndistortError> {
+        let params = [
+            ("fx", self.fx),
+            ("fy", self.fy),
+            ("cx", self.cx),
+            ("cy", self.cy),
+            ("k1", self.k1),
+            ("k2", self.k2),
+            ("p1", self.p1),
+            ("p2", self.p2),
+        ];
+        for (name, value) in params {
+            if !value.is_finite() {
+                return Err(UndistortError::InvalidParameter {
+                    origin: origin.to_string(),
+                    name,
+                    value,
+                    reason: "not a finite number",
+                });
+            }
+            if (name == "fx" || name == "fy") && value <= 0.0 {
+                return Err(UndistortError::InvalidParameter {
+                    origin: origin.to_string(),
+                    name,
+                    value,
+                    reason: "a focal length must be positive",
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// True when the model moves no pixel (all distortion terms zero).
+    pub fn is_ideal(&self) -> bool {
+        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
+    }
+
+    /// Distorted normalised coordinates of ideal normalised coordinates `(x, y)`.
+    pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
+        let xy = x * y;
+        (
+            x * radial + 2.0 * self.p1 * xy + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * xy,
+        )
+    }
+
+    /// The camera pixel at which the ideal pixel `(u, v)` is recorded.
+    pub fn distort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        let (xd, yd) = self.distort_normalised((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        (self.fx * xd + self.cx, self.fy * yd + self.cy)
+    }
+
+    /// The ideal pixel recorded at camera pixel `(u, v)`: Newton's method on the model with its
+    /// analytic Jacobian (quadratic convergence, so a handful of steps reach 1e-12 of a normalised
+    /// unit). `None` where it does not converge: beyond the radius where the model folds over.
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..50 {
+            let (fx, fy) = self.distort_normalised(x, y);
+            let (ex, ey) = (fx - xd, fy - yd);
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
+            // d(radial)/dx = 2x (k1 + 2 k2 r^2), likewise for y.
+            let dr = 2.0 * (self.k1 + 2.0 * self.k2 * r2);
+            let j11 = radial + x * x * dr + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
+            let j12 = x * y * dr + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let j21 = x * y * dr + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let j22 = radial + y * y * dr + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
+            let det = j11 * j22 - j12 * j21;
+            if !det.is_finite() || det.abs() < 1e-12 {
+                return None;
+            }
+            let sx = (j22 * ex - j12 * ey) / det;
+            let sy = (j11 * ey - j21 * ex) / det;
+            x -= sx;
+            y -= sy;
+            if sx.abs() < 1e-13 && sy.abs() < 1e-13 {
+                let (fx, fy) = self.distort_normalised(x, y);
+                // A fold of the model can stall Newton on a point that is no solution.
+                if (fx - xd).abs() < 1e-9 && (fy - yd).abs() < 1e-9 {
+                    return Some((self.fx * x + self.cx, self.fy * y + self.cy));
+                }
+                return None;
+            }
+        }
+        None
+    }
+
+    /// Reads a `[lens]` table: `model = "opencv_radial"`, `fx`, `fy`, `cx`, `cy` required, `k1`,
+    /// `k2`, `p1`, `p2` zero when absent. Unknown keys are logged and ignored (profiles and
+    /// recordings from newer tools still load); a model this module cannot apply is an error,
+    /// since correcting with the wrong model would bend the mosaic silently.
+    pub fn from_toml_table(table: &toml::Table, origin: &str) -> Result<Self, UndistortError> {
+        let model = match table.get("model") {
+            Some(toml::Value::String(s)) => s.as_str(),
+            Some(other) => {
+                return Err(UndistortError::Table {
+                    origin: origin.to_string(),
+                    message: format!("model must be a string, not {other}"),
+                })
+            }
+            None => {
+                return Err(UndistortError::Table {
+                    origin: origin.to_string(),
+                    message: "needs model = \"opencv_radial\"".into(),
+                })
+            }
+        };
+        if model != MODEL_NAME {
+            return Err(UndistortError::UnsupportedModel {
+                origin: origin.to_string(),
+                model: model.to_string(),
+            });
+        }
+        let known = ["model", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"];
+        for key in table.keys().filter(|k| !known.contains(&k.as_str())) {
+            tracing::warn!(origin, key, "ignoring unknown key in [lens]");
+        }
+        let number = |name: &str, required: bool| -> Result<f64, UndistortError> {
+            match table.get(name) {
+                Some(toml::Value::Float(f)) => Ok(*f),
+                Some(toml::Value::Integer(i)) => Ok(*i as f64),
+                Some(other) => Err(UndistortError::Table {
+                    origin: origin.to_string(),
+                    message: format!("{name} must be a number, not {other}"),
+                }),
+                None if required => Err(UndistortError::Table {
+                    origin: origin.to_string(),
+                    message: format!("missing {name}"),
+                }),
+                None => Ok(0.0),
+            }
+        };
+        let lens = LensModel {
+            fx: number("fx", true)?,
+            fy: number("fy", true)?,
+            cx: number("cx", true)?,
+            cy: number("cy", true)?,
+            k1: number("k1", false)?,
+            k2: number("k2", false)?,
+            p1: number("p1", false)?,
+            p2: number("p2", false)?,
+        };
+        lens.validate(origin)?;
+        Ok(lens)
+    }
+
+    /// The `[lens]` table of this model (with `model = "opencv_radial"`).
+    pub fn to_toml_table(&self) -> toml::Table {
+        let mut t = BTreeMap::new();
+        t.insert("model".to_string(), toml::Value::String(MODEL_NAME.into()));
+        for (k, v) in [
+            ("fx", self.fx),
+            ("fy", self.fy),
+            ("cx", self.cx),
+            ("cy", self.cy),
+            ("k1", self.k1),
+            ("k2", self.k2),
+            ("p1", self.p1),
+            ("p2", self.p2),
+        ] {
+            t.insert(k.to_string(), toml::Value::Float(v));
+        }
+        t.into_iter().collect()
+    }
+}
+
+/// The remap LUT of one lens and frame size: for each pixel of the corrected frame, the camera
+/// pixel it comes from, as the index of the top-left pixel of its 2x2 neighbourhood and the
+/// fixed-point fractions towards the right and lower neighbours.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UndistortMap {
+    width: u32,
+    height: u32,
+    lens: LensModel,
+    /// `y0 * width + x0` of each output pixel's source neighbourhood.
+    index: Vec<u32>,
+    /// Fractions `(fx, fy)` in 1/128 px, 0..=128.
+    frac: Vec<[u8; 2]>,
+    /// Output pixels whose source lies outside the camera frame (sampled at the nearest edge).
+    outside: usize,
+    /// Largest distance between an output pixel and its source, pixels.
+    max_shift: f64,
+}
+
+impl UndistortMap {
+    /// Builds the map of `lens` for frames of `width` x `height` (once per camera mode; the
+    /// per-frame work is [`remap_gray`](Self::remap_gray) and [`remap_rgb`](Self::remap_rgb)).
+    pub fn new(lens: &LensModel, width: u32, height: u32) -> Result<Self, UndistortError> {
+        if width < 2 || height < 2 {
+            return Err(UndistortError::FrameTooSmall { width, height });
+        }
+        lens.validate("undistortion map")?;
+        let n = width as usize * height as usize;
+        let mut index = Vec::with_capacity(n);
+        let mut frac = Vec::with_capacity(n);
+        let (mut outside, mut max_shift) = (0usize, 0f64);
+        let (wmax, hmax) = ((width - 1) as f64, (height - 1) as f64);
+        for v in 0..height {
+            for u in 0..width {
+                let (sx, sy) = lens.distort_pixel(u as f64, v as f64);
+                max_shift = max_shift.max((sx - u as f64).hypot(sy - v as f64));
+                if !(0.0..=wmax).contains(&sx) || !(0.0..=hmax).contains(&sy) {
+                    outside += 1;
+                }
+                let (x0, fx) = split(sx, width);
+                let (y0, fy) = split(sy, height);
+                index.push(y0 * width + x0);
+                frac.push([fx, fy]);
+            }
+        }
+        if outside > 0 {
+            tracing::warn!(
+                outside,
+                width,
+                height,
+                "lens correction: {outside} pixels of the corrected frame lie outside the camera frame; they repeat its edge"
+            );
+        }
+        tracing::debug!(width, height, max_shift, "built the undistortion map");
+        Ok(UndistortMap {
+            width,
+            height,
+            lens: *lens,
+            index,
+            frac,
+            outside,
+            max_shift,
+        })
+    }
+
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    pub fn lens(&self) -> &LensModel {
+        &self.lens
+    }
+
+    /// Pixels of the corrected frame whose source lies outside the camera frame.
+    pub fn outside(&self) -> usize {
+        self.outside
+    }
+
+    /// Largest distance any pixel moves, pixels.
+    pub fn max_shift(&self) -> f64 {
+        self.max_shift
+    }
+
+    /// The source position the map samples for output pixel `(x, y)`, as quantised in the LUT.
+    pub fn source(&self, x: u32, y: u32) -> (f64, f64) {
+        let i = y as usize * self.width as usize + x as usize;
+        let idx = self.index[i];
+        let [fx, fy] = self.frac[i];
+        (
+            (idx % self.width) as f64 + fx as f64 / ONE as f64,
+            (idx / self.width) as f64 + fy as f64 / ONE as f64,
+        )
+    }
+
+    fn check(
+        &self,
+        what: &str,
+        channels: usize,
+        src: &[u8],
+        dst: &[u8],
+    ) -> Result<(), ImagingError> {
+        let expected = channels * self.index.len();
+        for (name, len) in [("source", src.len()), ("output", dst.len())] {
+            if len != expected {
+                return Err(ImagingError::BufferLength {
+                    what: format!(
+                        "{what} {name} of the {}x{} undistortion map",
+                        self.width, self.height
+                    ),
+                    expected,
+                    actual: len,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Corrects a gray8 frame of the map's size into `dst`.
+    pub fn remap_gray(&self, src: &[u8], dst: &mut [u8]) -> Result<(), ImagingError> {
+        self.check("gray", 1, src, dst)?;
+        let w = self.width as usize;
+        for ((out, &idx), &[fx, fy]) in dst.iter_mut().zip(&self.index).zip(&self.frac) {
+            let i = idx as usize;
+            // `split` keeps x0 <= w - 2 and y0 <= h - 2, so the 2x2 block is inside `src`.
+            let top = &src[i..i + 2];
+            let bottom = &src[i + w..i + w + 2];
+            *out = lerp2(top[0], top[1], bottom[0], bottom[1], fx as u32, fy as u32);
+        }
+        Ok(())
+    }
+
+    /// Corrects a packed RGB8 frame of the map's size into `dst`.
+    pub fn remap_rgb(&self, src: &[u8], dst: &mut [u8]) -> Result<(), ImagingError> {
+        self.check("rgb", 3, src, dst)?;
+        let stride = 3 * self.width as usize;
+        for ((out, &idx), &[fx, fy]) in dst.chunks_exact_mut(3).zip(&self.index).zip(&self.frac) {
+            let i = 3 * idx as usize;
+            let top = &src[i..i + 6];
+            let bottom = &src[i + stride..i + stride + 6];
+            let (fx, fy) = (fx as u32, fy as u32);
+            for c in 0..3 {
+                out[c] = lerp2(top[c], top[c + 3], bottom[c], bottom[c + 3], fx, fy);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Integer part (clamped so that its right/lower neighbour exists) and 7-bit fraction of a source
+/// coordinate; positions outside the frame take the nearest edge.
+fn split(s: f64, size: u32) -> (u32, u8) {
+    let max = (size - 1) as f64;
+    let s = s.clamp(0.0, max);
+    let i = (s.floor() as u32).min(size - 2);
+    let f = ((s - i as f64) * ONE as f64).round() as u32;
+    (i, f.min(ONE) as u8)
+}
+
+/// Bilinear interpolation with fixed-point fractions `fx`, `fy` in 0..=128; weights sum to 2^14.
+#[inline(always)]
+fn lerp2(p00: u8, p01: u8, p10: u8, p11: u8, fx: u32, fy: u32) -> u8 {
+    let (gx, gy) = (ONE - fx, ONE - fy);
+    let top = p00 as u32 * gx + p01 as u32 * fx;
+    let bottom = p10 as u32 * gx + p11 as u32 * fx;
+    ((top * gy + bottom * fy + ROUND) >> WEIGHT_SHIFT) as u8
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn barrel() -> LensModel {
+        LensModel {
+            fx: 300.0,
+            fy: 300.0,
+            cx: 159.5,
+            cy: 119.5,
+            k1: -0.06,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+        }
+    }
+
+    fn general() -> LensModel {
+        LensModel {
+            fx: 310.0,
+            fy: 305.0,
+            cx: 161.2,
+            cy: 118.7,
+            k1: -0.08,
+            k2: 0.015,
+            p1: 0.0012,
+            p2: -0.0008,
+        }
+    }
+
+    #[test]
+    fn closed_form_values() {
+        // Pure radial: a point at normalised (0.3, -0.4) has r^2 = 0.25, factor 1 - 0.06 * 0.25.
+        let l = barrel();
+        let (u, v) = l.distort_pixel(159.5 + 0.3 * 300.0, 119.5 - 0.4 * 300.0);
+        assert!((u - (159.5 + 90.0 * 0.985)).abs() < 1e-12, "{u}");
+        assert!((v - (119.5 - 120.0 * 0.985)).abs() < 1e-12, "{v}");
+        // The principal point never moves.
+        assert_eq!(l.distort_pixel(159.5, 119.5), (159.5, 119.5));
+        // Tangential only, at x = 0.5, y = 0.25: r^2 = 0.3125,
+        // x' = 0.5 + 2 p1 0.125 + p2 (0.3125 + 0.5), y' = 0.25 + p1 (0.3125 + 0.125) + 2 p2 0.125.
+        let t = LensModel {
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            k1: 0.0,
+            k2: 0.0,
+            p1: 0.01,
+            p2: 0.02,
+        };
+        let (x, y) = t.distort_normalised(0.5, 0.25);
+        assert!((x - (0.5 + 0.0025 + 0.02 * 0.8125)).abs() < 1e-15, "{x}");
+        assert!((y - (0.25 + 0.01 * 0.4375 + 0.005)).abs() < 1e-15, "{y}");
+        // k2 alone: factor 1 + k2 r^4 at r = 1.
+        let k2 = LensModel { k2: 0.1, ..t };
+        let k2 = LensModel {
+            p1: 0.0,
+            p2: 0.0,
+            ..k2
+        };
+        assert!((k2.distort_normalised(0.6, 0.8).0 - 0.6 * 1.1).abs() < 1e-15);
+    }
+
+    /// Values printed by OpenCV 5.1.0 (`pip install opencv-python-headless numpy`) for the lens
+    /// of [`general`], with this script:
+    ///
+    /// ```text
+    /// import cv2, numpy as np
+    /// K = np.array([[310.0, 0, 161.2], [0, 305.0, 118.7], [0, 0, 1]])
+    /// D = np.array([-0.08, 0.015, 0.0012, -0.0008])
+    /// pts = np.array([[[0.0, 0.0]], [[319.0, 239.0]], [[40.5, 200.25]], [[250.0, 30.0]], [[161.2, 118.7]]])
+    /// und = cv2.undistortPoints(pts, K, D, P=K, criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14))
+    /// for p, u in zip(pts[:, 0], und[:, 0]):
+    ///     print("undistortPoints (%.2f, %.2f) -> (%.10f, %.10f)" % (p[0], p[1], u[0], u[1]))
+    /// for u, v in [(0.0, 0.0), (319.0, 239.0), (100.0, 60.0)]:
+    ///     x, y = (u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1]
+    ///     img, _ = cv2.projectPoints(np.array([[x, y, 1.0]]), np.zeros(3), np.zeros(3), K, D)
+    ///     print("projectPoints (%.1f, %.1f) -> (%.10f, %.10f)" % (u, v, img[0, 0, 0], img[0, 0, 1]))
+    /// mx, my = cv2.initUndistortRectifyMap(K, D, None, K, (320, 240), cv2.CV_32FC1)
+    /// for (u, v) in [(0, 0), (319, 239), (100, 60), (300, 10)]:
+    ///     print("initUndistortRectifyMap (%d, %d) -> (%.6f, %.6f)" % (u, v, mx[v, u], my[v, u]))
+    /// ```
+    #[test]
+    fn opencv_reference_values() {
+        let lens = general();
+        // undistortPoints: camera pixel -> ideal pixel.
+        for (d, i) in [
+            ((0.0, 0.0), (-5.4128362300, -4.2418613376)),
+            ((319.0, 239.0), (324.3888376940, 242.8542132468)),
+            ((40.5, 200.25), (38.5529505580, 201.5190564373)),
+            ((250.0, 30.0), (251.3472679726, 28.6336346213)),
+            ((161.2, 118.7), (161.2000000000, 118.7000000000)),
+        ] {
+            let (u, v) = lens.undistort_pixel(d.0, d.1).expect("converges");
+            assert!(
+                (u - i.0).abs() < 1e-6 && (v - i.1).abs() < 1e-6,
+                "{d:?}: {u} {v}"
+            );
+        }
+        // projectPoints: ideal pixel -> camera pixel.
+        for (i, d) in [
+            ((0.0, 0.0), (4.9218255998, 3.8556374972)),
+            ((319.0, 239.0), (314.0900595629, 235.4870479772)),
+            ((100.0, 60.0), (100.3569497708, 60.3882715370)),
+        ] {
+            let (u, v) = lens.distort_pixel(i.0, i.1);
+            assert!(
+                (u - d.0).abs() < 1e-9 && (v - d.1).abs() < 1e-9,
+                "{i:?}: {u} {v}"
+            );
+        }
+        // initUndistortRectifyMap (float32 maps, newCameraMatrix = K) against the remap LUT.
+        let map = UndistortMap::new(&lens, 320, 240).unwrap();
+        for ((x, y), (mx, my)) in [
+            ((0, 0), (4.921825, 3.855638)),
+            ((319, 239), (314.090057, 235.487045)),
+            ((100, 60), (100.356949, 60.388271)),
+            ((300, 10), (296.287476, 12.963684)),
+        ] {
+            let (u, v) = lens.distort_pixel(x as f64, y as f64);
+            assert!(
+                (u - mx).abs() < 1e-5 && (v - my).abs() < 1e-5,
+                "{x},{y}: {u} {v}"
+            );
+            let (su, sv) = map.source(x, y);
+            let step = 0.5 / ONE as f64 + 1e-5;
+            assert!(
+                (su - mx).abs() <= step && (sv - my).abs() <= step,
+                "{x},{y}: {su} {sv}"
+            );
+        }
+    }
+
+    #[test]
+    fn undistort_inverts_distort_everywhere_in_the_frame() {
+        for lens in [barrel(), general()] {
+            let mut worst = 0f64;
+            for v in (0..240).step_by(7) {
+                for u in (0..320).step_by(7) {
+                    let (du, dv) = lens.distort_pixel(u as f64, v as f64);
+                    let (iu, iv) = lens.undistort_pixel(du, dv).expect("converges");
+                    worst = worst.max((iu - u as f64).hypot(iv - v as f64));
+                }
+            }
+            assert!(worst < 1e-9, "{lens:?}: {worst}");
+        }
+    }
+
+    #[test]
+    fn round_trip_through_the_simulators_lens() {
+        // The simulator renders through its own implementation of the model: distorting with it
+        // and undistorting with this one must give the ideal pixel back, and the LUT must sample
+        // where the simulator's lens put each ideal pixel.
+        for lens in [barrel(), general()] {
+            let sim = crate::sim::LensDistortion::from(lens);
+            let map = UndistortMap::new(&lens, 320, 240).unwrap();
+            let (mut round, mut lut) = (0f64, 0f64);
+            for v in 0..240 {
+                for u in 0..320 {
+                    let (du, dv) = sim.distort_pixel(u as f64, v as f64);
+                    let (iu, iv) = lens.undistort_pixel(du, dv).expect("converges");
+                    round = round.max((iu - u as f64).hypot(iv - v as f64));
+                    let (su, sv) = map.source(u, v);
+                    lut = lut.max((su - du).abs()).max((sv - dv).abs());
+                    // And the other way round: the simulator's inverse of this model's forward map.
+                    let (fu, fv) = lens.distort_pixel(u as f64, v as f64);
+                    let (ju, jv) = sim.undistort_pixel(fu, fv);
+                    round = round.max((ju - u as f64).hypot(jv - v as f64));
+                }
+            }
+            assert!(round < 0.01, "round trip {round} px");
+            assert!(round < 1e-8, "round trip {round} px");
+            assert!(lut <= 0.5 / ONE as f64 + 1e-9, "LUT {lut} px");
+        }
+    }
+
+    #[test]
+    fn the_fold_of_a_strong_barrel_is_reported() {
+        // x (1 + k1 x^2) peaks at x = 1/sqrt(-3 k1); a distorted radius beyond the peak has no
+        // ideal point.
+        let l = LensModel {
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            k1: -0.5,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+        };
+        let peak = 1.0 / (1.5f64).sqrt();
+        let top = peak * (1.0 - 0.5 * peak * peak);
+        assert!(l.undistort_pixel(top * 0.9, 0.0).is_some());
+        assert!(l.undistort_pixel(top * 1.1, 0.0).is_none());
+    }
+
+    #[test]
+    fn table_round_trip_and_errors() {
+        let lens = general();
+        let t = lens.to_toml_table();
+        assert_eq!(LensModel::from_toml_table(&t, "x.toml").unwrap(), lens);
+
+        let text = "model = \"opencv_radial\"\nfx = 300\nfy = 300.0\ncx = 159.5\ncy = 119.5\nk1 = -0.06\nrational = 1\n";
+        let t: toml::Table = text.parse().unwrap();
+        let l = LensModel::from_toml_table(&t, "x.toml").unwrap();
+        assert_eq!(l, barrel());
+
+        let bad = |text: &str| {
+            let t: toml::Table = text.parse().unwrap();
+            LensModel::from_toml_table(&t, "cam.toml")
+                .unwrap_err()
+                .to_string()
+        };
+        let e = bad("model = \"fisheye\"\nfx = 1\nfy = 1\ncx = 0\ncy = 0\n");
+        assert!(e.contains("cam.toml") && e.contains("fisheye"), "{e}");
+        let e = bad("model = \"opencv_radial\"\nfx = 1\nfy = 1\ncx = 0\n");
+        assert!(e.contains("missing cy"), "{e}");
+        let e = bad("model = \"opencv_radial\"\nfx = -1\nfy = 1\ncx = 0\ncy = 0\n");
+        assert!(e.contains("fx = -1"), "{e}");
+        let e = bad("model = \"opencv_radial\"\nfx = 1\nfy = 1\ncx = 0\ncy = 0\nk1 = \"big\"\n");
+        assert!(e.contains("k1 must be a number"), "{e}");
+        let e = bad("fx = 1\n");
+        assert!(e.contains("model"), "{e}");
+    }
+
+    #[test]
+    fn map_sources_are_the_model_within_the_fixed_point_step() {
+        let lens = general();
+        let map = UndistortMap::new(&lens, 320, 240).unwrap();
+        assert_eq!(map.outside(), 0, "a barrel lens keeps every source inside");
+        let mut worst = 0f64;
+        for y in 0..240 {
+            for x in 0..320 {
+                let (sx, sy) = map.source(x, y);
+                let (ex, ey) = lens.distort_pixel(x as f64, y as f64);
+                worst = worst.max((sx - ex).abs()).max((sy - ey).abs());
+            }
+        }
+        assert!(worst <= 0.5 / ONE as f64 + 1e-12, "{worst}");
+        assert!(
+            map.max_shift() > 5.0 && map.max_shift() < 12.0,
+            "{}",
+            map.max_shift()
+        );
+    }
+
+    /// Second implementation: floating-point bilinear sampling at the exact model position.
+    fn reference_sample(
+        src: &[u8],
+        w: usize,
+        h: usize,
+        c: usize,
+        ch: usize,
+        x: f64,
+        y: f64,
+    ) -> f64 {
+        let x = x.clamp(0.0, (w - 1) as f64);
+        let y = y.clamp(0.0, (h - 1) as f64);
+        let (x0, y0) = (
+            (x.floor() as usize).min(w - 2),
+            (y.floor() as usize).min(h - 2),
+        );
+        let (ax, ay) = (x - x0 as f64, y - y0 as f64);
+        let p = |xx: usize, yy: usize| src[(yy * w + xx) * c + ch] as f64;
+        (1.0 - ay) * ((1.0 - ax) * p(x0, y0) + ax * p(x0 + 1, y0))
+            + ay * ((1.0 - ax) * p(x0, y0 + 1) + ax * p(x0 + 1, y0 + 1))
+    }
+
+    #[test]
+    fn remap_matches_a_floating_point_reference() {
+        use rand::{Rng, SeedableRng};
+        let (w, h) = (64usize, 48usize);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(81);
+        // Smooth content, so the 1/256 px position quantisation moves values by far less than 1.
+        let phase: f64 = rng.gen();
+        let gray: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                (127.5 + 120.0 * (0.21 * x + 0.13 * y + phase).sin()) as u8
+            })
+            .collect();
+        let rgb: Vec<u8> = gray
+            .iter()
+            .flat_map(|&g| [g, 255 - g, g / 2 + rng.gen_range(0..3)])
+            .collect();
+        // Strong pincushion too, so that edge clamping is exercised.
+        for lens in [
+            LensModel {
+                fx: 60.0,
+                fy: 62.0,
+                cx: 31.5,
+                cy: 23.5,
+                k1: -0.06,
+                k2: 0.0,
+                p1: 0.001,
+                p2: 0.0,
+            },
+            LensModel {
+                fx: 60.0,
+                fy: 62.0,
+                cx: 30.0,
+                cy: 25.0,
+                k1: 0.2,
+                k2: 0.05,
+                p1: 0.0,
+                p2: -0.002,
+            },
+        ] {
+            let map = UndistortMap::new(&lens, w as u32, h as u32).unwrap();
+            let mut out = vec![0; w * h];
+            map.remap_gray(&gray, &mut out).unwrap();
+            let mut out3 = vec![0; 3 * w * h];
+            map.remap_rgb(&rgb, &mut out3).unwrap();
+            let mut worst = 0f64;
+            for y in 0..h {
+                for x in 0..w {
+                    let (sx, sy) = lens.distort_pixel(x as f64, y as f64);
+                    let g = reference_sample(&gray, w, h, 1, 0, sx, sy);
+                    worst = worst.max((out[y * w + x] as f64 - g).abs());
+                    for ch in 0..3 {
+                        let r = reference_sample(&rgb, w, h, 3, ch, sx, sy);
+                        worst = worst.max((out3[(y * w + x) * 3 + ch] as f64 - r).abs());
+                    }
+                }
+            }
+            assert!(worst < 1.0, "{lens:?}: {worst}");
+            if lens.k1 > 0.0 {
+                assert!(map.outside() > 0);
+            }
+        }
+    }
+
+    #[test]
+    fn ideal_lens_is_the_identity_and_sizes_are_checked() {
+        let lens = LensModel {
+            k1: 0.0,
+            ..barrel()
+        };
+        assert!(lens.is_ideal());
+        let map = UndistortMap::new(&lens, 320, 240).unwrap();
+        let src: Vec<u8> = (0..320 * 240).map(|i| (i * 7 % 251) as u8).collect();
+        let mut dst = vec![0; src.len()];
+        map.remap_gray(&src, &mut dst).unwrap();
+        assert_eq!(dst, src);
+        let e = map.remap_gray(&src[1..], &mut dst).unwrap_err().to_string();
+        assert!(e.contains("320x240") && e.contains("76799"), "{e}");
+        let e = map.remap_rgb(&src, &mut dst).unwrap_err();
+        assert!(matches!(e, ImagingError::BufferLength { .. }));
+        assert!(matches!(
+            UndistortMap::new(&lens, 1, 240),
+            Err(UndistortError::FrameTooSmall { .. })
+        ));
+        let nan = LensModel {
+            k2: f64::NAN,
+            ..barrel()
+        };
+        assert!(UndistortMap::new(&nan, 320, 240).is_err());
+    }
+}
