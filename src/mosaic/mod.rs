@@ -17,6 +17,7 @@ pub mod ransac;
 pub mod rigid;
 pub mod runner;
 pub mod sse;
+pub mod subpixel;
 pub mod tracker;
 
 pub use canvas::{Canvas, Overview};

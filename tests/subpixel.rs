@@ -1,0 +1,104 @@
+//! Issue 8's sub-pixel study on real texture (../shared/surfaces/): bias and spread of the thesis'
+//! inverse-SSE refinement against the parabola fit, a per-template inverse-compositional
+//! Lucas-Kanade step and the engine's direct registration, on known sub-pixel shifts with 8-bit
+//! noise. Run with `--nocapture` to see the tables (markdown, for the closing note).
+//!
+//! The thresholds come from measured runs (see the report) with a safety factor; what is asserted
+//! is the ordering the issue asks for, not the exact numbers.
+
+mod common;
+
+use brushcam::mosaic::subpixel::{study, Estimator, StudyConfig, StudyTable};
+use brushcam::sim::Surface;
+
+fn surfaces() -> Vec<(&'static str, Surface)> {
+    let mut out = Vec::new();
+    if let Some(p) = common::shared_surface("grace_hopper.jpg") {
+        // As printed at 300 dpi (the engine tests' placement).
+        out.push((
+            "photograph (grace_hopper.jpg, scale 1.5)",
+            Surface::from_image_file(&p, 1.5).expect("photograph loads"),
+        ));
+    }
+    if let Some(p) = common::shared_surface("printed_page_457dpi.png") {
+        out.push((
+            "printed page (printed_page_457dpi.png, scale 1)",
+            Surface::from_image_file(&p, 1.0).expect("page loads"),
+        ));
+    }
+    out
+}
+
+fn run(config: &StudyConfig) -> Vec<(&'static str, StudyTable)> {
+    surfaces()
+        .into_iter()
+        .map(|(name, s)| (name, study(&s, config).expect("study runs")))
+        .collect()
+}
+
+/// The better estimator (IC-LK with bicubic sampling) against the thesis' inverse SSE: smaller
+/// worst-case bias and smaller spread on both surfaces, with margins from the measured figures.
+#[test]
+fn lk_beats_inverse_sse_on_real_texture() {
+    let config = StudyConfig::default();
+    let tables = run(&config);
+    if tables.is_empty() {
+        return;
+    }
+    for (name, t) in &tables {
+        println!(
+            "\n{}\n",
+            t.markdown(&format!(
+                "{name}: template {}x{}, noise sigma {} levels, {} patches per fraction",
+                config.template_size,
+                config.template_size,
+                config.noise_sigma,
+                config.samples_per_step
+            ))
+        );
+        let thesis = t.summary(Estimator::InverseSse).unwrap();
+        let lk = t.summary(Estimator::LkBicubic).unwrap();
+        let parabola = t.summary(Estimator::Parabola).unwrap();
+        eprintln!("{name}: thesis {thesis:?}\n  lk {lk:?}\n  parabola {parabola:?}");
+        // Measured (seed 8), thesis / LK bicubic: max |bias| 0.093 / 0.017 px (photograph) and
+        // 0.085 / 0.019 px (page), ratios 5.4 and 4.6; RMS bias ratios 5.3 and 4.2; RMS std
+        // 0.187 / 0.026 and 0.196 / 0.064 px, ratios 7.2 and 3.1. Asserted with about 1.5x slack.
+        assert!(
+            lk.max_abs_bias * 3.0 < thesis.max_abs_bias,
+            "{name}: LK bias {lk:?} vs thesis {thesis:?}"
+        );
+        assert!(
+            lk.rms_bias * 2.5 < thesis.rms_bias,
+            "{name}: LK bias {lk:?} vs thesis {thesis:?}"
+        );
+        assert!(
+            lk.rms_std * 2.0 < thesis.rms_std,
+            "{name}: LK spread {lk:?} vs thesis {thesis:?}"
+        );
+        assert!(
+            lk.rmse * 2.0 < thesis.rmse,
+            "{name}: LK {lk:?} vs thesis {thesis:?}"
+        );
+        // The thesis' bias has the shape Eq. 2-3 predicts for a locally quadratic SSE (estimate
+        // f^2 / (f^2 + (1-f)^2)): pulled towards the nearer integer, below it for fractions
+        // 0.2-0.4, above it for 0.6-0.8 (measured about -0.07 and +0.06 px).
+        let mean_bias = |e: Estimator, ks: std::ops::RangeInclusive<usize>| {
+            let n = ks.clone().count() as f64;
+            ks.map(|k| t.stat(e, k).unwrap().bias).sum::<f64>() / n
+        };
+        let (low, high) = (
+            mean_bias(Estimator::InverseSse, 2..=4),
+            mean_bias(Estimator::InverseSse, 6..=8),
+        );
+        assert!(low < -0.03 && high > 0.03, "{name}: {low} {high}");
+        // The parabola sits between: better than the thesis, worse than LK.
+        assert!(parabola.rmse < thesis.rmse, "{name}");
+        assert!(lk.rmse < parabola.rmse, "{name}");
+        // The sample design holds: every estimator measured nearly every patch.
+        for e in Estimator::ALL {
+            let s = t.summary(e).unwrap();
+            let total = config.samples_per_step * t.fractions.len();
+            assert!(s.failed * 50 < total, "{name}: {e:?} failed {}", s.failed);
+        }
+    }
+}
