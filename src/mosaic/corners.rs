@@ -27,6 +27,8 @@ pub struct CornerDetector {
     measure: Vec<f32>,
     candidates: Vec<Corner>,
     grid: Vec<Vec<(f32, f32)>>,
+    /// `(width, height, margin)` the buffers were laid out for.
+    geometry: (usize, usize, usize),
 }
 
 impl CornerDetector {
@@ -46,6 +48,7 @@ impl CornerDetector {
             measure: Vec::new(),
             candidates: Vec::new(),
             grid: Vec::new(),
+            geometry: (0, 0, 0),
         }
     }
 
@@ -84,15 +87,21 @@ impl CornerDetector {
         if width <= 2 * m + 2 || height <= 2 * m + 2 {
             return;
         }
-        for buf in [
-            &mut self.ixx,
-            &mut self.iyy,
-            &mut self.ixy,
-            &mut self.tmp,
-            &mut self.measure,
-        ] {
-            buf.clear();
-            buf.resize(n, 0.0);
+        // Every pass reads only what an earlier pass of this call wrote, so the buffers are zeroed
+        // only when the geometry changes (the measure image must stay zero outside the region);
+        // zeroing five frame-sized f32 buffers on every call cost more than the derivatives.
+        if self.geometry != (width, height, m) {
+            self.geometry = (width, height, m);
+            for buf in [
+                &mut self.ixx,
+                &mut self.iyy,
+                &mut self.ixy,
+                &mut self.tmp,
+                &mut self.measure,
+            ] {
+                buf.clear();
+                buf.resize(n, 0.0);
+            }
         }
         // Eq. 4 and the products of Eq. 6, on rows m-r-1 .. h-m+r+1 (what the window needs).
         let (y0, y1) = (m - r, height - m + r);
@@ -261,15 +270,17 @@ fn separable_blur(
             }
         }
     }
-    // Horizontal: back into img.
+    // Horizontal: back into img, one shifted row slice per tap so that the loop vectorises
+    // (a per-pixel dot product over the taps does not: f32 sums are not reassociated).
     for y in (y0 + r)..(y1 - r) {
         let o = y * width;
-        for x in (x0 + r)..(x1 - r) {
-            let mut acc = 0.0;
-            for (k, &w) in kernel.iter().enumerate() {
-                acc += w * tmp[o + x + k - r];
+        let dst = &mut img[o + x0 + r..o + x1 - r];
+        dst.fill(0.0);
+        for (k, &w) in kernel.iter().enumerate() {
+            let src = &tmp[o + x0 + k..o + x1 - 2 * r + k];
+            for (d, s) in dst.iter_mut().zip(src) {
+                *d += w * s;
             }
-            img[o + x] = acc;
         }
     }
 }

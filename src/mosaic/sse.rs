@@ -30,8 +30,14 @@ pub fn sse_window(
     #[cfg(target_arch = "x86_64")]
     {
         if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            unsafe { sse_window_avx2(image, width, template, n, win, sse) };
+            if row_kernel_fits(image.len(), width, n, win) {
+                // SAFETY: the CPU supports AVX2 (checked just above) and every 16-byte row load
+                // stays inside `image` (checked by `row_kernel_fits`).
+                unsafe { sse_window_avx2_rows(image, width, template, n, win, sse) };
+            } else {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                unsafe { sse_window_avx2(image, width, template, n, win, sse) };
+            }
             return;
         }
     }
@@ -49,6 +55,75 @@ unsafe fn sse_window_avx2(
     sse: &mut [u32],
 ) {
     sse_kernel(image, width, template, n, win, sse)
+}
+
+/// Whether [`sse_window_avx2_rows`] applies: templates up to 16 wide, and the 16-byte load of
+/// the last candidate's last row ends inside the image.
+#[cfg(target_arch = "x86_64")]
+fn row_kernel_fits(len: usize, width: usize, n: usize, win: Window) -> bool {
+    let h = n / 2;
+    if n == 0 || n > 16 || win.wx == 0 || win.wy == 0 || win.x0 < h || win.y0 < h {
+        return false;
+    }
+    let last = (win.y0 + win.wy - 1 + n - 1 - h) * width + win.x0 + win.wx - 1 - h;
+    last + 16 <= len
+}
+
+/// The SSE search for templates up to 16 pixels wide, vectorised along each template row: one
+/// 16-lane i16 difference per row, squared and pair-summed by `pmaddwd`.
+///
+/// The window-column form of [`sse_kernel`] uses only 2 of 3 vector slots for the thesis'
+/// 17-wide window (search radius 8) and was 40 % of a thesis-preset `brushcam mosaic` run; this
+/// form does the 15x15 template at 17x17 offsets in about a quarter of the time (the `engine`
+/// bench's thesis figure), with results identical to the generic kernel (tests below).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sse_window_avx2_rows(
+    image: &[u8],
+    width: usize,
+    template: &[u8],
+    n: usize,
+    win: Window,
+    sse: &mut [u32],
+) {
+    use std::arch::x86_64::*;
+    let h = n / 2;
+    // Template rows widened to i16, lanes past `n` zero; the image lanes past `n` are masked to
+    // zero too, so they add nothing.
+    let mut rows = [_mm256_setzero_si256(); 16];
+    let mut lanes = [0i16; 16];
+    for (j, row) in rows.iter_mut().enumerate().take(n) {
+        for (i, l) in lanes.iter_mut().enumerate() {
+            *l = if i < n { template[j * n + i] as i16 } else { 0 };
+        }
+        *row = _mm256_loadu_si256(lanes.as_ptr() as *const __m256i);
+    }
+    for (i, l) in lanes.iter_mut().enumerate() {
+        *l = if i < n { -1 } else { 0 };
+    }
+    let mask = _mm256_loadu_si256(lanes.as_ptr() as *const __m256i);
+    let base = image.as_ptr();
+    for dy in 0..win.wy {
+        let top = (win.y0 + dy - h) * width + win.x0 - h;
+        for dx in 0..win.wx {
+            let mut acc = _mm256_setzero_si256();
+            let mut p = top + dx;
+            for row in rows.iter().take(n) {
+                // SAFETY: `row_kernel_fits` bounds the furthest load; every other one is before it.
+                let v = _mm256_cvtepu8_epi16(_mm_loadu_si128(base.add(p) as *const __m128i));
+                let d = _mm256_sub_epi16(_mm256_and_si256(v, mask), *row);
+                acc = _mm256_add_epi32(acc, _mm256_madd_epi16(d, d));
+                p += width;
+            }
+            let s4 = _mm_add_epi32(
+                _mm256_castsi256_si128(acc),
+                _mm256_extracti128_si256(acc, 1),
+            );
+            let s2 = _mm_add_epi32(s4, _mm_unpackhi_epi64(s4, s4));
+            let s1 = _mm_add_epi32(s2, _mm_shuffle_epi32(s2, 0b01));
+            sse[dy * win.wx + dx] = _mm_cvtsi128_si32(s1) as u32;
+        }
+    }
 }
 
 fn sse_window_generic(
@@ -133,6 +208,50 @@ mod tests {
                     }
                 }
                 assert_eq!(sse[dy * win.wx + dx], e);
+            }
+        }
+    }
+
+    /// The row-vectorised AVX2 kernel equals the generic one for every template size it takes,
+    /// with extreme pixel values (the largest squared differences) and windows at the image edge.
+    #[test]
+    fn row_kernel_matches_generic() {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            let mut rng = ChaCha8Rng::seed_from_u64(12);
+            let (w, h) = (61usize, 47usize);
+            for case in 0..200 {
+                let img: Vec<u8> = (0..w * h)
+                    .map(|_| {
+                        if case % 3 == 0 {
+                            255 * rng.gen_range(0..2u8)
+                        } else {
+                            rng.gen()
+                        }
+                    })
+                    .collect();
+                let n = 2 * rng.gen_range(0..8usize) + 1;
+                let tmpl: Vec<u8> = (0..n * n).map(|_| rng.gen()).collect();
+                let half = n / 2;
+                let wx = rng.gen_range(1..w - 2 * half);
+                let wy = rng.gen_range(1..h - 2 * half);
+                let win = Window {
+                    x0: half + rng.gen_range(0..=w - 2 * half - wx),
+                    y0: half + rng.gen_range(0..=h - 2 * half - wy),
+                    wx,
+                    wy,
+                };
+                let mut generic = vec![0; wx * wy];
+                sse_window_generic(&img, w, &tmpl, n, win, &mut generic);
+                if row_kernel_fits(img.len(), w, n, win) {
+                    let mut rows = vec![0; wx * wy];
+                    // SAFETY: AVX2 checked above, loads bounded by `row_kernel_fits`.
+                    unsafe { sse_window_avx2_rows(&img, w, &tmpl, n, win, &mut rows) };
+                    assert_eq!(rows, generic, "case {case}: n {n}, {win:?}");
+                }
+                let mut public = Vec::new();
+                sse_window(&img, w, &tmpl, n, win, &mut public);
+                assert_eq!(public, generic, "case {case}: n {n}, {win:?}");
             }
         }
     }
