@@ -14,6 +14,7 @@ pub mod keyframe;
 pub mod metrics;
 pub mod pyramid;
 pub mod ransac;
+pub mod refine;
 pub mod rigid;
 pub mod runner;
 pub mod sse;
