@@ -9,6 +9,7 @@ use anyhow::Context;
 use brushcam::console::app::{App, AppOptions};
 use brushcam::console::color::ColorMode;
 use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::graphics::{GraphicsState, PreviewChoice};
 use brushcam::console::session::default_sessions_dir;
 use brushcam::mosaic::EngineConfig;
 
@@ -32,6 +33,10 @@ pub struct ConsoleArgs {
     /// Colours: `auto` (truecolor if COLORTERM says so), `truecolor` or `256`.
     #[arg(long, default_value = "auto")]
     colors: String,
+    /// Preview drawing: `auto` (kitty graphics or sixel if the terminal answers that it speaks
+    /// one, else half-blocks), `halfblock`, `kitty` or `sixel`; `b` cycles at run time.
+    #[arg(long, default_value = "auto", value_name = "MODE")]
+    preview: String,
     /// Log file (default: <data dir>/brushcam/console.log).
     #[arg(long, value_name = "FILE")]
     log_file: Option<PathBuf>,
@@ -52,6 +57,12 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         other => ColorMode::from_name(other)
             .with_context(|| format!("--colors {other}: expected auto, truecolor or 256"))?,
     };
+    let preview = PreviewChoice::from_name(&args.preview).with_context(|| {
+        format!(
+            "--preview {}: expected auto, halfblock, kitty or sixel",
+            args.preview
+        )
+    })?;
     let model = MockModel::from_name(&args.mock_camera).with_context(|| {
         format!(
             "--mock-camera {}: expected fo323c or webcam",
@@ -84,6 +95,7 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         },
         buffer,
     );
+    app.state.graphics = GraphicsState::new(preview);
     app.start_engine()?;
     let result = brushcam::console::run::run(&mut app);
     let last = app.state.last_save.clone();

@@ -47,6 +47,8 @@ pub enum Action {
     /// Pan the preview by cells.
     Pan(i8, i8),
     ToggleHistogramLog,
+    /// Next preview graphics mode: half-blocks, kitty, sixel (those the terminal speaks).
+    TogglePreviewGraphics,
     /// Steer the simulated scanner: world pixels and radians.
     Steer(f64, f64, f64),
     /// Switch the simulated scanner between its scripted path and key steering.
@@ -101,6 +103,7 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('+') | KeyCode::Char('=') => Action::ZoomIn,
         KeyCode::Char('-') => Action::ZoomOut,
         KeyCode::Char('g') => Action::ToggleHistogramLog,
+        KeyCode::Char('b') => Action::TogglePreviewGraphics,
         KeyCode::Char('i') | KeyCode::Char('I') => Action::Steer(0.0, -steer, 0.0),
         KeyCode::Char('k') | KeyCode::Char('K') => Action::Steer(0.0, steer, 0.0),
         KeyCode::Char('j') | KeyCode::Char('J') => Action::Steer(-steer, 0.0, 0.0),
@@ -149,6 +152,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("+ / -", "zoom in / out"),
     ("arrows (preview)", "pan"),
     ("g", "histogram linear / log"),
+    ("b", "preview: half-blocks / kitty / sixel graphics"),
     ("i j k l (I J K L)", "steer the simulated scanner (x4)"),
     ("u / o", "turn the simulated scanner"),
     ("p", "scripted path / key steering"),

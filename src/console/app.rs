@@ -337,6 +337,10 @@ impl App {
                     .pan_cells(4.0 * dx as f64, 2.0 * dy as f64, centre);
             }
             Action::ToggleHistogramLog => self.state.histogram_log = !self.state.histogram_log,
+            Action::TogglePreviewGraphics => match self.state.graphics.toggle() {
+                Ok(m) => self.state.info(format!("preview: {}", m.label())),
+                Err(why) => self.state.error(why),
+            },
             Action::Steer(dx, dy, dt) => {
                 if !self.rig.steer(dx, dy, dt) {
                     self.state.error("no simulated scanner to steer");

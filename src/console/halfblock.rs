@@ -53,7 +53,12 @@ pub struct Viewport {
 impl Viewport {
     /// The whole `src_w` x `src_h` source, centred in `cols` x `2 rows` sub-pixels.
     pub fn fit(src_w: u32, src_h: u32, cols: u16, rows: u16) -> Self {
-        let (sw, sh) = (cols.max(1) as f64, 2.0 * rows.max(1) as f64);
+        Self::fit_grid(src_w, src_h, cols.max(1) as usize, 2 * rows.max(1) as usize)
+    }
+
+    /// The whole source centred in a `grid_w` x `grid_h` grid of square pixels.
+    pub fn fit_grid(src_w: u32, src_h: u32, grid_w: usize, grid_h: usize) -> Self {
+        let (sw, sh) = (grid_w.max(1) as f64, grid_h.max(1) as f64);
         let step = (src_w as f64 / sw).max(src_h as f64 / sh).max(1e-9);
         Viewport {
             x0: src_w as f64 / 2.0 - sw * step / 2.0,
@@ -103,6 +108,8 @@ pub type Outline<'a> = (&'a [(f64, f64)], [u8; 3]);
 #[derive(Debug, Default)]
 pub struct HalfBlock {
     pub palette: Palette,
+    /// Size of one square of the hole checker pattern in grid pixels (`(1, 1)` when 0).
+    pub checker: (usize, usize),
     cols: usize,
     rows: usize,
     rgb: Vec<[u8; 3]>,
@@ -134,7 +141,17 @@ impl HalfBlock {
 
     /// Samples `src` through `view` into the sub-pixel grid of `area`, without drawing.
     pub fn sample(&mut self, src: &ImageRef<'_>, view: &Viewport, area: Rect) {
-        let (cols, rows) = (area.width as usize, 2 * area.height as usize);
+        self.sample_grid(src, view, area.width as usize, 2 * area.height as usize);
+    }
+
+    /// The sampled grid, row-major RGB (what the kitty / sixel preview encodes).
+    pub fn pixels(&self) -> &[[u8; 3]] {
+        &self.rgb[..self.cols * self.rows]
+    }
+
+    /// Samples `src` through `view` into a `cols` x `rows` grid of any density (the graphics
+    /// preview samples at the terminal's pixel resolution, the half-block one at two a cell).
+    pub fn sample_grid(&mut self, src: &ImageRef<'_>, view: &Viewport, cols: usize, rows: usize) {
         self.cols = cols;
         self.rows = rows;
         let n = cols * rows;
@@ -202,7 +219,8 @@ impl HalfBlock {
                     && jj < self.col_last[i]
                 {
                     self.kind[k] = SubPixel::Hole;
-                    self.rgb[k] = self.palette.hole[(i + j) & 1];
+                    let (bx, by) = (self.checker.0.max(1), self.checker.1.max(1));
+                    self.rgb[k] = self.palette.hole[(i / bx + j / by) & 1];
                 }
             }
         }
@@ -217,6 +235,41 @@ impl HalfBlock {
                 corners[(k + 1) % corners.len()].1,
             );
             self.line(a, b, rgb);
+        }
+    }
+
+    /// As [`HalfBlock::outline`] with a square pen `width` grid pixels wide, so the footprint
+    /// stays visible at pixel resolution.
+    pub fn outline_width(
+        &mut self,
+        view: &Viewport,
+        corners: &[(f64, f64)],
+        rgb: [u8; 3],
+        width: usize,
+    ) {
+        let r = width.max(1) as f64 / 2.0;
+        // Parallel one-pixel lines across the pen: cheap and exact for axis-aligned edges.
+        let n = width.max(1);
+        for o in 0..n {
+            let off = o as f64 - r + 0.5;
+            for k in 0..corners.len() {
+                let a = view.to_sub(corners[k].0, corners[k].1);
+                let (bx, by) = corners[(k + 1) % corners.len()];
+                let b = view.to_sub(bx, by);
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let len = dx.hypot(dy);
+                if len < 1e-9 {
+                    continue;
+                }
+                // Normal offset, plus a square cap so corners close.
+                let (nx, ny) = (-dy / len * off, dx / len * off);
+                let (ex, ey) = (dx / len * r, dy / len * r);
+                self.line(
+                    (a.0 + nx - ex, a.1 + ny - ey),
+                    (b.0 + nx + ex, b.1 + ny + ey),
+                    rgb,
+                );
+            }
         }
     }
 

@@ -6,7 +6,8 @@
 //! blocks the engine. The app state ([`app::App`]) is separate from drawing ([`ui`]), so it is
 //! tested without a terminal; [`run`] owns the terminal.
 //!
-//! - [`color`], [`halfblock`], [`view`]: the preview widget and its view state;
+//! - [`color`], [`halfblock`], [`view`]: the preview widget and its view state; [`graphics`]: the
+//!   sharper kitty / sixel preview where the terminal speaks one;
 //! - [`speed`]: the hand-speed guard of thesis Eq. 22 and the tracker search window;
 //! - [`action`]: operator actions and their key bindings;
 //! - [`component`]: the `Component` trait panels and overlays implement;
@@ -22,6 +23,7 @@ pub mod color;
 pub mod component;
 pub mod devices;
 pub mod engine_link;
+pub mod graphics;
 pub mod halfblock;
 pub mod logging;
 pub mod panels;

@@ -72,6 +72,8 @@ fn setup() -> Result<(TerminalGuard, Terminal<CrosstermBackend<Stdout>>), Consol
 pub fn run(app: &mut App) -> Result<(), ConsoleError> {
     install_panic_hook();
     let (_guard, mut terminal) = setup()?;
+    // The graphics query reads its answer from stdin: before any input is read.
+    super::graphics::detect(&mut app.state.graphics, super::graphics::QUERY_TIMEOUT);
     let mut ui = Ui::new();
     let mut next_draw = Instant::now();
     loop {
@@ -100,6 +102,10 @@ pub fn run(app: &mut App) -> Result<(), ConsoleError> {
         next_draw = now + FRAME_PERIOD;
         app.tick(now);
         execute!(terminal.backend_mut(), BeginSynchronizedUpdate).map_err(term_err)?;
+        if std::mem::take(&mut app.state.graphics.full_redraw) {
+            // A kitty / sixel picture was overdrawn; the buffer diff would not send it again.
+            terminal.clear().map_err(term_err)?;
+        }
         let drawn = terminal
             .draw(|f| {
                 let area = f.area();

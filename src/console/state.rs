@@ -129,6 +129,8 @@ pub struct ConsoleState {
     pub color_mode: ColorMode,
     /// Mosaic size in world pixels (covered bounds).
     pub mosaic_size: Option<(u64, u64)>,
+    /// Half-blocks or kitty / sixel graphics for the preview.
+    pub graphics: super::graphics::GraphicsState,
 }
 
 impl ConsoleState {
@@ -165,6 +167,7 @@ impl ConsoleState {
             scripted: false,
             color_mode,
             mosaic_size: None,
+            graphics: super::graphics::GraphicsState::default(),
         }
     }
 

@@ -105,6 +105,8 @@ pub struct Ui {
     pub preview: PreviewPanel,
     pub status: StatusPanel,
     pub log: LogPanel,
+    /// An overlay covered the screen at the last draw.
+    overlay_was_open: bool,
 }
 
 impl Ui {
@@ -116,7 +118,11 @@ impl Ui {
     pub fn draw(&mut self, app: &mut App, area: Rect, buf: &mut Buffer) {
         let a = layout(area);
         let pi = a.preview_inner();
+        // A sharper preview needs a larger overview from the engine.
+        app.state.view.density = app.state.graphics.density();
         app.preview_area(pi.width, pi.height);
+        // Pictures would cover the overlay's text: half-blocks while one is open.
+        self.preview.suppress_graphics = app.overlay_open();
         let state = &app.state;
         self.camera.draw(state, a.camera, buf);
         self.light.draw(state, a.light, buf);
@@ -125,6 +131,12 @@ impl Ui {
         self.status.draw(state, a.status, buf);
         self.log.draw(state, a.log, buf);
         Paragraph::new(bar_line(state)).render(a.bar, buf);
+        let open = app.overlay_open();
+        if self.overlay_was_open && !open && self.preview.drew_graphic {
+            // The overlay overdrew the picture, whose cells the buffer diff skips.
+            app.state.graphics.full_redraw = true;
+        }
+        self.overlay_was_open = open;
         app.draw_overlay(area, buf);
         app.count_draw();
     }

@@ -21,6 +21,10 @@ pub struct PreviewView {
     pub follow: bool,
     /// Show the live camera image instead of the mosaic.
     pub live: bool,
+    /// Image pixels a terminal cell shows, across and down: `(1, 2)` for half-blocks, the font's
+    /// cell size in pixels for kitty / sixel graphics (so the overview asked of the engine is
+    /// sharp enough).
+    pub density: (f64, f64),
     /// World pixels per sub-pixel of the last view (for panning by cells).
     last_world_per_sub: f64,
 }
@@ -32,6 +36,7 @@ impl Default for PreviewView {
             center: None,
             follow: false,
             live: false,
+            density: (1.0, 2.0),
             last_world_per_sub: 1.0,
         }
     }
@@ -65,11 +70,13 @@ impl PreviewView {
     }
 
     /// Overview size to ask the engine for, for a `cols` x `rows` cell panel: the panel's
-    /// sub-pixels times the zoom (so a zoomed view is not upsampled), capped.
+    /// sub-pixels (at [`PreviewView::density`]) times the zoom (so a zoomed view is not
+    /// upsampled), capped.
     pub fn overview_request(&self, cols: u16, rows: u16) -> (u32, u32) {
         let z = if self.live { 1.0 } else { self.zoom };
-        let w = (cols.max(1) as f64 * z).round() as u32;
-        let h = (2.0 * rows.max(1) as f64 * z).round() as u32;
+        let (dx, dy) = (self.density.0.max(1.0), self.density.1.max(1.0));
+        let w = (cols.max(1) as f64 * dx * z).round() as u32;
+        let h = (rows.max(1) as f64 * dy * z).round() as u32;
         let k = (w.max(h) as f64 / MAX_OVERVIEW_SIDE as f64).max(1.0);
         (
             ((w as f64 / k) as u32).max(1),
@@ -96,12 +103,25 @@ impl PreviewView {
         cols: u16,
         rows: u16,
     ) -> Viewport {
-        let (sw, sh) = (cols.max(1) as f64, 2.0 * rows.max(1) as f64);
+        self.viewport_grid(ov, camera, cols, (cols as usize, 2 * rows as usize))
+    }
+
+    /// The viewport over `ov`'s pixels for a panel `cols` cells wide sampled as a `grid` of
+    /// square pixels (`(cols, 2 rows)` for half-blocks, the panel's pixel size for graphics).
+    pub fn viewport_grid(
+        &mut self,
+        ov: &Overview,
+        camera: (f64, f64),
+        cols: u16,
+        grid: (usize, usize),
+    ) -> Viewport {
+        let (sw, sh) = (grid.0.max(1) as f64, grid.1.max(1) as f64);
         let world_w = ov.width as f64 * ov.scale;
         let world_h = ov.height as f64 * ov.scale;
         let fit = (world_w / sw).max(world_h / sh).max(1e-9);
         let wps = fit / self.zoom.max(MIN_ZOOM);
-        self.last_world_per_sub = wps;
+        // Panning goes by cells whatever the grid's density.
+        self.last_world_per_sub = wps * sw / cols.max(1) as f64;
         let (cx, cy) = self.world_center(ov, camera);
         Viewport {
             x0: (cx - sw * wps / 2.0 - ov.origin_x) / ov.scale,

@@ -13,8 +13,19 @@ use super::super::state::ConsoleState;
 #[derive(Debug, Default)]
 pub struct HelpOverlay;
 
+/// The preview mode in force and what `b` cycles through.
+pub fn graphics_line(state: &ConsoleState) -> String {
+    let g = &state.graphics;
+    let modes: Vec<&str> = g.available().iter().map(|m| m.name()).collect();
+    format!(
+        " preview: {} (b cycles {}) ",
+        g.mode.label(),
+        modes.join(" / ")
+    )
+}
+
 impl Component for HelpOverlay {
-    fn draw(&mut self, _state: &ConsoleState, area: Rect, buf: &mut Buffer) {
+    fn draw(&mut self, state: &ConsoleState, area: Rect, buf: &mut Buffer) {
         Clear.render(area, buf);
         let rows = HELP
             .iter()
@@ -24,7 +35,8 @@ impl Component for HelpOverlay {
                 Block::default()
                     .borders(Borders::ALL)
                     .border_style(Style::default().fg(Color::Cyan))
-                    .title(" Keys (any key closes) "),
+                    .title(" Keys (any key closes) ")
+                    .title_bottom(graphics_line(state)),
             )
             .render(area, buf);
     }
