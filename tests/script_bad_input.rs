@@ -39,6 +39,52 @@ fn script_errors_name_file_line_and_column() {
 }
 
 #[test]
+fn calibrate_steps_parse_with_their_options_and_errors_name_the_word() {
+    use brushcam::script::parse::{CalibrateOptions, CalibrationMeasure, Compare, Expectation};
+    use brushcam::script::Command;
+    let s = parse(
+        "calibrate white\ncalibrate white snapshots 8 to \"my profile\" speed 80 target 240 dark\n\
+         calibrate white frames 4\nexpect calibration wb_red between 0.99 1.01\n",
+        Path::new("c.bscr"),
+    )
+    .unwrap();
+    let cmds: Vec<&Command> = s.steps.iter().map(|s| &s.command).collect();
+    assert_eq!(cmds[0], &Command::Calibrate(CalibrateOptions::default()));
+    assert_eq!(
+        cmds[1],
+        &Command::Calibrate(CalibrateOptions {
+            snapshots: 8,
+            output: Some("my profile".into()),
+            max_speed_mm_s: Some(80.0),
+            target: Some(240),
+            dark: true,
+        })
+    );
+    assert_eq!(
+        cmds[2],
+        &Command::Calibrate(CalibrateOptions {
+            snapshots: 4,
+            ..CalibrateOptions::default()
+        })
+    );
+    assert_eq!(
+        cmds[3],
+        &Command::Expect(Expectation::Calibration(
+            CalibrationMeasure::WbRed,
+            Compare::Between(0.99, 1.01)
+        ))
+    );
+    assert!(script_error("calibrate white snapshots 1\n")
+        .starts_with("bad.bscr:1:17: a flat field needs at least 2 snapshots"));
+    assert!(script_error("calibrate white speed 0\n").starts_with("bad.bscr:1:23: speed 0 mm/s"));
+    assert!(script_error("calibrate white target 0\n").starts_with("bad.bscr:1:24: target 0"));
+    assert!(script_error("calibrate white quickly\n").starts_with("bad.bscr:1:17: `quickly`"));
+    assert!(script_error("calibrate black\n").starts_with("bad.bscr:1:11: `black`"));
+    assert!(script_error("expect calibration flatness below 1\n").starts_with("bad.bscr:1:20:"));
+    assert!(script_error("expect frame sharpness below 1\n").starts_with("bad.bscr:1:14:"));
+}
+
+#[test]
 fn a_bad_script_runs_nothing() {
     // The CLI parses every file first: a typo in the second file leaves the devices untouched.
     let tmp = tempfile::tempdir().unwrap();
@@ -296,6 +342,18 @@ const WORDS: &[&str] = &[
     "max",
     "tracking",
     "ok",
+    "calibrate",
+    "white",
+    "snapshots",
+    "speed",
+    "target",
+    "dark",
+    "calibration",
+    "flat_rms",
+    "wb_red",
+    "frame",
+    "flatness",
+    "channel_spread",
     "3",
     "-2.5",
     "0.002",

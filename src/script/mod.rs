@@ -5,8 +5,10 @@
 //! - [`parse`]: [`Script`], [`Step`], [`Command`] and [`ParseError`] (file:line:column);
 //! - [`rig`]: the devices (lockstep mock camera, simulated LED controller behind a pty);
 //! - [`run`]: [`Runner`], [`StepOutcome`], [`ScriptReport`];
-//! - [`junit`]: JUnit XML for CI.
+//! - [`junit`]: JUnit XML for CI;
+//! - `calibrate`: the `calibrate white` step on the rig's camera and lights.
 
+mod calibrate;
 pub mod junit;
 pub mod parse;
 pub mod rig;
@@ -31,6 +33,9 @@ pub enum ScriptError {
     Session(#[from] crate::session::SessionError),
     #[error(transparent)]
     Sequence(#[from] crate::sequence::SequenceError),
+    /// The white calibration failed (the error names the step and what it measured).
+    #[error("calibration: {0}")]
+    Calibration(#[from] crate::calibration::CalibrationError),
     /// A configuration file is unusable for a script.
     #[error("{}: {message}", path.display())]
     Config { path: PathBuf, message: String },
@@ -51,31 +56,42 @@ pub enum ScriptError {
 impl ScriptError {
     /// The error class `expect fail KIND` matches.
     pub fn fail_kind(&self) -> parse::FailKind {
-        use crate::device::camera::ErrorKind as C;
-        use crate::device::light::ErrorKind as L;
+        use crate::calibration::CalibrationError as Cal;
         use parse::FailKind as F;
         match self {
-            ScriptError::Camera(e) => match e.kind() {
-                C::Timeout => F::Timeout,
-                C::NotConnected => F::NotConnected,
-                C::OutOfRange => F::OutOfRange,
-                C::NotSupported => F::NotSupported,
-                C::Lost => F::Lost,
-                C::Config => F::Config,
-                _ => F::Device,
-            },
-            ScriptError::Light(e) => match e.kind() {
-                L::Timeout => F::Timeout,
-                L::NotConnected => F::NotConnected,
-                L::OutOfRange => F::OutOfRange,
-                L::Config => F::Config,
-                _ => F::Device,
-            },
+            ScriptError::Camera(e) | ScriptError::Calibration(Cal::Camera(e)) => camera_kind(e),
+            ScriptError::Light(e) | ScriptError::Calibration(Cal::Light(e)) => light_kind(e),
             ScriptError::Config { .. } => F::Config,
             ScriptError::NotConnected => F::NotConnected,
             ScriptError::NoFrame { .. } => F::Timeout,
             ScriptError::Unsupported { .. } => F::NotSupported,
             _ => F::Device,
         }
+    }
+}
+
+fn camera_kind(e: &crate::device::camera::CameraError) -> parse::FailKind {
+    use crate::device::camera::ErrorKind as C;
+    use parse::FailKind as F;
+    match e.kind() {
+        C::Timeout => F::Timeout,
+        C::NotConnected => F::NotConnected,
+        C::OutOfRange => F::OutOfRange,
+        C::NotSupported => F::NotSupported,
+        C::Lost => F::Lost,
+        C::Config => F::Config,
+        _ => F::Device,
+    }
+}
+
+fn light_kind(e: &crate::device::light::LightError) -> parse::FailKind {
+    use crate::device::light::ErrorKind as L;
+    use parse::FailKind as F;
+    match e.kind() {
+        L::Timeout => F::Timeout,
+        L::NotConnected => F::NotConnected,
+        L::OutOfRange => F::OutOfRange,
+        L::Config => F::Config,
+        _ => F::Device,
     }
 }

@@ -190,6 +190,10 @@ pub enum Expectation {
     Counter(Counter, Compare),
     Mosaic(MosaicMeasure, Compare),
     PoseError(PoseErrorKind, Compare),
+    /// A figure of the last white calibration.
+    Calibration(CalibrationMeasure, Compare),
+    /// A figure of the last frame.
+    Frame(FrameMeasure, Compare),
     /// The last re-acquisition registered against the mosaic (with inliers).
     Reacquired,
 }
@@ -277,6 +281,106 @@ pub enum Fault {
     EngineNormal,
 }
 
+/// Options of `calibrate white`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrateOptions {
+    /// White snapshots for the flat field.
+    pub snapshots: u64,
+    /// Where the profile is written (a folder or a `.toml` path); `None`: a new folder under
+    /// `calibration/` of the run's output folder.
+    pub output: Option<PathBuf>,
+    /// The operator's fastest hand movement, mm/s (Eq. 22); `None`: the workflow's default.
+    pub max_speed_mm_s: Option<f64>,
+    /// Ceiling of the 99.9th percentile in the gain step; `None`: the workflow's default.
+    pub target: Option<u8>,
+    /// Take a dark frame with the lights off before the snapshots.
+    pub dark: bool,
+}
+
+impl Default for CalibrateOptions {
+    fn default() -> Self {
+        CalibrateOptions {
+            snapshots: 16,
+            output: None,
+            max_speed_mm_s: None,
+            target: None,
+            dark: false,
+        }
+    }
+}
+
+/// Figures of the last `calibrate white` step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CalibrationMeasure {
+    /// Worst channel's illumination non-uniformity of the flat field, fraction.
+    Nonuniformity,
+    /// Worst channel's noise left before smoothing, fraction.
+    FlatRms,
+    /// Red mean / green mean after the white balance.
+    WbRed,
+    /// Blue mean / green mean after the white balance.
+    WbBlue,
+    /// Snapshots the flat field used.
+    Snapshots,
+    /// The gain's raw value.
+    Gain,
+    /// Light level of the square light (0..steps).
+    LightLevel,
+    /// Shutter in force, milliseconds.
+    ExposureMs,
+    /// Eq. 22 bound, milliseconds.
+    BoundMs,
+}
+
+impl CalibrationMeasure {
+    /// The word a script uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            CalibrationMeasure::Nonuniformity => "nonuniformity",
+            CalibrationMeasure::FlatRms => "flat_rms",
+            CalibrationMeasure::WbRed => "wb_red",
+            CalibrationMeasure::WbBlue => "wb_blue",
+            CalibrationMeasure::Snapshots => "snapshots",
+            CalibrationMeasure::Gain => "gain",
+            CalibrationMeasure::LightLevel => "light_level",
+            CalibrationMeasure::ExposureMs => "exposure_ms",
+            CalibrationMeasure::BoundMs => "bound_ms",
+        }
+    }
+
+    pub const ALL: [CalibrationMeasure; 9] = [
+        CalibrationMeasure::Nonuniformity,
+        CalibrationMeasure::FlatRms,
+        CalibrationMeasure::WbRed,
+        CalibrationMeasure::WbBlue,
+        CalibrationMeasure::Snapshots,
+        CalibrationMeasure::Gain,
+        CalibrationMeasure::LightLevel,
+        CalibrationMeasure::ExposureMs,
+        CalibrationMeasure::BoundMs,
+    ];
+}
+
+/// Figures of the last frame (as converted, after any flat field).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameMeasure {
+    /// Worst channel's RMS deviation of 16x16 block means from the channel mean, fraction,
+    /// a tenth of the frame's width of border skipped: how flat a white target looks.
+    Flatness,
+    /// Largest minus smallest channel mean, digital numbers.
+    ChannelSpread,
+}
+
+impl FrameMeasure {
+    /// The word a script uses.
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameMeasure::Flatness => "flatness",
+            FrameMeasure::ChannelSpread => "channel_spread",
+        }
+    }
+}
+
 /// One step.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
@@ -298,9 +402,7 @@ pub enum Command {
         kind: FailKind,
         step: Box<Command>,
     },
-    Calibrate {
-        frames: u64,
-    },
+    Calibrate(CalibrateOptions),
     Scan(ScanCommand),
     Move(MoveCommand),
     Fault(Fault),
@@ -634,12 +736,50 @@ fn command(l: &mut Line) -> PResult<Command> {
         "expect" => expectation(l)?,
         "calibrate" => {
             l.keyword(&["white"])?;
-            let frames = if l.accept("frames") {
-                l.count("a frame count", 10_000)?
-            } else {
-                16
-            };
-            Command::Calibrate { frames }
+            let mut o = CalibrateOptions::default();
+            while let Some(k) = l.peek() {
+                let col = l.column();
+                l.pos += 1;
+                match k {
+                    // `frames` is the older spelling of `snapshots`.
+                    "snapshots" | "frames" => {
+                        o.snapshots = l.count("a snapshot count", 10_000)?;
+                        if o.snapshots < 2 {
+                            return Err((col, "a flat field needs at least 2 snapshots".into()));
+                        }
+                    }
+                    "to" => o.output = Some(l.path("a profile folder or .toml file")?),
+                    "speed" => {
+                        let col = l.column();
+                        let v = l.number("the fastest hand speed (mm/s)")?;
+                        if !(v > 0.0 && v <= 10_000.0) {
+                            return Err((
+                                col,
+                                format!("speed {v} mm/s: expected more than 0, at most 10000"),
+                            ));
+                        }
+                        o.max_speed_mm_s = Some(v);
+                    }
+                    "target" => {
+                        let col = l.column();
+                        let v = l.count("the 99.9th percentile ceiling", 255)?;
+                        if v == 0 {
+                            return Err((col, "target 0: expected 1 to 255".into()));
+                        }
+                        o.target = Some(v as u8);
+                    }
+                    "dark" => o.dark = true,
+                    _ => {
+                        return Err((
+                            col,
+                            format!(
+                            "`{k}`: expected snapshots N, to PATH, speed MM_S, target N or dark"
+                        ),
+                        ))
+                    }
+                }
+            }
+            Command::Calibrate(o)
         }
         "scan" => match l.keyword(&["start", "stop", "reset", "save"])? {
             "start" => {
@@ -796,6 +936,8 @@ fn expectation(l: &mut Line) -> PResult<Command> {
         "pose_error",
         "fail",
         "reacquired",
+        "calibration",
+        "frame",
         "frames",
         "processed",
         "lost",
@@ -909,6 +1051,22 @@ fn expectation(l: &mut Line) -> PResult<Command> {
             Expectation::PoseError(k, l.compare()?)
         }
         "reacquired" => Expectation::Reacquired,
+        "calibration" => {
+            let names = CalibrationMeasure::ALL.map(CalibrationMeasure::name);
+            let word = l.keyword(&names)?;
+            let m = CalibrationMeasure::ALL
+                .into_iter()
+                .find(|m| m.name() == word)
+                .unwrap_or(CalibrationMeasure::Nonuniformity);
+            Expectation::Calibration(m, l.compare()?)
+        }
+        "frame" => {
+            let m = match l.keyword(&["flatness", "channel_spread"])? {
+                "flatness" => FrameMeasure::Flatness,
+                _ => FrameMeasure::ChannelSpread,
+            };
+            Expectation::Frame(m, l.compare()?)
+        }
         counter => {
             let c = match counter {
                 "frames" => Counter::Frames,

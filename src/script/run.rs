@@ -20,9 +20,11 @@ use crate::mosaic::{Canvas, Engine, EngineConfig, FrameReport, TrackStatus};
 use crate::session::{reacquire, Reacquired, ScanSession, SessionInfo, SessionOptions};
 use crate::stream::{drop_oldest, DropReceiver, DropSender};
 
+use super::calibrate::{self, CalibrationResult};
 use super::parse::{
-    Channel, Command, Compare, ConnectTarget, Counter, Expectation, FailKind, Fault, HistStat,
-    LightSet, MosaicMeasure, MoveCommand, PoseErrorKind, ScanCommand, Script, TrackingWord,
+    CalibrateOptions, CalibrationMeasure, Channel, Command, Compare, ConnectTarget, Counter,
+    Expectation, FailKind, Fault, FrameMeasure, HistStat, LightSet, MosaicMeasure, MoveCommand,
+    PoseErrorKind, ScanCommand, Script, TrackingWord,
 };
 use super::rig::Rig;
 use super::ScriptError;
@@ -128,7 +130,8 @@ from_error!(
     crate::device::light::LightError,
     crate::mosaic::EngineError,
     crate::session::SessionError,
-    crate::sequence::SequenceError
+    crate::sequence::SequenceError,
+    crate::calibration::CalibrationError
 );
 
 type StepResult = Result<String, StepFailure>;
@@ -187,6 +190,11 @@ pub struct Runner {
     reacquired: Option<Reacquired>,
     script_dir: PathBuf,
     script_name: String,
+    /// What the last `calibrate white` found.
+    calibration: Option<CalibrationResult>,
+    /// The last frame as converted (RGB), kept for `expect frame ...`; reused between frames.
+    last_rgb: Vec<u8>,
+    last_size: (u32, u32),
 }
 
 /// Frames of the simulated scanner's path are one frame period apart at this rate.
@@ -212,6 +220,9 @@ impl Runner {
             reacquired: None,
             script_dir: PathBuf::from("."),
             script_name: String::new(),
+            calibration: None,
+            last_rgb: Vec::new(),
+            last_size: (0, 0),
         }
     }
 
@@ -366,7 +377,10 @@ impl Runner {
                         }));
                     }
                     cam.set_raw(*feature, *value as u32)?;
-                    Ok(format!("{feature} raw {} read back", cam.get_raw(*feature)?))
+                    Ok(format!(
+                        "{feature} raw {} read back",
+                        cam.get_raw(*feature)?
+                    ))
                 } else {
                     cam.set_absolute(*feature, *value)?;
                     let unit = info.absolute.map(|a| a.unit.symbol()).unwrap_or_default();
@@ -436,9 +450,7 @@ impl Runner {
                     }
                 }
             },
-            Command::Calibrate { .. } => Err(StepFailure::Error(ScriptError::Unsupported {
-                what: "the white calibration workflow is not in this build yet (src/calibration, issue 6)".into(),
-            })),
+            Command::Calibrate(o) => self.calibrate(o),
             Command::Scan(s) => self.scan_command(s),
             Command::Move(m) => self.move_command(m),
             Command::Fault(f) => self.fault(f),
@@ -454,7 +466,12 @@ impl Runner {
                 if self.scan.active {
                     self.scan.needs_reacquire = true;
                 }
-                Ok(format!("reconnected {}", self.rig.as_ref().map_or(String::new(), |r| r.camera.identity().to_string())))
+                Ok(format!(
+                    "reconnected {}",
+                    self.rig
+                        .as_ref()
+                        .map_or(String::new(), |r| r.camera.identity().to_string())
+                ))
             }
         }
     }
@@ -574,6 +591,9 @@ impl Runner {
             }
         };
         self.histogram = Some(RgbHistogram::from_rgb(converted.rgb, 4));
+        self.last_rgb.clear();
+        self.last_rgb.extend_from_slice(converted.rgb);
+        self.last_size = (frame.width, frame.height);
         if !self.scan.active || self.scan.frozen {
             return Ok(());
         }
@@ -705,6 +725,40 @@ impl Runner {
             writer.write_truth(&rel)?;
         }
         Ok(format!("{} frames to {}", writer.len(), out.display()))
+    }
+
+    // ---- calibration ------------------------------------------------------------------------
+
+    /// `calibrate white`: the guided white-target calibration on the rig; the camera keeps its
+    /// settings and the runner's pipeline (histogram, frame figures, scans) applies the new gain
+    /// map from the next frame on.
+    fn calibrate(&mut self, o: &CalibrateOptions) -> StepResult {
+        let output = match &o.output {
+            Some(p) => self.out_path(p),
+            None => calibrate::default_output(&self.options.work_dir, &self.script_name),
+        };
+        let seed = self.counters.frames;
+        let rig = self.rig_or_connect()?;
+        let centre = Pose::new(rig.centre.0, rig.centre.1, 0.0);
+        // The old gain map must not be folded into the new measurements: the workflow reads raw
+        // frames, the pipeline is only the runner's.
+        let (result, flat) = calibrate::run_white(rig, o, output, seed)?;
+        if rig.mock.is_some() {
+            self.last_true = Some(centre);
+        }
+        self.pipeline.set_flat_field(Some(flat));
+        self.histogram = None;
+        let msg = format!(
+            "profile {}: {} snapshots, illumination non-uniformity {:.1} %, R/G {:.4}, B/G {:.4}; gain map in force ({})",
+            result.profile.display(),
+            result.snapshots,
+            100.0 * result.nonuniformity,
+            result.wb_residual[0],
+            result.wb_residual[2],
+            result.summary
+        );
+        self.calibration = Some(result);
+        Ok(msg)
     }
 
     // ---- scan -------------------------------------------------------------------------------
@@ -1111,6 +1165,56 @@ impl Runner {
                 };
                 check(format!("pose error {k:?} (px)").to_lowercase(), v, c)
             }
+            Expectation::Calibration(m, c) => {
+                let r = self.calibration.as_ref().ok_or_else(|| {
+                    StepFailure::Expectation(
+                        "no calibration yet: run `calibrate white` first".into(),
+                    )
+                })?;
+                let missing =
+                    |what: &str| StepFailure::Expectation(format!("the calibration has no {what}"));
+                let v = match m {
+                    CalibrationMeasure::Nonuniformity => r.nonuniformity,
+                    CalibrationMeasure::FlatRms => r.flat_rms,
+                    CalibrationMeasure::WbRed => r.wb_residual[0],
+                    CalibrationMeasure::WbBlue => r.wb_residual[2],
+                    CalibrationMeasure::Snapshots => r.snapshots as f64,
+                    CalibrationMeasure::Gain => r.gain.ok_or_else(|| missing("gain"))? as f64,
+                    CalibrationMeasure::LightLevel => {
+                        r.light_level.ok_or_else(|| missing("light level"))? as f64
+                    }
+                    CalibrationMeasure::ExposureMs => {
+                        1e3 * r.exposure_s.ok_or_else(|| missing("absolute shutter"))?
+                    }
+                    CalibrationMeasure::BoundMs => {
+                        1e3 * r.bound_s.ok_or_else(|| missing("exposure bound"))?
+                    }
+                };
+                check(format!("calibration {}", m.name()), v, c)
+            }
+            Expectation::Frame(m, c) => {
+                let (w, h) = self.last_size;
+                if self.last_rgb.is_empty() {
+                    return Err(StepFailure::Expectation(
+                        "no frame yet: wait for frames first".into(),
+                    ));
+                }
+                let v = match m {
+                    FrameMeasure::Flatness => {
+                        flatness(&self.last_rgb, w as usize, h as usize, 16, w as usize / 10)
+                    }
+                    FrameMeasure::ChannelSpread => {
+                        let h = self.histogram.as_ref().ok_or_else(|| {
+                            StepFailure::Expectation("no frame yet: wait for frames first".into())
+                        })?;
+                        let means = [h.stats(0).mean, h.stats(1).mean, h.stats(2).mean];
+                        let max = means.iter().copied().fold(f64::MIN, f64::max);
+                        let min = means.iter().copied().fold(f64::MAX, f64::min);
+                        max - min
+                    }
+                };
+                check(format!("frame {}", m.name()), v, c)
+            }
             Expectation::Reacquired => match self.reacquired {
                 Some(r) if r.inliers > 0 => Ok(format!(
                     "re-acquired at {} (shift {:?}, {} inliers, overlap {:.2})",
@@ -1169,6 +1273,49 @@ fn wait_frame(camera: &CameraHandle, deadline: Instant) -> Waited {
             return Waited::Timeout;
         }
     }
+}
+
+/// Worst channel's RMS deviation of `cell`x`cell` block means from their mean, relative to it,
+/// over packed RGB skipping `border` pixels on every side: 0 for a perfectly flat white frame;
+/// vignetting and uneven light raise it.
+pub fn flatness(rgb: &[u8], w: usize, h: usize, cell: usize, border: usize) -> f64 {
+    let cell = cell.max(1);
+    let (x0, y0) = (border.min(w), border.min(h));
+    let (bw, bh) = (
+        w.saturating_sub(2 * x0) / cell,
+        h.saturating_sub(2 * y0) / cell,
+    );
+    if bw == 0 || bh == 0 || rgb.len() < 3 * w * h {
+        return 0.0;
+    }
+    let mut worst = 0.0f64;
+    let mut means = vec![0.0f64; bw * bh];
+    for c in 0..3 {
+        for by in 0..bh {
+            for bx in 0..bw {
+                let mut sum = 0u64;
+                for y in y0 + by * cell..y0 + (by + 1) * cell {
+                    let row =
+                        &rgb[3 * (y * w + x0 + bx * cell)..3 * (y * w + x0 + (bx + 1) * cell)];
+                    sum += row
+                        .iter()
+                        .skip(c)
+                        .step_by(3)
+                        .map(|&v| v as u64)
+                        .sum::<u64>();
+                }
+                means[by * bw + bx] = sum as f64 / (cell * cell) as f64;
+            }
+        }
+        let m = means.iter().sum::<f64>() / means.len() as f64;
+        if m <= 0.0 {
+            continue;
+        }
+        let rms =
+            (means.iter().map(|v| (v / m - 1.0).powi(2)).sum::<f64>() / means.len() as f64).sqrt();
+        worst = worst.max(rms);
+    }
+    worst
 }
 
 fn pose_text(p: Pose) -> String {

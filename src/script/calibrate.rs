@@ -1,0 +1,213 @@
+//! The `calibrate white` step: the guided white-target calibration of [`crate::calibration`]
+//! ([`Workflow::run_to_end`], every step accepted) on the rig's camera and LED controller, the
+//! same machine the console's wizard and `brushcam calibrate` run. The camera keeps the settings
+//! the workflow leaves (light level, gain, white balance, shutter); the caller puts the gain map
+//! (with the software white balance folded in) into its frame pipeline.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use crossbeam_channel::Sender;
+use rand::{Rng, SeedableRng};
+
+use crate::calibration::{CalibrationCamera, CalibrationError, Workflow, WorkflowOptions};
+use crate::device::camera::{
+    CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode, VideoMode,
+};
+use crate::geometry::Pose;
+use crate::imaging::{FlatField, Frame};
+
+use super::parse::CalibrateOptions;
+use super::rig::Rig;
+use super::ScriptError;
+
+/// The figures of a finished white calibration that expectations check.
+#[derive(Debug, Clone)]
+pub(crate) struct CalibrationResult {
+    pub profile: PathBuf,
+    /// Worst channel's illumination non-uniformity, fraction.
+    pub nonuniformity: f64,
+    /// Worst channel's noise before smoothing, fraction.
+    pub flat_rms: f64,
+    /// Channel mean / green mean after the balance, R, G, B.
+    pub wb_residual: [f64; 3],
+    pub snapshots: usize,
+    pub gain: Option<u32>,
+    pub light_level: Option<u8>,
+    pub exposure_s: Option<f64>,
+    pub bound_s: Option<f64>,
+    /// One line per step, for the step's message.
+    pub summary: String,
+}
+
+/// The rig's camera as the workflow drives it. The simulated camera renders only on credit
+/// (lockstep): one credit is outstanding at a time, so a frame that comes late is still the one
+/// asked for and no stale frame from before a device change is measured.
+struct RigCamera<'a> {
+    handle: &'a mut CameraHandle,
+    credits: Option<Sender<()>>,
+    outstanding: bool,
+}
+
+impl CalibrationCamera for RigCamera<'_> {
+    fn identity(&mut self) -> Result<CameraIdentity, CameraError> {
+        CalibrationCamera::identity(self.handle)
+    }
+    fn profile_name(&self) -> String {
+        CalibrationCamera::profile_name(&*self.handle)
+    }
+    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
+        CalibrationCamera::feature_info(self.handle, feature)
+    }
+    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
+        CalibrationCamera::get_raw(self.handle, feature)
+    }
+    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
+        CalibrationCamera::set_raw(self.handle, feature, raw)
+    }
+    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError> {
+        CalibrationCamera::get_absolute(self.handle, feature)
+    }
+    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
+        CalibrationCamera::set_absolute(self.handle, feature, value)
+    }
+    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
+        CalibrationCamera::get_mode(self.handle, feature)
+    }
+    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError> {
+        CalibrationCamera::set_manual(self.handle, feature)
+    }
+    fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
+        CalibrationCamera::current_mode(self.handle)
+    }
+    fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
+        if let (Some(tx), false) = (&self.credits, self.outstanding) {
+            let _ = tx.send(());
+            self.outstanding = true;
+        }
+        let f = CalibrationCamera::frame(self.handle, timeout)?;
+        if f.is_some() {
+            self.outstanding = false;
+        }
+        Ok(f)
+    }
+}
+
+/// A profile path under `work_dir/calibration/` that does not exist yet, named after the script.
+pub(crate) fn default_output(work_dir: &Path, script: &str) -> PathBuf {
+    let stem = Path::new(script)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "script".into());
+    let root = work_dir.join("calibration");
+    (1..)
+        .map(|k| {
+            if k == 1 {
+                root.join(&stem)
+            } else {
+                root.join(format!("{stem}-{k}"))
+            }
+        })
+        .find(|p| !p.exists())
+        .unwrap_or(root)
+}
+
+/// Runs the white calibration on `rig` and writes the profile to `output`. Returns the figures
+/// and the gain map the pipeline should apply (software white balance folded in).
+pub(crate) fn run_white(
+    rig: &mut Rig,
+    o: &CalibrateOptions,
+    output: PathBuf,
+    seed: u64,
+) -> Result<(CalibrationResult, FlatField), ScriptError> {
+    // Refused before any device is touched: the workflow would only find out at its last step.
+    let toml_path = if output.extension().is_some_and(|e| e == "toml") {
+        output.clone()
+    } else {
+        output.join(crate::calibration::profile::PROFILE_FILE)
+    };
+    if toml_path.exists() {
+        return Err(CalibrationError::Exists { path: toml_path }.into());
+    }
+    let simulated = rig.mock.is_some();
+    let defaults = WorkflowOptions::default();
+    let options = WorkflowOptions {
+        snapshots: o.snapshots as usize,
+        max_speed_mm_s: o.max_speed_mm_s.unwrap_or(defaults.max_speed_mm_s),
+        px_per_mm: rig.px_per_mm,
+        p999_target: o.target.unwrap_or(defaults.p999_target),
+        dark_frame: o.dark,
+        output: Some(output),
+        // The simulated camera renders on request: nothing is in flight after a change.
+        settle_frames: if simulated { 0 } else { defaults.settle_frames },
+        frame_timeout: if simulated {
+            Duration::from_secs(5)
+        } else {
+            defaults.frame_timeout
+        },
+        ..defaults
+    };
+    // Frames granted before the step and not taken would be measured as if taken after a change.
+    if let Some((_, rx)) = &rig.credits {
+        while rx.try_recv().is_ok() {}
+    }
+    let stream = rig.camera.stream();
+    while stream.try_recv().is_some() {}
+
+    let mock = rig.mock.clone();
+    let (cx, cy) = rig.centre;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ca1b);
+    let mut mover = move |i: usize| match &mock {
+        // The simulated operator puts the scanner somewhere new on the white target.
+        Some(c) => c.set_pose(Pose::new(
+            cx * rng.gen_range(0.2..1.8),
+            cy * rng.gen_range(0.2..1.8),
+            rng.gen_range(-3.1..3.1),
+        )),
+        None => tracing::info!(
+            "snapshot {}: move the scanner to a new place on the white target",
+            i + 1
+        ),
+    };
+    let mut camera = RigCamera {
+        handle: &mut rig.camera,
+        credits: rig.credits.as_ref().map(|(tx, _)| tx.clone()),
+        outstanding: false,
+    };
+    let mut wf = Workflow::new(options);
+    let mut lines = Vec::new();
+    let result = wf.run_to_end(&mut camera, &mut rig.light, &mut mover, &mut |outcome| {
+        tracing::info!(step = %outcome.step, "{}", outcome.lines.join("; "));
+        if let Some(first) = outcome.lines.first() {
+            lines.push(format!("{}: {first}", outcome.step.title()));
+        }
+    });
+    if let Some(c) = &rig.mock {
+        c.set_pose(Pose::new(cx, cy, 0.0));
+    }
+    result?;
+    let data = wf.data();
+    let flat = wf
+        .applied_flat_field()
+        .ok_or_else(|| ScriptError::Unsupported {
+            what: "the calibration produced no flat field".into(),
+        })?;
+    let (_, stats) = data.flat.as_ref().ok_or_else(|| ScriptError::Unsupported {
+        what: "the calibration produced no flat field".into(),
+    })?;
+    let worst = |v: &[f64; 3]| v.iter().copied().fold(0.0, f64::max);
+    let result = CalibrationResult {
+        profile: data.saved.clone().unwrap_or_default(),
+        nonuniformity: worst(&stats.nonuniformity),
+        flat_rms: worst(&stats.residual_rms),
+        wb_residual: data.wb_residual,
+        snapshots: stats.used,
+        gain: data.gain.map(|g| g.0),
+        light_level: data.light_level,
+        exposure_s: data.exposure.and_then(|e| e.exposure_s),
+        bound_s: data.exposure.map(|e| e.bound_s),
+        summary: lines.join("; "),
+    };
+    Ok((result, flat))
+}
