@@ -1,0 +1,181 @@
+//! Issue 8's webcam row: a 320x240 YUV420P webcam with barrel distortion (k1 = -0.06) on a
+//! figure-eight over a real photograph. The engine must reach a position RMSE of 0.5 px with the
+//! lens corrected in the image pipeline, and does worse on the same frames without the correction.
+//!
+//! The photograph (../shared/surfaces/grace_hopper.jpg, 512x600) is placed at 2 camera pixels per
+//! image pixel, as if printed at about 18x21 cm, so that the whole default figure-eight (600 x 400
+//! px plus the view) stays on the print.
+
+mod common;
+
+use std::sync::Arc;
+
+use brushcam::geometry::Pose;
+use brushcam::imaging::{DemosaicMethod, FlatField, Frame, FramePipeline, LensModel, UndistortMap};
+use brushcam::mosaic::metrics::{compare, TrackMetrics};
+use brushcam::mosaic::{Engine, EngineConfig, TrackStatus};
+use brushcam::sim::{
+    path, CameraModel, LightLevels, Renderer, Scan, SensorModel, SensorSettings, Surface,
+};
+use rand::{Rng, SeedableRng};
+
+const W: u32 = 320;
+const H: u32 = 240;
+
+/// The flat field `brushcam mosaic` builds from a recording's white/ frames: white paper at
+/// different positions, through the same camera.
+fn white_flat_field(camera: &CameraModel, lights: &LightLevels) -> FlatField {
+    let white = Arc::new(Surface::white_paper(71));
+    let (ww, wh) = white.world_size();
+    let mut r = Renderer::new(white, camera.clone(), SensorModel::default(), 72);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(73);
+    let frames: Vec<Frame> = (0..16)
+        .map(|_| {
+            let pose = Pose::new(rng.gen_range(0.0..ww), rng.gen_range(0.0..wh), 0.0);
+            r.render(pose, None, &SensorSettings::default(), lights)
+        })
+        .collect();
+    let options = brushcam::calibration::FlatFieldOptions {
+        max_same_position_correlation: None,
+        ..Default::default()
+    };
+    brushcam::calibration::flat_field_from_white_frames(&frames, &options)
+        .expect("flat field from white frames")
+        .0
+}
+
+fn run(
+    config: &EngineConfig,
+    flat: Option<FlatField>,
+    lens: Option<&LensModel>,
+    frames: &[Frame],
+) -> Vec<(Pose, TrackStatus)> {
+    let map = lens.map(|l| UndistortMap::new(l, W, H).expect("lens map"));
+    let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, flat).with_undistort(map);
+    let mut engine = Engine::new(config.clone(), W, H).expect("engine");
+    frames
+        .iter()
+        .map(|f| {
+            let p = pipeline.process(f).expect("frame converts");
+            let r = engine
+                .process(p.gray, p.rgb, 1)
+                .expect("engine accepts frame");
+            (r.pose, r.status)
+        })
+        .collect()
+}
+
+struct Webcam {
+    frames: Vec<Frame>,
+    truth: Vec<Pose>,
+    flat: FlatField,
+    lens: LensModel,
+}
+
+fn render_figure_eight() -> Option<Webcam> {
+    let surface = common::photograph(2.0)?;
+    let camera = CameraModel::webcam_barrel();
+    let lens: LensModel = camera.lens.expect("webcam_barrel has a lens").into();
+    let lights = LightLevels::square(0.6);
+    let flat = white_flat_field(&camera, &lights);
+    let poses = path::figure_eight(&path::FigureEight {
+        centre: surface.world_centre(),
+        ..path::FigureEight::default()
+    });
+    let renderer = Renderer::new(surface, camera, SensorModel::default(), 21);
+    let scan = Scan::new(renderer, poses, SensorSettings::default(), lights);
+    let (frames, truth) = scan.render_all();
+    Some(Webcam {
+        frames,
+        truth,
+        flat,
+        lens,
+    })
+}
+
+fn metrics(track: &[(Pose, TrackStatus)], truth: &[Pose]) -> TrackMetrics {
+    compare(track, truth, W, H)
+}
+
+#[test]
+fn figure_eight_reaches_half_a_pixel_with_lens_correction() {
+    let Some(w) = render_figure_eight() else {
+        return;
+    };
+    let config = EngineConfig::default();
+    let corrected = metrics(
+        &run(&config, Some(w.flat.clone()), Some(&w.lens), &w.frames),
+        &w.truth,
+    );
+    eprintln!("webcam figure-eight, lens corrected: {corrected}");
+    let raw = metrics(
+        &run(&config, Some(w.flat.clone()), None, &w.frames),
+        &w.truth,
+    );
+    eprintln!("webcam figure-eight, no lens correction: {raw}");
+    assert_eq!(corrected.lost, 0, "{corrected}");
+    assert!(corrected.position_rmse <= 0.5, "{corrected}");
+    assert!(
+        raw.position_rmse > 1.5 * corrected.position_rmse,
+        "without the lens correction {raw}, with {corrected}"
+    );
+}
+
+/// Mean absolute gray difference of two frames inside a margin (the corrected frame's edge
+/// repeats, and motion blur is off, so the interior is what can match).
+fn interior_mad(a: &[u8], b: &[u8], margin: usize) -> f64 {
+    let (w, h) = (W as usize, H as usize);
+    let mut sum = 0u64;
+    let mut n = 0u64;
+    for y in margin..h - margin {
+        for x in margin..w - margin {
+            sum += (a[y * w + x] as i32 - b[y * w + x] as i32).unsigned_abs() as u64;
+            n += 1;
+        }
+    }
+    sum as f64 / n as f64
+}
+
+#[test]
+fn corrected_frame_matches_an_ideal_lens() {
+    // The whole convention chain (principal point, direction of the map, pose centre): a frame
+    // through the barrel lens, corrected, must look like the same view through an ideal lens, as
+    // closely as two renders of the ideal lens with different noise do.
+    let Some(surface) = common::photograph(2.0) else {
+        return;
+    };
+    let (cx, cy) = surface.world_centre();
+    let pose = Pose::new(cx + 37.3, cy - 21.6, 0.05);
+    let settings = SensorSettings::default();
+    let lights = LightLevels::square(0.6);
+    let render = |camera: CameraModel, seed: u64| {
+        let mut r = Renderer::new(surface.clone(), camera, SensorModel::default(), seed);
+        r.render(pose, None, &settings, &lights)
+    };
+    let barrel = CameraModel::webcam_barrel();
+    let lens: LensModel = barrel.lens.expect("lens").into();
+    let distorted = render(barrel, 1);
+    let ideal = render(CameraModel::webcam(), 2);
+    let ideal_again = render(CameraModel::webcam(), 3);
+    let gray = |f: &Frame, map: Option<UndistortMap>| {
+        let mut p = FramePipeline::new(DemosaicMethod::Bilinear, None).with_undistort(map);
+        p.process_gray(f).expect("converts").gray.to_vec()
+    };
+    let map = UndistortMap::new(&lens, W, H).expect("map");
+    assert_eq!(map.outside(), 0);
+    let corrected = gray(&distorted, Some(map));
+    let (ideal, ideal_again, raw) = (
+        gray(&ideal, None),
+        gray(&ideal_again, None),
+        gray(&distorted, None),
+    );
+    let noise = interior_mad(&ideal, &ideal_again, 8);
+    let fixed = interior_mad(&corrected, &ideal, 8);
+    let bent = interior_mad(&raw, &ideal, 8);
+    eprintln!("mean |difference| to the ideal lens: corrected {fixed:.3}, uncorrected {bent:.3}, noise floor {noise:.3} gray levels");
+    assert!(fixed < 1.25 * noise, "corrected {fixed} vs noise {noise}");
+    assert!(
+        bent > 1.5 * fixed,
+        "uncorrected {bent} vs corrected {fixed}"
+    );
+}
