@@ -2,7 +2,13 @@
 //! + registration + paste, for the keyframe method (the default) and the thesis' method.
 //!
 //! Budget: 3.33 ms a frame (300 frames/s on one core, ten times the camera's 30 fr/s).
-//! Per-stage means are printed from the engine's own reports after each benchmark.
+//! Per-stage means are printed from the engine's own reports after each benchmark. Each method is
+//! measured twice: wall time (criterion's default) and the thread's CPU time (`*_cpu`), which
+//! is what "on one core" means when other jobs share the machine.
+
+mod support {
+    pub mod cpu_time;
+}
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -12,7 +18,9 @@ use brushcam::mosaic::{Engine, EngineConfig, StageTimes};
 use brushcam::sim::{
     path, CameraModel, LightLevels, Renderer, Scan, SensorModel, SensorSettings, Surface,
 };
+use criterion::measurement::Measurement;
 use criterion::{criterion_group, criterion_main, Criterion};
+use support::cpu_time::ThreadCpuTime;
 
 fn frames() -> Vec<Frame> {
     let surface = Arc::new(Surface::builtin(7));
@@ -32,7 +40,12 @@ fn frames() -> Vec<Frame> {
     scan.render_all().0
 }
 
-fn bench_method(c: &mut Criterion, name: &str, config: EngineConfig, frames: &[Frame]) {
+fn bench_method<M: Measurement + 'static>(
+    c: &mut Criterion<M>,
+    name: &str,
+    config: EngineConfig,
+    frames: &[Frame],
+) {
     let flat = FlatField::from_gains(1024, 768, 1, &vec![1.0; 1024 * 768], None).ok();
     let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, flat);
     let mut engine = Engine::new(config.clone(), 1024, 768).expect("engine");
@@ -81,9 +94,33 @@ fn engine(c: &mut Criterion) {
     );
 }
 
+fn engine_cpu(c: &mut Criterion<ThreadCpuTime>) {
+    let frames = frames();
+    bench_method(
+        c,
+        "engine_frame_keyframe_1024x768_bayer_cpu",
+        EngineConfig::default(),
+        &frames,
+    );
+    bench_method(
+        c,
+        "engine_frame_thesis_1024x768_bayer_cpu",
+        EngineConfig::thesis(),
+        &frames,
+    );
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(Duration::from_secs(8));
     targets = engine
 }
-criterion_main!(benches);
+criterion_group! {
+    name = benches_cpu;
+    config = Criterion::default()
+        .with_measurement(ThreadCpuTime)
+        .sample_size(30)
+        .measurement_time(Duration::from_secs(8));
+    targets = engine_cpu
+}
+criterion_main!(benches, benches_cpu);
