@@ -100,6 +100,15 @@ fn console_in_tmux_mosaics_saves_and_quits() {
         "console did not come up:\n{}",
         capture(&name)
     );
+    // `--preview auto` (the default) asked the pane for graphics; a detached tmux 3.3 has no outer
+    // terminal to answer, so half-blocks, and the keys below still reach the console.
+    assert!(
+        first
+            .as_deref()
+            .is_some_and(|t| t.contains("b: half-blocks")),
+        "{}",
+        capture(&name)
+    );
     tmux(&["send-keys", "-t", &name, "Space"]).unwrap();
     let started = wait_for(&name, 300, |t| {
         t.contains("MOSAICKING")

@@ -144,6 +144,18 @@ fn in_tmux() -> bool {
         || std::env::var("TERM_PROGRAM").is_ok_and(|t| t == "tmux")
 }
 
+/// Ends a capability query whose answer never came. The picker's reader thread stays blocked on
+/// stdin after its timeout (as inside a detached tmux, whose passthrough has no outer terminal to
+/// answer) and reads until a device status report; ask tmux or the terminal itself for one, not
+/// wrapped for passthrough, so that thread ends before the console reads keys. If the thread had
+/// already ended, crossterm reads the report and discards it.
+fn release_query_reader() {
+    use std::io::Write;
+    let mut out = std::io::stdout();
+    let _ = out.write_all(b"\x1b[5n");
+    let _ = out.flush();
+}
+
 /// Asks the terminal (stdout, answer on stdin) what graphics it speaks; `None` when it did not
 /// answer in time. Call it with the terminal in raw mode before input is read.
 pub fn query_terminal(timeout: Duration) -> Option<TerminalGraphics> {
@@ -154,10 +166,16 @@ pub fn query_terminal(timeout: Duration) -> Option<TerminalGraphics> {
         Ok(p) => p,
         Err(e) => {
             tracing::info!("terminal graphics query: {e}");
+            release_query_reader();
             return None;
         }
     };
     let caps = picker.capabilities();
+    if caps.is_empty() {
+        // No answer, or one with nothing in it: the picker may have timed out with its reader
+        // thread still blocked on stdin, where it would eat the operator's keys.
+        release_query_reader();
+    }
     let cell_px = caps.iter().find_map(|c| match c {
         Capability::CellSize(Some((w, h))) if *w > 0 && *h > 0 => Some((*w, *h)),
         _ => None,
