@@ -7,7 +7,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context};
 use brushcam::geometry::Pose;
-use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline};
+use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
+use brushcam::mosaic::refine::{RefineConfig, Refiner};
 use brushcam::mosaic::{export, metrics, Engine, EngineConfig, TrackStatus};
 use brushcam::sequence::pose_csv::{self, PoseStatus};
 use brushcam::sequence::Sequence;
@@ -36,12 +37,20 @@ pub struct MosaicArgs {
     /// Do not build a flat field from the sequence's `white/` frames.
     #[arg(long)]
     no_flat_field: bool,
+    /// Do not correct lens distortion (by default the `[lens]` table of the --flat-field
+    /// profile, or else of sequence.toml, corrects every frame before the engine sees it).
+    #[arg(long)]
+    no_lens: bool,
     /// Demosaicing method for Bayer frames: bilinear or mhc.
     #[arg(long, default_value = "bilinear")]
     demosaic: DemosaicMethod,
     /// Overwrite existing output files.
     #[arg(long)]
     force: bool,
+    /// After the run, refine all poses together: register every overlapping keyframe pair,
+    /// solve the pose graph, re-render the mosaic; --poses and --output get the refined result.
+    #[arg(long)]
+    refine: bool,
 }
 
 pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
@@ -58,9 +67,13 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         (None, Some(name)) => EngineConfig::preset(name)?,
         (None, None) => EngineConfig::default(),
     };
+    let mut profile_lens = None;
     let flat = match &args.flat_field {
         Some(p) => {
             let profile = FlatFieldProfile::load(p)?;
+            profile_lens =
+                LensModel::from_profile_tables(&profile.metadata, &p.display().to_string())?
+                    .map(|l| (l, p.display().to_string()));
             if profile.pixel_format != info.pixel_format {
                 bail!(
                     "{}: the flat field is for {} frames, the sequence has {}",
@@ -74,7 +87,8 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         None if !args.no_flat_field && seq.white_len() > 0 => Some(white_flat_field(&seq)?),
         None => None,
     };
-    let mut pipeline = FramePipeline::new(args.demosaic, flat);
+    let lens = lens_correction(args.no_lens, profile_lens, &info, &args.input)?;
+    let mut pipeline = FramePipeline::new(args.demosaic, flat).with_undistort(lens);
     let mut engine = Engine::new(config.clone(), info.width, info.height).with_context(|| {
         format!(
             "{}: sequence of {}x{}",
@@ -97,6 +111,13 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     let mut track: Vec<(Pose, TrackStatus)> = Vec::with_capacity(seq.len());
     let (mut lost, mut corrupt, mut gap) = (0usize, 0usize, 1u32);
     let mut engine_time = std::time::Duration::ZERO;
+    let mut refiner = args.refine.then(|| {
+        let rc = RefineConfig {
+            direct: config.direct.clone(),
+            ..RefineConfig::default()
+        };
+        Refiner::new(info.width, info.height, rc)
+    });
     for (k, frame) in seq.frames().enumerate() {
         bar.inc(1);
         let frame = match frame {
@@ -109,6 +130,9 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
                 let pose = engine.pose();
                 rows.push((pose, PoseStatus::Lost));
                 track.push((pose, TrackStatus::Lost));
+                if let Some(r) = refiner.as_mut() {
+                    r.push(None, pose, false, None)?;
+                }
                 continue;
             }
         };
@@ -131,6 +155,15 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             },
         ));
         track.push((report.pose, report.status));
+        if let Some(r) = refiner.as_mut() {
+            let keyframe = report.keyframe.map(|id| (id, report.new_keyframe));
+            r.push(
+                Some(converted.gray),
+                report.pose,
+                report.status.is_tracked(),
+                keyframe,
+            )?;
+        }
         if k % 16 == 0 {
             bar.set_message(format!(
                 "{:?} inliers {} alive {}",
@@ -143,8 +176,18 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     if rows.is_empty() {
         bail!("{}: the sequence has no frames", args.input.display());
     }
+    let refined = match refiner.as_mut() {
+        Some(r) => Some(refine_run(r, &seq, &mut pipeline, &config, &track)?),
+        None => None,
+    };
+    if let Some((refined_track, _)) = &refined {
+        for (row, r) in rows.iter_mut().zip(refined_track) {
+            row.0 = r.0;
+        }
+    }
+    let canvas = refined.as_ref().map_or(engine.canvas(), |r| &r.1);
     pose_csv::write(&args.poses, &rows)?;
-    let (mw, mh) = export::save_png(engine.canvas(), &args.output, info.px_per_mm)
+    let (mw, mh) = export::save_png(canvas, &args.output, info.px_per_mm)
         .with_context(|| format!("writing {}", args.output.display()))?;
     let frames = rows.len();
     println!(
@@ -155,12 +198,15 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     );
     println!(
         "mosaic {mw}x{mh} px, {} tiles; wrote {} and {}",
-        engine.canvas().tile_count(),
+        canvas.tile_count(),
         args.output.display(),
         args.poses.display()
     );
     if let Some(truth) = truth {
         print_accuracy(&track, &truth, info.width, info.height, &args.input);
+        if let Some((refined_track, _)) = &refined {
+            print_refined_accuracy(&track, refined_track, &truth, info.width, info.height);
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -195,6 +241,50 @@ fn white_flat_field(seq: &Sequence) -> anyhow::Result<brushcam::imaging::FlatFie
     Ok(flat)
 }
 
+/// The lens correction of the run: the `[lens]` of the --flat-field profile (named on the command
+/// line, so it wins) or of sequence.toml, unless `no_lens`. Says on stdout what it did.
+fn lens_correction(
+    no_lens: bool,
+    profile: Option<(LensModel, String)>,
+    info: &brushcam::sequence::SequenceInfo,
+    input: &Path,
+) -> anyhow::Result<Option<UndistortMap>> {
+    let recorded = info.lens.map(LensModel::from);
+    let recorded_origin = input
+        .join(brushcam::sequence::INFO_FILE)
+        .display()
+        .to_string();
+    let (lens, origin) = match (profile, recorded) {
+        (Some((lens, origin)), recorded) => {
+            if recorded.is_some_and(|r| r != lens) {
+                println!(
+                    "note: {recorded_origin} has a different [lens]; using the one of {origin}"
+                );
+            }
+            (lens, origin)
+        }
+        (None, Some(lens)) => (lens, recorded_origin),
+        (None, None) => return Ok(None),
+    };
+    if no_lens {
+        println!("lens correction off (--no-lens): ignoring the [lens] of {origin}");
+        return Ok(None);
+    }
+    let map = UndistortMap::new(&lens, info.width, info.height)
+        .with_context(|| format!("lens correction from {origin}"))?;
+    println!(
+        "lens correction from {origin}: opencv_radial fx {} fy {} cx {} cy {} k1 {} k2 {} p1 {} p2 {}, pixels move up to {:.2} px",
+        lens.fx, lens.fy, lens.cx, lens.cy, lens.k1, lens.k2, lens.p1, lens.p2, map.max_shift()
+    );
+    if map.outside() > 0 {
+        println!(
+            "  {} pixels of the corrected frame lie outside the camera's and repeat its edge",
+            map.outside()
+        );
+    }
+    Ok(Some(map))
+}
+
 fn print_accuracy(track: &[(Pose, TrackStatus)], truth: &[Pose], w: u32, h: u32, dir: &Path) {
     if truth.len() != track.len() {
         tracing::warn!(
@@ -217,5 +307,89 @@ fn print_accuracy(track: &[(Pose, TrackStatus)], truth: &[Pose], w: u32, h: u32,
         m.first_lost
             .map(|k| format!(" (first at frame {k})"))
             .unwrap_or_default()
+    );
+}
+
+/// `--refine`: the pose graph over the run's keyframes, then the mosaic re-rendered from every
+/// frame at its refined pose (same pasting rule as the engine: tracked frames, every
+/// `paste_every`-th, the first always).
+fn refine_run(
+    refiner: &mut Refiner,
+    seq: &Sequence,
+    pipeline: &mut FramePipeline,
+    config: &EngineConfig,
+    track: &[(Pose, TrackStatus)],
+) -> anyhow::Result<(Vec<(Pose, TrackStatus)>, brushcam::mosaic::Canvas)> {
+    let t0 = Instant::now();
+    let refinement = refiner
+        .refine()
+        .with_context(|| format!("{}: refinement", seq.dir().display()))?;
+    let solved = t0.elapsed();
+    let refined: Vec<(Pose, TrackStatus)> = refinement
+        .poses
+        .iter()
+        .zip(track)
+        .map(|(p, t)| (*p, t.1))
+        .collect();
+    let t1 = Instant::now();
+    let info = seq.info();
+    let mosaic = &config.mosaic;
+    let mut canvas = brushcam::mosaic::Canvas::new(mosaic.tile_size);
+    let mut since_paste = 0u32;
+    for (k, frame) in seq.frames().enumerate() {
+        let Some(&(pose, status)) = refined.get(k) else {
+            break;
+        };
+        // Corrupt frames were reported during the run.
+        let Ok(frame) = frame else { continue };
+        if !status.is_tracked() {
+            continue;
+        }
+        since_paste += 1;
+        if since_paste >= mosaic.paste_every || k == 0 {
+            let converted = pipeline
+                .process(&frame)
+                .with_context(|| format!("frame {k} ({})", seq.frame_path(k).display()))?;
+            canvas.paste(
+                converted.rgb,
+                info.width,
+                info.height,
+                pose,
+                mosaic.blend,
+                mosaic.feather_width,
+            );
+            since_paste = 0;
+        }
+    }
+    println!(
+        "refinement: {}; solved in {:.2} s, mosaic re-rendered in {:.2} s",
+        refinement.report,
+        solved.as_secs_f64(),
+        t1.elapsed().as_secs_f64()
+    );
+    Ok((refined, canvas))
+}
+
+fn print_refined_accuracy(
+    before: &[(Pose, TrackStatus)],
+    after: &[(Pose, TrackStatus)],
+    truth: &[Pose],
+    w: u32,
+    h: u32,
+) {
+    let (b, a) = (
+        metrics::compare(before, truth, w, h),
+        metrics::compare(after, truth, w, h),
+    );
+    println!(
+        "refined against truth.csv: position RMSE {:.4} -> {:.4} px, max {:.4} -> {:.4} px, frame-corner max {:.4} -> {:.4} px, final (loop-closing) error {:.4} -> {:.4} px",
+        b.position_rmse,
+        a.position_rmse,
+        b.position_max,
+        a.position_max,
+        b.corner_max,
+        a.corner_max,
+        b.final_error,
+        a.final_error
     );
 }

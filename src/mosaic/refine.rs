@@ -261,6 +261,10 @@ impl PoseGraph {
     }
 }
 
+fn graph_residual(nodes: &[Pose], e: &Edge) -> Vector3<f64> {
+    residual(&nodes[e.from], &nodes[e.to], &e.relative)
+}
+
 fn add_block(h: &mut DMatrix<f64>, r: usize, c: usize, m: &Matrix3<f64>) {
     for i in 0..3 {
         for j in 0..3 {
@@ -479,8 +483,12 @@ pub struct Refiner {
     config: RefineConfig,
     keyframes: Vec<KeyframeRecord>,
     engine_ids: HashMap<u32, usize>,
-    /// Per frame: its pose in the run and the keyframe (index into `keyframes`) it hangs from.
-    frames: Vec<(Pose, Option<usize>)>,
+    /// Per frame: its pose in the run, the keyframe (index into `keyframes`) it hangs from, and
+    /// whether the run measured it against that keyframe (else it was chained frame to frame).
+    frames: Vec<(Pose, Option<usize>, bool)>,
+    /// Own keyframe choice: the latest tracked frame that is not a keyframe (frame, pose, gray),
+    /// made a keyframe at the end so that the end of a chained track is pinned too.
+    last_tracked: Option<(usize, Pose, Vec<u8>)>,
     pyramid: Pyramid,
 }
 
@@ -493,6 +501,7 @@ impl Refiner {
             keyframes: Vec::new(),
             engine_ids: HashMap::new(),
             frames: Vec::new(),
+            last_tracked: None,
             pyramid: Pyramid::default(),
         }
     }
@@ -530,14 +539,23 @@ impl Refiner {
                         < self.config.keyframe_overlap
                 });
                 if need {
+                    self.last_tracked = None;
                     Some(self.take_keyframe(frame, pose, g, None))
                 } else {
+                    // Buffer reused: refinement is offline, one frame copy is cheap.
+                    let slot = self
+                        .last_tracked
+                        .get_or_insert_with(|| (0, pose, Vec::new()));
+                    slot.0 = frame;
+                    slot.1 = pose;
+                    slot.2.clear();
+                    slot.2.extend_from_slice(g);
                     last
                 }
             }
             (None, _) => last,
         };
-        self.frames.push((pose, anchor));
+        self.frames.push((pose, anchor, engine_keyframe.is_some()));
         Ok(())
     }
 
@@ -569,6 +587,12 @@ impl Refiner {
     pub fn refine(&mut self) -> Result<Refinement, RefineError> {
         let (w, h) = (self.width, self.height);
         let cfg = self.config.clone();
+        if let Some((frame, pose, gray)) = self.last_tracked.take() {
+            let k = self.take_keyframe(frame, pose, &gray, None);
+            if let Some(f) = self.frames.get_mut(frame) {
+                f.1 = Some(k);
+            }
+        }
         let kn = self.keyframes.len();
         let mut report = RefineReport {
             frames: self.frames.len(),
@@ -617,8 +641,19 @@ impl Refiner {
                         information: information(&ki.template, &a.motion, a.rms),
                     });
                 match edge {
-                    Some(e) => graph.edges.push(e),
-                    None => report.refused += 1,
+                    Some(e) => {
+                        tracing::debug!(
+                            from = i,
+                            to = j,
+                            residual = ?graph_residual(&graph.nodes, &e),
+                            "pair registered"
+                        );
+                        graph.edges.push(e);
+                    }
+                    None => {
+                        tracing::debug!(from = i, to = j, "pair registration refused");
+                        report.refused += 1;
+                    }
                 }
             }
         }
@@ -653,18 +688,53 @@ impl Refiner {
             .zip(&graph.nodes)
             .map(|(a, b)| (a.x - b.x).hypot(a.y - b.y))
             .fold(0.0, f64::max);
+        for (k, (b, a)) in before.iter().zip(&graph.nodes).enumerate() {
+            tracing::debug!(
+                keyframe = k,
+                frame = self.keyframes[k].frame,
+                dx = a.x - b.x,
+                dy = a.y - b.y,
+                dtheta = a.theta - b.theta,
+                "keyframe refined"
+            );
+        }
+        // World-frame corrections of the keyframes: refined = C o run pose.
+        let corrections: Vec<Rigid2> = before
+            .iter()
+            .zip(&graph.nodes)
+            .map(|(b, a)| a.to_rigid().compose(&b.to_rigid().inverse()))
+            .collect();
         let poses = self
             .frames
             .iter()
-            .map(|&(pose, anchor)| match anchor {
-                Some(k) => {
-                    let rel = pose.relative_to(before[k]);
-                    Pose::from_rigid(graph.nodes[k].to_rigid().compose(&rel.to_rigid()))
-                }
-                None => pose,
+            .enumerate()
+            .map(|(f, &(pose, anchor, measured))| {
+                let Some(k) = anchor else { return pose };
+                let next = (k + 1 < kn && self.keyframes[k + 1].frame > f).then_some(k + 1);
+                let c = match next {
+                    // Chained frame to frame (the thesis' method): the drift between two
+                    // keyframes grows like a random walk pinned at both ends, so the best
+                    // correction blends the two keyframes' corrections by time.
+                    Some(n) if !measured => {
+                        let (fa, fb) = (
+                            self.keyframes[k].frame as f64,
+                            self.keyframes[n].frame as f64,
+                        );
+                        let u = ((f as f64 - fa) / (fb - fa)).clamp(0.0, 1.0);
+                        let (ca, cb) = (corrections[k], corrections[n]);
+                        Rigid2::new(
+                            ca.theta + u * wrap_angle(cb.theta - ca.theta),
+                            ca.t.x + u * (cb.t.x - ca.t.x),
+                            ca.t.y + u * (cb.t.y - ca.t.y),
+                        )
+                    }
+                    // Registered against its keyframe: keep that relative pose exactly.
+                    _ => corrections[k],
+                };
+                Pose::from_rigid(c.compose(&pose.to_rigid()))
             })
             .collect();
-        tracing::info!("refinement: {report}");
+        tracing::debug!("refinement: {report}");
         Ok(Refinement { poses, report })
     }
 }
