@@ -1,6 +1,8 @@
 //! Saving the operator's work to a session folder: `mosaic.png` (with its physical resolution as
 //! DPI), `poses.csv` (one row per processed frame) and `settings.toml` (camera features, light
-//! levels, scanner geometry and the engine configuration in force).
+//! levels, scanner geometry and the engine configuration in force). While mosaicking, the same
+//! folder holds the crash-safe scan session ([`crate::session`]: journal, tile checkpoints) the
+//! engine thread keeps; a save writes beside it and finishes it.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -86,27 +88,13 @@ pub fn default_sessions_dir() -> PathBuf {
 /// A new, empty session folder under `root`, named by the UTC time (`2024-05-01T12-30-05Z`),
 /// with a `-2`, `-3`... suffix when two saves share a second.
 pub fn new_session_dir(root: &Path, now: SystemTime) -> Result<PathBuf, ConsoleError> {
-    let stamp = humantime::format_rfc3339_seconds(now)
-        .to_string()
-        .replace(':', "-");
-    std::fs::create_dir_all(root).map_err(|e| ConsoleError::io(root, e))?;
-    for k in 1..1000 {
-        let name = if k == 1 {
-            stamp.clone()
-        } else {
-            format!("{stamp}-{k}")
-        };
-        let dir = root.join(name);
-        match std::fs::create_dir(&dir) {
-            Ok(()) => return Ok(dir),
-            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-            Err(e) => return Err(ConsoleError::io(&dir, e)),
-        }
-    }
-    Err(ConsoleError::io(
-        root,
-        std::io::Error::other("no free session folder name"),
-    ))
+    crate::session::new_session_dir(root, now).map_err(|e| match e {
+        crate::session::SessionError::Io { path, message } => ConsoleError::Io { path, message },
+        other => ConsoleError::Io {
+            path: root.to_path_buf(),
+            message: other.to_string(),
+        },
+    })
 }
 
 /// Writes the pose CSV: `frame,sequence,x,y,theta,status` (pixels, radians, `ok`/`weak`/`lost`).
@@ -147,6 +135,18 @@ pub fn save_session(
     settings: &SessionSettings,
 ) -> Result<SavedSession, ConsoleError> {
     let dir = new_session_dir(root, SystemTime::now())?;
+    save_session_into(&dir, canvas, poses, settings)
+}
+
+/// Saves a session into `dir`, which exists: the folder of the crash-safe scan session the
+/// mosaic came from (its journal and tiles stay beside the saved files), or a new one.
+pub fn save_session_into(
+    dir: &Path,
+    canvas: &Canvas,
+    poses: &[(u64, Pose, TrackStatus)],
+    settings: &SessionSettings,
+) -> Result<SavedSession, ConsoleError> {
+    let dir = dir.to_path_buf();
     let mosaic = dir.join("mosaic.png");
     let size = crate::mosaic::export::save_png(canvas, &mosaic, Some(settings.scanner.px_per_mm))
         .map_err(ConsoleError::Export)?;

@@ -1,9 +1,18 @@
 //! The engine on its own thread: frames arrive through a drop-oldest queue (capture never waits),
 //! per-frame reports leave on a bounded channel (dropped, and counted, if nobody reads them), and a
 //! downscaled mosaic snapshot is published for previews. Commands come back on their own channel.
+//!
+//! With journalling on ([`EngineCommand::Journal`]), every scan is a crash-safe
+//! [`crate::session::ScanSession`]: opened in a new folder when the first frame is mosaicked,
+//! each processed frame's pose journalled, the changed tiles checkpointed every few seconds,
+//! finished on [`EngineCommand::ExportFinishing`], [`EngineCommand::Reset`] and stop. The engine
+//! thread only copies the changed tiles ([`TileBatch::take_dirty`]); a writer thread per session
+//! does the file work (journal appends, fsyncs, tile files, the manifest's rename), so neither the
+//! console nor the engine waits for the disk.
 
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -14,6 +23,7 @@ use super::engine::{Engine, FrameReport, TrackStatus};
 use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
 use crate::imaging::{FlatField, Frame, FramePipeline};
+use crate::session::{JournalRow, ScanSession, SessionInfo, SessionOptions, TileBatch};
 use crate::stream::{DropReceiver, Latest, RecvError};
 
 /// What the console (or a script) can ask of a running engine.
@@ -35,8 +45,29 @@ pub enum EngineCommand {
     ResumeAt(Pose),
     /// A copy of the whole canvas and the pose log, for saving.
     Export(Sender<MosaicExport>),
-    /// End the thread.
+    /// As `Export`, and the open scan session is finished at the same frame (its folder is in
+    /// the export); the next mosaicked frame opens a new one.
+    ExportFinishing(Sender<MosaicExport>),
+    /// Crash-safe scan sessions on (`Some`) or off (`None`, finishing the open one).
+    Journal(Option<Box<JournalOptions>>),
+    /// End the thread (finishing the open session).
     Stop,
+}
+
+/// How the engine journals and checkpoints its scans.
+#[derive(Debug)]
+pub struct JournalOptions {
+    /// New sessions get a new folder here, named by the time ([`crate::session::new_session_dir`]).
+    pub root: PathBuf,
+    /// Camera pixels per millimetre, for `session.toml` (and the recovered mosaic's DPI).
+    pub px_per_mm: Option<f64>,
+    /// Who scanned, for `session.toml`.
+    pub source: String,
+    /// Checkpoint period and journal fsync rate.
+    pub session: SessionOptions,
+    /// A recovered session to go on with: its mosaic is already the engine's (tiles clean, as
+    /// checkpointed), its poses open the pose log.
+    pub resume: Option<(ScanSession, Vec<(u64, Pose, TrackStatus)>)>,
 }
 
 /// A copy of the engine's product, taken on request.
@@ -45,6 +76,8 @@ pub struct MosaicExport {
     pub canvas: Canvas,
     /// One row per processed frame: (camera sequence number, pose, status).
     pub poses: Vec<(u64, Pose, TrackStatus)>,
+    /// The folder of the scan session the mosaic belongs to (journalling on and a session open).
+    pub session: Option<PathBuf>,
 }
 
 /// What previews draw: the latest report and a downscaled mosaic.
@@ -79,6 +112,13 @@ pub struct EngineStats {
     /// Microseconds spent in the last processed frame.
     pub last_frame_us: AtomicU64,
     pub paused: AtomicBool,
+    /// Scan-session checkpoints committed to disk.
+    pub checkpoints: AtomicU64,
+    /// Scan-session writes that failed (journal, tiles, manifest); the next checkpoint rewrites
+    /// every tile.
+    pub session_errors: AtomicU64,
+    /// The open scan session's folder.
+    pub session_dir: Mutex<Option<PathBuf>>,
 }
 
 /// Handle to a running engine thread.
@@ -110,6 +150,7 @@ impl EngineHandle {
             last_sequence: None,
             poses: Vec::new(),
             last_snapshot: None,
+            journal: None,
         };
         let thread = std::thread::Builder::new()
             .name("brushcam-engine".into())
@@ -175,6 +216,7 @@ struct Worker {
     last_sequence: Option<u64>,
     poses: Vec<(u64, Pose, TrackStatus)>,
     last_snapshot: Option<Instant>,
+    journal: Option<Journal>,
 }
 
 /// Snapshots at most this often: previews redraw at ~30 Hz.
@@ -182,25 +224,33 @@ const SNAPSHOT_PERIOD: Duration = Duration::from_millis(33);
 
 impl Worker {
     fn run(mut self) {
+        self.run_loop();
+        self.close_journal();
+    }
+
+    fn run_loop(&mut self) {
         loop {
             while let Ok(cmd) = self.commands.try_recv() {
                 if !self.command(cmd) {
                     return;
                 }
             }
+            self.journal_tick(Instant::now());
             let frame = match self.frames.recv_timeout(Duration::from_millis(20)) {
                 Ok(f) => f,
                 Err(RecvError::Timeout) => continue,
                 Err(RecvError::Closed) => {
-                    // Capture ended; keep answering commands (export, stop) until told to stop.
-                    match self.commands.recv() {
+                    // Capture ended; keep answering commands (export, stop) until told to stop,
+                    // and keep checkpointing on time.
+                    match self.commands.recv_timeout(Duration::from_millis(20)) {
                         Ok(cmd) => {
                             if !self.command(cmd) {
                                 return;
                             }
                             continue;
                         }
-                        Err(_) => return,
+                        Err(crossbeam_channel::RecvTimeoutError::Timeout) => continue,
+                        Err(crossbeam_channel::RecvTimeoutError::Disconnected) => return,
                     }
                 }
             };
@@ -214,6 +264,8 @@ impl Worker {
             EngineCommand::Pause => self.paused = true,
             EngineCommand::Resume => self.paused = false,
             EngineCommand::Reset => {
+                // The session keeps what was scanned before the reset, finished.
+                self.finish_session();
                 self.engine.reset();
                 self.poses.clear();
                 self.last_sequence = None;
@@ -227,7 +279,38 @@ impl Worker {
                 let _ = reply.send(MosaicExport {
                     canvas: self.engine.canvas().clone(),
                     poses: self.poses.clone(),
+                    session: self.session_dir(),
                 });
+            }
+            EngineCommand::ExportFinishing(reply) => {
+                let session = self.session_dir();
+                self.finish_session();
+                let _ = reply.send(MosaicExport {
+                    canvas: self.engine.canvas().clone(),
+                    poses: self.poses.clone(),
+                    session,
+                });
+            }
+            EngineCommand::Journal(options) => {
+                self.close_journal();
+                if let Some(mut o) = options.map(|b| *b) {
+                    let resume = o.resume.take();
+                    let mut journal = Journal {
+                        options: o,
+                        open: None,
+                        finishing: Vec::new(),
+                        retry_at: None,
+                    };
+                    if let Some((session, poses)) = resume {
+                        self.poses.splice(0..0, poses);
+                        journal.open = Some(OpenSession::spawn(
+                            SessionStart::Resume(session),
+                            &self.stats,
+                        ));
+                    }
+                    self.journal = Some(journal);
+                    self.publish_session_dir();
+                }
             }
             EngineCommand::Stop => return false,
         }
@@ -302,6 +385,11 @@ impl Worker {
                 .store(started.elapsed().as_micros() as u64, Ordering::Relaxed);
             self.poses
                 .push((frame.sequence, report.pose, report.status));
+            self.journal_row(JournalRow {
+                sequence: frame.sequence,
+                pose: report.pose,
+                status: report.status,
+            });
             if let Err(TrySendError::Full(_)) = self.reports.try_send(report.clone()) {
                 self.stats.reports_dropped.fetch_add(1, Ordering::Relaxed);
             }
@@ -342,6 +430,270 @@ impl Worker {
             frame_size: (w, h),
             paused: self.paused,
         });
+    }
+}
+
+// ---- crash-safe sessions ------------------------------------------------------------------------
+
+/// Journalling state of the engine thread.
+struct Journal {
+    options: JournalOptions,
+    open: Option<OpenSession>,
+    /// Writers finishing their last checkpoint; joined on stop.
+    finishing: Vec<JoinHandle<()>>,
+    /// After a session could not be opened, no new attempt before this.
+    retry_at: Option<Instant>,
+}
+
+enum SessionStart {
+    Create {
+        dir: PathBuf,
+        info: SessionInfo,
+        options: SessionOptions,
+    },
+    Resume(ScanSession),
+}
+
+enum WriterMsg {
+    Row(JournalRow),
+    Checkpoint(TileBatch),
+    Finish(TileBatch),
+}
+
+/// The engine's side of an open session: the writer thread and when to checkpoint next.
+struct OpenSession {
+    dir: PathBuf,
+    tx: Sender<WriterMsg>,
+    thread: Option<JoinHandle<()>>,
+    every: Duration,
+    last_checkpoint: Instant,
+    /// Rows sent, and rows covered by the last batch sent.
+    rows: u64,
+    rows_checkpointed: u64,
+    /// Set by the writer when a write failed: every tile goes into the next batch.
+    failed: Arc<AtomicBool>,
+}
+
+impl OpenSession {
+    fn spawn(start: SessionStart, stats: &Arc<EngineStats>) -> OpenSession {
+        let (dir, every) = match &start {
+            SessionStart::Create { dir, options, .. } => (dir.clone(), options.checkpoint_every),
+            SessionStart::Resume(s) => (s.dir().to_path_buf(), s.options().checkpoint_every),
+        };
+        let (tx, rx) = crossbeam_channel::unbounded();
+        let failed = Arc::new(AtomicBool::new(false));
+        let (f, st) = (failed.clone(), stats.clone());
+        let thread = std::thread::Builder::new()
+            .name("brushcam-session".into())
+            .spawn(move || session_writer(start, rx, f, st))
+            .map_err(|e| tracing::error!("cannot start the session writer thread: {e}"))
+            .ok();
+        OpenSession {
+            dir,
+            tx,
+            thread,
+            every,
+            last_checkpoint: Instant::now(),
+            rows: 0,
+            rows_checkpointed: 0,
+            failed,
+        }
+    }
+
+    /// Whether the writer is still there to take work.
+    fn alive(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| !t.is_finished())
+    }
+}
+
+/// The writer thread of one session: creates or continues it, appends rows, writes checkpoints,
+/// and on `Finish` (or when the engine lets go) the last checkpoint and the `finished` marker.
+fn session_writer(
+    start: SessionStart,
+    rx: Receiver<WriterMsg>,
+    failed: Arc<AtomicBool>,
+    stats: Arc<EngineStats>,
+) {
+    let fail = |what: &str, e: &dyn std::fmt::Display| {
+        stats.session_errors.fetch_add(1, Ordering::Relaxed);
+        failed.store(true, Ordering::Release);
+        tracing::error!("scan session: {what}: {e}");
+    };
+    let mut session = match start {
+        SessionStart::Create { dir, info, options } => {
+            match ScanSession::create(&dir, info, options) {
+                Ok(s) => s,
+                Err(e) => return fail("cannot open it", &e),
+            }
+        }
+        SessionStart::Resume(s) => s,
+    };
+    tracing::info!(dir = %session.dir().display(), "scan session open");
+    let mut row_errors = 0u64;
+    for msg in rx.iter() {
+        match msg {
+            WriterMsg::Row(row) => {
+                if let Err(e) = session.record_row(&row) {
+                    // One message per failing run of rows, not one per frame.
+                    if row_errors == 0 {
+                        fail("journal", &e);
+                    }
+                    row_errors += 1;
+                } else {
+                    row_errors = 0;
+                }
+            }
+            WriterMsg::Checkpoint(batch) => match session.checkpoint_batch(&batch) {
+                Ok(_) => {
+                    stats.checkpoints.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => fail("checkpoint", &e),
+            },
+            WriterMsg::Finish(batch) => {
+                let dir = session.dir().to_path_buf();
+                match session.finish_batch(&batch) {
+                    Ok(_) => {
+                        stats.checkpoints.fetch_add(1, Ordering::Relaxed);
+                        tracing::info!(dir = %dir.display(), "scan session finished");
+                    }
+                    Err(e) => fail("finishing", &e),
+                }
+                return;
+            }
+        }
+    }
+    // The engine went away without finishing (it cannot, short of a panic): the journal and
+    // the last checkpoint stand, the session stays unfinished and recoverable.
+}
+
+impl Worker {
+    fn session_dir(&self) -> Option<PathBuf> {
+        self.journal
+            .as_ref()
+            .and_then(|j| j.open.as_ref())
+            .map(|o| o.dir.clone())
+    }
+
+    fn publish_session_dir(&self) {
+        if let Ok(mut d) = self.stats.session_dir.lock() {
+            *d = self.session_dir();
+        }
+    }
+
+    /// Journals a processed frame, opening a session first if none is open.
+    fn journal_row(&mut self, row: JournalRow) {
+        let Some(journal) = self.journal.as_mut() else {
+            return;
+        };
+        if journal.open.is_none() {
+            if journal.retry_at.is_some_and(|t| Instant::now() < t) {
+                return;
+            }
+            let root = &journal.options.root;
+            match crate::session::new_session_dir(root, std::time::SystemTime::now()) {
+                Ok(dir) => {
+                    let (w, h) = self.engine.frame_size();
+                    let info = SessionInfo {
+                        frame_width: w,
+                        frame_height: h,
+                        tile_size: self.engine.canvas().tile_size() as u32,
+                        px_per_mm: journal.options.px_per_mm,
+                        started: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
+                            .to_string(),
+                        source: journal.options.source.clone(),
+                    };
+                    // A new session holds the whole mosaic, not only what changes from now on.
+                    TileBatch::mark_all_dirty(self.engine.canvas_mut());
+                    journal.open = Some(OpenSession::spawn(
+                        SessionStart::Create {
+                            dir,
+                            info,
+                            options: journal.options.session,
+                        },
+                        &self.stats,
+                    ));
+                    journal.retry_at = None;
+                }
+                Err(e) => {
+                    self.stats.session_errors.fetch_add(1, Ordering::Relaxed);
+                    tracing::error!("scan session: cannot make its folder: {e}");
+                    journal.retry_at =
+                        Some(Instant::now() + journal.options.session.checkpoint_every);
+                    return;
+                }
+            }
+            self.publish_session_dir();
+        }
+        let Some(open) = self.journal.as_mut().and_then(|j| j.open.as_mut()) else {
+            return;
+        };
+        open.rows += 1;
+        let _ = open.tx.send(WriterMsg::Row(row));
+    }
+
+    /// Checkpoints the open session when one is due and something changed; notices a writer
+    /// that failed or ended.
+    fn journal_tick(&mut self, now: Instant) {
+        let Some(journal) = self.journal.as_mut() else {
+            return;
+        };
+        journal.finishing.retain(|t| !t.is_finished());
+        let Some(open) = journal.open.as_mut() else {
+            return;
+        };
+        if !open.alive() {
+            // The writer could not open the session (the error is counted and logged): try a new
+            // one after a period.
+            journal.open = None;
+            journal.retry_at = Some(now + journal.options.session.checkpoint_every);
+            self.publish_session_dir();
+            return;
+        }
+        if now.duration_since(open.last_checkpoint) < open.every
+            || open.rows == open.rows_checkpointed
+        {
+            return;
+        }
+        if open.failed.swap(false, Ordering::AcqRel) {
+            TileBatch::mark_all_dirty(self.engine.canvas_mut());
+        }
+        let batch = TileBatch::take_dirty(self.engine.canvas_mut());
+        open.last_checkpoint = now;
+        open.rows_checkpointed = open.rows;
+        let _ = open.tx.send(WriterMsg::Checkpoint(batch));
+    }
+
+    /// Finishes the open session (last checkpoint, `finished` marker) on its writer thread.
+    fn finish_session(&mut self) {
+        let Some(journal) = self.journal.as_mut() else {
+            return;
+        };
+        let Some(mut open) = journal.open.take() else {
+            return;
+        };
+        if open.failed.swap(false, Ordering::AcqRel) {
+            TileBatch::mark_all_dirty(self.engine.canvas_mut());
+        }
+        let batch = TileBatch::take_dirty(self.engine.canvas_mut());
+        let _ = open.tx.send(WriterMsg::Finish(batch));
+        if let Some(t) = open.thread.take() {
+            journal.finishing.push(t);
+        }
+        self.publish_session_dir();
+    }
+
+    /// Finishes the open session and waits for every writer: on stop and when journalling is
+    /// turned off, so that the last checkpoint is on disk when the engine is gone.
+    fn close_journal(&mut self) {
+        self.finish_session();
+        if let Some(journal) = self.journal.take() {
+            for t in journal.finishing {
+                if t.join().is_err() {
+                    tracing::error!("the session writer thread panicked");
+                }
+            }
+        }
+        self.publish_session_dir();
     }
 }
 
@@ -454,6 +806,145 @@ mod tests {
         assert_eq!(h.stats.frames_processed.load(Ordering::Relaxed), 20);
         assert!(h.snapshot.take().is_some(), "a snapshot was published");
         h.stop();
+    }
+
+    fn journal(root: &std::path::Path, every: Duration) -> EngineCommand {
+        EngineCommand::Journal(Some(Box::new(JournalOptions {
+            root: root.to_path_buf(),
+            px_per_mm: Some(5.6),
+            source: "runner test".into(),
+            session: SessionOptions {
+                checkpoint_every: every,
+                fsync_every: 4,
+            },
+            resume: None,
+        })))
+    }
+
+    fn wait_reports(h: &EngineHandle, n: usize) {
+        for _ in 0..n {
+            h.reports
+                .recv_timeout(Duration::from_secs(30))
+                .expect("report");
+        }
+    }
+
+    /// Polls (bounded) until the session's committed checkpoint covers `frames` frames.
+    fn wait_checkpoint(dir: &std::path::Path, frames: u64) -> crate::session::Checkpoint {
+        for _ in 0..3000 {
+            if let Ok(Some(c)) = crate::session::Checkpoint::load(dir) {
+                if c.frames >= frames {
+                    return c;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        panic!(
+            "no checkpoint of {frames} frames in {}: {:?}",
+            dir.display(),
+            std::fs::read_dir(dir).map(|d| d.flatten().map(|e| e.file_name()).collect::<Vec<_>>())
+        );
+    }
+
+    #[test]
+    fn journalled_scan_checkpoints_what_the_engine_holds_and_finishes_on_export() {
+        let root = tempfile::tempdir().unwrap();
+        let (tx, h) = handle(64);
+        h.send(journal(root.path(), Duration::ZERO));
+        // Commands are taken between frames: an export's reply says the ones before it are done.
+        h.export(Duration::from_secs(30)).unwrap();
+        let sent = frames(24, 3);
+        for f in sent[..12].iter().cloned() {
+            tx.send(f);
+        }
+        wait_reports(&h, 12);
+        let dir = h
+            .stats
+            .session_dir
+            .lock()
+            .unwrap()
+            .clone()
+            .expect("a session opened with the first mosaicked frame");
+        assert!(dir.starts_with(root.path()));
+        // Mid-scan (nothing finished): the committed checkpoint is the engine's mosaic.
+        let c = wait_checkpoint(&dir, 12);
+        assert_eq!(c.frames, 12);
+        let live = h.export(Duration::from_secs(30)).unwrap();
+        assert_eq!(live.session.as_deref(), Some(dir.as_path()));
+        let r = crate::session::recover(&dir).unwrap();
+        assert!(!r.finished);
+        assert!(r.canvas.to_image() == live.canvas.to_image());
+        assert_eq!(r.poses.len(), 12);
+        for (row, (seq, pose, status)) in r.poses.iter().zip(&live.poses) {
+            assert_eq!((row.sequence, row.pose, row.status), (*seq, *pose, *status));
+        }
+        assert_eq!(r.last_pose(), Some(live.poses[11].1));
+
+        // Saving finishes the session at that frame; later frames go into a new one that holds
+        // the whole mosaic.
+        for f in sent[12..18].iter().cloned() {
+            tx.send(f);
+        }
+        wait_reports(&h, 6);
+        let (etx, erx) = crossbeam_channel::bounded(1);
+        assert!(h.send(EngineCommand::ExportFinishing(etx)));
+        let saved = erx.recv_timeout(Duration::from_secs(30)).unwrap();
+        assert_eq!(saved.session.as_deref(), Some(dir.as_path()));
+        assert_eq!(saved.poses.len(), 18);
+        for f in sent[18..].iter().cloned() {
+            tx.send(f);
+        }
+        wait_reports(&h, 6);
+        let end = h.export(Duration::from_secs(30)).unwrap();
+        let second = end.session.clone().expect("a second session");
+        assert_ne!(second, dir);
+        drop(tx);
+        h.stop();
+        let first = crate::session::recover(&dir).unwrap();
+        assert!(first.finished);
+        assert_eq!(first.poses.len(), 18);
+        let second = crate::session::recover(&second).unwrap();
+        assert!(
+            second.finished,
+            "stopping the engine finishes the open session"
+        );
+        assert_eq!(second.poses.len(), 6);
+        assert!(second.canvas.to_image() == end.canvas.to_image());
+    }
+
+    #[test]
+    fn reset_finishes_the_session_and_nothing_is_journalled_while_paused() {
+        let root = tempfile::tempdir().unwrap();
+        let (tx, h) = handle(64);
+        h.send(journal(root.path(), Duration::from_secs(3600)));
+        h.export(Duration::from_secs(30)).unwrap();
+        let sent = frames(8, 2);
+        for f in sent[..4].iter().cloned() {
+            tx.send(f);
+        }
+        wait_reports(&h, 4);
+        let before = h.export(Duration::from_secs(30)).unwrap();
+        let dir = before.session.clone().unwrap();
+        h.send(EngineCommand::Reset);
+        h.send(EngineCommand::Pause);
+        h.export(Duration::from_secs(30)).unwrap();
+        for f in sent[4..].iter().cloned() {
+            tx.send(f);
+        }
+        // With capture gone the engine drains the queue, then answers the export.
+        drop(tx);
+        let after = h.export(Duration::from_secs(30)).unwrap();
+        assert!(after.session.is_none(), "paused: no new session");
+        assert_eq!(after.canvas.tile_count(), 0);
+        h.stop();
+        // The long period never came due: the reset's own checkpoint holds the scan.
+        let r = crate::session::recover(&dir).unwrap();
+        assert!(r.finished);
+        assert_eq!(r.checkpoint.unwrap().generation, 1);
+        assert_eq!(r.canvas.tile_count(), before.canvas.tile_count());
+        assert!(r.canvas.to_image() == before.canvas.to_image());
+        let folders = std::fs::read_dir(root.path()).unwrap().count();
+        assert_eq!(folders, 1);
     }
 
     #[test]

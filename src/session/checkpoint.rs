@@ -191,6 +191,48 @@ fn sync_dir(dir: &Path) {
     }
 }
 
+/// The tiles of a checkpoint taken off a canvas, so that another thread can write them while the
+/// engine goes on: every tile's key, and copies of the tiles changed since the last batch.
+#[derive(Debug, Clone, Default)]
+pub struct TileBatch {
+    pub tile_size: usize,
+    /// Every tile of the mosaic, in canvas order.
+    pub keys: Vec<(i64, i64)>,
+    /// Copies of the tiles that changed, by key.
+    pub changed: BTreeMap<(i64, i64), Tile>,
+}
+
+impl TileBatch {
+    /// Copies the dirty tiles of `canvas` and marks them clean: the copy is what the next
+    /// checkpoint writes. A memory copy of the changed tiles only, so the engine thread is held
+    /// up for microseconds, not for the disk.
+    pub fn take_dirty(canvas: &mut Canvas) -> TileBatch {
+        let tile_size = canvas.tile_size();
+        let mut keys = Vec::with_capacity(canvas.tile_count());
+        let mut changed = BTreeMap::new();
+        for (&key, tile) in canvas.tiles_mut() {
+            keys.push(key);
+            if tile.dirty {
+                tile.dirty = false;
+                changed.insert(key, tile.clone());
+            }
+        }
+        TileBatch {
+            tile_size,
+            keys,
+            changed,
+        }
+    }
+
+    /// Marks every tile of `canvas` dirty, so that the next batch copies all of them (a new
+    /// session, or a checkpoint that failed to be written).
+    pub fn mark_all_dirty(canvas: &mut Canvas) {
+        for (_, tile) in canvas.tiles_mut() {
+            tile.dirty = true;
+        }
+    }
+}
+
 /// Writes the dirty tiles of `canvas` and a new manifest after `checkpoint`, which it updates.
 pub(crate) fn write_checkpoint(
     dir: &Path,
@@ -199,8 +241,46 @@ pub(crate) fn write_checkpoint(
     frames: u64,
     last: Option<(u64, Pose)>,
 ) -> Result<CheckpointStats, SessionError> {
+    let old: BTreeSet<(i64, i64)> = checkpoint.tiles.iter().map(|&[x, y, _]| (x, y)).collect();
+    let tiles = canvas
+        .tiles()
+        .map(|(&key, tile)| (key, (tile.dirty || !old.contains(&key)).then_some(tile)));
+    let (stats, written) = write_tiles(dir, canvas.tile_size(), tiles, checkpoint, frames, last)?;
+    // Committed: the written tiles are clean.
+    for (key, tile) in canvas.tiles_mut() {
+        if written.contains(key) {
+            tile.dirty = false;
+        }
+    }
+    Ok(stats)
+}
+
+/// Writes a [`TileBatch`] as the checkpoint after `checkpoint`, which it updates. A tile in the
+/// batch's keys with neither a copy nor a file in the previous checkpoint cannot be written and
+/// is left out (with a warning): the caller marks tiles dirty whenever that could happen.
+pub(crate) fn write_batch(
+    dir: &Path,
+    batch: &TileBatch,
+    checkpoint: &mut Checkpoint,
+    frames: u64,
+    last: Option<(u64, Pose)>,
+) -> Result<CheckpointStats, SessionError> {
+    let tiles = batch.keys.iter().map(|key| (*key, batch.changed.get(key)));
+    write_tiles(dir, batch.tile_size, tiles, checkpoint, frames, last).map(|(s, _)| s)
+}
+
+/// The checkpoint proper: each tile given a copy is written to a new file of the next
+/// generation, each other tile keeps its previous file; the manifest is replaced last; the
+/// files it no longer names are removed. Returns the keys written.
+fn write_tiles<'a>(
+    dir: &Path,
+    size: usize,
+    tiles: impl Iterator<Item = ((i64, i64), Option<&'a Tile>)>,
+    checkpoint: &mut Checkpoint,
+    frames: u64,
+    last: Option<(u64, Pose)>,
+) -> Result<(CheckpointStats, BTreeSet<(i64, i64)>), SessionError> {
     let generation = checkpoint.generation + 1;
-    let size = canvas.tile_size();
     let old: BTreeMap<(i64, i64), u64> = checkpoint
         .tiles
         .iter()
@@ -209,12 +289,9 @@ pub(crate) fn write_checkpoint(
     let mut files = BTreeMap::new();
     let mut written = BTreeSet::new();
     let mut bytes_written = 0u64;
-    for (&key, tile) in canvas.tiles() {
-        match old.get(&key) {
-            Some(&g) if !tile.dirty => {
-                files.insert(key, g);
-            }
-            _ => {
+    for (key, tile) in tiles {
+        match (tile, old.get(&key)) {
+            (Some(tile), _) => {
                 let bytes = encode_tile(key, generation, size, tile);
                 let path = tile_path(dir, key, generation);
                 write_atomic_nosync_dir(&path, &bytes)?;
@@ -222,6 +299,15 @@ pub(crate) fn write_checkpoint(
                 files.insert(key, generation);
                 written.insert(key);
             }
+            (None, Some(&g)) => {
+                files.insert(key, g);
+            }
+            (None, None) => tracing::warn!(
+                dir = %dir.display(),
+                "tile ({}, {}) has no copy and no earlier file: left out of the checkpoint",
+                key.0,
+                key.1
+            ),
         }
     }
     sync_dir(&dir.join(TILES_DIR));
@@ -235,24 +321,22 @@ pub(crate) fn write_checkpoint(
     let path = dir.join(CHECKPOINT_FILE);
     let text = toml::to_string(&manifest).map_err(|e| SessionError::io(&path, e))?;
     write_atomic(&path, text.as_bytes())?;
-    // Committed: the written tiles are clean, the files they replace are garbage.
-    for (key, tile) in canvas.tiles_mut() {
-        if written.contains(key) {
-            tile.dirty = false;
-        }
-    }
+    // Committed: the files the manifest no longer names are garbage.
     for (key, g) in &old {
         if files.get(key) != Some(g) {
             let _ = std::fs::remove_file(tile_path(dir, *key, *g));
         }
     }
     *checkpoint = manifest;
-    Ok(CheckpointStats {
-        generation,
-        tiles_written: written.len(),
-        tiles_total: files.len(),
-        bytes_written,
-    })
+    Ok((
+        CheckpointStats {
+            generation,
+            tiles_written: written.len(),
+            tiles_total: files.len(),
+            bytes_written,
+        },
+        written,
+    ))
 }
 
 /// As [`write_atomic`], leaving the folder fsync to the caller (once for many tiles).

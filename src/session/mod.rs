@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::geometry::Pose;
 use crate::mosaic::{Canvas, FrameReport};
 
-pub use checkpoint::{Checkpoint, CheckpointStats};
+pub use checkpoint::{Checkpoint, CheckpointStats, TileBatch};
 pub use journal::{JournalRow, PoseJournal};
 pub use reacquire::{reacquire, Reacquired};
 pub use recover::{recover, unfinished_sessions, write_recovered, Recovered, RecoveredFiles};
@@ -78,6 +78,29 @@ impl SessionError {
     }
 }
 
+/// A new, empty folder under `root` for a session, named by the UTC time
+/// (`2024-05-01T12-30-05Z`), with a `-2`, `-3`... suffix when two share a second.
+pub fn new_session_dir(root: &Path, now: std::time::SystemTime) -> Result<PathBuf, SessionError> {
+    let stamp = humantime::format_rfc3339_seconds(now)
+        .to_string()
+        .replace(':', "-");
+    std::fs::create_dir_all(root).map_err(|e| SessionError::io(root, e))?;
+    for k in 1..1000 {
+        let name = if k == 1 {
+            stamp.clone()
+        } else {
+            format!("{stamp}-{k}")
+        };
+        let dir = root.join(name);
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(SessionError::io(&dir, e)),
+        }
+    }
+    Err(SessionError::io(root, "no free session folder name"))
+}
+
 /// What a session scanned, written once at its start.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -123,6 +146,16 @@ pub struct ScanSession {
     last_checkpoint: Instant,
     frames: u64,
     last: Option<(u64, Pose)>,
+}
+
+impl std::fmt::Debug for ScanSession {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ScanSession")
+            .field("dir", &self.dir)
+            .field("frames", &self.frames)
+            .field("generation", &self.checkpoint.generation)
+            .finish_non_exhaustive()
+    }
 }
 
 impl ScanSession {
@@ -188,6 +221,10 @@ impl ScanSession {
         })
     }
 
+    pub fn options(&self) -> &SessionOptions {
+        &self.options
+    }
+
     pub fn dir(&self) -> &Path {
         &self.dir
     }
@@ -208,13 +245,18 @@ impl ScanSession {
 
     /// Journals one processed frame.
     pub fn record(&mut self, sequence: u64, report: &FrameReport) -> Result<(), SessionError> {
-        self.journal.append_row(&JournalRow {
+        self.record_row(&JournalRow {
             sequence,
             pose: report.pose,
             status: report.status,
-        })?;
+        })
+    }
+
+    /// Journals one processed frame's row.
+    pub fn record_row(&mut self, row: &JournalRow) -> Result<(), SessionError> {
+        self.journal.append_row(row)?;
         self.frames += 1;
-        self.last = Some((sequence, report.pose));
+        self.last = Some((row.sequence, row.pose));
         Ok(())
     }
 
@@ -255,11 +297,45 @@ impl ScanSession {
         Ok(stats)
     }
 
+    /// Writes a checkpoint of tiles taken off the canvas by [`TileBatch::take_dirty`] (on
+    /// another thread than the one that owns the canvas). The batch must cover every frame
+    /// recorded so far.
+    pub fn checkpoint_batch(&mut self, batch: &TileBatch) -> Result<CheckpointStats, SessionError> {
+        self.journal.sync()?;
+        let stats = checkpoint::write_batch(
+            &self.dir,
+            batch,
+            &mut self.checkpoint,
+            self.frames,
+            self.last,
+        )?;
+        self.last_checkpoint = Instant::now();
+        tracing::debug!(
+            dir = %self.dir.display(),
+            generation = stats.generation,
+            tiles = stats.tiles_written,
+            frames = self.frames,
+            "checkpoint"
+        );
+        Ok(stats)
+    }
+
     /// Ends the scan cleanly: a last checkpoint and the `finished` marker.
     pub fn finish(mut self, canvas: &mut Canvas) -> Result<CheckpointStats, SessionError> {
         let stats = self.checkpoint(canvas)?;
-        let path = self.dir.join(FINISHED_FILE);
-        checkpoint::write_atomic(&path, b"scan stopped cleanly\n")?;
+        self.mark_finished()?;
         Ok(stats)
+    }
+
+    /// As [`ScanSession::finish`], with the last tiles as a batch.
+    pub fn finish_batch(mut self, batch: &TileBatch) -> Result<CheckpointStats, SessionError> {
+        let stats = self.checkpoint_batch(batch)?;
+        self.mark_finished()?;
+        Ok(stats)
+    }
+
+    fn mark_finished(&self) -> Result<(), SessionError> {
+        let path = self.dir.join(FINISHED_FILE);
+        checkpoint::write_atomic(&path, b"scan stopped cleanly\n")
     }
 }
