@@ -113,7 +113,7 @@ pub struct TemplateLk {
 
 impl TemplateLk {
     pub fn new(size: usize) -> Result<Self, SubpixelError> {
-        if size < 3 || size % 2 == 0 {
+        if size < 3 || size & 1 == 0 {
             return Err(SubpixelError::BadTemplateSize { size });
         }
         let m = size * size;
@@ -384,6 +384,9 @@ pub struct StudyTable {
     pub stats: Vec<Vec<Stat>>,
 }
 
+/// A summary line of the markdown table: its name and how a [`Summary`] prints in it.
+type SummaryRow = (&'static str, fn(&Summary) -> String);
+
 /// Summary of one estimator over all fractions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Summary {
@@ -449,7 +452,7 @@ impl StudyTable {
             }
             out.push('\n');
         }
-        let rows: [(&str, fn(&Summary) -> String); 5] = [
+        let rows: [SummaryRow; 5] = [
             ("max abs bias", |s| format!("{:.4}", s.max_abs_bias)),
             ("RMS bias", |s| format!("{:.4}", s.rms_bias)),
             ("RMS std", |s| format!("{:.4}", s.rms_std)),
@@ -543,7 +546,7 @@ pub fn study(surface: &Surface, config: &StudyConfig) -> Result<StudyTable, Subp
     let n = config.template_size;
     let p = config.patch;
     let r = config.search_radius;
-    if n < 3 || n % 2 == 0 {
+    if n < 3 || n & 1 == 0 {
         return Err(SubpixelError::BadTemplateSize { size: n });
     }
     // The SSE window (radius r + up to 2 px of shift) and the LK margins must stay inside.
@@ -795,7 +798,7 @@ mod tests {
                     interpolation,
                     ..LkConfig::default()
                 };
-                let start = ((32.0 + dx as f64).round(), (32.0 + dy as f64).round());
+                let start = ((32.0 + dx).round(), (32.0 + dy).round());
                 let r = lk.refine(&b, w, h, start, &cfg).expect("converges");
                 // Only the 8-bit rounding of both images limits the estimate.
                 let tol = match interpolation {
