@@ -80,7 +80,7 @@ fn refine_closes_the_loop() {
     eprintln!("{thesis}");
     assert!(thesis.contains("refinement: "), "{thesis}");
     let (rb, ra, fb, fa) = refined_figures(&thesis);
-    // Measured (seed 7): RMSE 0.98 -> 0.13 px, loop-closing error 1.38 -> 0.0005 px.
+    // Measured (seed 7): RMSE 0.98 -> 0.13 px, loop-closing error 1.38 -> 0.0007 px.
     assert!(ra <= rb, "thesis RMSE {rb} -> {ra}");
     assert!(ra < 0.6 * rb, "thesis RMSE {rb} -> {ra}");
     assert!(fa * 10.0 < fb, "thesis loop-closing error {fb} -> {fa}");
@@ -95,7 +95,7 @@ fn refine_closes_the_loop() {
     assert!(info.width > 1024 && info.height > 768);
 
     // The keyframe method without live loop closure: its drift is small already, refinement
-    // still lowers it (measured: RMSE 0.105 -> 0.023 px, loop-closing error 0.173 -> 0.020 px).
+    // still lowers it (measured: RMSE 0.105 -> 0.027 px, loop-closing error 0.173 -> 0.021 px).
     let cfg = tmp.path().join("open.toml");
     std::fs::write(&cfg, "[keyframes]\nloop_every = 0\n").unwrap();
     let open = mosaic(

@@ -412,10 +412,10 @@ impl Default for RefineConfig {
     fn default() -> Self {
         RefineConfig {
             keyframe_overlap: 0.6,
-            pair_overlap: 0.3,
+            pair_overlap: 0.15,
             direct: DirectConfig::default(),
             max_rms: 20.0,
-            min_inside: 0.2,
+            min_inside: 0.1,
             max_correction: 60.0,
             outlier_px: 2.0,
             solve: SolveOptions::default(),
@@ -957,6 +957,78 @@ mod tests {
         // inside the square, area 2 (sqrt 2 - 1) s^2 of s^2.
         let r = footprint_overlap(o, Pose::new(0.0, 0.0, std::f64::consts::FRAC_PI_4), 60, 60);
         assert!((r - 2.0 * (2f64.sqrt() - 1.0)).abs() < 1e-9, "{r}");
+    }
+
+    /// A smooth multi-octave texture on the world plane seen by a `w` x `h` camera at `pose`.
+    fn render(w: usize, h: usize, pose: Pose) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) =
+                    pose.pixel_to_world((i % w) as f64, (i / w) as f64, w as u32, h as u32);
+                let v = 128.0
+                    + 35.0 * (0.021 * x + 0.013 * y).sin()
+                    + 30.0 * (0.047 * x - 0.039 * y).cos()
+                    + 25.0 * (0.093 * x + 0.075 * y + 1.0).sin()
+                    + 20.0 * (0.17 * x - 0.21 * y).cos() * (0.05 * y).cos()
+                    + 15.0 * (0.41 * x + 0.33 * y).sin();
+                v.round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    }
+
+    /// Frames rendered at known poses around a closed square, handed over with a planted drift
+    /// (as a frame-to-frame chain would have it): the refined poses land on the truth.
+    #[test]
+    fn refiner_removes_planted_drift_on_rendered_frames() {
+        let (w, h) = (256u32, 192u32);
+        let mut truth = Vec::new();
+        for side in 0..4 {
+            for k in 0..4 {
+                let t = 60.0 * k as f64;
+                let (x, y) = match side {
+                    0 => (t, 0.0),
+                    1 => (240.0, t),
+                    2 => (240.0 - t, 240.0),
+                    _ => (0.0, 240.0 - t),
+                };
+                truth.push(Pose::new(x, y, 0.002 * (side * 4 + k) as f64));
+            }
+        }
+        truth.push(truth[0]);
+        let mut refiner = Refiner::new(w, h, RefineConfig::default());
+        let drifted: Vec<Pose> = truth
+            .iter()
+            .enumerate()
+            .map(|(k, p)| {
+                let k = k as f64;
+                Pose::new(p.x + 0.25 * k, p.y - 0.15 * k, p.theta + 0.0004 * k)
+            })
+            .collect();
+        for (t, d) in truth.iter().zip(&drifted) {
+            let gray = render(w as usize, h as usize, *t);
+            refiner.push(Some(&gray), *d, true, None).unwrap();
+        }
+        let r = refiner.refine().unwrap();
+        let before = rms_error(&drifted, &truth);
+        let after = rms_error(&r.poses, &truth);
+        eprintln!(
+            "rendered square: {} ; RMS {before:.3} -> {after:.4} px",
+            r.report
+        );
+        assert!(before > 2.0, "{before}");
+        assert!(after < 0.05, "{after}: {}", r.report);
+        assert_eq!(r.poses[0], Pose::ORIGIN, "the first keyframe is held");
+        assert!(
+            r.report.edges > r.report.keyframes,
+            "loops closed: {}",
+            r.report
+        );
+        assert_eq!(r.report.outliers, 0);
+        // A buffer of the wrong size is refused with the sizes named.
+        assert!(matches!(
+            refiner.push(Some(&[0u8; 10]), Pose::ORIGIN, true, None),
+            Err(RefineError::FrameSize { got: 10, .. })
+        ));
     }
 
     #[test]
