@@ -132,12 +132,11 @@ fn console_in_tmux_mosaics_saves_and_quits() {
         t.contains("saved ") && t.contains("poses to")
     });
     assert!(saved.is_some(), "no save message:\n{}", capture(&name));
+    // One save; the folders also hold the scans' crash-safe sessions (journal, tiles).
     let files = saved_files(&sessions);
-    assert_eq!(
-        files,
-        ["mosaic.png", "poses.csv", "settings.toml"],
-        "{files:?}"
-    );
+    for f in ["mosaic.png", "poses.csv", "settings.toml"] {
+        assert_eq!(files.iter().filter(|n| *n == f).count(), 1, "{files:?}");
+    }
 
     // Still mosaicking, so the mosaic is unsaved again by now or soon: quit asks, `y` discards.
     tmux(&["send-keys", "-t", &name, "q"]).unwrap();

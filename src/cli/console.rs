@@ -43,6 +43,10 @@ pub struct ConsoleArgs {
     /// Seed of the simulated surface and sensor noise.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Seconds between checkpoints of a scan's crash-safe session (journal and mosaic tiles in
+    /// the sessions folder; `brushcam recover` or the next start restores a killed scan).
+    #[arg(long, value_name = "SECONDS", default_value_t = 3.0)]
+    checkpoint_every: f64,
 }
 
 pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
@@ -96,6 +100,13 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         buffer,
     );
     app.state.graphics = GraphicsState::new(preview);
+    if !(args.checkpoint_every > 0.0 && args.checkpoint_every <= 3600.0) {
+        anyhow::bail!(
+            "--checkpoint-every {}: expected more than 0, at most 3600 seconds",
+            args.checkpoint_every
+        );
+    }
+    app.set_checkpoint_every(std::time::Duration::from_secs_f64(args.checkpoint_every));
     app.start_engine()?;
     let result = brushcam::console::run::run(&mut app);
     let last = app.state.last_save.clone();

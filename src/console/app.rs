@@ -71,6 +71,8 @@ pub struct App {
     /// The preview size last asked of the engine.
     requested_preview: Option<(u32, u32)>,
     nominal_fps: f64,
+    /// Time between checkpoints of a scan's crash-safe session.
+    checkpoint_every: Duration,
 }
 
 impl App {
@@ -109,6 +111,7 @@ impl App {
             last_light_poll: None,
             requested_preview: None,
             nominal_fps: 30.0,
+            checkpoint_every: crate::session::SessionOptions::default().checkpoint_every,
         };
         app.refresh_camera();
         app.refresh_light(true);
@@ -119,7 +122,19 @@ impl App {
     /// waits for Space).
     pub fn start_engine(&mut self) -> Result<(), ConsoleError> {
         let restored = self.restore_killed_sessions();
-        let link = EngineLink::start_with(&mut self.rig, self.config.clone(), restored)?;
+        // Every scan is a crash-safe session in the sessions folder (a restored one goes on in
+        // its own); the engine thread journals and checkpoints it.
+        let journal = super::engine_link::JournalSetup {
+            root: self.sessions.clone(),
+            px_per_mm: Some(self.rig.px_per_mm),
+            source: format!("brushcam console: {}", self.rig.description),
+            session: crate::session::SessionOptions {
+                checkpoint_every: self.checkpoint_every,
+                ..crate::session::SessionOptions::default()
+            },
+        };
+        let link =
+            EngineLink::start_journalled(&mut self.rig, self.config.clone(), restored, journal)?;
         self.state.frame_size = link.frame_size();
         self.apply_active_calibration(&link);
         self.engine = Some(link);
@@ -172,7 +187,7 @@ impl App {
     /// mosaic, if its frame size matches the camera, is where mosaicking continues.
     fn restore_killed_sessions(
         &mut self,
-    ) -> Option<(crate::mosaic::Canvas, crate::geometry::Pose)> {
+    ) -> Option<(crate::session::Recovered, crate::geometry::Pose)> {
         let mut restored = None;
         let frame = self
             .rig
@@ -197,7 +212,7 @@ impl App {
                     if let (true, Some(pose)) = (fits && r.canvas.bounds().is_some(), r.last_pose())
                     {
                         self.state.unsaved = true;
-                        restored = Some((r.canvas, pose));
+                        restored = Some((r, pose));
                     }
                 }
                 Err(e) => self
@@ -206,6 +221,11 @@ impl App {
             }
         }
         restored
+    }
+
+    /// Sets the time between checkpoints of a scan's crash-safe session (before `start_engine`).
+    pub fn set_checkpoint_every(&mut self, every: Duration) {
+        self.checkpoint_every = every;
     }
 
     pub fn should_quit(&self) -> bool {
@@ -916,12 +936,19 @@ impl App {
             .engine
             .as_ref()
             .ok_or(ConsoleError::EngineTimeout { seconds: 0.0 })?;
-        let export = engine
-            .export(EXPORT_TIMEOUT)
-            .ok_or(ConsoleError::EngineTimeout {
-                seconds: EXPORT_TIMEOUT.as_secs_f64(),
-            })?;
-        save_session(&self.sessions, &export.canvas, &export.poses, &settings)
+        // The scan's session is finished at the saved frame and the files go beside it.
+        let export =
+            engine
+                .export_finishing(EXPORT_TIMEOUT)
+                .ok_or(ConsoleError::EngineTimeout {
+                    seconds: EXPORT_TIMEOUT.as_secs_f64(),
+                })?;
+        match &export.session {
+            Some(dir) => {
+                super::session::save_session_into(dir, &export.canvas, &export.poses, &settings)
+            }
+            None => save_session(&self.sessions, &export.canvas, &export.poses, &settings),
+        }
     }
 
     /// Stops the engine and capture.

@@ -1,6 +1,9 @@
 //! The console's end of the capture -> engine pipeline: a capture thread moves frames from the
 //! camera's stream into the engine's drop-oldest queue (counting them), the engine runs on its own
 //! thread, and the console only sends commands and takes the newest snapshot, never blocking.
+//! With [`EngineLink::start_journalled`] every scan is a crash-safe session in the sessions
+//! folder, journalled and checkpointed on the engine's side ([`crate::mosaic::runner`]); a scan
+//! killed earlier and recovered goes on in its own session folder.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -8,8 +11,9 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::imaging::{DemosaicMethod, FlatField, Frame, FramePipeline};
-use crate::mosaic::runner::{EngineCommand, EngineHandle, MosaicExport, Snapshot};
+use crate::mosaic::runner::{EngineCommand, EngineHandle, JournalOptions, MosaicExport, Snapshot};
 use crate::mosaic::{Engine, EngineConfig, FrameReport};
+use crate::session::{Recovered, ScanSession, SessionOptions};
 use crate::stream::{drop_oldest, Latest};
 
 use super::devices::Rig;
@@ -31,6 +35,21 @@ pub struct LinkStats {
     /// Frames the camera or bus lost (sequence gaps).
     pub camera_dropped: u64,
     pub last_frame_us: u64,
+    /// Scan-session checkpoints committed.
+    pub checkpoints: u64,
+    /// Scan-session writes that failed.
+    pub session_errors: u64,
+}
+
+/// Where and how often a console scan is made crash-safe.
+#[derive(Debug, Clone)]
+pub struct JournalSetup {
+    /// The sessions folder: one folder per scan.
+    pub root: std::path::PathBuf,
+    pub px_per_mm: Option<f64>,
+    /// Devices, for `session.toml`.
+    pub source: String,
+    pub session: SessionOptions,
 }
 
 /// A running capture thread and engine.
@@ -60,13 +79,66 @@ impl EngineLink {
         config: EngineConfig,
         restored: Option<(crate::mosaic::Canvas, crate::geometry::Pose)>,
     ) -> Result<EngineLink, ConsoleError> {
+        Self::start_inner(rig, config, restored).map(|(link, _)| link)
+    }
+
+    /// As [`EngineLink::start_with`], with every scan journalled and checkpointed under
+    /// `journal.root`. A recovered session (`restored`) is continued in its own folder: its
+    /// mosaic and poses are the engine's, its journal is appended to, its next checkpoint builds
+    /// on the recovered one.
+    pub fn start_journalled(
+        rig: &mut Rig,
+        config: EngineConfig,
+        restored: Option<(Recovered, crate::geometry::Pose)>,
+        journal: JournalSetup,
+    ) -> Result<EngineLink, ConsoleError> {
+        let (resume, canvas) = match restored {
+            Some((r, pose)) => {
+                let poses: Vec<_> = r
+                    .poses
+                    .iter()
+                    .map(|row| (row.sequence, row.pose, row.status))
+                    .collect();
+                let session = match ScanSession::resume(&r.dir, &r, journal.session) {
+                    Ok(s) => Some((s, poses)),
+                    Err(e) => {
+                        tracing::warn!(
+                            "cannot continue the recovered session {}: {e}; a new one starts",
+                            r.dir.display()
+                        );
+                        None
+                    }
+                };
+                (session, Some((r.canvas, pose)))
+            }
+            None => (None, None),
+        };
+        let (link, applied) = Self::start_inner(rig, config, canvas)?;
+        link.set_journal(Some(JournalOptions {
+            root: journal.root,
+            px_per_mm: journal.px_per_mm,
+            source: journal.source,
+            session: journal.session,
+            // The recovered tiles are the engine's only if the mosaic was taken over.
+            resume: resume.filter(|_| applied),
+        }));
+        Ok(link)
+    }
+
+    fn start_inner(
+        rig: &mut Rig,
+        config: EngineConfig,
+        restored: Option<(crate::mosaic::Canvas, crate::geometry::Pose)>,
+    ) -> Result<(EngineLink, bool), ConsoleError> {
         let mode = rig.camera.current_mode().map_err(ConsoleError::Camera)?;
         let mut engine =
             Engine::new(config, mode.width, mode.height).map_err(ConsoleError::Engine)?;
+        let mut applied = false;
         if let Some((canvas, pose)) = restored {
             if canvas.tile_size() == engine.canvas().tile_size() {
                 *engine.canvas_mut() = canvas;
                 engine.resume_at(pose);
+                applied = true;
             } else {
                 tracing::warn!("restored mosaic has another tile size; starting a new one");
             }
@@ -114,17 +186,46 @@ impl EngineLink {
             .map_err(|e| ConsoleError::Terminal {
                 message: format!("cannot start the capture thread: {e}"),
             })?;
-        Ok(EngineLink {
-            engine: handle,
-            capture: Some(capture),
-            stop,
-            captured,
-            engine_queue_dropped: dropped,
-            stream,
-            frame_size: (mode.width, mode.height),
-            tap,
-            tap_on,
-        })
+        Ok((
+            EngineLink {
+                engine: handle,
+                capture: Some(capture),
+                stop,
+                captured,
+                engine_queue_dropped: dropped,
+                stream,
+                frame_size: (mode.width, mode.height),
+                tap,
+                tap_on,
+            },
+            applied,
+        ))
+    }
+
+    /// Turns crash-safe scan sessions on (or off, finishing the open one).
+    pub fn set_journal(&self, options: Option<JournalOptions>) {
+        self.engine
+            .send(EngineCommand::Journal(options.map(Box::new)));
+    }
+
+    /// The open scan session's folder, if one is open.
+    pub fn session_dir(&self) -> Option<std::path::PathBuf> {
+        self.engine
+            .stats
+            .session_dir
+            .lock()
+            .ok()
+            .and_then(|d| d.clone())
+    }
+
+    /// A copy of the mosaic and the pose log, the open scan session finished at that frame (its
+    /// folder is in the export), waiting up to `timeout`.
+    pub fn export_finishing(&self, timeout: Duration) -> Option<MosaicExport> {
+        let (tx, rx) = crossbeam_channel::bounded(1);
+        if !self.engine.send(EngineCommand::ExportFinishing(tx)) {
+            return None;
+        }
+        rx.recv_timeout(timeout).ok()
     }
 
     /// Starts or stops copying raw frames for the calibration wizard.
@@ -187,6 +288,8 @@ impl EngineLink {
             queue_dropped: cam.queue_dropped + self.engine_queue_dropped.load(Ordering::Relaxed),
             camera_dropped: cam.dropped,
             last_frame_us: s.last_frame_us.load(Ordering::Relaxed),
+            checkpoints: s.checkpoints.load(Ordering::Relaxed),
+            session_errors: s.session_errors.load(Ordering::Relaxed),
         }
     }
 
