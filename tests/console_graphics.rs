@@ -255,10 +255,7 @@ fn draw_graphic(terminal: TerminalGraphics, footprint: bool) -> (PreviewPanel, B
     st.graphics.resolve(true, Some(terminal));
     let area = Rect::new(0, 0, 8, 4);
     let mut buf = Buffer::empty(area);
-    let mut panel = PreviewPanel {
-        graphics: GraphicsPreview::inline(),
-        ..PreviewPanel::default()
-    };
+    let mut panel = PreviewPanel::with_graphics(GraphicsPreview::inline());
     panel.draw(&st, area, &mut buf);
     (panel, buf)
 }
@@ -405,8 +402,10 @@ fn half_blocks_until_the_threaded_encode_lands_and_no_reencode_without_change() 
     panel.draw(&st, area, &mut buf);
     assert!(panel.drew_graphic);
     assert!(buf[(1, 1)].symbol().starts_with("\x1b_G"));
-    // The same picture again: nothing sent to the encoder.
+    // The same picture again: nothing sent to the encoder, also when a new snapshot brings the
+    // same mosaic (paused: live image and histogram change, the mosaic does not).
     for _ in 0..3 {
+        st.snapshots += 1;
         panel.draw(&st, area, &mut Buffer::empty(area));
         assert!(!panel.graphics.pending());
     }
@@ -415,6 +414,7 @@ fn half_blocks_until_the_threaded_encode_lands_and_no_reencode_without_change() 
     if let Some(ov) = st.overview.as_mut() {
         ov.rgb[0] ^= 0xff;
     }
+    st.snapshots += 1;
     let mut buf = Buffer::empty(area);
     panel.draw(&st, area, &mut buf);
     assert!(panel.drew_graphic);

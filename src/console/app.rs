@@ -768,6 +768,7 @@ impl App {
                 self.state.telemetry.report = Some(report);
             }
             if let Some(snap) = engine.take_snapshot() {
+                self.state.snapshots += 1;
                 self.state.mosaic_size = snap.overview.as_ref().map(|o| {
                     (
                         (o.width as f64 * o.scale).round() as u64,

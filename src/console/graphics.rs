@@ -104,9 +104,13 @@ pub const DEFAULT_CELL_PX: (u16, u16) = (10, 20);
 /// How long the capability query waits for each part of the answer. Every terminal answers the
 /// final status request at once, so this only matters for one that answers nothing at all.
 pub const QUERY_TIMEOUT: Duration = Duration::from_millis(800);
-/// Longest side of the composed picture, pixels: bounds the encoder's work and the terminal's
-/// bandwidth on huge terminals (the picture then covers fewer cells).
+/// Longest side of a kitty picture, pixels: bounds the encoder's work (about 6.5 ns a pixel) and
+/// the terminal's bandwidth on huge terminals (the picture then covers fewer cells).
 pub const MAX_GRAPHIC_SIDE: usize = 2048;
+/// Longest side of a sixel picture: its palette quantiser costs about 0.45 us a pixel (a 1000x600
+/// picture takes a quarter of a second), so sixel pictures stay smaller than the panel on large
+/// terminals.
+pub const MAX_SIXEL_SIDE: usize = 1024;
 /// Shortest time between two encodes: kitty sends the whole picture every time, so a snapshot
 /// stream at 30 Hz would cost the terminal tens of MB/s; ten pictures a second feel live.
 pub const MIN_ENCODE_PERIOD: Duration = Duration::from_millis(100);
@@ -428,6 +432,9 @@ fn spawn_encoder() -> Encoder {
     }
 }
 
+/// Mode, grid and cells of a picture.
+type PictureKey = (GraphicsMode, (usize, usize), (u16, u16));
+
 /// The graphics preview of one panel: composer, change test, encoder and the last picture.
 pub struct GraphicsPreview {
     /// Samples the mosaic at pixel resolution, marks holes, draws the footprint.
@@ -436,7 +443,7 @@ pub struct GraphicsPreview {
     in_flight: bool,
     /// The picture last handed to the encoder, to skip unchanged ones.
     sent: Vec<[u8; 3]>,
-    sent_key: Option<(GraphicsMode, (usize, usize), (u16, u16))>,
+    sent_key: Option<PictureKey>,
     last_submit: Option<Instant>,
     /// Shortest time between two encodes ([`MIN_ENCODE_PERIOD`]; zero in tests).
     pub min_period: Duration,
@@ -499,12 +506,25 @@ impl GraphicsPreview {
     /// The composed grid (pixels) for a panel `area` and cell size, and the cells it covers: the
     /// panel's pixel size, scaled down to [`MAX_GRAPHIC_SIDE`] on huge terminals.
     pub fn grid_for(area: Rect, cell_px: (u16, u16)) -> ((usize, usize), (u16, u16)) {
+        Self::grid_for_mode(GraphicsMode::Kitty, area, cell_px)
+    }
+
+    /// As [`GraphicsPreview::grid_for`], with the mode's cap ([`MAX_SIXEL_SIDE`] for sixel).
+    pub fn grid_for_mode(
+        mode: GraphicsMode,
+        area: Rect,
+        cell_px: (u16, u16),
+    ) -> ((usize, usize), (u16, u16)) {
+        let max = match mode {
+            GraphicsMode::Sixel => MAX_SIXEL_SIDE,
+            _ => MAX_GRAPHIC_SIDE,
+        };
         let (fw, fh) = (cell_px.0.max(1) as usize, cell_px.1.max(1) as usize);
         let (mut gw, mut gh) = (area.width as usize * fw, area.height as usize * fh);
         let side = gw.max(gh);
-        if side > MAX_GRAPHIC_SIDE {
-            gw = gw * MAX_GRAPHIC_SIDE / side;
-            gh = gh * MAX_GRAPHIC_SIDE / side;
+        if side > max {
+            gw = gw * max / side;
+            gh = gh * max / side;
         }
         let (gw, gh) = (gw.max(1), gh.max(1));
         let cells = (gw.div_ceil(fw) as u16, gh.div_ceil(fh) as u16);
@@ -548,18 +568,8 @@ impl GraphicsPreview {
         }
     }
 
-    /// Picks up a finished encode, hands the composer's picture to the encoder if it changed
-    /// (and the rate allows), and draws the newest finished picture of this mode and size at
-    /// `area`'s corner. False when there is none yet: the caller draws half-blocks instead.
-    pub fn render(
-        &mut self,
-        mode: GraphicsMode,
-        cells: (u16, u16),
-        tmux: bool,
-        area: Rect,
-        buf: &mut Buffer,
-        now: Instant,
-    ) -> bool {
+    /// Picks up a finished encode, if any. Never blocks.
+    pub fn poll(&mut self) {
         if let Encoder::Thread { results, .. } = &self.encoder {
             match results.try_recv() {
                 Ok(r) => self.finish(r),
@@ -567,15 +577,39 @@ impl GraphicsPreview {
                 Err(TryRecvError::Disconnected) => self.in_flight = false,
             }
         }
-        let grid = self.composer.grid();
-        let key = (mode, grid, cells);
-        let changed = self.sent_key != Some(key) || self.sent != self.composer.pixels();
-        let due = self
-            .last_submit
-            .is_none_or(|t| now.duration_since(t) >= self.min_period);
-        if changed && due && !self.in_flight && mode != GraphicsMode::HalfBlock {
+    }
+
+    /// The encoder is idle and the rate allows another picture: only then is composing one
+    /// worth its cost.
+    pub fn can_submit(&self, now: Instant) -> bool {
+        !self.in_flight
+            && self
+                .last_submit
+                .is_none_or(|t| now.duration_since(t) >= self.min_period)
+    }
+
+    /// Hands the composer's picture to the encoder if it differs from the last one sent (the
+    /// caller checked [`GraphicsPreview::can_submit`]).
+    pub fn submit_if_changed(&mut self, mode: GraphicsMode, cells: (u16, u16), tmux: bool) {
+        if mode == GraphicsMode::HalfBlock {
+            return;
+        }
+        let key = (mode, self.composer.grid(), cells);
+        if self.sent_key != Some(key) || self.sent != self.composer.pixels() {
             self.submit(key, tmux);
         }
+    }
+
+    /// Draws the newest finished picture of this mode, grid and cells at `area`'s corner; false
+    /// when there is none: the caller draws half-blocks instead.
+    pub fn draw(
+        &self,
+        mode: GraphicsMode,
+        grid: (usize, usize),
+        cells: (u16, u16),
+        area: Rect,
+        buf: &mut Buffer,
+    ) -> bool {
         let Some(enc) = &self.current else {
             return false;
         };
@@ -587,7 +621,25 @@ impl GraphicsPreview {
         true
     }
 
-    fn submit(&mut self, key: (GraphicsMode, (usize, usize), (u16, u16)), tmux: bool) {
+    /// Poll, submit the composer's picture if it changed and the rate allows, draw: the whole
+    /// step for a caller that composes every frame (tests, benches).
+    pub fn render(
+        &mut self,
+        mode: GraphicsMode,
+        cells: (u16, u16),
+        tmux: bool,
+        area: Rect,
+        buf: &mut Buffer,
+        now: Instant,
+    ) -> bool {
+        self.poll();
+        if self.can_submit(now) {
+            self.submit_if_changed(mode, cells, tmux);
+        }
+        self.draw(mode, self.composer.grid(), cells, area, buf)
+    }
+
+    fn submit(&mut self, key: PictureKey, tmux: bool) {
         let (mode, grid, cells) = key;
         self.sent.clear();
         self.sent.extend_from_slice(self.composer.pixels());

@@ -131,6 +131,8 @@ pub struct ConsoleState {
     pub mosaic_size: Option<(u64, u64)>,
     /// Half-blocks or kitty / sixel graphics for the preview.
     pub graphics: super::graphics::GraphicsState,
+    /// Engine snapshots folded in so far (the graphics preview recomposes only on a new one).
+    pub snapshots: u64,
 }
 
 impl ConsoleState {
@@ -168,6 +170,7 @@ impl ConsoleState {
             color_mode,
             mosaic_size: None,
             graphics: super::graphics::GraphicsState::default(),
+            snapshots: 0,
         }
     }
 

@@ -41,6 +41,21 @@ pub struct PreviewPanel {
     pub drew_graphic: bool,
     /// Half-blocks whatever the mode (an overlay is open over the preview).
     pub suppress_graphics: bool,
+    /// What the graphics picture was last composed from: composing runs only when this changes.
+    composed_from: Option<ComposeKey>,
+}
+
+/// Everything a composed picture depends on besides the mosaic's pixels, which change only with
+/// a new snapshot.
+#[derive(Debug, Clone, PartialEq)]
+struct ComposeKey {
+    snapshots: u64,
+    mode: GraphicsMode,
+    grid: (usize, usize),
+    live: bool,
+    view: Option<Viewport>,
+    footprint: Option<[(f64, f64); 4]>,
+    outline: [u8; 3],
 }
 
 /// What the panel shows this frame, borrowed from the state.
@@ -51,6 +66,14 @@ struct Source<'a> {
 }
 
 impl PreviewPanel {
+    /// A panel whose graphics preview encodes in the draw call (tests).
+    pub fn with_graphics(graphics: GraphicsPreview) -> Self {
+        PreviewPanel {
+            graphics,
+            ..Self::default()
+        }
+    }
+
     /// Title text for the state.
     fn title(state: &ConsoleState) -> String {
         if state.view.live {
@@ -74,34 +97,42 @@ impl PreviewPanel {
     ) -> bool {
         let g = &state.graphics;
         let cell = g.cell_px();
-        let (grid, cells) = GraphicsPreview::grid_for(inner, cell);
-        let composer = &mut self.graphics.composer;
-        // Holes in squares of a half-block, so the checker reads the same in both modes.
-        composer.checker = (cell.0.max(1) as usize, (cell.1 as usize / 2).max(1));
-        match src.mosaic {
-            Some((ov, camera)) => {
-                let mut view: PreviewView = state.view.clone();
-                let vp = view.viewport_grid(ov, camera, inner.width, grid);
-                composer.sample_grid(&src.img, &vp, grid.0, grid.1);
+        let (grid, cells) = GraphicsPreview::grid_for_mode(g.mode, inner, cell);
+        let now = Instant::now();
+        self.graphics.poll();
+        let mut view: PreviewView = state.view.clone();
+        let vp = match src.mosaic {
+            Some((ov, camera)) => view.viewport_grid(ov, camera, inner.width, grid),
+            None => Viewport::fit_grid(src.img.width, src.img.height, grid.0, grid.1),
+        };
+        let key = ComposeKey {
+            snapshots: state.snapshots,
+            mode: g.mode,
+            grid,
+            live: src.mosaic.is_none(),
+            view: Some(vp),
+            footprint: state.footprint,
+            outline: footprint_rgb(state.telemetry.status()),
+        };
+        // Composing costs about as much as encoding a kitty picture: only for a picture the
+        // encoder can take now, and only when its inputs changed.
+        if self.graphics.can_submit(now) && self.composed_from.as_ref() != Some(&key) {
+            let composer = &mut self.graphics.composer;
+            // Holes in squares of a half-block, so the checker reads the same in both modes.
+            composer.checker = (cell.0.max(1) as usize, (cell.1 as usize / 2).max(1));
+            composer.sample_grid(&src.img, &vp, grid.0, grid.1);
+            if let Some((ov, _)) = src.mosaic {
                 composer.mark_holes();
                 if let Some(f) = state.footprint {
                     let corners = f.map(|p| PreviewView::world_to_overview(ov, p));
                     let pen = (cell.0 as usize / 4).max(2);
-                    composer.outline_width(
-                        &vp,
-                        &corners,
-                        footprint_rgb(state.telemetry.status()),
-                        pen,
-                    );
+                    composer.outline_width(&vp, &corners, key.outline, pen);
                 }
             }
-            None => {
-                let vp = Viewport::fit_grid(src.img.width, src.img.height, grid.0, grid.1);
-                composer.sample_grid(&src.img, &vp, grid.0, grid.1);
-            }
+            self.graphics.submit_if_changed(g.mode, cells, g.tmux());
+            self.composed_from = Some(key);
         }
-        self.graphics
-            .render(g.mode, cells, g.tmux(), inner, buf, Instant::now())
+        self.graphics.draw(g.mode, grid, cells, inner, buf)
     }
 }
 
