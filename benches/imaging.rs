@@ -14,7 +14,7 @@ use rand_chacha::ChaCha8Rng;
 
 use brushcam::imaging::{
     rgb_to_yuv420p, yuv420p_to_rgb, BayerPattern, DemosaicMethod, Demosaicer, FlatField, Frame,
-    FramePipeline, PixelFormat,
+    FramePipeline, LensModel, PixelFormat, UndistortMap,
 };
 
 const W: u32 = 1024;
@@ -153,12 +153,73 @@ fn yuv_benches(c: &mut Criterion) {
     });
 }
 
+/// Lens correction (issue 8): the remap LUT applied to the gray and RGB outputs, at both camera
+/// sizes, with the webcam's barrel lens (k1 = -0.06) scaled to each frame size.
+fn undistort_benches(c: &mut Criterion) {
+    for (w, h, budget_gray, budget_rgb) in [(W, H, "0.6", "1.5"), (320, 240, "0.06", "0.15")] {
+        let k = w as f64 / 320.0;
+        let lens = LensModel {
+            fx: 300.0 * k,
+            fy: 300.0 * k,
+            cx: (w as f64 - 1.0) / 2.0,
+            cy: (h as f64 - 1.0) / 2.0,
+            k1: -0.06,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+        };
+        let map = UndistortMap::new(&lens, w, h).expect("lens map");
+        let n = (w * h) as usize;
+        let gray_in = bytes(n, 4);
+        let rgb_in = bytes(3 * n, 5);
+        let (mut gray, mut rgb) = (vec![0u8; n], vec![0u8; 3 * n]);
+        bench(
+            c,
+            &format!("undistort gray {w}x{h} [budget {budget_gray} ms]"),
+            || {
+                black_box(map.remap_gray(black_box(&gray_in), &mut gray)).ok();
+            },
+        );
+        bench(
+            c,
+            &format!("undistort rgb {w}x{h} [budget {budget_rgb} ms]"),
+            || {
+                black_box(map.remap_rgb(black_box(&rgb_in), &mut rgb)).ok();
+            },
+        );
+    }
+    // The whole webcam path as `brushcam mosaic` runs it: YUV420P -> RGB -> gray -> lens.
+    let (w, h) = (320u32, 240u32);
+    let mut yuv = vec![0u8; PixelFormat::Yuv420p.buffer_len(w, h)];
+    rgb_to_yuv420p(&bytes(3 * (w * h) as usize, 6), w, h, &mut yuv).expect("sizes match");
+    let frame = Frame::new(PixelFormat::Yuv420p, w, h, yuv).expect("frame size");
+    let lens = LensModel {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 159.5,
+        cy: 119.5,
+        k1: -0.06,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+    };
+    let mut pipe = FramePipeline::new(DemosaicMethod::Bilinear, None)
+        .with_undistort(Some(UndistortMap::new(&lens, w, h).expect("lens map")));
+    bench(
+        c,
+        "FramePipeline YUV420P + lens 320x240 [budget 0.4 ms]",
+        || {
+            black_box(pipe.process(black_box(&frame)).map(|o| o.gray[0])).ok();
+        },
+    );
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default()
         .sample_size(20)
         .warm_up_time(std::time::Duration::from_millis(500))
         .measurement_time(std::time::Duration::from_secs(2));
-    targets = bayer_benches, yuv_benches
+    targets = bayer_benches, yuv_benches, undistort_benches
 }
 criterion_main!(benches);

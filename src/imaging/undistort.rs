@@ -225,6 +225,22 @@ impl LensModel {
         Ok(lens)
     }
 
+    /// The `[lens]` table among a profile's tables (a calibration profile keeps every table it
+    /// does not know as metadata), if it has one.
+    pub fn from_profile_tables(
+        tables: &toml::Table,
+        origin: &str,
+    ) -> Result<Option<Self>, UndistortError> {
+        match tables.get("lens") {
+            None => Ok(None),
+            Some(toml::Value::Table(t)) => Self::from_toml_table(t, origin).map(Some),
+            Some(other) => Err(UndistortError::Table {
+                origin: origin.to_string(),
+                message: format!("must be a table, not {other}"),
+            }),
+        }
+    }
+
     /// The `[lens]` table of this model (with `model = "opencv_radial"`).
     pub fn to_toml_table(&self) -> toml::Table {
         let mut t = BTreeMap::new();
@@ -253,21 +269,26 @@ pub struct UndistortMap {
     width: u32,
     height: u32,
     lens: LensModel,
-    /// `y0 * width + x0` of each output pixel's source neighbourhood.
+    /// `y0 * width + x0` of each output pixel's source neighbourhood, with `x0 <= width - 2` and
+    /// `y0 <= height - 2`: the bounds every remap kernel relies on.
     index: Vec<u32>,
-    /// Fractions `(fx, fy)` in 1/128 px, 0..=128.
-    frac: Vec<[u8; 2]>,
+    /// Fractions `fx | fy << 8` in 1/128 px, each 0..=128 (6 bytes a pixel with `index`: the
+    /// map is streamed once a frame).
+    frac: Vec<u16>,
     /// Output pixels whose source lies outside the camera frame (sampled at the nearest edge).
     outside: usize,
     /// Largest distance between an output pixel and its source, pixels.
     max_shift: f64,
+    /// Use the portable kernels even where AVX2 is available (for comparing the two).
+    baseline_only: bool,
 }
 
 impl UndistortMap {
     /// Builds the map of `lens` for frames of `width` x `height` (once per camera mode; the
     /// per-frame work is [`remap_gray`](Self::remap_gray) and [`remap_rgb`](Self::remap_rgb)).
     pub fn new(lens: &LensModel, width: u32, height: u32) -> Result<Self, UndistortError> {
-        if width < 2 || height < 2 {
+        // RGB byte offsets must fit the AVX2 gathers' signed 32-bit lanes.
+        if width < 2 || height < 2 || 3 * width as u64 * height as u64 >= i32::MAX as u64 {
             return Err(UndistortError::FrameTooSmall { width, height });
         }
         lens.validate("undistortion map")?;
@@ -286,7 +307,7 @@ impl UndistortMap {
                 let (x0, fx) = split(sx, width);
                 let (y0, fy) = split(sy, height);
                 index.push(y0 * width + x0);
-                frac.push([fx, fy]);
+                frac.push(fx as u16 | (fy as u16) << 8);
             }
         }
         if outside > 0 {
@@ -306,7 +327,14 @@ impl UndistortMap {
             frac,
             outside,
             max_shift,
+            baseline_only: false,
         })
+    }
+
+    /// Builder: portable kernels only (the AVX2 ones give bit-identical results).
+    pub fn baseline_only(mut self, yes: bool) -> Self {
+        self.baseline_only = yes;
+        self
     }
 
     pub fn width(&self) -> u32 {
@@ -334,11 +362,10 @@ impl UndistortMap {
     /// The source position the map samples for output pixel `(x, y)`, as quantised in the LUT.
     pub fn source(&self, x: u32, y: u32) -> (f64, f64) {
         let i = y as usize * self.width as usize + x as usize;
-        let idx = self.index[i];
-        let [fx, fy] = self.frac[i];
+        let (idx, f) = (self.index[i], self.frac[i]);
         (
-            (idx % self.width) as f64 + fx as f64 / ONE as f64,
-            (idx / self.width) as f64 + fy as f64 / ONE as f64,
+            (idx % self.width) as f64 + (f & 0xff) as f64 / ONE as f64,
+            (idx / self.width) as f64 + (f >> 8) as f64 / ONE as f64,
         )
     }
 
@@ -365,34 +392,231 @@ impl UndistortMap {
         Ok(())
     }
 
+    fn use_avx2(&self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if !self.baseline_only && std::arch::is_x86_feature_detected!("avx2") {
+            return true;
+        }
+        false
+    }
+
     /// Corrects a gray8 frame of the map's size into `dst`.
     pub fn remap_gray(&self, src: &[u8], dst: &mut [u8]) -> Result<(), ImagingError> {
         self.check("gray", 1, src, dst)?;
         let w = self.width as usize;
-        for ((out, &idx), &[fx, fy]) in dst.iter_mut().zip(&self.index).zip(&self.frac) {
-            let i = idx as usize;
-            // `split` keeps x0 <= w - 2 and y0 <= h - 2, so the 2x2 block is inside `src`.
-            let top = &src[i..i + 2];
-            let bottom = &src[i + w..i + w + 2];
-            *out = lerp2(top[0], top[1], bottom[0], bottom[1], fx as u32, fy as u32);
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.use_avx2() {
+            // SAFETY: AVX2 is present; `new` keeps every index within the bounds the kernel's
+            // gathers need (see `avx2::remap_gray`) and `check` matched the buffer lengths.
+            done = unsafe { avx2::remap_gray(src, w, &self.index, &self.frac, dst) };
         }
+        remap_gray_scalar(
+            src,
+            w,
+            &self.index[done..],
+            &self.frac[done..],
+            &mut dst[done..],
+        );
         Ok(())
     }
 
     /// Corrects a packed RGB8 frame of the map's size into `dst`.
     pub fn remap_rgb(&self, src: &[u8], dst: &mut [u8]) -> Result<(), ImagingError> {
         self.check("rgb", 3, src, dst)?;
-        let stride = 3 * self.width as usize;
-        for ((out, &idx), &[fx, fy]) in dst.chunks_exact_mut(3).zip(&self.index).zip(&self.frac) {
-            let i = 3 * idx as usize;
-            let top = &src[i..i + 6];
-            let bottom = &src[i + stride..i + stride + 6];
-            let (fx, fy) = (fx as u32, fy as u32);
-            for c in 0..3 {
-                out[c] = lerp2(top[c], top[c + 3], bottom[c], bottom[c + 3], fx, fy);
-            }
+        let w = self.width as usize;
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.use_avx2() {
+            // SAFETY: as in `remap_gray`.
+            done = unsafe { avx2::remap_rgb(src, w, &self.index, &self.frac, dst) };
         }
+        remap_rgb_scalar(
+            src,
+            w,
+            &self.index[done..],
+            &self.frac[done..],
+            &mut dst[3 * done..],
+        );
         Ok(())
+    }
+}
+
+/// The portable gray kernel (and the tail of the AVX2 one).
+fn remap_gray_scalar(src: &[u8], w: usize, index: &[u32], frac: &[u16], dst: &mut [u8]) {
+    for ((out, &idx), &f) in dst.iter_mut().zip(index).zip(frac) {
+        let i = idx as usize;
+        // One slice covers the 2x2 block, so one bounds check a pixel.
+        let b = &src[i..i + w + 2];
+        *out = lerp2(
+            b[0],
+            b[1],
+            b[w],
+            b[w + 1],
+            (f & 0xff) as u32,
+            (f >> 8) as u32,
+        );
+    }
+}
+
+/// The portable RGB kernel (and the tail of the AVX2 one).
+fn remap_rgb_scalar(src: &[u8], w: usize, index: &[u32], frac: &[u16], dst: &mut [u8]) {
+    let stride = 3 * w;
+    for ((out, &idx), &f) in dst.chunks_exact_mut(3).zip(index).zip(frac) {
+        let i = 3 * idx as usize;
+        let b = &src[i..i + stride + 6];
+        let (fx, fy) = ((f & 0xff) as u32, (f >> 8) as u32);
+        for c in 0..3 {
+            out[c] = lerp2(b[c], b[c + 3], b[stride + c], b[stride + c + 3], fx, fy);
+        }
+    }
+}
+
+/// AVX2 kernels, 8 output pixels a step: the 2x2 neighbourhoods are fetched with 32-bit gathers
+/// and interpolated with `madd` on 16-bit pairs, exactly as [`lerp2`] does (bit-identical).
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{ONE, ROUND, WEIGHT_SHIFT};
+
+    /// Weights `(1 - f) | f << 16` for x and y from packed fractions, as 16-bit pairs.
+    #[inline(always)]
+    unsafe fn weights(frac: *const u16) -> (__m256i, __m256i) {
+        let f = _mm256_cvtepu16_epi32(_mm_loadu_si128(frac as *const __m128i));
+        let one = _mm256_set1_epi32(ONE as i32);
+        let fx = _mm256_and_si256(f, _mm256_set1_epi32(0xff));
+        let fy = _mm256_srli_epi32::<8>(f);
+        (
+            _mm256_or_si256(_mm256_sub_epi32(one, fx), _mm256_slli_epi32::<16>(fx)),
+            _mm256_or_si256(_mm256_sub_epi32(one, fy), _mm256_slli_epi32::<16>(fy)),
+        )
+    }
+
+    /// `(top * (1 - fy) + bottom * fy + round) >> 14` from the horizontal sums, 16-bit pairs.
+    #[inline(always)]
+    unsafe fn vertical(top: __m256i, bottom: __m256i, wy: __m256i) -> __m256i {
+        // Both sums are at most 255 * 128 < 2^15: they fit the signed 16-bit lanes of `madd`.
+        let tb = _mm256_or_si256(top, _mm256_slli_epi32::<16>(bottom));
+        let v = _mm256_madd_epi16(tb, wy);
+        _mm256_srli_epi32::<{ WEIGHT_SHIFT as i32 }>(_mm256_add_epi32(
+            v,
+            _mm256_set1_epi32(ROUND as i32),
+        ))
+    }
+
+    /// Returns how many output pixels it wrote (a multiple of 8); the caller does the rest.
+    ///
+    /// # Safety
+    /// AVX2 must be available; `index.len() == frac.len() == dst.len()`, `src.len() = w * h`, and
+    /// every index `y0 * w + x0` has `x0 <= w - 2`, `y0 <= h - 2`, `w >= 2`. The gathers read
+    /// `src[i..i + 4]` (ends at most at `(h - 1) w + 1 < w h`) and `src[i + w - 2..i + w + 2]`
+    /// (ends at most at `w h - 1`).
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn remap_gray(
+        src: &[u8],
+        w: usize,
+        index: &[u32],
+        frac: &[u16],
+        dst: &mut [u8],
+    ) -> usize {
+        let n = dst.len() / 8 * 8;
+        let base = src.as_ptr() as *const i32;
+        let lo = _mm256_set1_epi32(0xff);
+        let third = _mm256_set1_epi32(0x00ff_0000);
+        let below = _mm256_set1_epi32(w as i32 - 2);
+        let pick = _mm256_setr_epi8(
+            0, 4, 8, 12, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 0, 4, 8, 12, -1, -1, -1,
+            -1, -1, -1, -1, -1, -1, -1, -1, -1,
+        );
+        let mut k = 0;
+        while k < n {
+            let idx = _mm256_loadu_si256(index.as_ptr().add(k) as *const __m256i);
+            let (wx, wy) = weights(frac.as_ptr().add(k));
+            // Bytes [p00, p01, _, _] and [_, _, p10, p11], as 16-bit pairs [p00, p01], [p10, p11].
+            let t = _mm256_i32gather_epi32::<1>(base, idx);
+            let b = _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(idx, below));
+            let tp = _mm256_or_si256(
+                _mm256_and_si256(t, lo),
+                _mm256_and_si256(_mm256_slli_epi32::<8>(t), third),
+            );
+            let bp = _mm256_or_si256(
+                _mm256_and_si256(_mm256_srli_epi32::<16>(b), lo),
+                _mm256_and_si256(_mm256_srli_epi32::<8>(b), third),
+            );
+            let v = vertical(_mm256_madd_epi16(tp, wx), _mm256_madd_epi16(bp, wx), wy);
+            let packed = _mm256_shuffle_epi8(v, pick);
+            let l = _mm_cvtsi128_si32(_mm256_castsi256_si128(packed)) as u32;
+            let h = _mm_cvtsi128_si32(_mm256_extracti128_si256::<1>(packed)) as u32;
+            dst[k..k + 4].copy_from_slice(&l.to_le_bytes());
+            dst[k + 4..k + 8].copy_from_slice(&h.to_le_bytes());
+            k += 8;
+        }
+        n
+    }
+
+    /// Bytes 0 and 3 of each lane as a 16-bit pair.
+    #[inline(always)]
+    unsafe fn pair(v: __m256i, lo: __m256i, third: __m256i) -> __m256i {
+        _mm256_or_si256(
+            _mm256_and_si256(v, lo),
+            _mm256_and_si256(_mm256_srli_epi32::<8>(v), third),
+        )
+    }
+
+    /// Returns how many output pixels it wrote (a multiple of 8); the caller does the rest.
+    ///
+    /// # Safety
+    /// As [`remap_gray`] with `src.len() = 3 w h` and `dst.len() = 3 * index.len()`. Channel `c`
+    /// gathers `src[3 i + c..3 i + c + 4]` (ends at most at `3 (h - 1) w - 1`) and
+    /// `src[3 (i + w) + c..3 (i + w) + c + 4]` (ends at most at `3 w h - 1`).
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn remap_rgb(
+        src: &[u8],
+        w: usize,
+        index: &[u32],
+        frac: &[u16],
+        dst: &mut [u8],
+    ) -> usize {
+        let n = index.len() / 8 * 8;
+        let base = src.as_ptr() as *const i32;
+        let lo = _mm256_set1_epi32(0xff);
+        let third = _mm256_set1_epi32(0x00ff_0000);
+        let stride = _mm256_set1_epi32(3 * w as i32);
+        let pick = _mm256_setr_epi8(
+            0, 1, 2, 4, 5, 6, 8, 9, 10, 12, 13, 14, -1, -1, -1, -1, 0, 1, 2, 4, 5, 6, 8, 9, 10, 12,
+            13, 14, -1, -1, -1, -1,
+        );
+        let mut k = 0;
+        while k < n {
+            let idx = _mm256_loadu_si256(index.as_ptr().add(k) as *const __m256i);
+            let idx3 = _mm256_add_epi32(idx, _mm256_slli_epi32::<1>(idx));
+            let (wx, wy) = weights(frac.as_ptr().add(k));
+            let mut px = _mm256_setzero_si256();
+            for c in 0..3 {
+                let top = _mm256_add_epi32(idx3, _mm256_set1_epi32(c));
+                // Bytes [p00, _, _, p01] of channel c in each lane; likewise one row down.
+                let t = _mm256_i32gather_epi32::<1>(base, top);
+                let b = _mm256_i32gather_epi32::<1>(base, _mm256_add_epi32(top, stride));
+                let v = vertical(
+                    _mm256_madd_epi16(pair(t, lo, third), wx),
+                    _mm256_madd_epi16(pair(b, lo, third), wx),
+                    wy,
+                );
+                px = match c {
+                    0 => v,
+                    1 => _mm256_or_si256(px, _mm256_slli_epi32::<8>(v)),
+                    _ => _mm256_or_si256(px, _mm256_slli_epi32::<16>(v)),
+                };
+            }
+            let packed = _mm256_shuffle_epi8(px, pick);
+            let mut bytes = [0u8; 32];
+            _mm256_storeu_si256(bytes.as_mut_ptr() as *mut __m256i, packed);
+            dst[3 * k..3 * k + 12].copy_from_slice(&bytes[..12]);
+            dst[3 * k + 12..3 * k + 24].copy_from_slice(&bytes[16..28]);
+            k += 8;
+        }
+        n
     }
 }
 
@@ -639,6 +863,28 @@ mod tests {
         assert!(e.contains("k1 must be a number"), "{e}");
         let e = bad("fx = 1\n");
         assert!(e.contains("model"), "{e}");
+
+        let profile: toml::Table = format!(
+            "[camera]\nmodel = \"FO323C\"\n[lens]\n{}",
+            toml::to_string(&lens.to_toml_table()).unwrap()
+        )
+        .parse()
+        .unwrap();
+        assert_eq!(
+            LensModel::from_profile_tables(&profile, "p.toml").unwrap(),
+            Some(lens)
+        );
+        let none: toml::Table = "[camera]\nmodel = \"x\"\n".parse().unwrap();
+        assert_eq!(
+            LensModel::from_profile_tables(&none, "p.toml").unwrap(),
+            None
+        );
+        let wrong: toml::Table = "lens = 3\n".parse().unwrap();
+        let e = LensModel::from_profile_tables(&wrong, "p.toml").unwrap_err();
+        assert!(
+            e.to_string().contains("p.toml: [lens] must be a table"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -745,6 +991,43 @@ mod tests {
             if lens.k1 > 0.0 {
                 assert!(map.outside() > 0);
             }
+        }
+    }
+
+    #[test]
+    fn vector_kernels_match_the_portable_ones() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(82);
+        // Odd sizes (tails), edge clamping on both sides (pincushion), tangential terms.
+        for (w, h, k1, p1) in [
+            (37u32, 23u32, -0.07, 0.002),
+            (64, 48, 0.25, -0.003),
+            (2, 2, 0.1, 0.0),
+            (320, 240, -0.06, 0.0),
+        ] {
+            let lens = LensModel {
+                fx: w as f64,
+                fy: w as f64 * 1.02,
+                cx: w as f64 / 2.0 - 0.3,
+                cy: h as f64 / 2.0 + 0.2,
+                k1,
+                k2: 0.01,
+                p1,
+                p2: 0.001,
+            };
+            let n = (w * h) as usize;
+            let gray: Vec<u8> = (0..n).map(|_| rng.gen()).collect();
+            let rgb: Vec<u8> = (0..3 * n).map(|_| rng.gen()).collect();
+            let fast = UndistortMap::new(&lens, w, h).unwrap();
+            let slow = fast.clone().baseline_only(true);
+            let (mut a, mut b) = (vec![0; n], vec![1; n]);
+            fast.remap_gray(&gray, &mut a).unwrap();
+            slow.remap_gray(&gray, &mut b).unwrap();
+            assert_eq!(a, b, "gray {w}x{h}");
+            let (mut a, mut b) = (vec![0; 3 * n], vec![1; 3 * n]);
+            fast.remap_rgb(&rgb, &mut a).unwrap();
+            slow.remap_rgb(&rgb, &mut b).unwrap();
+            assert_eq!(a, b, "rgb {w}x{h}");
         }
     }
 
