@@ -94,12 +94,62 @@ fn stationary_drift() {
     let t = compare(&thesis, &truth, 1024, 768);
     eprintln!("stationary, thesis: {t}");
     assert!(t.drift < 0.6, "{t}");
+    // Without the still hold: the keyframe never changes, what remains is each frame's
+    // registration noise against it.
+    let mut unheld = EngineConfig::default();
+    unheld.keyframes.still_threshold = 0.0;
+    let (raw, _) = run_engine_with(unheld, flat.clone(), frames.iter().cloned());
+    let r = compare(&raw, &truth, 1024, 768);
+    eprintln!("stationary, keyframe without still hold: {r}");
+    assert_eq!(r.lost, 0);
+    assert!(r.final_error < 0.005 && r.drift < 0.01, "{r}");
+    // With it (the default): that noise stays below the hold threshold, so the pose holds.
     let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
     let k = compare(&kf, &truth, 1024, 768);
     eprintln!("stationary, keyframe: {k}");
     assert_eq!(k.lost, 0);
-    // The keyframe never changes: what remains is each frame's registration noise.
-    assert!(k.final_error < 0.005 && k.drift < 0.01, "{k}");
+    assert!(k.drift <= 0.0005, "issue 8 target: drift <= 0.0005 px: {k}");
+}
+
+/// A creep slower than the still hold's threshold per frame is still followed: holding
+/// accumulates nothing, because every frame is registered against the keyframe.
+#[test]
+fn slow_creep_is_followed_through_the_still_hold() {
+    let Some(surface) = surface() else { return };
+    let (cx, cy) = surface.world_centre();
+    // 0.003 px and 2e-6 rad a frame: 0.7 px and 0.02 degrees over the run.
+    let poses: Vec<_> = (0..200)
+        .map(|k| {
+            let k = k as f64;
+            brushcam::geometry::Pose::new(cx + 0.003 * k, cy - 0.002 * k, 2e-6 * k)
+        })
+        .collect();
+    let s = scan(surface, poses, 17);
+    let (s, flat) = calibrated(s);
+    let truth = s.truth().to_vec();
+    let frames = s.render_all().0;
+    let config = EngineConfig::default();
+    let threshold = config.keyframes.still_threshold;
+    let mut unheld = config.clone();
+    unheld.keyframes.still_threshold = 0.0;
+    let (raw, _) = run_engine_with(unheld, flat.clone(), frames.iter().cloned());
+    let r = compare(&raw, &truth, 1024, 768);
+    eprintln!("slow creep 0.0036 px/frame, keyframe without still hold: {r}");
+    let (kf, _) = run_engine_with(config, flat, frames.into_iter());
+    let k = compare(&kf, &truth, 1024, 768);
+    eprintln!("slow creep 0.0036 px/frame, keyframe: {k}");
+    assert_eq!(k.lost, 0);
+    // The hold adds at most its threshold (a frame-corner distance) to the registration error.
+    assert!(
+        k.corner_max <= r.corner_max + threshold + 1e-9,
+        "{k} vs {r}"
+    );
+    assert!(
+        k.final_error <= r.final_error + threshold + 1e-9,
+        "{k} vs {r}"
+    );
+    // And the creep is followed, not frozen: the estimate moved as far as the truth did.
+    assert!(k.drift > 0.6, "{k}");
 }
 
 #[test]

@@ -52,6 +52,12 @@ pub struct KeyframeConfig {
     pub loop_overlap: f32,
     /// Keyframes kept for loop closure at most (the oldest beyond this are forgotten).
     pub max_stored: u32,
+    /// Still hold: a measured pose that moves no frame corner by more than this (pixels) from
+    /// the pose last reported is taken as registration noise and the reported pose is held
+    /// (0 disables). Every frame is registered against the keyframe, not the previous frame, so
+    /// holding accumulates nothing: a slow creep shows up once it passes the threshold, and the
+    /// mosaic stays still while the hand does.
+    pub still_threshold: f64,
 }
 
 impl Default for KeyframeConfig {
@@ -64,6 +70,7 @@ impl Default for KeyframeConfig {
             loop_min_age: 60,
             loop_overlap: 0.6,
             max_stored: 400,
+            still_threshold: 0.02,
         }
     }
 }
@@ -376,12 +383,36 @@ impl EngineConfig {
             ),
         )?;
         check(
+            k.still_threshold.is_finite() && (0.0..=1.0).contains(&k.still_threshold),
+            format!(
+                "keyframes.still_threshold = {} must be within 0..=1 pixel",
+                k.still_threshold
+            ),
+        )?;
+        check(
             (1..=8).contains(&d.levels),
             format!("direct.levels = {} must be within 1..=8", d.levels),
         )?;
         check(
             (1..=64).contains(&d.cell),
             format!("direct.cell = {} must be within 1..=64", d.cell),
+        )?;
+        check(
+            (1..=64).contains(&d.coarse_cell),
+            format!(
+                "direct.coarse_cell = {} must be within 1..=64",
+                d.coarse_cell
+            ),
+        )?;
+        check(
+            d.epsilon.is_finite()
+                && d.epsilon > 0.0
+                && d.coarse_epsilon.is_finite()
+                && d.coarse_epsilon > 0.0,
+            format!(
+                "direct.epsilon = {} and direct.coarse_epsilon = {} must be positive",
+                d.epsilon, d.coarse_epsilon
+            ),
         )?;
         check(
             d.iterations >= 1 && d.iterations <= 100,

@@ -50,14 +50,21 @@ pub struct KeyTemplate {
 pub struct DirectConfig {
     /// Pyramid levels (1 = full resolution only).
     pub levels: u32,
-    /// At most one point per cell of this side at level 0 (cells halve with each level, down to 2).
+    /// At most one point per cell of this side at level 0.
     pub cell: u32,
+    /// The same on the coarser levels, in that level's pixels. Coarse levels only bring the
+    /// motion into the finer level's reach, so they need far fewer points: with the level-0 cell
+    /// halving per level, level 1 had as many points as level 0 and cost as much.
+    pub coarse_cell: u32,
     /// Minimum squared gradient magnitude of a selected pixel (gray levels^2 per pixel^2).
     pub min_gradient2: f32,
     /// Gauss-Newton iterations per level at most.
     pub iterations: u32,
-    /// Stop iterating when the update moves a point by less than this (pixels at level 0).
+    /// Stop iterating at level 0 when the update moves a point by less than this (pixels).
     pub epsilon: f64,
+    /// The same on the coarser levels, in that level's pixels: the next finer level refines
+    /// anyway, and converging them to `epsilon` took three times the iterations.
+    pub coarse_epsilon: f64,
     /// Huber threshold in gray levels.
     pub huber: f32,
     /// Ignore this many pixels at the frame border (vignetting and demosaic edges).
@@ -69,9 +76,11 @@ impl Default for DirectConfig {
         DirectConfig {
             levels: 4,
             cell: 6,
+            coarse_cell: 4,
             min_gradient2: 36.0,
             iterations: 10,
             epsilon: 1e-3,
+            coarse_epsilon: 0.02,
             huber: 8.0,
             border: 8,
         }
@@ -101,7 +110,11 @@ impl KeyTemplate {
     pub fn build(pyramid: &Pyramid, config: &DirectConfig) -> Self {
         let mut levels = Vec::with_capacity(pyramid.len());
         for l in 0..pyramid.len() {
-            let cell = ((config.cell as usize) >> l).max(2);
+            let cell = match l {
+                0 => config.cell as usize,
+                _ => config.coarse_cell as usize,
+            }
+            .max(1);
             let border = ((config.border as usize) >> l).max(2);
             let scale = 1.0 / (1u64 << l) as f64;
             let g2 = config.min_gradient2;
@@ -236,8 +249,13 @@ impl Aligner {
             let s = kl.scale;
             // Work in this level's units: translation scales, rotation does not.
             let mut ml = Rigid2::new(m.theta, m.t.x * s, m.t.y * s);
-            let eps = config.epsilon * s;
+            let eps = if l == 0 {
+                config.epsilon
+            } else {
+                config.coarse_epsilon
+            };
             let mut last = None;
+            let mut converged = false;
             for _ in 0..config.iterations {
                 total_iter += 1;
                 let Some((delta, stats)) = self.step_at(kl, frame, l, &ml, config.huber) else {
@@ -248,15 +266,21 @@ impl Aligner {
                 ml = ml.compose(&delta.inverse());
                 let moved = delta.t.norm() + delta.theta.abs() * (kl.width as f64);
                 if moved < eps {
+                    converged = true;
                     break;
                 }
             }
             m = Rigid2::new(ml.theta, ml.t.x / s, ml.t.y / s);
             if l == 0 {
-                let stats = self
-                    .step_at(kl, frame, l, &ml, config.huber)
-                    .map(|(_, st)| st)
-                    .or(last)?;
+                // After a converged step the residuals of its start point describe the result
+                // (it moved less than `epsilon`); only an unconverged result is measured again.
+                let stats = match (converged, last) {
+                    (true, Some(st)) => st,
+                    _ => self
+                        .step_at(kl, frame, l, &ml, config.huber)
+                        .map(|(_, st)| st)
+                        .or(last)?,
+                };
                 result = Some(Alignment {
                     motion: m,
                     rms: stats.rms,

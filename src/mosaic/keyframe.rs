@@ -8,6 +8,22 @@ use super::direct::{Aligner, Alignment, DirectConfig, KeyTemplate};
 use super::pyramid::Pyramid;
 use crate::geometry::{Pose, Rigid2};
 
+/// Largest distance by which a frame corner moves between poses `a` and `b` (pixels).
+fn corner_shift(a: &Pose, b: &Pose, width: usize, height: usize) -> f64 {
+    let (hw, hh) = (width as f64 / 2.0, height as f64 / 2.0);
+    let (sa, ca) = a.theta.sin_cos();
+    let (sb, cb) = b.theta.sin_cos();
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    [(-hw, -hh), (hw, -hh), (-hw, hh), (hw, hh)]
+        .iter()
+        .map(|&(px, py)| {
+            let ex = dx + (cb - ca) * px - (sb - sa) * py;
+            let ey = dy + (sb - sa) * px + (cb - ca) * py;
+            ex.hypot(ey)
+        })
+        .fold(0.0, f64::max)
+}
+
 /// A stored keyframe: its registration template and its pose.
 #[derive(Debug, Clone)]
 pub struct Keyframe {
@@ -49,6 +65,8 @@ pub struct KeyframeTracker {
     aligner: Aligner,
     next_id: u32,
     since_loop_check: u32,
+    /// The pose last reported, for the still hold.
+    held: Option<Pose>,
 }
 
 impl KeyframeTracker {
@@ -67,6 +85,7 @@ impl KeyframeTracker {
         self.to_prev = Rigid2::IDENTITY;
         self.velocity = None;
         self.since_loop_check = 0;
+        self.held = None;
     }
 
     /// Continues after an interruption: the next frame becomes a keyframe at `pose` (stored
@@ -74,6 +93,7 @@ impl KeyframeTracker {
     pub fn restart(&mut self) {
         self.current = None;
         self.velocity = None;
+        self.held = None;
     }
 
     /// Registers one gray frame. `pose` is the engine's pose after the previous frame (used for a
@@ -94,6 +114,7 @@ impl KeyframeTracker {
         self.pyramid
             .build(gray, width, height, direct.levels as usize);
         let Some(cur) = self.current else {
+            self.held = Some(pose);
             let id = self.take_keyframe(pose, frame_index, direct, config);
             return KeyframeStep {
                 pose: Some(pose),
@@ -119,6 +140,7 @@ impl KeyframeTracker {
         let Some(a) = ok else {
             // Lost: the pose stays; start again from this frame.
             self.velocity = None;
+            self.held = None;
             let id = self.take_keyframe(pose, frame_index, direct, config);
             return KeyframeStep {
                 pose: None,
@@ -140,6 +162,12 @@ impl KeyframeTracker {
         });
         self.to_prev = a.motion;
         let mut new_pose = key_pose.compose_motion(&a.motion);
+        if let Some(h) = self.held {
+            if corner_shift(&h, &new_pose, width, height) <= config.still_threshold {
+                new_pose = h;
+            }
+        }
+        self.held = Some(new_pose);
         let mut step = KeyframeStep {
             pose: Some(new_pose),
             alignment: Some(a),
@@ -163,6 +191,7 @@ impl KeyframeTracker {
                 step.loop_correction =
                     Some((corrected.x - new_pose.x).hypot(corrected.y - new_pose.y));
                 new_pose = corrected;
+                self.held = Some(new_pose);
                 step.pose = Some(new_pose);
                 step.alignment = Some(b);
                 step.keyframe = old.id;
