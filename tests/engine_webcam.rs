@@ -179,3 +179,125 @@ fn corrected_frame_matches_an_ideal_lens() {
         "uncorrected {bent} vs corrected {fixed}"
     );
 }
+
+fn brushcam(args: &[&std::ffi::OsStr]) -> (bool, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .args(args)
+        .output()
+        .expect("brushcam runs");
+    (
+        out.status.success(),
+        format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ),
+    )
+}
+
+fn position_rmse(report: &str) -> f64 {
+    let tail = report
+        .split("position RMSE ")
+        .nth(1)
+        .unwrap_or_else(|| panic!("no accuracy in: {report}"));
+    tail.split(' ').next().unwrap().parse().expect("a number")
+}
+
+#[test]
+fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
+    // The builtin surface, so that this runs without ../shared/surfaces.
+    let tmp = tempfile::tempdir().unwrap();
+    let seq = tmp.path().join("seq");
+    let os = |s: &str| std::ffi::OsString::from(s);
+    let (ok, out) = brushcam(&[
+        &os("simulate"),
+        &os("--path"),
+        &os("figure8"),
+        &os("--camera"),
+        &os("webcam_barrel"),
+        &os("--frames"),
+        &os("120"),
+        &os("--output"),
+        seq.as_os_str(),
+    ]);
+    assert!(ok, "{out}");
+    let info = std::fs::read_to_string(seq.join("sequence.toml")).unwrap();
+    assert!(
+        info.contains("model = \"opencv_radial\"") && info.contains("k1 = -0.06"),
+        "{info}"
+    );
+    let poses = tmp.path().join("poses.csv");
+    let png = tmp.path().join("mosaic.png");
+    let mosaic = |extra: &[&std::ffi::OsStr]| {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            std::ffi::OsStr::new("mosaic"),
+            std::ffi::OsStr::new("--force"),
+            std::ffi::OsStr::new("--input"),
+            seq.as_os_str(),
+            std::ffi::OsStr::new("--poses"),
+            poses.as_os_str(),
+            std::ffi::OsStr::new("--output"),
+            png.as_os_str(),
+        ];
+        args.extend_from_slice(extra);
+        brushcam(&args)
+    };
+    let (ok, with) = mosaic(&[]);
+    assert!(ok, "{with}");
+    assert!(
+        with.contains("lens correction from")
+            && with.contains("sequence.toml")
+            && with.contains("k1 -0.06"),
+        "{with}"
+    );
+    let (ok, without) = mosaic(&[std::ffi::OsStr::new("--no-lens")]);
+    assert!(ok, "{without}");
+    assert!(
+        without.contains("lens correction off (--no-lens)"),
+        "{without}"
+    );
+    let (a, b) = (position_rmse(&with), position_rmse(&without));
+    eprintln!("builtin surface, 120 frames: RMSE {a} px with the lens corrected, {b} px without");
+    assert!(a < b, "with {a} px, without {b} px");
+
+    // A calibration profile's [lens] (the profile is named on the command line, so it wins).
+    let n = 320 * 240;
+    let flat = brushcam::imaging::FlatField::from_gains(320, 240, 3, &vec![1.0; 3 * n], None)
+        .expect("unit gains");
+    let mut profile =
+        brushcam::imaging::FlatFieldProfile::new(brushcam::imaging::PixelFormat::Yuv420p, flat)
+            .expect("profile");
+    let lens = LensModel {
+        fx: 300.0,
+        fy: 300.0,
+        cx: 159.5,
+        cy: 119.5,
+        k1: -0.05,
+        k2: 0.0,
+        p1: 0.0,
+        p2: 0.0,
+    };
+    *profile.metadata_table("lens").expect("a table") = lens.to_toml_table();
+    let profile_path = profile.save(tmp.path().join("profile")).expect("saves");
+    let (ok, out) = mosaic(&[
+        std::ffi::OsStr::new("--flat-field"),
+        profile_path.as_os_str(),
+    ]);
+    assert!(ok, "{out}");
+    assert!(
+        out.contains("has a different [lens]")
+            && out.contains(&format!("lens correction from {}", profile_path.display()))
+            && out.contains("k1 -0.05"),
+        "{out}"
+    );
+    // A lens model brushcam cannot apply is refused, naming the file.
+    let mut table = lens.to_toml_table();
+    table.insert("model".into(), toml::Value::String("fisheye".into()));
+    *profile.metadata_table("lens").expect("a table") = table;
+    let bad = profile.save(tmp.path().join("bad")).expect("saves");
+    let (ok, out) = mosaic(&[std::ffi::OsStr::new("--flat-field"), bad.as_os_str()]);
+    assert!(
+        !ok && out.contains("fisheye") && out.contains("bad"),
+        "{out}"
+    );
+}
