@@ -367,6 +367,9 @@ impl App {
                 }
                 self.state.scripted = self.rig.is_scripted();
             }
+            Action::ToggleScriptedPath if !self.rig.is_simulated() => self
+                .state
+                .error("no simulated scanner: the camera is a real one"),
             Action::ToggleScriptedPath => {
                 let on = !self.rig.is_scripted();
                 self.rig.set_scripted(on);

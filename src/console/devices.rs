@@ -10,8 +10,9 @@ use crate::device::camera::{
     Camera, CameraError, CameraHandle, HandleOptions, MockControl, MockSpec, ProfileChoice,
     ProfileLibrary,
 };
+use crate::device::config::{DeviceConfig, DeviceConfigError};
 use crate::device::light::{
-    LightConfig, LightController, LightError, LightState, MockLightController, SegmentLevels,
+    LightController, LightError, LightState, MockLightController, SegmentLevels,
     SerialLightController,
 };
 use crate::geometry::Pose;
@@ -87,6 +88,8 @@ pub struct Rig {
     /// The simulated scanner's surface (the calibration wizard puts a paper stack under the
     /// simulated camera meanwhile, and this back afterwards).
     pub surface: Option<Arc<Surface>>,
+    /// The device configuration file the rig came from, if any.
+    pub config: Option<PathBuf>,
 }
 
 /// The shipped quirk profiles, if this is a source checkout.
@@ -116,6 +119,19 @@ impl Rig {
 
     fn simulated_with_light(
         options: &RigOptions,
+        light: Light,
+        light_state: Option<LightState>,
+    ) -> Result<Rig, ConsoleError> {
+        let profiles = options.profiles.clone().or_else(default_profiles);
+        let profile = profile_choice(profiles.as_deref())?;
+        Self::simulated_camera(options, profile, 4, light, light_state)
+    }
+
+    /// The simulated camera (steerable) with `light`.
+    fn simulated_camera(
+        options: &RigOptions,
+        profile: ProfileChoice,
+        queue_capacity: usize,
         light: Light,
         light_state: Option<LightState>,
     ) -> Result<Rig, ConsoleError> {
@@ -153,13 +169,12 @@ impl Rig {
         let cam_control = control.clone();
         let opener: crate::device::camera::Opener =
             Arc::new(move || Ok(Box::new(cam_control.camera()) as Box<dyn Camera>));
-        let profiles = options.profiles.clone().or_else(default_profiles);
         let camera = CameraHandle::open(
             opener,
             HandleOptions {
                 label: "simulated camera".into(),
-                profile: profile_choice(profiles.as_deref())?,
-                queue_capacity: 4,
+                profile,
+                queue_capacity,
             },
         )
         .map_err(ConsoleError::Camera)?;
@@ -175,6 +190,7 @@ impl Rig {
             scripted: false,
             description,
             surface: Some(surface),
+            config: None,
         };
         rig.neutral_start()?;
         if options.scripted {
@@ -184,21 +200,75 @@ impl Rig {
     }
 
     /// From a device configuration file: its `[light]` table picks the controller (`port =
-    /// "mock"` is the simulated one); the camera is the simulated one unless the build has a real
-    /// backend configured (none is yet wired into the console).
+    /// "mock"` is the simulated one, anything else a serial port), its `[camera]` table the
+    /// camera. A `mock:MODEL` camera is the steerable simulated scanner (seed and quirk profiles
+    /// from the table; lit by the simulated controller when the light is `mock` too, else by a
+    /// fixed square light); any other camera is opened for real and the steering keys are off.
+    /// Errors name the file and the table.
     pub fn from_config(path: &Path, options: &RigOptions) -> Result<Rig, ConsoleError> {
-        let config = LightConfig::from_file(path).map_err(ConsoleError::Light)?;
-        let (light, state): (Light, Option<LightState>) = if config.is_mock() {
-            let l = MockLightController::from_config(&config);
+        let config = DeviceConfig::load(path).map_err(ConsoleError::Devices)?;
+        let (light, state): (Light, Option<LightState>) = if config.light.is_mock() {
+            let l = MockLightController::from_config(&config.light);
             let s = l.light_state();
             (Box::new(l), Some(s))
         } else {
-            let l = SerialLightController::open(&config).map_err(ConsoleError::Light)?;
+            let l = SerialLightController::open(&config.light).map_err(ConsoleError::Light)?;
             (Box::new(l), None)
         };
-        let mut rig = Self::simulated_with_light(options, light, state)?;
-        rig.description = format!("{} (config {})", rig.description, path.display());
+        let mut rig = match config.mock_model() {
+            Some(name) => {
+                let model = MockModel::from_name(name).ok_or_else(|| {
+                    ConsoleError::Devices(DeviceConfigError::Camera(CameraError::Config {
+                        path: path.display().to_string(),
+                        line: 0,
+                        message: format!("mock model `{name}`: expected fo323c or webcam"),
+                    }))
+                })?;
+                let opts = RigOptions {
+                    model,
+                    seed: config.camera.seed,
+                    ..options.clone()
+                };
+                let profile = config.profile_choice().map_err(ConsoleError::Devices)?;
+                let mut rig =
+                    Self::simulated_camera(&opts, profile, config.camera.queue, light, state)?;
+                rig.description = format!("{} (config {})", rig.description, path.display());
+                rig
+            }
+            None => Self::real(&config, light)?,
+        };
+        rig.config = Some(path.to_path_buf());
         Ok(rig)
+    }
+
+    /// A real camera from `config`'s `[camera]` table: no steering, no simulated surface; the
+    /// camera keeps its own settings, the square light starts at half power.
+    fn real(config: &DeviceConfig, light: Light) -> Result<Rig, ConsoleError> {
+        let camera = config.open_camera().map_err(ConsoleError::Devices)?;
+        let description = format!("{} (config {})", camera.identity(), config.path.display());
+        let mut rig = Rig {
+            camera,
+            light,
+            mock: None,
+            light_state: None,
+            // Nothing in the table says; the thesis scanner's optics (FO323C, ~18 px/mm).
+            px_per_mm: CameraModel::fo323c().px_per_mm,
+            home: Pose::default(),
+            path: Arc::new(Vec::new()),
+            scripted: false,
+            description,
+            surface: None,
+            config: None,
+        };
+        rig.light
+            .set_all(SegmentLevels::new(8, 8, 8, 8, 0))
+            .map_err(ConsoleError::Light)?;
+        Ok(rig)
+    }
+
+    /// The camera is the simulated one (steering keys and the scripted path work).
+    pub fn is_simulated(&self) -> bool {
+        self.mock.is_some()
     }
 
     /// Settings that give a well-exposed simulated frame: 1 ms shutter and the square light at

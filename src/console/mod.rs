@@ -49,6 +49,10 @@ pub enum ConsoleError {
     /// The light controller failed (the error names the port and command).
     #[error(transparent)]
     Light(crate::device::light::LightError),
+    /// The device configuration file is missing a table, has a bad one, or names a camera that
+    /// cannot be opened (the error names the file and the table).
+    #[error(transparent)]
+    Devices(crate::device::config::DeviceConfigError),
     /// The engine refused its configuration or the frame size.
     #[error(transparent)]
     Engine(crate::mosaic::EngineError),
