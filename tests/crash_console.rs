@@ -78,7 +78,10 @@ fn the_console_restores_a_killed_scan_on_start() {
         .unwrap()
         .export(Duration::from_secs(30))
         .unwrap();
-    assert_eq!(export.canvas.to_image(), canvas.to_image());
+    assert!(
+        export.canvas.to_image() == canvas.to_image(),
+        "restored mosaic differs"
+    );
     app.shutdown();
 }
 

@@ -67,8 +67,11 @@ pub struct JournalOptions {
     pub session: SessionOptions,
     /// A recovered session to go on with: its mosaic is already the engine's (tiles clean, as
     /// checkpointed), its poses open the pose log.
-    pub resume: Option<(ScanSession, Vec<(u64, Pose, TrackStatus)>)>,
+    pub resume: Option<(ScanSession, PoseLog)>,
 }
+
+/// The pose log: one row per processed frame, (camera sequence number, pose, status).
+pub type PoseLog = Vec<(u64, Pose, TrackStatus)>;
 
 /// A copy of the engine's product, taken on request.
 #[derive(Debug, Clone)]
@@ -254,6 +257,13 @@ impl Worker {
                     }
                 }
             };
+            // Commands sent while the worker waited for this frame go first: a pause (or a
+            // journal) asked for before the frame arrived applies to it.
+            while let Ok(cmd) = self.commands.try_recv() {
+                if !self.command(cmd) {
+                    return;
+                }
+            }
             self.frame(frame);
         }
     }
@@ -304,7 +314,7 @@ impl Worker {
                     if let Some((session, poses)) = resume {
                         self.poses.splice(0..0, poses);
                         journal.open = Some(OpenSession::spawn(
-                            SessionStart::Resume(session),
+                            SessionStart::Resume(Box::new(session)),
                             &self.stats,
                         ));
                     }
@@ -451,7 +461,7 @@ enum SessionStart {
         info: SessionInfo,
         options: SessionOptions,
     },
-    Resume(ScanSession),
+    Resume(Box<ScanSession>),
 }
 
 enum WriterMsg {
@@ -526,7 +536,7 @@ fn session_writer(
                 Err(e) => return fail("cannot open it", &e),
             }
         }
-        SessionStart::Resume(s) => s,
+        SessionStart::Resume(s) => *s,
     };
     tracing::info!(dir = %session.dir().display(), "scan session open");
     let mut row_errors = 0u64;
