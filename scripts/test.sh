@@ -22,4 +22,4 @@ cargo build -p firmware-protocol --no-default-features
 # by its loopback address, libdc1394 enumeration with no camera, V4L2 mapping (device tests skip
 # without /dev/video*).
 cargo test --features "aravis iidc v4l" --lib device::camera
-cargo test --features aravis --test camera_aravis
+cargo test --features aravis --test camera_aravis --test console_devices
