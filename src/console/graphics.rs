@@ -104,10 +104,10 @@ pub const DEFAULT_CELL_PX: (u16, u16) = (10, 20);
 /// How long the capability query waits for each part of the answer. Every terminal answers the
 /// final status request at once, so this only matters for one that answers nothing at all.
 pub const QUERY_TIMEOUT: Duration = Duration::from_millis(800);
-/// Longest side of a kitty picture, pixels: bounds the encoder's work (about 6.5 ns a pixel) and
+/// Longest side of a kitty picture, pixels: bounds the encoder's work (3 to 7 ns a pixel) and
 /// the terminal's bandwidth on huge terminals (the picture then covers fewer cells).
 pub const MAX_GRAPHIC_SIDE: usize = 2048;
-/// Longest side of a sixel picture: its palette quantiser costs about 0.45 us a pixel (a 1000x600
+/// Longest side of a sixel picture: its palette quantiser costs 0.4 to 1.1 us a pixel (a 1000x600
 /// picture takes a quarter of a second), so sixel pictures stay smaller than the panel on large
 /// terminals.
 pub const MAX_SIXEL_SIDE: usize = 1024;
