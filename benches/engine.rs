@@ -52,6 +52,7 @@ fn bench_method<M: Measurement + 'static>(
     let mut k = 0usize;
     let mut sum = StageTimes::default();
     let mut n = 0u32;
+    let (mut batches, mut lost) = (0u32, 0u32);
     c.bench_function(name, |b| {
         b.iter(|| {
             // Walk the sweep forwards and back so that motion stays continuous.
@@ -65,16 +66,20 @@ fn bench_method<M: Measurement + 'static>(
             sum.ransac += r.times.ransac;
             sum.resurrect += r.times.resurrect;
             sum.paste += r.times.paste;
+            batches += (r.resurrected > 0) as u32;
+            lost += (r.status == brushcam::mosaic::TrackStatus::Lost) as u32;
             n += 1;
         })
     });
     let per = |d: Duration| d.as_secs_f64() * 1e3 / n.max(1) as f64;
     println!(
-        "{name}: mean stage times over {n} frames: track {:.3} ms, ransac {:.3} ms, resurrect {:.3} ms, paste {:.3} ms",
+        "{name}: mean stage times over {n} frames: track {:.3} ms, ransac {:.3} ms, resurrect {:.3} ms, paste {:.3} ms; resurrection batches in {:.1} % of frames, lost {:.1} %",
         per(sum.track),
         per(sum.ransac),
         per(sum.resurrect),
-        per(sum.paste)
+        per(sum.paste),
+        100.0 * batches as f64 / n.max(1) as f64,
+        100.0 * lost as f64 / n.max(1) as f64
     );
 }
 
