@@ -90,8 +90,8 @@ impl CornerDetector {
     /// [`Self::detect`] compiled for AVX2: the same code, whose derivative, window and measure
     /// loops the compiler then vectorises 8 lanes wide instead of 4 (no FMA: the sums stay
     /// bit-identical to the baseline build). With the reordered suppression below, a full-frame
-    /// detection on a 1024x768 frame of the built-in surface went from 21 ms to 9 ms (wall, on
-    /// the shared 2-core machine); the `engine` bench's thesis resurrect stage shows it.
+    /// detection on a 1024x768 frame of the built-in surface went from 20.7 ms to 15.1 ms (wall,
+    /// on the loaded 2-core machine); the `engine` bench's thesis resurrect stage shows it.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
