@@ -37,7 +37,9 @@ pub struct SimulateArgs {
     #[arg(long)]
     surface: Option<PathBuf>,
     /// Camera pixels per image pixel; default: camera px/mm / 18 (an image at the scanner's
-    /// 18 px/mm, like ../shared/surfaces/printed_page_457dpi.png).
+    /// 18 px/mm, like ../shared/surfaces/printed_page_457dpi.png). A small photograph needs a
+    /// larger scale to hold the whole path: `--camera webcam_barrel --path figure8 --surface
+    /// grace_hopper.jpg --scale 2` keeps the figure-eight on the print (issue 8's webcam row).
     #[arg(long)]
     scale: Option<f64>,
     /// Number of frames (default: the path's own).
