@@ -8,7 +8,6 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender};
 
-use crate::device::camera::config::CameraConfig;
 use crate::device::camera::mock::controller_lights;
 use crate::device::camera::open::CameraSpec;
 use crate::device::camera::{
@@ -276,28 +275,39 @@ impl Rig {
         Ok(rig)
     }
 
-    /// The devices of a configuration file: its `[light]` and `[camera]` tables.
+    /// The devices of a configuration file: its `[light]` and `[camera]` tables (read and the
+    /// real camera opened by the loader the console shares, `device::config`).
     pub fn from_config(path: &Path) -> Result<Rig, ScriptError> {
-        let light = LightConfig::from_file(path)?;
-        let camera = CameraConfig::load(path)?.ok_or_else(|| ScriptError::Config {
-            path: path.to_path_buf(),
-            message: "no [camera] table".into(),
+        use crate::device::config::{DeviceConfig, DeviceConfigError as E};
+        let config = DeviceConfig::load(path).map_err(|e| match e {
+            E::Light(e) => ScriptError::Light(e),
+            E::Camera(e) => ScriptError::Camera(e),
+            other => ScriptError::Config {
+                path: path.to_path_buf(),
+                message: other.to_string(),
+            },
         })?;
+        let (light, camera) = (&config.light, &config.camera);
         match &camera.camera {
             CameraSpec::Mock { model } if light.is_mock() => {
                 let mut rig =
-                    Rig::simulated(model, camera.seed, false, &light, Some(&camera.profiles))?;
+                    Rig::simulated(model, camera.seed, false, light, Some(&camera.profiles))?;
                 rig.description = format!("{} (config {})", rig.description, path.display());
                 Ok(rig)
             }
-            spec => {
+            _ => {
                 let link = if light.is_mock() {
-                    pty_light(&light, camera.seed)?
+                    pty_light(light, camera.seed)?
                 } else {
-                    LightLink::Serial(Box::new(SerialLightController::open(&light)?))
+                    LightLink::Serial(Box::new(SerialLightController::open(light)?))
                 };
-                let mut handle =
-                    crate::device::camera::open::open(spec, None, Some(&camera.profiles))?;
+                let mut handle = config.open_camera().map_err(|e| match e {
+                    E::OpenCamera { source, .. } | E::Camera(source) => ScriptError::Camera(source),
+                    other => ScriptError::Config {
+                        path: path.to_path_buf(),
+                        message: other.to_string(),
+                    },
+                })?;
                 let mode = handle.current_mode()?;
                 handle.start()?;
                 Ok(Rig {
