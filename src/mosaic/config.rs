@@ -398,10 +398,10 @@ impl EngineConfig {
             format!("direct.cell = {} must be within 1..=64", d.cell),
         )?;
         check(
-            (1..=64).contains(&d.coarse_cell),
+            d.coarse_points >= 100,
             format!(
-                "direct.coarse_cell = {} must be within 1..=64",
-                d.coarse_cell
+                "direct.coarse_points = {} must be at least 100",
+                d.coarse_points
             ),
         )?;
         check(

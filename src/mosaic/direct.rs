@@ -52,10 +52,11 @@ pub struct DirectConfig {
     pub levels: u32,
     /// At most one point per cell of this side at level 0.
     pub cell: u32,
-    /// The same on the coarser levels, in that level's pixels. Coarse levels only bring the
-    /// motion into the finer level's reach, so they need far fewer points: with the level-0 cell
-    /// halving per level, level 1 had as many points as level 0 and cost as much.
-    pub coarse_cell: u32,
+    /// Points per coarser level at most, roughly: there the cell (halving with each level, down
+    /// to 2) grows until the level has no more cells than this. Coarse levels only bring the
+    /// motion into the finer level's reach; with the halving alone, level 1 of a 1024x768 frame
+    /// had as many points as level 0 and cost as much. Small frames (the webcam) keep the halving.
+    pub coarse_points: u32,
     /// Minimum squared gradient magnitude of a selected pixel (gray levels^2 per pixel^2).
     pub min_gradient2: f32,
     /// Gauss-Newton iterations per level at most.
@@ -76,7 +77,7 @@ impl Default for DirectConfig {
         DirectConfig {
             levels: 4,
             cell: 6,
-            coarse_cell: 4,
+            coarse_points: 16_000,
             min_gradient2: 36.0,
             iterations: 10,
             epsilon: 1e-3,
@@ -112,7 +113,13 @@ impl KeyTemplate {
         for l in 0..pyramid.len() {
             let cell = match l {
                 0 => config.cell as usize,
-                _ => config.coarse_cell as usize,
+                _ => {
+                    let level = match l {
+                        0 => (pyramid.base.width, pyramid.base.height),
+                        _ => (pyramid.coarse[l - 1].width, pyramid.coarse[l - 1].height),
+                    };
+                    coarse_cell(config.cell, l, level, config.coarse_points)
+                }
             }
             .max(1);
             let border = ((config.border as usize) >> l).max(2);
@@ -157,6 +164,15 @@ impl KeyTemplate {
             .count();
         inside as f32 / l.points.len() as f32
     }
+}
+
+/// Cell side on coarse level `l` (of `width` x `height`): the level-0 cell halved per level, down
+/// to 2, and large enough that the level has at most about `budget` cells.
+fn coarse_cell(cell: u32, l: usize, (width, height): (usize, usize), budget: u32) -> usize {
+    let halved = ((cell as usize) >> l).max(2);
+    let area = (width * height) as f64;
+    let for_budget = (area / budget.max(1) as f64).sqrt().ceil() as usize;
+    halved.max(for_budget)
 }
 
 fn select_points<P: Plane>(
@@ -477,6 +493,18 @@ mod tests {
             );
             assert!((a.gain - 1.1).abs() < 0.03, "{a:?}");
         }
+    }
+
+    #[test]
+    fn coarse_cells_follow_the_point_budget() {
+        // 1024x768: level 1 (512x384) needs 4 px cells for 16 000 points; levels 2 and 3 are small
+        // enough for the halved cell.
+        assert_eq!(coarse_cell(6, 1, (512, 384), 16_000), 4);
+        assert_eq!(coarse_cell(6, 2, (256, 192), 16_000), 2);
+        assert_eq!(coarse_cell(6, 3, (128, 96), 16_000), 2);
+        // The webcam's 320x240 keeps the halving everywhere.
+        assert_eq!(coarse_cell(6, 1, (160, 120), 16_000), 3);
+        assert_eq!(coarse_cell(6, 2, (80, 60), 16_000), 2);
     }
 
     #[test]
