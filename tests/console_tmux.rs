@@ -3,29 +3,11 @@
 //! through the unsaved-mosaic question. Skips (with a message) when tmux is not installed.
 
 use std::path::Path;
-use std::process::Command;
 use std::time::Duration;
 
-struct Session(String);
-
-impl Drop for Session {
-    fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["kill-session", "-t", &self.0])
-            .output();
-    }
-}
-
-fn tmux(args: &[&str]) -> Option<String> {
-    let out = Command::new("tmux").args(args).output().ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
-fn capture(name: &str) -> String {
-    tmux(&["capture-pane", "-p", "-t", name]).unwrap_or_default()
-}
+#[path = "support/tmux.rs"]
+mod tmux_support;
+use tmux_support::{capture, mosaic_size, tmux, TmuxSession};
 
 /// Polls the pane until `pred` holds: at most `tries` captures, 100 ms apart.
 fn wait_for(name: &str, tries: usize, pred: impl Fn(&str) -> bool) -> Option<String> {
@@ -37,15 +19,6 @@ fn wait_for(name: &str, tries: usize, pred: impl Fn(&str) -> bool) -> Option<Str
         std::thread::sleep(Duration::from_millis(100));
     }
     None
-}
-
-/// `Mosaic 441x241 px` -> (441, 241).
-fn mosaic_size(text: &str) -> Option<(u32, u32)> {
-    let i = text.find("Mosaic ")? + 7;
-    let rest = &text[i..];
-    let end = rest.find(" px")?;
-    let (w, h) = rest[..end].split_once('x')?;
-    Some((w.parse().ok()?, h.parse().ok()?))
 }
 
 /// The engine rate from `fps capture 9.9 engine 3.0 preview ...`.
@@ -92,7 +65,7 @@ fn console_in_tmux_mosaics_saves_and_quits() {
         &cmd,
     ])
     .expect("tmux session");
-    let _guard = Session(name.clone());
+    let _guard = TmuxSession(name.clone());
 
     let first = wait_for(&name, 200, |t| t.contains("mosaic empty"));
     assert!(

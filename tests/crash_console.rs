@@ -18,6 +18,10 @@ use brushcam::mosaic::config::BlendMode;
 use brushcam::mosaic::{Canvas, EngineConfig, FrameReport};
 use brushcam::session::{recover, Checkpoint, ScanSession, SessionInfo, SessionOptions};
 
+#[path = "support/tmux.rs"]
+mod tmux_support;
+use tmux_support::{capture, mosaic_size, tmux, TmuxSession};
+
 #[test]
 fn the_console_restores_a_killed_scan_on_start() {
     let root = tempfile::tempdir().unwrap();
@@ -183,36 +187,6 @@ fn a_console_scan_is_checkpointed_as_the_engine_holds_it_and_a_save_finishes_it(
 }
 
 // ---- the real console in tmux, killed mid-scan ----------------------------------------------
-
-struct TmuxSession(String);
-
-impl Drop for TmuxSession {
-    fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["kill-session", "-t", &self.0])
-            .output();
-    }
-}
-
-fn tmux(args: &[&str]) -> Option<String> {
-    let out = Command::new("tmux").args(args).output().ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
-}
-
-fn capture(name: &str) -> String {
-    tmux(&["capture-pane", "-p", "-t", name]).unwrap_or_default()
-}
-
-/// `Mosaic 441x241 px` -> (441, 241).
-fn mosaic_size(text: &str) -> Option<(u32, u32)> {
-    let i = text.find("Mosaic ")? + 7;
-    let rest = &text[i..];
-    let end = rest.find(" px")?;
-    let (w, h) = rest[..end].split_once('x')?;
-    Some((w.parse().ok()?, h.parse().ok()?))
-}
 
 /// Starts the console in a detached tmux session; `exec` so the pane's process is the console.
 fn start_console(name: &str, sessions: &Path, log: &Path) -> TmuxSession {

@@ -276,6 +276,19 @@ impl ScanSession {
         self.checkpoint(canvas).map(Some)
     }
 
+    /// Book-keeping after either kind of checkpoint.
+    fn checkpointed(&mut self, stats: CheckpointStats) -> CheckpointStats {
+        self.last_checkpoint = Instant::now();
+        tracing::debug!(
+            dir = %self.dir.display(),
+            generation = stats.generation,
+            tiles = stats.tiles_written,
+            frames = self.frames,
+            "checkpoint"
+        );
+        stats
+    }
+
     /// Writes the dirty tiles and a new manifest now; clears the tiles' dirty flags.
     pub fn checkpoint(&mut self, canvas: &mut Canvas) -> Result<CheckpointStats, SessionError> {
         self.journal.sync()?;
@@ -286,15 +299,7 @@ impl ScanSession {
             self.frames,
             self.last,
         )?;
-        self.last_checkpoint = Instant::now();
-        tracing::debug!(
-            dir = %self.dir.display(),
-            generation = stats.generation,
-            tiles = stats.tiles_written,
-            frames = self.frames,
-            "checkpoint"
-        );
-        Ok(stats)
+        Ok(self.checkpointed(stats))
     }
 
     /// Writes a checkpoint of tiles taken off the canvas by [`TileBatch::take_dirty`] (on
@@ -309,15 +314,7 @@ impl ScanSession {
             self.frames,
             self.last,
         )?;
-        self.last_checkpoint = Instant::now();
-        tracing::debug!(
-            dir = %self.dir.display(),
-            generation = stats.generation,
-            tiles = stats.tiles_written,
-            frames = self.frames,
-            "checkpoint"
-        );
-        Ok(stats)
+        Ok(self.checkpointed(stats))
     }
 
     /// Ends the scan cleanly: a last checkpoint and the `finished` marker.
