@@ -73,8 +73,8 @@ fn console_in_tmux_mosaics_saves_and_quits() {
         "console did not come up:\n{}",
         capture(&name)
     );
-    // `--preview auto` (the default) asked the pane for graphics; a detached tmux 3.3 has no outer
-    // terminal to answer, so half-blocks, and the keys below still reach the console.
+    // `--preview auto` (the default) does not query inside tmux (a detached one answers nothing and
+    // the query's reader would hold stdin), so half-blocks, and the keys below reach the console.
     assert!(
         first
             .as_deref()

@@ -148,6 +148,13 @@ fn in_tmux() -> bool {
         || std::env::var("TERM_PROGRAM").is_ok_and(|t| t == "tmux")
 }
 
+/// Whether the console runs inside tmux or screen.
+fn in_multiplexer() -> bool {
+    in_tmux()
+        || std::env::var_os("TMUX").is_some()
+        || std::env::var("TERM").is_ok_and(|t| t.starts_with("screen"))
+}
+
 /// Ends a capability query whose answer never came. The picker's reader thread stays blocked on
 /// stdin after its timeout (as inside a detached tmux, whose passthrough has no outer terminal to
 /// answer) and reads until a device status report; ask tmux or the terminal itself for one, not
@@ -308,13 +315,44 @@ impl GraphicsState {
 /// once after the terminal is in raw mode on the alternate screen, before input is read.
 pub fn detect(state: &mut GraphicsState, timeout: Duration) {
     let tty = std::io::stdout().is_terminal() && std::io::stdin().is_terminal();
-    let terminal = if should_query(state.choice, tty) {
-        query_terminal(timeout)
-    } else {
+    let terminal = if !should_query(state.choice, tty) {
         None
+    } else if in_multiplexer() {
+        // Inside tmux (or screen) the query is answered by the multiplexer, or by nobody when no
+        // client is attached; then the picker's reader thread is left on stdin and the console
+        // never drew (5 starts in 24 in a detached tmux). Forced modes still apply.
+        tracing::info!(
+            "inside a terminal multiplexer: graphics not queried (--preview kitty|sixel forces one)"
+        );
+        None
+    } else {
+        query_terminal_bounded(timeout)
     };
     state.resolve(tty, terminal);
     tracing::info!(mode = state.mode.name(), "preview graphics");
+}
+
+/// [`query_terminal`] on a thread of its own, given up after a hard deadline, so that the console
+/// comes up whatever the terminal does with the query.
+fn query_terminal_bounded(timeout: Duration) -> Option<TerminalGraphics> {
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    let spawned = std::thread::Builder::new()
+        .name("terminal-query".into())
+        .spawn(move || {
+            let _ = tx.send(query_terminal(timeout));
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("terminal graphics query not started: {e}");
+        return None;
+    }
+    match rx.recv_timeout(3 * timeout + Duration::from_millis(500)) {
+        Ok(answer) => answer,
+        Err(_) => {
+            tracing::warn!("the terminal did not answer the graphics query in time: half-blocks");
+            release_query_reader();
+            None
+        }
+    }
 }
 
 /// Errors of the graphics preview.
