@@ -162,8 +162,6 @@ fn mock_camera_with_the_light_controller_behind_a_pty() {
     let (mock, host_end) =
         PtyMock::spawn(MockOptions::default(), FaultPlan::default()).expect("pseudo-terminal pair");
     let port = mock.port_name().to_string();
-    // The console opens the port by name, as it would /dev/ttyUSB0.
-    drop(host_end);
     let dir = tempfile::tempdir().unwrap();
     let path = write(
         dir.path(),
@@ -171,7 +169,11 @@ fn mock_camera_with_the_light_controller_behind_a_pty() {
             "[light]\nport = \"{port}\"\ntimeout_ms = 300\nretries = 3\n\n[camera]\ncamera = \"mock:webcam\"\n"
         ),
     );
+    // The console opens the port by name, as it would /dev/ttyUSB0. The spawn's own host end
+    // stays open until then: with no slave open, the simulated controller sees the line hang up
+    // and closes the pair (the test failed 6 runs in 8 when it was dropped first).
     let rig = Rig::from_config(&path, &options()).expect("rig with the pty controller");
+    drop(host_end);
     assert!(rig.is_simulated());
     assert!(
         rig.light_state.is_none(),
