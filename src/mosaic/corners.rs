@@ -89,9 +89,9 @@ impl CornerDetector {
 
     /// [`Self::detect`] compiled for AVX2: the same code, whose derivative, window and measure
     /// loops the compiler then vectorises 8 lanes wide instead of 4 (no FMA: the sums stay
-    /// bit-identical to the baseline build). With the reordered suppression below, a full-frame
-    /// detection on a 1024x768 frame of the built-in surface went from 20.7 ms to 15.1 ms (wall,
-    /// on the loaded 2-core machine); the `engine` bench's thesis resurrect stage shows it.
+    /// bit-identical to the baseline build). With the reordered suppression below it makes a
+    /// full-frame detection about half as costly; the `engine` bench's thesis resurrect stage
+    /// (a batch in 7 % of the frames) shows the figure.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]

@@ -220,6 +220,7 @@ mod tests {
         if std::is_x86_feature_detected!("avx2") {
             let mut rng = ChaCha8Rng::seed_from_u64(12);
             let (w, h) = (61usize, 47usize);
+            let mut row_cases = 0;
             for case in 0..200 {
                 let img: Vec<u8> = (0..w * h)
                     .map(|_| {
@@ -244,6 +245,7 @@ mod tests {
                 let mut generic = vec![0; wx * wy];
                 sse_window_generic(&img, w, &tmpl, n, win, &mut generic);
                 if row_kernel_fits(img.len(), w, n, win) {
+                    row_cases += 1;
                     let mut rows = vec![0; wx * wy];
                     // SAFETY: AVX2 checked above, loads bounded by `row_kernel_fits`.
                     unsafe { sse_window_avx2_rows(&img, w, &tmpl, n, win, &mut rows) };
@@ -253,6 +255,11 @@ mod tests {
                 sse_window(&img, w, &tmpl, n, win, &mut public);
                 assert_eq!(public, generic, "case {case}: n {n}, {win:?}");
             }
+            // Most windows leave room for the 16-byte loads; the row kernel must be exercised.
+            assert!(
+                row_cases >= 100,
+                "only {row_cases} cases reached the row kernel"
+            );
         }
     }
 
