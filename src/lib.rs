@@ -7,6 +7,7 @@
 //! - [`mosaic`]: the mosaicking engine (corners, trackers, RANSAC, rigid fit, canvas);
 //! - [`sim`]: the scene simulator that renders what the camera would see, with known truth;
 //! - [`sequence`]: the recorded-sequence folder format and pose CSV files;
+//! - [`fsio`]: crash-safe file output (temporary, fsync, rename), shared by every writer;
 //! - [`device`]: cameras and the LED light controller behind traits, with mock twins;
 //! - [`calibration`]: the guided white-target calibration and its profiles;
 //! - [`console`]: the terminal instrument console;
@@ -17,6 +18,7 @@
 pub mod calibration;
 pub mod console;
 pub mod device;
+pub mod fsio;
 pub mod geometry;
 pub mod imaging;
 pub mod mosaic;
