@@ -8,8 +8,11 @@
 
 mod common;
 
-use brushcam::mosaic::subpixel::{study, Estimator, StudyConfig, StudyTable};
+#[path = "support/subpixel_study.rs"]
+mod subpixel_study;
+
 use brushcam::sim::Surface;
+use subpixel_study::{study, Estimator, StudyConfig, StudyTable};
 
 fn surfaces() -> Vec<(&'static str, Surface)> {
     let mut out = Vec::new();

@@ -40,7 +40,7 @@ impl Layout {
     /// Colour channel (0 R, 1 G, 2 B) of plane `k`; a gray plane counts as green.
     pub fn channel(self, k: usize) -> usize {
         match self {
-            Layout::Bayer(p) => crate::sim::sensor::channel_index(p.sites()[k & 3]),
+            Layout::Bayer(p) => crate::imaging::channel_index(p.sites()[k & 3]),
             Layout::Gray => 1,
             Layout::Rgb => k.min(2),
         }

@@ -578,7 +578,7 @@ pub fn fold_white_balance(
                 (_, 3) => i % 3,
                 (PixelFormat::Bayer8(p), _) => {
                     let (x, y) = ((i % w) as u32, (i / w) as u32);
-                    crate::sim::sensor::channel_index(p.channel_at(x, y))
+                    crate::imaging::channel_index(p.channel_at(x, y))
                 }
                 _ => 1,
             };

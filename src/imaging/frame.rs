@@ -23,6 +23,16 @@ pub enum BayerChannel {
     Blue,
 }
 
+/// Index of a channel in an RGB triple (0 red, 1 green, 2 blue).
+#[inline]
+pub fn channel_index(c: BayerChannel) -> usize {
+    match c {
+        BayerChannel::Red => 0,
+        BayerChannel::Green => 1,
+        BayerChannel::Blue => 2,
+    }
+}
+
 impl BayerPattern {
     pub const ALL: [BayerPattern; 4] = [
         BayerPattern::Rggb,

@@ -8,6 +8,7 @@ pub mod flatfield;
 pub mod frame;
 pub mod gray;
 pub mod histogram;
+pub mod interp;
 pub mod pipeline;
 pub mod profile;
 #[cfg(test)]
@@ -17,7 +18,7 @@ pub mod yuv;
 
 pub use bayer::{demosaic, demosaic_bilinear, demosaic_mhc, DemosaicMethod, Demosaicer};
 pub use flatfield::{demosaic_bilinear_flat, demosaic_mhc_flat, FlatField};
-pub use frame::{BayerChannel, BayerPattern, Frame, PixelFormat};
+pub use frame::{channel_index, BayerChannel, BayerPattern, Frame, PixelFormat};
 pub use gray::{bayer_to_gray, gray_to_rgb, rgb_to_gray};
 pub use pipeline::{FramePipeline, GrayView, ProcessedFrame};
 pub use profile::FlatFieldProfile;

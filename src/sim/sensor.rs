@@ -129,13 +129,7 @@ impl IlluminationField {
     }
 }
 
-pub(crate) fn channel_index(c: crate::imaging::BayerChannel) -> usize {
-    match c {
-        crate::imaging::BayerChannel::Red => 0,
-        crate::imaging::BayerChannel::Green => 1,
-        crate::imaging::BayerChannel::Blue => 2,
-    }
-}
+pub(crate) use crate::imaging::channel_index;
 
 /// Parameters of the simulated sensor and light head. `Default` is a plausible VGA-class CCD behind
 /// the thesis' light: red sensitivity about half of green (the thesis needed a software red gain of

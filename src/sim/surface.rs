@@ -6,6 +6,7 @@
 //! per texel), so texel centres sit at `(i + 0.5) s`. At scale 1 and an integer pose the camera's pixel
 //! centres land exactly on texel centres.
 
+use crate::imaging::interp::catmull_rom;
 use std::path::Path;
 
 use rand::{Rng, SeedableRng};
@@ -878,19 +879,6 @@ unsafe fn sample_interior_avx2(plane: &[u16], stride: usize, u: f64, v: f64) -> 
     _mm_cvtss_f32(_mm_add_ss(pairs, _mm_movehl_ps(pairs, pairs)))
 }
 
-/// Catmull-Rom (Keys a = -0.5) weights of the four taps at -1, 0, 1, 2 for fraction `t`.
-#[inline]
-pub(crate) fn catmull_rom(t: f32) -> [f32; 4] {
-    let t2 = t * t;
-    let t3 = t2 * t;
-    [
-        -0.5 * t3 + t2 - 0.5 * t,
-        1.5 * t3 - 2.5 * t2 + 1.0,
-        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
-        0.5 * t3 - 0.5 * t2,
-    ]
-}
-
 fn srgb_to_linear(v: f32) -> f32 {
     if v <= 0.04045 {
         v / 12.92
@@ -1369,23 +1357,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn catmull_rom_weights_partition_unity_and_interpolate() {
-        for i in 0..=10 {
-            let t = i as f32 / 10.0;
-            let w = catmull_rom(t);
-            assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-6);
-            // Reproduces a linear ramp exactly: sum w_k (k - 1) = t.
-            let lin: f32 = w
-                .iter()
-                .enumerate()
-                .map(|(k, wk)| wk * (k as f32 - 1.0))
-                .sum();
-            assert!((lin - t).abs() < 1e-6);
-        }
-        assert_eq!(catmull_rom(0.0), [0.0, 1.0, 0.0, 0.0]);
     }
 
     #[test]
