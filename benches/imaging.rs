@@ -167,6 +167,7 @@ fn undistort_benches(c: &mut Criterion) {
             k2: 0.0,
             p1: 0.0,
             p2: 0.0,
+            k3: 0.0,
         };
         let map = UndistortMap::new(&lens, w, h).expect("lens map");
         let n = (w * h) as usize;
@@ -202,6 +203,7 @@ fn undistort_benches(c: &mut Criterion) {
         k2: 0.0,
         p1: 0.0,
         p2: 0.0,
+        k3: 0.0,
     };
     let mut pipe = FramePipeline::new(DemosaicMethod::Bilinear, None)
         .with_undistort(Some(UndistortMap::new(&lens, w, h).expect("lens map")));

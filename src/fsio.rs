@@ -79,8 +79,19 @@ impl AtomicFile {
     /// Starts writing `path`; the folder must exist.
     pub fn create(path: &Path) -> Result<Self, FsError> {
         let tmp = temporary_for(path)?;
-        let file = File::create(&tmp).map_err(|e| FsError::new(&tmp, e))?;
-        pending().push(tmp.clone());
+        // Listed before it exists, under the lock a signal handler takes: a handler never misses
+        // a temporary that is on disk.
+        let file = {
+            let mut list = pending();
+            list.push(tmp.clone());
+            match File::create(&tmp) {
+                Ok(f) => f,
+                Err(e) => {
+                    list.retain(|p| p != &tmp);
+                    return Err(FsError::new(&tmp, e));
+                }
+            }
+        };
         Ok(AtomicFile {
             path: path.to_path_buf(),
             tmp,
@@ -93,19 +104,56 @@ impl AtomicFile {
         &self.path
     }
 
+    /// Flushes and fsyncs the temporary without putting it in place: after this only the
+    /// rename of [`AtomicFile::commit`] is left, which is what [`commit_all`] relies on.
+    pub fn sync(&mut self) -> Result<(), FsError> {
+        let writer = self.file.as_mut().expect("file present until commit");
+        writer.flush().map_err(|e| FsError::new(&self.tmp, e))?;
+        writer
+            .get_ref()
+            .sync_all()
+            .map_err(|e| FsError::new(&self.tmp, e))
+    }
+
     /// Flushes, fsyncs, renames into place and fsyncs the folder.
-    pub fn commit(mut self) -> Result<(), FsError> {
+    pub fn commit(self) -> Result<(), FsError> {
+        let path = self.path.clone();
+        self.commit_no_dir_sync()?;
+        sync_parent(&path);
+        Ok(())
+    }
+
+    /// As [`AtomicFile::commit`], leaving the folder's fsync to the caller (once for many files
+    /// of one folder, as a checkpoint's tiles).
+    pub fn commit_no_dir_sync(mut self) -> Result<(), FsError> {
+        self.sync()?;
         let writer = self.file.take().expect("file present until commit");
+        // Flushed by sync(): into_inner cannot fail any more, but say so if it does.
         let file = writer
             .into_inner()
             .map_err(|e| FsError::new(&self.tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| FsError::new(&self.tmp, e))?;
         drop(file);
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| FsError::new(&self.path, e))?;
+        if let Err(e) = std::fs::rename(&self.tmp, &self.path) {
+            let _ = std::fs::remove_file(&self.tmp);
+            pending().retain(|p| p != &self.tmp);
+            return Err(FsError::new(&self.path, e));
+        }
         pending().retain(|p| p != &self.tmp);
-        sync_parent(&self.path);
         Ok(())
     }
+}
+
+/// Puts several files in place together: every one is flushed and fsynced first, then each is
+/// renamed, so that a failure while writing (a full disk) leaves every old file as it was, and
+/// only the renames themselves, which do not need space, remain between old and new.
+pub fn commit_all(mut files: Vec<AtomicFile>) -> Result<(), FsError> {
+    for f in &mut files {
+        f.sync()?;
+    }
+    for f in files {
+        f.commit()?;
+    }
+    Ok(())
 }
 
 impl Write for AtomicFile {
@@ -133,6 +181,15 @@ impl io::Seek for AtomicFile {
     }
 }
 
+impl std::fmt::Debug for AtomicFile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AtomicFile")
+            .field("path", &self.path)
+            .field("tmp", &self.tmp)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Drop for AtomicFile {
     fn drop(&mut self) {
         if self.file.take().is_some() {
@@ -142,11 +199,186 @@ impl Drop for AtomicFile {
     }
 }
 
+/// Removes every temporary still being written and ends the process with `code`, holding the
+/// list so that no new temporary appears in between (for a SIGINT/SIGTERM handler).
+pub fn remove_pending_temporaries_and_exit(code: i32) -> ! {
+    let mut list = pending();
+    for p in list.drain(..) {
+        let _ = std::fs::remove_file(&p);
+    }
+    std::process::exit(code)
+}
+
 /// Writes `bytes` to `path` atomically (see the module doc).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FsError> {
     let mut f = AtomicFile::create(path)?;
     f.write_all(bytes).map_err(|e| FsError::new(path, e))?;
     f.commit()
+}
+
+/// Why a set of output paths was refused before any work.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum OutputError {
+    #[error("{path}: not a file path")]
+    NotAFile { path: PathBuf },
+    #[error("{path}: its folder {folder} does not exist")]
+    NoFolder { path: PathBuf, folder: PathBuf },
+    #[error("{path}: is a folder, not a file")]
+    IsFolder { path: PathBuf },
+    #[error("{path}: is the input {input}; an output never replaces an input")]
+    IsInput { path: PathBuf, input: PathBuf },
+    #[error("{path}: is a file of the input folder {folder}; an output never replaces an input")]
+    InInput { path: PathBuf, folder: PathBuf },
+    #[error("{path} and {other} are the same file: every output needs its own")]
+    SameOutput { path: PathBuf, other: PathBuf },
+    #[error("{path} exists")]
+    Exists { path: PathBuf },
+}
+
+/// What the outputs of one command are checked against.
+#[derive(Debug, Default, Clone)]
+pub struct Inputs<'a> {
+    /// Files read (a config, a profile).
+    pub files: Vec<&'a Path>,
+    /// Folders read: the folder itself and every file in it (to a few levels) are inputs.
+    pub folders: Vec<&'a Path>,
+}
+
+/// The path as the file system resolves it, for a path that may not exist yet: its folder made
+/// canonical, and its name, or the file itself (through any symbolic link) where it exists.
+fn resolved(path: &Path) -> Result<PathBuf, OutputError> {
+    if let Ok(p) = std::fs::canonicalize(path) {
+        return Ok(p);
+    }
+    let name = path.file_name().ok_or_else(|| OutputError::NotAFile {
+        path: path.to_path_buf(),
+    })?;
+    let folder = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let dir = std::fs::canonicalize(folder).map_err(|_| OutputError::NoFolder {
+        path: path.to_path_buf(),
+        folder: folder.to_path_buf(),
+    })?;
+    if !dir.is_dir() {
+        return Err(OutputError::NoFolder {
+            path: path.to_path_buf(),
+            folder: folder.to_path_buf(),
+        });
+    }
+    Ok(dir.join(name))
+}
+
+/// Device and inode of an existing file (hard links and bind mounts share them).
+fn identity(path: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
+}
+
+/// Identities of the files under `dir`, to `depth` folder levels (a sequence: the folder,
+/// `frames/`, `white/`).
+fn identities_under(dir: &Path, depth: u32, out: &mut Vec<((u64, u64), PathBuf)>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        if let Some(id) = identity(&p) {
+            out.push((id, p.clone()));
+        }
+        if depth > 0 && p.is_dir() {
+            identities_under(&p, depth - 1, out);
+        }
+    }
+}
+
+/// Checks, before any work, that every output can be written and replaces nothing it must not:
+/// each names a file in an existing, writable folder; none is an input file, an input folder or
+/// a file inside one (compared by canonical path and by file identity, so symbolic and hard
+/// links are seen through); no two outputs are the same file; and, unless `overwrite`, none
+/// exists. `overwrite` never lifts the other rules. Returns the resolved outputs.
+pub fn check_distinct_outputs(
+    outputs: &[&Path],
+    inputs: &Inputs<'_>,
+    overwrite: bool,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let mut resolved_outputs: Vec<PathBuf> = Vec::with_capacity(outputs.len());
+    let input_files: Vec<(PathBuf, &Path)> = inputs
+        .files
+        .iter()
+        .filter_map(|p| std::fs::canonicalize(p).ok().map(|c| (c, *p)))
+        .collect();
+    let input_folders: Vec<(PathBuf, &Path)> = inputs
+        .folders
+        .iter()
+        .filter_map(|p| std::fs::canonicalize(p).ok().map(|c| (c, *p)))
+        .collect();
+    let mut input_ids: Option<Vec<((u64, u64), PathBuf)>> = None;
+    for &out in outputs {
+        let r = resolved(out)?;
+        if r.is_dir() {
+            return Err(OutputError::IsFolder {
+                path: out.to_path_buf(),
+            });
+        }
+        for (c, original) in input_files.iter().chain(&input_folders) {
+            if &r == c {
+                return Err(OutputError::IsInput {
+                    path: out.to_path_buf(),
+                    input: original.to_path_buf(),
+                });
+            }
+        }
+        let exists = r.exists();
+        if exists {
+            for (c, original) in &input_folders {
+                if r.starts_with(c) {
+                    return Err(OutputError::InInput {
+                        path: out.to_path_buf(),
+                        folder: original.to_path_buf(),
+                    });
+                }
+            }
+            // A hard link elsewhere to an input is the input all the same.
+            let id = identity(&r);
+            let ids = input_ids.get_or_insert_with(|| {
+                let mut v = Vec::new();
+                for (c, _) in &input_files {
+                    if let Some(i) = identity(c) {
+                        v.push((i, c.clone()));
+                    }
+                }
+                for (c, _) in &input_folders {
+                    identities_under(c, 2, &mut v);
+                }
+                v
+            });
+            if let Some((_, input)) = ids.iter().find(|(i, _)| Some(*i) == id) {
+                return Err(OutputError::IsInput {
+                    path: out.to_path_buf(),
+                    input: input.clone(),
+                });
+            }
+        }
+        for (k, prev) in resolved_outputs.iter().enumerate() {
+            let same_id = exists && identity(prev).is_some() && identity(prev) == identity(&r);
+            if prev == &r || same_id {
+                return Err(OutputError::SameOutput {
+                    path: out.to_path_buf(),
+                    other: outputs[k].to_path_buf(),
+                });
+            }
+        }
+        if exists && !overwrite {
+            return Err(OutputError::Exists {
+                path: out.to_path_buf(),
+            });
+        }
+        resolved_outputs.push(r);
+    }
+    Ok(resolved_outputs)
 }
 
 /// Fsyncs the folder holding `path` so that a rename into it survives a power cut (best effort:

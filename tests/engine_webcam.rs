@@ -276,6 +276,7 @@ fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
         k2: 0.0,
         p1: 0.0,
         p2: 0.0,
+        k3: 0.0,
     };
     *profile.metadata_table("lens").expect("a table") = lens.to_toml_table();
     let profile_path = profile.save(tmp.path().join("profile")).expect("saves");

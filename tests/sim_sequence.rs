@@ -83,7 +83,7 @@ fn simulated_scan_round_trips() {
         pixel_format: cam.format,
         fps: cam.fps,
         px_per_mm: Some(cam.px_per_mm),
-        lens: cam.lens,
+        lens: cam.lens.map(Into::into),
     };
     let mut w = SequenceWriter::create(dir.path(), &info).unwrap();
     let f = r.render(

@@ -159,6 +159,15 @@ pub struct FlatFieldStats {
     pub residual_rms: [f64; 3],
     /// Gains clamped to the Q4.12 range (dead or unlit pixels).
     pub clamped: usize,
+    /// White balance folded into the gains, per channel (R, G, B): the factor each channel's
+    /// mean level was multiplied by on top of evening out the light. `[1, 1, 1]` for
+    /// [`Normalisation::PerChannel`]; `G/R, 1, G/B` of the white for [`Normalisation::Neutral`].
+    #[serde(default = "unit_balance")]
+    pub balance: [f64; 3],
+}
+
+fn unit_balance() -> [f64; 3] {
+    [1.0; 3]
 }
 
 /// Per-snapshot measurements shared by the batch and the live checker.
@@ -601,6 +610,13 @@ fn gains_from_combined(
         snapshots: 0,
         used: 0,
         rejected: Vec::new(),
+        balance: [0, 1, 2].map(|c| {
+            if count[c] > 0 && level[c] > 0.0 {
+                target[c] / level[c]
+            } else {
+                1.0
+            }
+        }),
         channel_mean: level,
         gain_min: fix(gmin),
         gain_max: fix(gmax),

@@ -254,19 +254,44 @@ impl CalibrationProfile {
         }
     }
 
-    /// Writes the profile to `path` (a `.toml` file, images beside it, or a folder that gets
-    /// [`PROFILE_FILE`]). Refuses to overwrite any existing profile or image.
-    pub fn save(&self, path: &Path) -> Result<PathBuf, CalibrationError> {
+    /// The files a profile saved to `path` consists of: its TOML file, its gain map and (with a
+    /// dark frame) its dark frame. A profile saved as `NAME.toml` names its images after it
+    /// (`NAME.gains.png`, `NAME.dark.png`), so several profiles can share a folder; one saved
+    /// into a folder has [`PROFILE_FILE`], `gains.png` and `dark.png`.
+    pub fn files(path: &Path, dark: bool) -> Vec<PathBuf> {
         let toml_path = Self::toml_path(path);
         let dir = toml_path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        let mut taken = vec![toml_path.clone(), dir.join(&self.flat.gain_map)];
-        if self.flat.flat_field.dark().is_some() {
-            taken.push(dir.join(&self.flat.dark_frame));
+        let (gains, dark_name) = Self::image_names(&toml_path);
+        let mut files = vec![toml_path, dir.join(gains)];
+        if dark {
+            files.push(dir.join(dark_name));
         }
+        files
+    }
+
+    fn image_names(toml_path: &Path) -> (String, String) {
+        match toml_path.file_stem().and_then(|s| s.to_str()) {
+            Some(stem) if toml_path.file_name() != Some(std::ffi::OsStr::new(PROFILE_FILE)) => {
+                (format!("{stem}.gains.png"), format!("{stem}.dark.png"))
+            }
+            _ => (
+                crate::imaging::profile::DEFAULT_GAIN_MAP.to_string(),
+                crate::imaging::profile::DEFAULT_DARK_FRAME.to_string(),
+            ),
+        }
+    }
+
+    /// Writes the profile to `path` (a `.toml` file, images beside it, or a folder that gets
+    /// [`PROFILE_FILE`]); see [`CalibrationProfile::files`]. Refuses to overwrite any existing
+    /// profile or image.
+    pub fn save(&self, path: &Path) -> Result<PathBuf, CalibrationError> {
+        let toml_path = Self::toml_path(path);
+        let taken = Self::files(path, self.flat.flat_field.dark().is_some());
         if let Some(p) = taken.iter().find(|p| p.exists()) {
             return Err(CalibrationError::Exists { path: p.clone() });
         }
         let mut flat = self.flat.clone();
+        (flat.gain_map, flat.dark_frame) = Self::image_names(&toml_path);
         let table = |v: &dyn erased::Ser| -> Result<toml::Value, CalibrationError> {
             v.to_value()
                 .map_err(|e| profile_error(&toml_path, format!("cannot encode: {e}")))

@@ -9,6 +9,7 @@ use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
 use brushcam::calibration::profile::{default_dir, set_active};
+use brushcam::fsio;
 use brushcam::calibration::{
     CalibrationCamera, CalibrationProfile, DirectCamera, Workflow, WorkflowOptions,
 };
@@ -88,6 +89,11 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         }
         return Ok(ExitCode::SUCCESS);
     }
+    super::remove_temporaries_on_signal();
+    // The profile's files are checked before the calibration, not after it.
+    if let Some(out) = &args.output {
+        check_output(out, &args)?;
+    }
     let (mut camera, mut light, mock, px_per_mm): (
         Box<dyn CalibrationCamera>,
         Box<dyn LightController>,
@@ -146,6 +152,42 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         println!("active profile: {}", saved.display());
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Checks, before any work, that a profile can be saved to `out`: its folder exists (or, for a
+/// folder `out`, its parent does), none of its files exists, none is an input, and the folder
+/// takes a file.
+fn check_output(out: &Path, args: &CalibrateArgs) -> anyhow::Result<()> {
+    let files = CalibrationProfile::files(out, args.dark);
+    let is_toml = out.extension().is_some_and(|e| e == "toml") && !out.is_dir();
+    let folder = files[0]
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+        .to_path_buf();
+    let mut inputs = fsio::Inputs::default();
+    inputs.files.extend(args.config.as_deref());
+    if !is_toml && !folder.exists() {
+        // A new profile folder, created by the save: its parent must take it.
+        let parent = folder
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if !parent.is_dir() {
+            anyhow::bail!(
+                "--output {}: its folder {} does not exist",
+                out.display(),
+                parent.display()
+            );
+        }
+        drop(fsio::AtomicFile::create(&parent.join(".brushcam-write-probe"))?);
+        return Ok(());
+    }
+    let refs: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
+    fsio::check_distinct_outputs(&refs, &inputs, false)
+        .map_err(|e| anyhow::anyhow!("--output {}: {e}; a profile is never overwritten", out.display()))?;
+    drop(fsio::AtomicFile::create(&files[0])?);
+    Ok(())
 }
 
 fn quirks(dir: &Path, spec: &MockSpec) -> CameraProfile {

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
+use brushcam::fsio;
 use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
 use brushcam::mosaic::refine::{RefineConfig, Refiner};
@@ -44,23 +45,48 @@ pub struct MosaicArgs {
     /// Demosaicing method for Bayer frames: bilinear or mhc.
     #[arg(long, default_value = "bilinear")]
     demosaic: DemosaicMethod,
-    /// Overwrite existing output files.
+    /// Overwrite existing output files (never an input, nor one output with the other).
     #[arg(long)]
     force: bool,
+    /// Exit with a failure status when more frames than this are lost (not tracked, or
+    /// corrupt and skipped); the mosaic and poses are written all the same. Default: 5 % of
+    /// the sequence's frames, at least 1.
+    #[arg(long, value_name = "FRAMES")]
+    max_lost: Option<usize>,
     /// After the run, refine all poses together: register every overlapping keyframe pair,
     /// solve the pose graph, re-render the mosaic; --poses and --output get the refined result.
     #[arg(long)]
     refine: bool,
 }
 
+/// Exit status of a run that wrote its outputs but lost more frames than `--max-lost`.
+const EXIT_TOO_MANY_LOST: u8 = 3;
+
+/// A path "closes" when its last true pose is within this fraction of the frame's smaller side
+/// of its first: only then is the final error a loop-closing figure.
+const CLOSING_FRACTION: f64 = 0.1;
+
 pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
-    for out in [&args.poses, &args.output] {
-        if out.exists() && !args.force {
-            bail!("{} exists; pass --force to overwrite it", out.display());
-        }
-    }
+    super::remove_temporaries_on_signal();
     let seq = Sequence::open(&args.input)?;
     let info = seq.info().clone();
+    // Every output is checked against every input and the other output before any work, and
+    // its temporary is opened now: a folder that is missing or not writable fails here, not
+    // after the engine run.
+    let mut inputs = fsio::Inputs::default();
+    inputs.folders.push(args.input.as_path());
+    inputs.files.extend(args.config.as_deref());
+    inputs.files.extend(args.flat_field.as_deref());
+    fsio::check_distinct_outputs(&[&args.poses, &args.output], &inputs, args.force).map_err(
+        |e| match e {
+            fsio::OutputError::Exists { .. } => {
+                anyhow::anyhow!("{e}; pass --force to overwrite it")
+            }
+            e => e.into(),
+        },
+    )?;
+    let mut poses_file = fsio::AtomicFile::create(&args.poses)?;
+    let mut png_file = fsio::AtomicFile::create(&args.output)?;
     let config = match (&args.config, &args.preset) {
         (Some(_), Some(_)) => bail!("give either --config or --preset, not both"),
         (Some(p), None) => EngineConfig::load(p)?,
@@ -99,6 +125,12 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     })?;
     let truth = seq.truth()?;
 
+    println!(
+        "mosaicking {} frames of {}",
+        seq.len(),
+        args.input.display()
+    );
+    let _ = std::io::Write::flush(&mut std::io::stdout());
     let bar = indicatif::ProgressBar::new(seq.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -110,6 +142,8 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     let mut rows: Vec<(Pose, PoseStatus)> = Vec::with_capacity(seq.len());
     let mut track: Vec<(Pose, TrackStatus)> = Vec::with_capacity(seq.len());
     let (mut lost, mut corrupt, mut gap) = (0usize, 0usize, 1u32);
+    // Frames pasted into the mosaic at a pose the tracker doubted.
+    let mut doubtful = 0usize;
     let mut engine_time = std::time::Duration::ZERO;
     let mut refiner = args.refine.then(|| {
         let rc = RefineConfig {
@@ -145,6 +179,9 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         gap = 1;
         if report.status == TrackStatus::Lost {
             lost += 1;
+        }
+        if report.pasted && report.status == TrackStatus::Weak {
+            doubtful += 1;
         }
         rows.push((
             report.pose,
@@ -186,12 +223,15 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let canvas = refined.as_ref().map_or(engine.canvas(), |r| &r.1);
-    pose_csv::write(&args.poses, &rows)?;
-    let (mw, mh) = export::save_png(canvas, &args.output, info.px_per_mm)
+    // Both files are written and fsynced before either is put in place.
+    std::io::Write::write_all(&mut poses_file, pose_csv::format(&rows).as_bytes())
+        .with_context(|| format!("writing {}", args.poses.display()))?;
+    let (mw, mh) = export::encode_png(canvas, &mut png_file, info.px_per_mm)
         .with_context(|| format!("writing {}", args.output.display()))?;
+    fsio::commit_all(vec![png_file, poses_file])?;
     let frames = rows.len();
     println!(
-        "{frames} frames ({corrupt} corrupt, skipped), {lost} lost; engine {:.1} frames/s ({:.2} ms/frame), wall {:.1} s",
+        "{frames} frames ({corrupt} corrupt, skipped), {lost} lost, {doubtful} pasted at a doubtful pose; engine {:.1} frames/s ({:.2} ms/frame), wall {:.1} s",
         frames as f64 / engine_time.as_secs_f64().max(1e-9),
         engine_time.as_secs_f64() * 1e3 / frames as f64,
         wall.as_secs_f64()
@@ -208,7 +248,26 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             print_refined_accuracy(&track, refined_track, &truth, info.width, info.height);
         }
     }
+    let max_lost = args.max_lost.unwrap_or((frames / 20).max(1));
+    let missing = lost + corrupt;
+    if missing > max_lost {
+        eprintln!(
+            "error: {missing} of {frames} frames lost or skipped, more than --max-lost {max_lost}: the mosaic is incomplete"
+        );
+        return Ok(ExitCode::from(EXIT_TOO_MANY_LOST));
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Whether the true path ends where it began (within [`CLOSING_FRACTION`] of the frame's smaller
+/// side), so that the final error measures how well a loop was closed.
+fn path_closes(truth: &[Pose], w: u32, h: u32) -> bool {
+    match (truth.first(), truth.last()) {
+        (Some(a), Some(b)) if truth.len() > 1 => {
+            (b.x - a.x).hypot(b.y - a.y) <= CLOSING_FRACTION * w.min(h) as f64
+        }
+        _ => false,
+    }
 }
 
 /// The flat field from the sequence's white-target frames (robust average, as the calibration
@@ -219,8 +278,11 @@ fn white_flat_field(seq: &Sequence) -> anyhow::Result<brushcam::imaging::FlatFie
         .white_frames()
         .collect::<Result<Vec<_>, _>>()
         .with_context(|| format!("{}: reading white/", seq.dir().display()))?;
+    // The white target is white: the map also balances the channels against it, so paper
+    // renders neutral instead of keeping the sensor's raw channel gains.
     let options = brushcam::calibration::FlatFieldOptions {
         max_same_position_correlation: None,
+        normalisation: brushcam::calibration::flatfield::Normalisation::Neutral,
         ..Default::default()
     };
     let (flat, stats) = brushcam::calibration::flat_field_from_white_frames(&frames, &options)
@@ -238,33 +300,45 @@ fn white_flat_field(seq: &Sequence) -> anyhow::Result<brushcam::imaging::FlatFie
         100.0 * stats.nonuniformity[1],
         100.0 * stats.nonuniformity[2]
     );
+    println!(
+        "white balance against the white target: R x{:.4} G x{:.4} B x{:.4} (white channel means R {:.1} G {:.1} B {:.1})",
+        stats.balance[0],
+        stats.balance[1],
+        stats.balance[2],
+        stats.channel_mean[0],
+        stats.channel_mean[1],
+        stats.channel_mean[2]
+    );
     Ok(flat)
 }
 
 /// The lens correction of the run: the `[lens]` of the --flat-field profile (named on the command
-/// line, so it wins) or of sequence.toml, unless `no_lens`. Says on stdout what it did.
+/// line, so it wins; `model = "none"` there means no correction) or of sequence.toml, unless
+/// `no_lens`. Says on stdout what it did.
 fn lens_correction(
     no_lens: bool,
-    profile: Option<(LensModel, String)>,
+    profile: Option<(Option<LensModel>, String)>,
     info: &brushcam::sequence::SequenceInfo,
     input: &Path,
 ) -> anyhow::Result<Option<UndistortMap>> {
-    let recorded = info.lens.map(LensModel::from);
+    let recorded = info.lens;
     let recorded_origin = input
         .join(brushcam::sequence::INFO_FILE)
         .display()
         .to_string();
     let (lens, origin) = match (profile, recorded) {
         (Some((lens, origin)), recorded) => {
-            if recorded.is_some_and(|r| r != lens) {
+            if recorded != lens {
                 println!(
                     "note: {recorded_origin} has a different [lens]; using the one of {origin}"
                 );
             }
             (lens, origin)
         }
-        (None, Some(lens)) => (lens, recorded_origin),
-        (None, None) => return Ok(None),
+        (None, lens) => (lens, recorded_origin),
+    };
+    let Some(lens) = lens else {
+        return Ok(None);
     };
     if no_lens {
         println!("lens correction off (--no-lens): ignoring the [lens] of {origin}");
@@ -273,8 +347,8 @@ fn lens_correction(
     let map = UndistortMap::new(&lens, info.width, info.height)
         .with_context(|| format!("lens correction from {origin}"))?;
     println!(
-        "lens correction from {origin}: opencv_radial fx {} fy {} cx {} cy {} k1 {} k2 {} p1 {} p2 {}, pixels move up to {:.2} px",
-        lens.fx, lens.fy, lens.cx, lens.cy, lens.k1, lens.k2, lens.p1, lens.p2, map.max_shift()
+        "lens correction from {origin}: opencv_radial fx {} fy {} cx {} cy {} k1 {} k2 {} k3 {} p1 {} p2 {}, pixels move up to {:.2} px",
+        lens.fx, lens.fy, lens.cx, lens.cy, lens.k1, lens.k2, lens.k3, lens.p1, lens.p2, map.max_shift()
     );
     if map.outside() > 0 {
         println!(
@@ -295,14 +369,29 @@ fn print_accuracy(track: &[(Pose, TrackStatus)], truth: &[Pose], w: u32, h: u32,
         );
     }
     let m = metrics::compare(track, truth, w, h);
+    let closes = path_closes(&truth[..truth.len().min(track.len())], w, h);
     println!(
-        "accuracy against truth.csv: position RMSE {:.4} px, max {:.4} px, frame-corner max {:.4} px, rotation RMSE {:.4} deg",
-        m.position_rmse, m.position_max, m.corner_max, m.rotation_rmse_deg
+        "accuracy against truth.csv: position RMSE {:.4} px, max {:.4} px, frame-corner max {:.4} px, rotation RMSE {:.4} deg{}",
+        m.position_rmse,
+        m.position_max,
+        m.corner_max,
+        m.rotation_rmse_deg,
+        if closes {
+            format!(", loop-closing error {:.4} px", m.final_error)
+        } else {
+            String::new()
+        }
     );
     println!(
-        "  final (loop-closing) error {:.4} px, drift from start {:.5} px, lost {}{}",
-        m.final_error,
-        m.drift,
+        "  {}, lost {}{}",
+        if closes {
+            format!("drift from start {:.5} px", m.drift)
+        } else {
+            format!(
+                "final-frame error {:.4} px (the path does not close: no loop-closing figure)",
+                m.final_error
+            )
+        },
         m.lost,
         m.first_lost
             .map(|k| format!(" (first at frame {k})"))
@@ -381,14 +470,16 @@ fn print_refined_accuracy(
         metrics::compare(before, truth, w, h),
         metrics::compare(after, truth, w, h),
     );
+    let closes = path_closes(&truth[..truth.len().min(after.len())], w, h);
     println!(
-        "refined against truth.csv: position RMSE {:.4} -> {:.4} px, max {:.4} -> {:.4} px, frame-corner max {:.4} -> {:.4} px, final (loop-closing) error {:.4} -> {:.4} px",
+        "refined against truth.csv: position RMSE {:.4} -> {:.4} px, max {:.4} -> {:.4} px, frame-corner max {:.4} -> {:.4} px, {} {:.4} -> {:.4} px",
         b.position_rmse,
         a.position_rmse,
         b.position_max,
         a.position_max,
         b.corner_max,
         a.corner_max,
+        if closes { "loop-closing error" } else { "final-frame error" },
         b.final_error,
         a.final_error
     );

@@ -1,5 +1,7 @@
 //! `brushcam recover SESSION`: rebuilds the mosaic of a killed scan from its last checkpoint and
-//! writes it, with every journalled pose, to `SESSION/recovered/`.
+//! writes it, with every journalled pose, to `SESSION/recovered/`. Best-effort: every intact tile
+//! and pose is written and each damaged one named; the exit status is non-zero
+//! ([`EXIT_SOMETHING_LOST`]) when anything could not be recovered.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -13,7 +15,11 @@ pub struct RecoverArgs {
     session: PathBuf,
 }
 
+/// Exit status when the recovered files were written but something was lost.
+pub const EXIT_SOMETHING_LOST: u8 = 2;
+
 pub fn run(args: RecoverArgs) -> anyhow::Result<ExitCode> {
+    super::remove_temporaries_on_signal();
     let dirs = if args.session.join(brushcam::session::INFO_FILE).is_file() {
         vec![args.session.clone()]
     } else {
@@ -26,6 +32,7 @@ pub fn run(args: RecoverArgs) -> anyhow::Result<ExitCode> {
         }
         found
     };
+    let mut lost = 0usize;
     for dir in dirs {
         let r = recover(&dir)?;
         let files = write_recovered(&r)?;
@@ -49,6 +56,14 @@ pub fn run(args: RecoverArgs) -> anyhow::Result<ExitCode> {
             println!("  mosaic: {}", m.display());
         }
         println!("  poses:  {}", files.poses.display());
+        for d in &r.damaged {
+            eprintln!("  lost: {d}");
+        }
+        lost += r.damaged.len();
+    }
+    if lost > 0 {
+        eprintln!("error: {lost} damaged or missing parts could not be recovered (listed above); everything else was");
+        return Ok(ExitCode::from(EXIT_SOMETHING_LOST));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -115,7 +115,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
         pixel_format: camera.format,
         fps: camera.fps,
         px_per_mm: Some(camera.px_per_mm),
-        lens: camera.lens,
+        lens: camera.lens.map(Into::into),
     };
     let mut writer = if args.force {
         SequenceWriter::create_overwriting(&args.output, &info)?

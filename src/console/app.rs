@@ -949,7 +949,19 @@ impl App {
                 })?;
         match &export.session {
             Some(dir) => {
-                super::session::save_session_into(dir, &export.canvas, &export.poses, &settings)
+                let saved = super::session::save_session_into(
+                    dir,
+                    &export.canvas,
+                    &export.poses,
+                    &settings,
+                )?;
+                // Finished only now that its files are written: a failed save leaves the scan
+                // session unfinished, and the next start offers to restore it.
+                crate::session::mark_finished(dir).map_err(|e| ConsoleError::Io {
+                    path: dir.clone(),
+                    message: e.to_string(),
+                })?;
+                Ok(saved)
             }
             None => save_session(&self.sessions, &export.canvas, &export.poses, &settings),
         }

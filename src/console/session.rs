@@ -5,7 +5,6 @@
 //! engine thread keeps; a save writes beside it and finishes it.
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
@@ -118,13 +117,10 @@ pub fn write_poses_csv(
     write_atomic(path, text.as_bytes())
 }
 
-/// Writes through a temporary file and a rename, so a crash never leaves half a file.
+/// Writes through [`crate::fsio`] (temporary beside it, fsync, rename), so a crash never leaves
+/// half a file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConsoleError> {
-    let tmp = path.with_extension("partial");
-    let mut f = std::fs::File::create(&tmp).map_err(|e| ConsoleError::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| ConsoleError::io(&tmp, e))?;
-    f.sync_all().map_err(|e| ConsoleError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| ConsoleError::io(path, e))
+    crate::fsio::write_atomic(path, bytes).map_err(|e| ConsoleError::io(&e.path, e.source))
 }
 
 /// Saves a session into a new folder under `root`.

@@ -433,6 +433,7 @@ mod tests {
             k2: 0.0,
             p1: 0.0005,
             p2: 0.0,
+            k3: 0.0,
         };
         let map = UndistortMap::new(&lens, w, h).unwrap();
         let n = (w * h) as usize;

@@ -232,12 +232,24 @@ impl FlatFieldProfile {
                 }
             })
             .collect::<Result<Vec<u16>, _>>()?;
+        // Every file through a temporary beside it; all are put in place together at the end.
+        let mut files = Vec::with_capacity(3);
+        let encode = |path: &Path,
+                      write: &dyn Fn(&mut crate::fsio::AtomicFile, image::ImageFormat) -> image::ImageResult<()>|
+         -> Result<crate::fsio::AtomicFile, String> {
+            let format = image::ImageFormat::from_path(path).map_err(|e| e.to_string())?;
+            let mut f = crate::fsio::AtomicFile::create(path).map_err(|e| e.to_string())?;
+            write(&mut f, format).map_err(|e| e.to_string())?;
+            Ok(f)
+        };
         let saved = if channels == 1 {
-            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, values)
-                .map(|img| img.save(&gains_path))
+            image::ImageBuffer::<image::Luma<u16>, _>::from_raw(w, h, values).map(|img| {
+                encode(&gains_path, &|f, fmt| img.write_to(f, fmt)).map(|f| files.push(f))
+            })
         } else {
-            image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, values)
-                .map(|img| img.save(&gains_path))
+            image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, values).map(|img| {
+                encode(&gains_path, &|f, fmt| img.write_to(f, fmt)).map(|f| files.push(f))
+            })
         };
         match saved {
             Some(Ok(())) => {}
@@ -266,9 +278,13 @@ impl FlatFieldProfile {
         if let Some(dark) = ff.dark() {
             let dark_path = dir.join(&self.dark_frame);
             let saved = if channels == 1 {
-                image::GrayImage::from_raw(w, h, dark.to_vec()).map(|img| img.save(&dark_path))
+                image::GrayImage::from_raw(w, h, dark.to_vec()).map(|img| {
+                    encode(&dark_path, &|f, fmt| img.write_to(f, fmt)).map(|f| files.push(f))
+                })
             } else {
-                image::RgbImage::from_raw(w, h, dark.to_vec()).map(|img| img.save(&dark_path))
+                image::RgbImage::from_raw(w, h, dark.to_vec()).map(|img| {
+                    encode(&dark_path, &|f, fmt| img.write_to(f, fmt)).map(|f| files.push(f))
+                })
             };
             match saved {
                 Some(Ok(())) => {}
@@ -289,8 +305,13 @@ impl FlatFieldProfile {
         root.insert("flat_field".into(), toml::Value::Table(section));
         let text = toml::to_string(&root)
             .map_err(|e| file_error(&toml_path, format!("cannot encode the profile: {e}")))?;
-        std::fs::write(&toml_path, text)
+        let mut toml_file = crate::fsio::AtomicFile::create(&toml_path)
             .map_err(|e| file_error(&toml_path, format!("cannot write the profile: {e}")))?;
+        std::io::Write::write_all(&mut toml_file, text.as_bytes())
+            .map_err(|e| file_error(&toml_path, format!("cannot write the profile: {e}")))?;
+        files.push(toml_file);
+        crate::fsio::commit_all(files)
+            .map_err(|e| file_error(&e.path, format!("cannot write the profile: {}", e.source)))?;
         Ok(toml_path)
     }
 }

@@ -1,6 +1,6 @@
-//! Lens correction: OpenCV's radial-tangential ("plumb bob") lens model with two radial and two
-//! tangential terms, read from a `[lens]` table (`model = "opencv_radial"`) of a camera profile or
-//! `sequence.toml`, and the remap LUT that turns each camera frame into the frame an ideal pinhole
+//! Lens correction: OpenCV's radial-tangential ("plumb bob") lens model with three radial and two
+//! tangential terms, read from a `[lens]` table (`model = "opencv_radial"`, or `model = "none"`
+//! for a lens that needs no correction) of a camera profile or `sequence.toml`, and the remap LUT that turns each camera frame into the frame an ideal pinhole
 //! camera with the same intrinsics would have taken, so that the trackers measure and the mosaic
 //! pastes undistorted pixels.
 //!
@@ -8,9 +8,13 @@
 //! `x = (u - cx) / fx`, `y = (v - cy) / fy`; with `r^2 = x^2 + y^2`
 //!
 //! ```text
-//! x' = x (1 + k1 r^2 + k2 r^4) + 2 p1 x y + p2 (r^2 + 2 x^2)
-//! y' = y (1 + k1 r^2 + k2 r^4) + p1 (r^2 + 2 y^2) + 2 p2 x y
+//! x' = x (1 + k1 r^2 + k2 r^4 + k3 r^6) + 2 p1 x y + p2 (r^2 + 2 x^2)
+//! y' = y (1 + k1 r^2 + k2 r^4 + k3 r^6) + p1 (r^2 + 2 y^2) + 2 p2 x y
 //! ```
+//!
+//! OpenCV's further terms (the rational `k4`..`k6`, thin-prism `s1`..`s4`, tilt `taux`, `tauy`)
+//! are not modelled: a table giving any of them a non-zero value is refused, naming the term,
+//! rather than corrected with part of its model.
 //!
 //! and the camera records it at `(fx x' + cx, fy y' + cy)`. The corrected frame keeps the camera
 //! matrix (OpenCV's `initUndistortRectifyMap` with `newCameraMatrix = K`), so its pixels keep the
@@ -70,7 +74,16 @@ pub struct LensModel {
     pub k2: f64,
     pub p1: f64,
     pub p2: f64,
+    /// Third radial term (OpenCV's fifth distortion coefficient); zero when a table omits it.
+    #[serde(default)]
+    pub k3: f64,
 }
+
+/// The `model` of a `[lens]` table for a lens that needs no correction.
+pub const NO_CORRECTION: &str = "none";
+
+/// OpenCV distortion terms this model lacks: a non-zero value of any is refused.
+const UNMODELLED_TERMS: [&str; 9] = ["k4", "k5", "k6", "s1", "s2", "s3", "s4", "taux", "tauy"];
 
 impl LensModel {
     /// Checks that every parameter is finite and the focal lengths are positive; `origin` names
@@ -85,6 +98,7 @@ impl LensModel {
             ("k2", self.k2),
             ("p1", self.p1),
             ("p2", self.p2),
+            ("k3", self.k3),
         ];
         for (name, value) in params {
             if !value.is_finite() {
@@ -109,13 +123,13 @@ impl LensModel {
 
     /// True when the model moves no pixel (all distortion terms zero).
     pub fn is_ideal(&self) -> bool {
-        self.k1 == 0.0 && self.k2 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
+        self.k1 == 0.0 && self.k2 == 0.0 && self.k3 == 0.0 && self.p1 == 0.0 && self.p2 == 0.0
     }
 
     /// Distorted normalised coordinates of ideal normalised coordinates `(x, y)`.
     pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
         let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
         let xy = x * y;
         (
             x * radial + 2.0 * self.p1 * xy + self.p2 * (r2 + 2.0 * x * x),
@@ -139,9 +153,9 @@ impl LensModel {
             let (fx, fy) = self.distort_normalised(x, y);
             let (ex, ey) = (fx - xd, fy - yd);
             let r2 = x * x + y * y;
-            let radial = 1.0 + r2 * (self.k1 + r2 * self.k2);
-            // d(radial)/dx = 2x (k1 + 2 k2 r^2), likewise for y.
-            let dr = 2.0 * (self.k1 + 2.0 * self.k2 * r2);
+            let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+            // d(radial)/dx = 2x (k1 + 2 k2 r^2 + 3 k3 r^4), likewise for y.
+            let dr = 2.0 * (self.k1 + r2 * (2.0 * self.k2 + 3.0 * self.k3 * r2));
             let j11 = radial + x * x * dr + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
             let j12 = x * y * dr + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
             let j21 = x * y * dr + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
@@ -166,51 +180,62 @@ impl LensModel {
         None
     }
 
-    /// Reads a `[lens]` table: `model = "opencv_radial"`, `fx`, `fy`, `cx`, `cy` required, `k1`,
-    /// `k2`, `p1`, `p2` zero when absent. Unknown keys are logged and ignored (profiles and
-    /// recordings from newer tools still load); a model this module cannot apply is an error,
-    /// since correcting with the wrong model would bend the mosaic silently.
-    pub fn from_toml_table(table: &toml::Table, origin: &str) -> Result<Self, UndistortError> {
+    /// Reads a `[lens]` table: `model = "none"` (no correction: `None`), or
+    /// `model = "opencv_radial"` with `fx`, `fy`, `cx`, `cy` required and `k1`, `k2`, `k3`, `p1`,
+    /// `p2` zero when absent. A model this module cannot apply, or a non-zero value of a term it
+    /// does not model, is an error naming it: correcting with part of the model would bend the
+    /// mosaic silently. Other unknown keys are logged (tables from newer tools still load).
+    pub fn from_toml_table(table: &toml::Table, origin: &str) -> Result<Option<Self>, UndistortError> {
+        let table_error = |message: String| UndistortError::Table {
+            origin: origin.to_string(),
+            message,
+        };
         let model = match table.get("model") {
             Some(toml::Value::String(s)) => s.as_str(),
-            Some(other) => {
-                return Err(UndistortError::Table {
-                    origin: origin.to_string(),
-                    message: format!("model must be a string, not {other}"),
-                })
-            }
+            Some(other) => return Err(table_error(format!("model must be a string, not {other}"))),
             None => {
-                return Err(UndistortError::Table {
-                    origin: origin.to_string(),
-                    message: "needs model = \"opencv_radial\"".into(),
-                })
+                return Err(table_error(
+                    "needs model = \"opencv_radial\" (or \"none\" for no correction)".into(),
+                ))
             }
         };
+        if model == NO_CORRECTION {
+            if let Some(key) = table.keys().find(|k| k.as_str() != "model") {
+                return Err(table_error(format!(
+                    "model = \"none\" takes no parameters, but {key} is given"
+                )));
+            }
+            return Ok(None);
+        }
         if model != MODEL_NAME {
             return Err(UndistortError::UnsupportedModel {
                 origin: origin.to_string(),
                 model: model.to_string(),
             });
         }
-        let known = ["model", "fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2"];
-        for key in table.keys().filter(|k| !known.contains(&k.as_str())) {
-            tracing::warn!(origin, key, "ignoring unknown key in [lens]");
-        }
         let number = |name: &str, required: bool| -> Result<f64, UndistortError> {
             match table.get(name) {
                 Some(toml::Value::Float(f)) => Ok(*f),
                 Some(toml::Value::Integer(i)) => Ok(*i as f64),
-                Some(other) => Err(UndistortError::Table {
-                    origin: origin.to_string(),
-                    message: format!("{name} must be a number, not {other}"),
-                }),
-                None if required => Err(UndistortError::Table {
-                    origin: origin.to_string(),
-                    message: format!("missing {name}"),
-                }),
+                Some(other) => Err(table_error(format!("{name} must be a number, not {other}"))),
+                None if required => Err(table_error(format!("missing {name}"))),
                 None => Ok(0.0),
             }
         };
+        let known = ["model", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2"];
+        for key in table.keys().filter(|k| !known.contains(&k.as_str())) {
+            if UNMODELLED_TERMS.contains(&key.as_str()) {
+                if number(key, false).ok() != Some(0.0) {
+                    return Err(table_error(format!(
+                        "{key} = {} is a distortion term the opencv_radial model here does not apply (it has k1, k2, k3, p1, p2); refusing to correct with part of the lens",
+                        table[key]
+                    )));
+                }
+                tracing::debug!(origin, key, "[lens] term is zero");
+            } else {
+                tracing::warn!(origin, key, "ignoring unknown key in [lens]");
+            }
+        }
         let lens = LensModel {
             fx: number("fx", true)?,
             fy: number("fy", true)?,
@@ -220,17 +245,18 @@ impl LensModel {
             k2: number("k2", false)?,
             p1: number("p1", false)?,
             p2: number("p2", false)?,
+            k3: number("k3", false)?,
         };
         lens.validate(origin)?;
-        Ok(lens)
+        Ok(Some(lens))
     }
 
     /// The `[lens]` table among a profile's tables (a calibration profile keeps every table it
-    /// does not know as metadata), if it has one.
+    /// does not know as metadata): `None` without one, `Some(None)` for `model = "none"`.
     pub fn from_profile_tables(
         tables: &toml::Table,
         origin: &str,
-    ) -> Result<Option<Self>, UndistortError> {
+    ) -> Result<Option<Option<Self>>, UndistortError> {
         match tables.get("lens") {
             None => Ok(None),
             Some(toml::Value::Table(t)) => Self::from_toml_table(t, origin).map(Some),
@@ -254,6 +280,7 @@ impl LensModel {
             ("k2", self.k2),
             ("p1", self.p1),
             ("p2", self.p2),
+            ("k3", self.k3),
         ] {
             t.insert(k.to_string(), toml::Value::Float(v));
         }
@@ -653,6 +680,7 @@ mod tests {
             k2: 0.0,
             p1: 0.0,
             p2: 0.0,
+            k3: 0.0,
         }
     }
 
@@ -666,6 +694,7 @@ mod tests {
             k2: 0.015,
             p1: 0.0012,
             p2: -0.0008,
+            k3: 0.0,
         }
     }
 
@@ -689,6 +718,7 @@ mod tests {
             k2: 0.0,
             p1: 0.01,
             p2: 0.02,
+            k3: 0.0,
         };
         let (x, y) = t.distort_normalised(0.5, 0.25);
         assert!((x - (0.5 + 0.0025 + 0.02 * 0.8125)).abs() < 1e-15, "{x}");
@@ -698,6 +728,7 @@ mod tests {
         let k2 = LensModel {
             p1: 0.0,
             p2: 0.0,
+            k3: 0.0,
             ..k2
         };
         assert!((k2.distort_normalised(0.6, 0.8).0 - 0.6 * 1.1).abs() < 1e-15);
@@ -816,6 +847,57 @@ mod tests {
         }
     }
 
+    /// A lens with k3: the forward model against OpenCV's formula written out here, with exact
+    /// values at hand-computed points, Newton's inverse, and the remap LUT.
+    #[test]
+    fn k3_is_the_sixth_order_radial_term() {
+        let lens = LensModel {
+            k3: -0.012,
+            ..general()
+        };
+        // Closed form: x (1 + k1 r^2 + k2 r^4 + k3 r^6) + tangential terms.
+        let closed = |u: f64, v: f64| {
+            let (x, y) = ((u - lens.cx) / lens.fx, (v - lens.cy) / lens.fy);
+            let r2 = x * x + y * y;
+            let radial = 1.0 + lens.k1 * r2 + lens.k2 * r2.powi(2) + lens.k3 * r2.powi(3);
+            let xd = x * radial + 2.0 * lens.p1 * x * y + lens.p2 * (r2 + 2.0 * x * x);
+            let yd = y * radial + lens.p1 * (r2 + 2.0 * y * y) + 2.0 * lens.p2 * x * y;
+            (lens.fx * xd + lens.cx, lens.fy * yd + lens.cy)
+        };
+        let mut worst = 0f64;
+        for v in (0..240).step_by(5) {
+            for u in (0..320).step_by(5) {
+                let (a, b) = lens.distort_pixel(u as f64, v as f64);
+                let (c, d) = closed(u as f64, v as f64);
+                worst = worst.max((a - c).abs()).max((b - d).abs());
+                let (iu, iv) = lens.undistort_pixel(a, b).expect("converges");
+                assert!((iu - u as f64).hypot(iv - v as f64) < 1e-9, "{u},{v}");
+            }
+        }
+        assert!(worst < 1e-10, "{worst}");
+        // Unit intrinsics, only k3 = 0.1: x = 0.5 goes to 0.5 (1 + 0.1 / 64) = 0.50078125.
+        let unit = LensModel {
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            k1: 0.0,
+            k2: 0.0,
+            p1: 0.0,
+            p2: 0.0,
+            k3: 0.1,
+        };
+        assert_eq!(unit.distort_pixel(0.5, 0.0), (0.50078125, 0.0));
+        assert_eq!(unit.distort_pixel(0.0, -0.5), (0.0, -0.50078125));
+        // The LUT samples where the model says.
+        let map = UndistortMap::new(&lens, 320, 240).unwrap();
+        let without = UndistortMap::new(&general(), 320, 240).unwrap();
+        let (su, sv) = map.source(319, 239);
+        let (du, dv) = lens.distort_pixel(319.0, 239.0);
+        assert!((su - du).abs() <= 0.5 / ONE as f64 + 1e-9 && (sv - dv).abs() <= 0.5 / ONE as f64 + 1e-9);
+        assert_ne!(map.source(319, 239), without.source(319, 239), "k3 moves the corner");
+    }
+
     #[test]
     fn the_fold_of_a_strong_barrel_is_reported() {
         // x (1 + k1 x^2) peaks at x = 1/sqrt(-3 k1); a distorted radius beyond the peak has no
@@ -829,6 +911,7 @@ mod tests {
             k2: 0.0,
             p1: 0.0,
             p2: 0.0,
+            k3: 0.0,
         };
         let peak = 1.0 / (1.5f64).sqrt();
         let top = peak * (1.0 - 0.5 * peak * peak);
@@ -840,12 +923,12 @@ mod tests {
     fn table_round_trip_and_errors() {
         let lens = general();
         let t = lens.to_toml_table();
-        assert_eq!(LensModel::from_toml_table(&t, "x.toml").unwrap(), lens);
+        assert_eq!(LensModel::from_toml_table(&t, "x.toml").unwrap(), Some(lens));
 
         let text = "model = \"opencv_radial\"\nfx = 300\nfy = 300.0\ncx = 159.5\ncy = 119.5\nk1 = -0.06\nrational = 1\n";
         let t: toml::Table = text.parse().unwrap();
         let l = LensModel::from_toml_table(&t, "x.toml").unwrap();
-        assert_eq!(l, barrel());
+        assert_eq!(l, Some(barrel()), "an unknown key that is no distortion term is logged");
 
         let bad = |text: &str| {
             let t: toml::Table = text.parse().unwrap();
@@ -863,6 +946,33 @@ mod tests {
         assert!(e.contains("k1 must be a number"), "{e}");
         let e = bad("fx = 1\n");
         assert!(e.contains("model"), "{e}");
+        // model = "none" means no correction, and takes no parameters.
+        let t: toml::Table = "model = \"none\"\n".parse().unwrap();
+        assert_eq!(LensModel::from_toml_table(&t, "x.toml").unwrap(), None);
+        let e = bad("model = \"none\"\nk1 = -0.1\n");
+        assert!(e.contains("none") && e.contains("k1"), "{e}");
+        // A term the model lacks is refused by name unless it is zero; k3 is read.
+        for term in ["k4", "k5", "k6", "s1", "s2", "s3", "s4", "taux", "tauy"] {
+            let e = bad(&format!(
+                "model = \"opencv_radial\"\nfx = 1\nfy = 1\ncx = 0\ncy = 0\n{term} = 0.001\n"
+            ));
+            assert!(e.contains(term) && e.contains("refusing"), "{e}");
+            let t: toml::Table = format!(
+                "model = \"opencv_radial\"\nfx = 1\nfy = 1\ncx = 0\ncy = 0\n{term} = 0.0\n"
+            )
+            .parse()
+            .unwrap();
+            assert!(LensModel::from_toml_table(&t, "x.toml").unwrap().is_some());
+        }
+        let t: toml::Table =
+            "model = \"opencv_radial\"\nfx = 1\nfy = 1\ncx = 0\ncy = 0\nk3 = 0.25\n"
+                .parse()
+                .unwrap();
+        let l = LensModel::from_toml_table(&t, "x.toml").unwrap().unwrap();
+        assert_eq!(l.k3, 0.25);
+        assert!(!l.is_ideal());
+        let back = LensModel::from_toml_table(&l.to_toml_table(), "x.toml").unwrap();
+        assert_eq!(back, Some(l));
 
         let profile: toml::Table = format!(
             "[camera]\nmodel = \"FO323C\"\n[lens]\n{}",
@@ -872,12 +982,18 @@ mod tests {
         .unwrap();
         assert_eq!(
             LensModel::from_profile_tables(&profile, "p.toml").unwrap(),
-            Some(lens)
+            Some(Some(lens))
         );
         let none: toml::Table = "[camera]\nmodel = \"x\"\n".parse().unwrap();
         assert_eq!(
             LensModel::from_profile_tables(&none, "p.toml").unwrap(),
             None
+        );
+        let off: toml::Table = "[lens]\nmodel = \"none\"\n".parse().unwrap();
+        assert_eq!(
+            LensModel::from_profile_tables(&off, "p.toml").unwrap(),
+            Some(None),
+            "model = none: a table that says no correction"
         );
         let wrong: toml::Table = "lens = 3\n".parse().unwrap();
         let e = LensModel::from_profile_tables(&wrong, "p.toml").unwrap_err();
@@ -958,6 +1074,7 @@ mod tests {
                 k2: 0.0,
                 p1: 0.001,
                 p2: 0.0,
+                k3: 0.0,
             },
             LensModel {
                 fx: 60.0,
@@ -968,6 +1085,7 @@ mod tests {
                 k2: 0.05,
                 p1: 0.0,
                 p2: -0.002,
+                k3: 0.0,
             },
         ] {
             let map = UndistortMap::new(&lens, w as u32, h as u32).unwrap();
@@ -1014,6 +1132,7 @@ mod tests {
                 k2: 0.01,
                 p1,
                 p2: 0.001,
+                k3: 0.0,
             };
             let n = (w * h) as usize;
             let gray: Vec<u8> = (0..n).map(|_| rng.gen()).collect();

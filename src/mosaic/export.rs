@@ -1,11 +1,11 @@
 //! Writing the mosaic: a PNG carrying its physical resolution (pHYs, from px/mm) and its coverage
-//! as alpha, written atomically (temporary file, then rename) so a crash never leaves half a file.
+//! as alpha, written through [`crate::fsio`] (temporary beside it, fsync, rename) so a crash, a full
+//! disk or a signal never leaves half a file.
 
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::Path;
 
 use super::canvas::Canvas;
+use crate::fsio::AtomicFile;
 
 /// Errors writing a mosaic.
 #[derive(Debug, thiserror::Error)]
@@ -23,17 +23,40 @@ pub fn save_png(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), ExportError> {
+    let mut file = AtomicFile::create(path).map_err(|e| io_error(path, &e))?;
+    let size = encode_png(canvas, &mut file, px_per_mm).map_err(|e| io_error(path, &e))?;
+    file.commit().map_err(|e| io_error(path, &e))?;
+    Ok(size)
+}
+
+/// Encodes the covered area as [`save_png`] does into `out` (an [`AtomicFile`] its caller
+/// commits together with other files). Returns the image size.
+pub fn encode_png(
+    canvas: &Canvas,
+    out: &mut AtomicFile,
+    px_per_mm: Option<f64>,
+) -> Result<(u32, u32), ExportError> {
+    let path = out.path().to_path_buf();
     let (rgb, mask, _) = canvas.to_image().ok_or(ExportError::Empty)?;
     let (w, h) = rgb.dimensions();
     let mut rgba = Vec::with_capacity((w * h * 4) as usize);
     for (p, m) in rgb.pixels().zip(mask.pixels()) {
         rgba.extend_from_slice(&[p[0], p[1], p[2], m[0]]);
     }
-    write_png_atomic(path, w, h, png::ColorType::Rgba, &rgba, px_per_mm)?;
+    encode_png_data(out, w, h, png::ColorType::Rgba, &rgba, px_per_mm)
+        .map_err(|e| io_error(&path, &e))?;
     Ok((w, h))
 }
 
-/// Writes 8-bit PNG data through a temporary file in the same folder, then renames it into place.
+fn io_error(path: &Path, e: &dyn std::fmt::Display) -> ExportError {
+    ExportError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// Writes 8-bit PNG data through [`crate::fsio`]: a temporary beside `path`, fsynced and
+/// renamed; removed on any error.
 pub fn write_png_atomic(
     path: &Path,
     width: u32,
@@ -42,30 +65,34 @@ pub fn write_png_atomic(
     data: &[u8],
     px_per_mm: Option<f64>,
 ) -> Result<(), ExportError> {
-    let io = |e: &dyn std::fmt::Display| ExportError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
-    let tmp = path.with_extension("png.partial");
-    {
-        let file = File::create(&tmp).map_err(|e| io(&e))?;
-        let mut enc = png::Encoder::new(BufWriter::new(file), width, height);
-        enc.set_color(color);
-        enc.set_depth(png::BitDepth::Eight);
-        if let Some(ppmm) = px_per_mm.filter(|v| v.is_finite() && *v > 0.0) {
-            let ppm = (ppmm * 1000.0).round() as u32;
-            enc.set_pixel_dims(Some(png::PixelDimensions {
-                xppu: ppm,
-                yppu: ppm,
-                unit: png::Unit::Meter,
-            }));
-        }
-        let mut writer = enc.write_header().map_err(|e| io(&e))?;
-        writer.write_image_data(data).map_err(|e| io(&e))?;
-        writer.finish().map_err(|e| io(&e))?;
+    let mut file = AtomicFile::create(path).map_err(|e| io_error(path, &e))?;
+    encode_png_data(&mut file, width, height, color, data, px_per_mm)
+        .map_err(|e| io_error(path, &e))?;
+    file.commit().map_err(|e| io_error(path, &e))
+}
+
+fn encode_png_data(
+    out: &mut AtomicFile,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    data: &[u8],
+    px_per_mm: Option<f64>,
+) -> Result<(), png::EncodingError> {
+    let mut enc = png::Encoder::new(out, width, height);
+    enc.set_color(color);
+    enc.set_depth(png::BitDepth::Eight);
+    if let Some(ppmm) = px_per_mm.filter(|v| v.is_finite() && *v > 0.0) {
+        let ppm = (ppmm * 1000.0).round() as u32;
+        enc.set_pixel_dims(Some(png::PixelDimensions {
+            xppu: ppm,
+            yppu: ppm,
+            unit: png::Unit::Meter,
+        }));
     }
-    std::fs::rename(&tmp, path).map_err(|e| io(&e))?;
-    Ok(())
+    let mut writer = enc.write_header()?;
+    writer.write_image_data(data)?;
+    writer.finish()
 }
 
 #[cfg(test)]
@@ -95,7 +122,7 @@ mod tests {
         );
         let (w, h) = save_png(&c, &path, Some(18.0)).unwrap();
         assert_eq!((w, h), (50, 10));
-        let decoder = png::Decoder::new(File::open(&path).unwrap());
+        let decoder = png::Decoder::new(std::fs::File::open(&path).unwrap());
         let reader = decoder.read_info().unwrap();
         let dims = reader.info().pixel_dims.unwrap();
         assert_eq!(dims.xppu, 18000);
@@ -109,6 +136,11 @@ mod tests {
             0,
             "gap between frames is transparent"
         );
-        assert!(!dir.path().join("m.png.partial").exists());
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
     }
 }

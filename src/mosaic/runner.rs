@@ -5,7 +5,8 @@
 //! With journalling on ([`EngineCommand::Journal`]), every scan is a crash-safe
 //! [`crate::session::ScanSession`]: opened in a new folder when the first frame is mosaicked,
 //! each processed frame's pose journalled, the changed tiles checkpointed every few seconds,
-//! finished on [`EngineCommand::ExportFinishing`], [`EngineCommand::Reset`] and stop. The engine
+//! closed on [`EngineCommand::ExportFinishing`] (the save marks it finished once its files are
+//! written), finished on [`EngineCommand::Reset`] and stop. The engine
 //! thread only copies the changed tiles ([`TileBatch::take_dirty`]); a writer thread per session
 //! does the file work (journal appends, fsyncs, tile files, the manifest's rename), so neither the
 //! console nor the engine waits for the disk.
@@ -275,7 +276,7 @@ impl Worker {
             EngineCommand::Resume => self.paused = false,
             EngineCommand::Reset => {
                 // The session keeps what was scanned before the reset, finished.
-                self.finish_session();
+                self.finish_session(true);
                 self.engine.reset();
                 self.poses.clear();
                 self.last_sequence = None;
@@ -294,7 +295,8 @@ impl Worker {
             }
             EngineCommand::ExportFinishing(reply) => {
                 let session = self.session_dir();
-                self.finish_session();
+                // The save marks it finished once the saved files are on disk.
+                self.finish_session(false);
                 let _ = reply.send(MosaicExport {
                     canvas: self.engine.canvas().clone(),
                     poses: self.poses.clone(),
@@ -467,7 +469,9 @@ enum SessionStart {
 enum WriterMsg {
     Row(JournalRow),
     Checkpoint(TileBatch),
-    Finish(TileBatch),
+    /// The last checkpoint; `true`: also the `finished` marker (false for a save, which marks
+    /// the session itself once its files are written).
+    Finish(TileBatch, bool),
 }
 
 /// The engine's side of an open session: the writer thread and when to checkpoint next.
@@ -559,9 +563,14 @@ fn session_writer(
                 }
                 Err(e) => fail("checkpoint", &e),
             },
-            WriterMsg::Finish(batch) => {
+            WriterMsg::Finish(batch, mark) => {
                 let dir = session.dir().to_path_buf();
-                match session.finish_batch(&batch) {
+                let done = if mark {
+                    session.finish_batch(&batch)
+                } else {
+                    session.close_batch(&batch)
+                };
+                match done {
                     Ok(_) => {
                         stats.checkpoints.fetch_add(1, Ordering::Relaxed);
                         tracing::info!(dir = %dir.display(), "scan session finished");
@@ -673,8 +682,9 @@ impl Worker {
         let _ = open.tx.send(WriterMsg::Checkpoint(batch));
     }
 
-    /// Finishes the open session (last checkpoint, `finished` marker) on its writer thread.
-    fn finish_session(&mut self) {
+    /// Finishes the open session (last checkpoint, and the `finished` marker if `mark`) on its
+    /// writer thread.
+    fn finish_session(&mut self, mark: bool) {
         let Some(journal) = self.journal.as_mut() else {
             return;
         };
@@ -685,7 +695,7 @@ impl Worker {
             TileBatch::mark_all_dirty(self.engine.canvas_mut());
         }
         let batch = TileBatch::take_dirty(self.engine.canvas_mut());
-        let _ = open.tx.send(WriterMsg::Finish(batch));
+        let _ = open.tx.send(WriterMsg::Finish(batch, mark));
         if let Some(t) = open.thread.take() {
             journal.finishing.push(t);
         }
@@ -695,7 +705,7 @@ impl Worker {
     /// Finishes the open session and waits for every writer: on stop and when journalling is
     /// turned off, so that the last checkpoint is on disk when the engine is gone.
     fn close_journal(&mut self) {
-        self.finish_session();
+        self.finish_session(true);
         if let Some(journal) = self.journal.take() {
             for t in journal.finishing {
                 if t.join().is_err() {
@@ -911,8 +921,13 @@ mod tests {
         drop(tx);
         h.stop();
         let first = crate::session::recover(&dir).unwrap();
-        assert!(first.finished);
+        assert!(
+            !first.finished,
+            "closed by the export, finished only by a save that succeeded"
+        );
         assert_eq!(first.poses.len(), 18);
+        crate::session::mark_finished(&dir).unwrap();
+        assert!(crate::session::recover(&dir).unwrap().finished);
         let second = crate::session::recover(&second).unwrap();
         assert!(
             second.finished,

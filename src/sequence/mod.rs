@@ -23,7 +23,7 @@ pub use pose_csv::PoseStatus;
 
 use crate::geometry::Pose;
 use crate::imaging::{Frame, PixelFormat};
-use crate::sim::LensDistortion;
+use crate::imaging::LensModel;
 
 pub const INFO_FILE: &str = "sequence.toml";
 pub const FRAMES_DIR: &str = "frames";
@@ -47,6 +47,9 @@ pub enum SequenceError {
     /// `sequence.toml` is not valid TOML or lacks a required key.
     #[error("{path}: {message}")]
     BadInfo { path: PathBuf, message: String },
+    /// The `[lens]` table is not one the lens correction can apply (the error names the file).
+    #[error(transparent)]
+    Lens(#[from] crate::imaging::undistort::UndistortError),
     /// `pixel_format` names no known format.
     #[error("{path}: unknown pixel_format {name:?} (expected one of bayer_rggb8, bayer_grbg8, bayer_gbrg8, bayer_bggr8, gray8, rgb8, yuv420p)")]
     UnknownFormat { path: PathBuf, name: String },
@@ -130,7 +133,9 @@ pub struct SequenceInfo {
     pub pixel_format: PixelFormat,
     pub fps: f64,
     pub px_per_mm: Option<f64>,
-    pub lens: Option<LensDistortion>,
+    /// The lens correction the recording asks for: `None` without a `[lens]` table or with
+    /// `model = "none"`.
+    pub lens: Option<LensModel>,
 }
 
 #[derive(serde::Deserialize)]
@@ -140,26 +145,7 @@ struct RawInfo {
     pixel_format: String,
     fps: f64,
     px_per_mm: Option<f64>,
-    lens: Option<RawLens>,
-    #[serde(flatten)]
-    extra: BTreeMap<String, toml::Value>,
-}
-
-#[derive(serde::Deserialize)]
-struct RawLens {
-    model: String,
-    fx: f64,
-    fy: f64,
-    cx: f64,
-    cy: f64,
-    #[serde(default)]
-    k1: f64,
-    #[serde(default)]
-    k2: f64,
-    #[serde(default)]
-    p1: f64,
-    #[serde(default)]
-    p2: f64,
+    lens: Option<toml::Table>,
     #[serde(flatten)]
     extra: BTreeMap<String, toml::Value>,
 }
@@ -195,34 +181,11 @@ impl SequenceInfo {
                 return Err(bad(format!("px_per_mm {p} must be a positive number")));
             }
         }
-        let lens = match raw.lens {
+        // One parser for every [lens] table (profiles too): "none" means no correction, k3 is
+        // applied, a term the model lacks is refused by name.
+        let lens = match &raw.lens {
             None => None,
-            Some(l) => {
-                for key in l.extra.keys() {
-                    tracing::warn!(file = %path.display(), key, "ignoring unknown key in [lens]");
-                }
-                if l.model != "opencv_radial" {
-                    // A lens we cannot model would bend the mosaic silently: refuse it.
-                    return Err(bad(format!(
-                        "[lens] model {:?} is not supported (expected \"opencv_radial\")",
-                        l.model
-                    )));
-                }
-                let vals = [l.fx, l.fy, l.cx, l.cy, l.k1, l.k2, l.p1, l.p2];
-                if vals.iter().any(|v| !v.is_finite()) || l.fx <= 0.0 || l.fy <= 0.0 {
-                    return Err(bad("[lens] needs finite values and positive fx, fy".into()));
-                }
-                Some(LensDistortion {
-                    fx: l.fx,
-                    fy: l.fy,
-                    cx: l.cx,
-                    cy: l.cy,
-                    k1: l.k1,
-                    k2: l.k2,
-                    p1: l.p1,
-                    p2: l.p2,
-                })
-            }
+            Some(table) => LensModel::from_toml_table(table, &path.display().to_string())?,
         };
         Ok(SequenceInfo {
             width: raw.width,
@@ -248,6 +211,9 @@ impl SequenceInfo {
                 "\n[lens]\nmodel = \"opencv_radial\"\nfx = {:?}\nfy = {:?}\ncx = {:?}\ncy = {:?}\nk1 = {:?}\nk2 = {:?}\np1 = {:?}\np2 = {:?}\n",
                 l.fx, l.fy, l.cx, l.cy, l.k1, l.k2, l.p1, l.p2
             ));
+            if l.k3 != 0.0 {
+                s.push_str(&format!("k3 = {:?}\n", l.k3));
+            }
         }
         s
     }
@@ -636,7 +602,7 @@ mod tests {
             pixel_format: PixelFormat::Yuv420p,
             fps: 30.0,
             px_per_mm: Some(5.6),
-            lens: Some(LensDistortion {
+            lens: Some(LensModel {
                 fx: 300.0,
                 fy: 301.5,
                 cx: 159.5,
@@ -645,6 +611,7 @@ mod tests {
                 k2: 0.001,
                 p1: 0.0,
                 p2: 1e-4,
+                k3: 0.0,
             }),
         };
         let p = Path::new("s/sequence.toml");
@@ -655,6 +622,33 @@ mod tests {
         )
         .replace("[lens]", "[lens]\nthin_prism = 0.0");
         assert_eq!(SequenceInfo::parse(&newer, p).unwrap(), info);
+        // k3 round-trips.
+        let mut with_k3 = info.clone();
+        if let Some(l) = with_k3.lens.as_mut() {
+            l.k3 = -0.004;
+        }
+        assert_eq!(SequenceInfo::parse(&with_k3.to_toml(), p).unwrap(), with_k3);
+    }
+
+    #[test]
+    fn lens_none_means_no_correction_and_unmodelled_terms_are_refused() {
+        let p = Path::new("s/sequence.toml");
+        let base = "width = 4\nheight = 4\nfps = 30.0\npixel_format = \"gray8\"\n";
+        let none = SequenceInfo::parse(&format!("{base}[lens]\nmodel = \"none\"\n"), p).unwrap();
+        assert_eq!(none.lens, None);
+        let e = SequenceInfo::parse(
+            &format!("{base}[lens]\nmodel = \"opencv_radial\"\nfx = 3.0\nfy = 3.0\ncx = 2.0\ncy = 2.0\nk1 = 0.1\nk4 = 0.02\n"),
+            p,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("s/sequence.toml") && e.contains("k4"), "{e}");
+        let k3 = SequenceInfo::parse(
+            &format!("{base}[lens]\nmodel = \"opencv_radial\"\nfx = 3.0\nfy = 3.0\ncx = 2.0\ncy = 2.0\nk3 = 0.02\n"),
+            p,
+        )
+        .unwrap();
+        assert_eq!(k3.lens.map(|l| l.k3), Some(0.02));
     }
 
     #[test]

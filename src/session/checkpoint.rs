@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::fsio::AtomicFile;
 use crate::geometry::Pose;
 use crate::mosaic::canvas::Tile;
 use crate::mosaic::Canvas;
@@ -53,7 +54,7 @@ impl Checkpoint {
     /// Reads `checkpoint.toml`; `None` when the session has none yet.
     pub fn load(dir: &Path) -> Result<Option<Self>, SessionError> {
         let path = dir.join(CHECKPOINT_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        let text = match super::recover::read_bounded(&path, super::recover::MAX_MANIFEST_BYTES) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(SessionError::io(&path, e)),
@@ -119,6 +120,11 @@ pub fn encode_tile(key: (i64, i64), generation: u64, size: usize, tile: &Tile) -
     out
 }
 
+/// Bytes of the file of a tile of side `size`.
+pub fn tile_file_len(size: usize) -> usize {
+    HEADER_LEN + 4 * size * size
+}
+
 /// Decodes a tile file written for tile `key` of side `size`.
 pub fn decode_tile(
     bytes: &[u8],
@@ -166,22 +172,6 @@ pub fn decode_tile(
         covered: covered.to_vec(),
         dirty: false,
     })
-}
-
-/// Writes `bytes` to `path` through `path.partial`, fsyncs it, renames it into place and fsyncs
-/// the folder so the rename itself survives a power cut.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
-        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))?;
-    sync_dir(path.parent().unwrap_or(Path::new(".")));
-    Ok(())
 }
 
 fn sync_dir(dir: &Path) {
@@ -320,7 +310,7 @@ fn write_tiles<'a>(
     };
     let path = dir.join(CHECKPOINT_FILE);
     let text = toml::to_string(&manifest).map_err(|e| SessionError::io(&path, e))?;
-    write_atomic(&path, text.as_bytes())?;
+    crate::fsio::write_atomic(&path, text.as_bytes())?;
     // Committed: the files the manifest no longer names are garbage.
     for (key, g) in &old {
         if files.get(key) != Some(g) {
@@ -339,17 +329,13 @@ fn write_tiles<'a>(
     ))
 }
 
-/// As [`write_atomic`], leaving the folder fsync to the caller (once for many tiles).
+/// A tile file through [`crate::fsio`], leaving the folder fsync to the caller (once for many
+/// tiles).
 fn write_atomic_nosync_dir(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
-        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes).map_err(|e| SessionError::io(path, e))?;
+    f.commit_no_dir_sync()?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -125,15 +125,33 @@ impl Drop for PoseJournal {
 /// A journal as read back.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct JournalContents {
+    /// Every intact row, in order.
     pub rows: Vec<JournalRow>,
+    /// The frame (0-based row number of the file) of each intact row: a damaged row leaves a
+    /// gap rather than shifting the frames after it.
+    pub frames: Vec<u64>,
+    /// Rows that could not be read: (1-based line, what is wrong). Each is a lost pose.
+    pub damaged: Vec<(usize, String)>,
     /// Bytes up to the end of the last whole row.
     pub valid_bytes: u64,
     /// Whether a torn last row was dropped.
     pub torn_tail: bool,
 }
 
-/// Parses journal bytes; `path` names the file in errors. Only the last row may be torn (no
-/// newline, or cut inside a field); any other malformed row is an error naming its line.
+impl JournalContents {
+    /// Rows in the file, intact or damaged (not the torn tail): the frames journalled.
+    pub fn journalled(&self) -> u64 {
+        (self.rows.len() + self.damaged.len()) as u64
+    }
+}
+
+/// Most rows a journal is read for (about 100 bytes each): far beyond any scan, and a bound on
+/// what a damaged file can make recovery allocate.
+pub const MAX_ROWS: usize = 50_000_000;
+
+/// Parses journal bytes best-effort; `path` names the file in warnings. Only the last row may be
+/// torn (no newline): it is dropped. Any other malformed row is skipped and listed in
+/// [`JournalContents::damaged`] with its line, and every intact row is kept.
 pub fn parse(bytes: &[u8], path: &Path) -> Result<JournalContents, SessionError> {
     let mut out = JournalContents::default();
     let mut start = 0usize;
@@ -144,39 +162,40 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<JournalContents, SessionError>
             Some(i) => (start + i, true),
             None => (bytes.len(), false),
         };
+        if !complete {
+            // A row without its newline was being written when the process died.
+            out.torn_tail = true;
+            break;
+        }
+        if line_no > MAX_ROWS {
+            out.damaged
+                .push((line_no, format!("more than {MAX_ROWS} rows: the rest is not read")));
+            break;
+        }
         let parsed = std::str::from_utf8(&bytes[start..end])
             .map_err(|_| "not UTF-8".to_string())
             .and_then(parse_row);
-        match (parsed, complete) {
-            (Ok(row), true) => {
+        match parsed {
+            Ok(row) => {
                 out.rows.push(row);
-                out.valid_bytes = (end + 1) as u64;
+                out.frames.push((line_no - 1) as u64);
             }
-            // A row without its newline was being written when the process died.
-            (_, false) => {
-                out.torn_tail = true;
-                break;
-            }
-            (Err(message), true) => {
-                return Err(SessionError::Journal {
-                    path: path.to_path_buf(),
-                    line: line_no,
-                    message,
-                })
+            Err(message) => {
+                tracing::warn!(file = %path.display(), line = line_no, "damaged journal row: {message}");
+                out.damaged.push((line_no, message));
             }
         }
+        out.valid_bytes = (end + 1) as u64;
         start = end + 1;
     }
     Ok(out)
 }
 
-/// Reads a journal file (missing: empty).
+/// Reads a journal file. A missing journal is an error: a session always has one, so its
+/// absence means every pose is lost.
 pub fn read(path: &Path) -> Result<JournalContents, SessionError> {
-    match std::fs::read(path) {
-        Ok(bytes) => parse(&bytes, path),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(JournalContents::default()),
-        Err(e) => Err(SessionError::io(path, e)),
-    }
+    let bytes = std::fs::read(path).map_err(|e| SessionError::io(path, e))?;
+    parse(&bytes, path)
 }
 
 fn parse_row(line: &str) -> Result<JournalRow, String> {
@@ -259,13 +278,63 @@ mod tests {
     }
 
     #[test]
-    fn a_bad_row_in_the_middle_names_its_line() {
+    fn a_bad_row_in_the_middle_is_named_and_the_others_kept() {
         let text = b"0,1,2,0,ok\n1,1,x,0,ok\n2,1,2,0,ok\n";
-        let e = parse(text, Path::new("j")).unwrap_err();
-        assert!(e.to_string().starts_with("j, line 2:"), "{e}");
-        let e = parse(b"0,1,2,0,fine\n1,1,1,1,ok\n", Path::new("j")).unwrap_err();
-        assert!(e.to_string().contains("status"), "{e}");
-        let e = parse(b"0,1,2,NaN,ok\n1,1,1,1,ok\n", Path::new("j")).unwrap_err();
-        assert!(e.to_string().contains("finite"), "{e}");
+        let c = parse(text, Path::new("j")).unwrap();
+        assert_eq!(c.rows.len(), 2);
+        assert_eq!(c.frames, vec![0, 2], "frame numbers keep the gap");
+        assert_eq!(c.damaged.len(), 1);
+        assert_eq!(c.damaged[0].0, 2);
+        assert!(c.damaged[0].1.contains("\"x\""), "{:?}", c.damaged);
+        assert_eq!(c.journalled(), 3);
+        assert_eq!(c.valid_bytes, text.len() as u64);
+        let c = parse(b"0,1,2,0,fine\n1,1,1,1,ok\n", Path::new("j")).unwrap();
+        assert!(c.damaged[0].1.contains("status"), "{:?}", c.damaged);
+        let c = parse(b"0,1,2,NaN,ok\n1,1,1,1,ok\n", Path::new("j")).unwrap();
+        assert!(c.damaged[0].1.contains("finite"), "{:?}", c.damaged);
+        assert_eq!(c.rows.len(), 1);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            rng_algorithm: proptest::test_runner::RngAlgorithm::ChaCha,
+            ..Default::default()
+        })]
+
+        /// Any bytes: no panic, and every row accounted for exactly once (intact, damaged or
+        /// the torn tail).
+        #[test]
+        fn any_bytes_parse_and_every_row_is_accounted(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..600)) {
+            let c = parse(&bytes, Path::new("j")).unwrap();
+            let newlines = bytes.iter().filter(|&&b| b == b'\n').count();
+            proptest::prop_assert_eq!(c.rows.len() + c.damaged.len(), newlines);
+            proptest::prop_assert_eq!(c.torn_tail, !bytes.is_empty() && bytes.last() != Some(&b'\n'));
+            proptest::prop_assert_eq!(c.frames.len(), c.rows.len());
+        }
+
+        /// Written rows with one byte flipped: every row but the one hit reads back exactly.
+        #[test]
+        fn one_flipped_byte_costs_at_most_its_row(n in 1usize..20, at in 0usize..10_000, bit in 0u8..8) {
+            let rows: Vec<JournalRow> = (0..n as u64).map(row).collect();
+            let mut text = Vec::new();
+            for r in &rows {
+                text.extend_from_slice(format!("{},{},{},{},{}\n", r.sequence, r.pose.x, r.pose.y, r.pose.theta, status_word(r.status)).as_bytes());
+            }
+            let at = at % text.len();
+            if text[at] == b'\n' || text[at] ^ (1 << bit) == b'\n' {
+                return Ok(());
+            }
+            text[at] ^= 1 << bit;
+            let hit = text[..at].iter().filter(|&&b| b == b'\n').count();
+            let c = parse(&text, Path::new("j")).unwrap();
+            for (r, &f) in c.rows.iter().zip(&c.frames) {
+                if f as usize != hit {
+                    proptest::prop_assert_eq!(*r, rows[f as usize]);
+                }
+            }
+            proptest::prop_assert!(c.rows.len() + 1 >= n);
+            proptest::prop_assert_eq!(c.journalled(), n as u64);
+        }
     }
 }

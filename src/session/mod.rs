@@ -32,7 +32,9 @@ use crate::mosaic::{Canvas, FrameReport};
 pub use checkpoint::{Checkpoint, CheckpointStats, TileBatch};
 pub use journal::{JournalRow, PoseJournal};
 pub use reacquire::{reacquire, Reacquired};
-pub use recover::{recover, unfinished_sessions, write_recovered, Recovered, RecoveredFiles};
+pub use recover::{
+    recover, unfinished_sessions, write_recovered, Damage, Recovered, RecoveredFiles,
+};
 
 pub const INFO_FILE: &str = "session.toml";
 pub const JOURNAL_FILE: &str = "poses.journal";
@@ -69,6 +71,12 @@ pub enum SessionError {
     BadTile { path: PathBuf, message: String },
 }
 
+impl From<crate::fsio::FsError> for SessionError {
+    fn from(e: crate::fsio::FsError) -> Self {
+        SessionError::io(&e.path, e.source)
+    }
+}
+
 impl SessionError {
     pub(crate) fn io(path: &Path, e: impl std::fmt::Display) -> Self {
         SessionError::Io {
@@ -76,6 +84,13 @@ impl SessionError {
             message: e.to_string(),
         }
     }
+}
+
+/// Marks the session in `dir` finished (stopped cleanly, its work saved): recovery and the next
+/// start leave it alone from now on.
+pub fn mark_finished(dir: &Path) -> Result<(), SessionError> {
+    crate::fsio::write_atomic(&dir.join(FINISHED_FILE), b"scan stopped cleanly\n")?;
+    Ok(())
 }
 
 /// A new, empty folder under `root` for a session, named by the UTC time
@@ -174,7 +189,7 @@ impl ScanSession {
             });
         }
         let text = toml::to_string_pretty(&info).map_err(|e| SessionError::io(&info_path, e))?;
-        checkpoint::write_atomic(&info_path, text.as_bytes())?;
+        crate::fsio::write_atomic(&info_path, text.as_bytes())?;
         let journal = PoseJournal::create(&dir.join(JOURNAL_FILE), options.fsync_every)?;
         Ok(ScanSession {
             dir: dir.to_path_buf(),
@@ -215,7 +230,7 @@ impl ScanSession {
                 .last()
                 .map(|r| (r.sequence, r.pose))
                 .or(checkpoint.last()),
-            frames: recovered.poses.len() as u64,
+            frames: recovered.journalled,
             checkpoint,
             last_checkpoint: Instant::now(),
         })
@@ -331,8 +346,14 @@ impl ScanSession {
         Ok(stats)
     }
 
+    /// Ends the scan with a last checkpoint of `batch` but leaves it unfinished: the console's
+    /// save calls [`mark_finished`] once the saved files are written, so that a save that failed
+    /// leaves a session the next start restores.
+    pub fn close_batch(mut self, batch: &TileBatch) -> Result<CheckpointStats, SessionError> {
+        self.checkpoint_batch(batch)
+    }
+
     fn mark_finished(&self) -> Result<(), SessionError> {
-        let path = self.dir.join(FINISHED_FILE);
-        checkpoint::write_atomic(&path, b"scan stopped cleanly\n")
+        mark_finished(&self.dir)
     }
 }

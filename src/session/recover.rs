@@ -1,15 +1,46 @@
 //! Recovery of a killed scan: the mosaic of the last complete checkpoint, rebuilt tile by tile
 //! through the public canvas API, and every pose the journal kept (including frames after the
 //! checkpoint, which the mosaic does not hold yet).
+//!
+//! Recovery is best-effort: a damaged or missing tile, a damaged journal row, a missing journal
+//! or an unreadable manifest costs only what it holds; everything intact is recovered and each
+//! loss is listed in [`Recovered::damaged`] with its file. Sizes read from files are bounded
+//! before anything is allocated: tile files must have the exact size of the session's tiles, and
+//! a tile key beyond [`MAX_EXTENT_PX`] from the scan's origin is refused as damage (the mosaic
+//! image spans the tiles' bounding box).
 
 use std::path::{Path, PathBuf};
 
 use crate::geometry::Pose;
 use crate::mosaic::{Canvas, TrackStatus};
 
-use super::checkpoint::{decode_tile, tile_path, toml_message, write_atomic, Checkpoint};
+use super::checkpoint::{decode_tile, tile_path, toml_message, Checkpoint};
 use super::journal::{self, JournalRow};
-use super::{SessionError, SessionInfo, FINISHED_FILE, INFO_FILE, JOURNAL_FILE, RECOVERED_DIR};
+use super::{
+    SessionError, SessionInfo, CHECKPOINT_FILE, FINISHED_FILE, INFO_FILE, JOURNAL_FILE,
+    RECOVERED_DIR, TILES_DIR,
+};
+
+/// Farthest a recovered tile may reach from the scan's origin, pixels, on each axis (0.9 m at
+/// the scanner's 18 px/mm): the mosaic image of the tiles' bounding box is then at most
+/// 32768 x 32768 pixels, whatever a damaged manifest names.
+pub const MAX_EXTENT_PX: i64 = 1 << 14;
+
+/// Largest `session.toml` or `checkpoint.toml` read (a manifest lists about 20 bytes a tile).
+pub(crate) const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+
+/// Something recovery could not read, and what it cost.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Damage {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.message)
+    }
+}
 
 /// A session as found on disk.
 #[derive(Debug, Clone)]
@@ -20,12 +51,19 @@ pub struct Recovered {
     pub checkpoint: Option<Checkpoint>,
     /// The checkpointed mosaic (empty without a checkpoint); tiles are clean.
     pub canvas: Canvas,
-    /// Every whole journal row.
+    /// Every intact journal row.
     pub poses: Vec<JournalRow>,
+    /// The frame number of each of `poses` (a damaged row leaves a gap).
+    pub pose_frames: Vec<u64>,
+    /// Rows in the journal, intact or damaged: the frames journalled.
+    pub journalled: u64,
     /// Journal bytes up to the last whole row (appending resumes there).
     pub journal_bytes: u64,
-    /// The journal's last row was torn by the crash and dropped.
+    /// The journal's last row was torn by the crash and dropped (the frame being written when
+    /// the process died; not counted as damage).
     pub torn_tail: bool,
+    /// Every tile, journal row or file that could not be recovered.
+    pub damaged: Vec<Damage>,
     /// The scan had been stopped cleanly.
     pub finished: bool,
 }
@@ -34,7 +72,12 @@ impl Recovered {
     /// Frames processed after the last checkpoint: in the journal, not in the mosaic.
     pub fn frames_after_checkpoint(&self) -> u64 {
         let done = self.checkpoint.as_ref().map_or(0, |c| c.frames);
-        (self.poses.len() as u64).saturating_sub(done)
+        self.journalled.saturating_sub(done)
+    }
+
+    /// True when nothing was lost: every tile and journal row read back intact.
+    pub fn is_complete(&self) -> bool {
+        self.damaged.is_empty()
     }
 
     /// Where the scanner was last known to be: the last journalled pose, else the checkpoint's.
@@ -46,10 +89,22 @@ impl Recovered {
     }
 }
 
+/// Reads a text file of at most `max` bytes (checked before reading).
+pub(crate) fn read_bounded(path: &Path, max: u64) -> Result<String, std::io::Error> {
+    let len = std::fs::metadata(path)?.len();
+    if len > max {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{len} bytes, more than the {max} a manifest may have"),
+        ));
+    }
+    std::fs::read_to_string(path)
+}
+
 /// Reads `session.toml`.
 pub fn load_info(dir: &Path) -> Result<SessionInfo, SessionError> {
     let path = dir.join(INFO_FILE);
-    let text = match std::fs::read_to_string(&path) {
+    let text = match read_bounded(&path, MAX_MANIFEST_BYTES) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return Err(SessionError::NotASession {
@@ -75,33 +130,117 @@ pub fn load_info(dir: &Path) -> Result<SessionInfo, SessionError> {
     Ok(info)
 }
 
-/// Rebuilds a session's mosaic and poses. Reads only; changes nothing on disk.
-pub fn recover(dir: &Path) -> Result<Recovered, SessionError> {
-    let info = load_info(dir)?;
-    let checkpoint = Checkpoint::load(dir)?;
-    let size = info.tile_size as usize;
-    let mut canvas = Canvas::new(info.tile_size);
-    if let Some(c) = &checkpoint {
-        let mut tiles = Vec::with_capacity(c.tiles.len());
-        for &[x, y, g] in &c.tiles {
-            let path = tile_path(dir, (x, y), g.max(0) as u64);
-            let bytes = std::fs::read(&path).map_err(|e| SessionError::io(&path, e))?;
-            tiles.push(((x, y), decode_tile(&bytes, (x, y), size, &path)?));
-        }
-        for (key, tile) in tiles {
-            // Sizes were checked by decode_tile, so the canvas accepts every tile.
-            let _ = canvas.insert_tile(key, tile);
+/// The newest file of each tile in `tiles/`, by its name `X_Y.G.tile`: what a damaged manifest
+/// is replaced with (a checkpoint cut short may have left newer tiles than the last manifest
+/// named; they are the newer picture all the same).
+fn tiles_on_disk(dir: &Path) -> Vec<[i64; 3]> {
+    let mut newest: std::collections::BTreeMap<(i64, i64), i64> = Default::default();
+    let entries = std::fs::read_dir(dir.join(TILES_DIR)).into_iter().flatten();
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(stem) = name.to_str().and_then(|n| n.strip_suffix(".tile")) else {
+            continue;
+        };
+        let parsed = stem.split_once('.').and_then(|(key, g)| {
+            let (x, y) = key.split_once('_')?;
+            Some((x.parse().ok()?, y.parse().ok()?, g.parse::<i64>().ok()?))
+        });
+        if let Some((x, y, g)) = parsed {
+            let e = newest.entry((x, y)).or_insert(g);
+            *e = (*e).max(g);
         }
     }
-    let contents = journal::read(&dir.join(JOURNAL_FILE))?;
+    newest.into_iter().map(|((x, y), g)| [x, y, g]).collect()
+}
+
+/// Reads one tile file, its size checked against the session's before it is read.
+fn read_tile(path: &Path, key: (i64, i64), size: usize) -> Result<crate::mosaic::canvas::Tile, String> {
+    let s = size as i64;
+    let reach = |k: i64| k.saturating_mul(s).abs().max(k.saturating_add(1).saturating_mul(s).abs());
+    if reach(key.0) > MAX_EXTENT_PX || reach(key.1) > MAX_EXTENT_PX {
+        return Err(format!(
+            "tile ({}, {}) lies beyond the {MAX_EXTENT_PX} px from the origin a scan can reach: the manifest is damaged",
+            key.0, key.1
+        ));
+    }
+    let expected = super::checkpoint::tile_file_len(size) as u64;
+    let len = std::fs::metadata(path).map_err(|e| e.to_string())?.len();
+    if len != expected {
+        return Err(format!("{len} bytes, a {size}x{size} tile file has {expected}"));
+    }
+    let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
+    decode_tile(&bytes, key, size, path).map_err(|e| match e {
+        SessionError::BadTile { message, .. } => message,
+        other => other.to_string(),
+    })
+}
+
+/// Rebuilds a session's mosaic and poses, best-effort (see the module doc). Reads only; changes
+/// nothing on disk. Fails only when the folder is no session or its `session.toml` is
+/// unreadable (without it the tiles cannot be read).
+pub fn recover(dir: &Path) -> Result<Recovered, SessionError> {
+    let info = load_info(dir)?;
+    let mut damaged = Vec::new();
+    let (checkpoint, tiles) = match Checkpoint::load(dir) {
+        Ok(c) => {
+            let tiles = c.as_ref().map(|c| c.tiles.clone()).unwrap_or_default();
+            (c, tiles)
+        }
+        Err(e) => {
+            let tiles = tiles_on_disk(dir);
+            damaged.push(Damage {
+                path: dir.join(CHECKPOINT_FILE),
+                message: format!(
+                    "{e}; the newest of the {} tile files in {TILES_DIR}/ are used instead",
+                    tiles.len()
+                ),
+            });
+            (None, tiles)
+        }
+    };
+    let size = info.tile_size as usize;
+    let mut canvas = Canvas::new(info.tile_size);
+    for &[x, y, g] in &tiles {
+        let path = tile_path(dir, (x, y), g.max(0) as u64);
+        match read_tile(&path, (x, y), size) {
+            // Sizes were checked by decode_tile, so the canvas accepts every tile.
+            Ok(tile) => {
+                let _ = canvas.insert_tile((x, y), tile);
+            }
+            Err(message) => damaged.push(Damage {
+                path,
+                message: format!("damaged tile, left out of the mosaic: {message}"),
+            }),
+        }
+    }
+    let journal_path = dir.join(JOURNAL_FILE);
+    let contents = match journal::read(&journal_path) {
+        Ok(c) => c,
+        Err(e) => {
+            damaged.push(Damage {
+                path: journal_path.clone(),
+                message: format!("no poses recovered: {e}"),
+            });
+            Default::default()
+        }
+    };
+    for (line, message) in &contents.damaged {
+        damaged.push(Damage {
+            path: journal_path.clone(),
+            message: format!("line {line}: damaged row, pose of frame {} lost: {message}", line - 1),
+        });
+    }
     Ok(Recovered {
         dir: dir.to_path_buf(),
         info,
         checkpoint,
         canvas,
+        journalled: contents.journalled(),
         poses: contents.rows,
+        pose_frames: contents.frames,
         journal_bytes: contents.valid_bytes,
         torn_tail: contents.torn_tail,
+        damaged,
         finished: dir.join(FINISHED_FILE).exists(),
     })
 }
@@ -132,7 +271,7 @@ pub fn write_recovered(r: &Recovered) -> Result<RecoveredFiles, SessionError> {
     };
     let mut text = String::with_capacity(64 * r.poses.len() + 40);
     text.push_str("frame,sequence,x,y,theta,status\n");
-    for (k, row) in r.poses.iter().enumerate() {
+    for (&k, row) in r.pose_frames.iter().zip(&r.poses) {
         let word = match row.status {
             TrackStatus::Ok => "ok",
             TrackStatus::Weak => "weak",
@@ -144,7 +283,7 @@ pub fn write_recovered(r: &Recovered) -> Result<RecoveredFiles, SessionError> {
         ));
     }
     let poses = out.join("poses.csv");
-    write_atomic(&poses, text.as_bytes())?;
+    crate::fsio::write_atomic(&poses, text.as_bytes())?;
     Ok(RecoveredFiles {
         mosaic: size.map(|_| mosaic),
         poses,

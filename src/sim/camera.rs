@@ -73,12 +73,16 @@ impl From<LensDistortion> for crate::imaging::LensModel {
             k2: l.k2,
             p1: l.p1,
             p2: l.p2,
+            k3: 0.0,
         }
     }
 }
 
+/// The simulator renders two radial terms: a `k3` is dropped here, so only k3-free lenses are
+/// converted (the tests that compare the two implementations use such lenses).
 impl From<crate::imaging::LensModel> for LensDistortion {
     fn from(l: crate::imaging::LensModel) -> Self {
+        debug_assert!(l.k3 == 0.0, "the simulator's lens has no k3");
         LensDistortion {
             fx: l.fx,
             fy: l.fy,
