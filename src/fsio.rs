@@ -371,12 +371,15 @@ pub fn check_distinct_outputs(
                 });
             }
         }
-        if exists && !overwrite {
+        resolved_outputs.push(r);
+    }
+    // Last: an output that may not be written at all is refused as such, not as existing.
+    if !overwrite {
+        if let Some(k) = resolved_outputs.iter().position(|r| r.exists()) {
             return Err(OutputError::Exists {
-                path: out.to_path_buf(),
+                path: outputs[k].to_path_buf(),
             });
         }
-        resolved_outputs.push(r);
     }
     Ok(resolved_outputs)
 }
@@ -427,6 +430,94 @@ mod tests {
         }
         assert_eq!(std::fs::read(&p).unwrap(), b"old");
         assert!(leftovers(dir.path()).is_empty());
+    }
+
+    #[test]
+    fn commit_all_puts_every_file_in_place_or_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        std::fs::write(&a, b"old a").unwrap();
+        let mut fa = AtomicFile::create(&a).unwrap();
+        let mut fb = AtomicFile::create(&b).unwrap();
+        fa.write_all(b"new a").unwrap();
+        fb.write_all(b"new b").unwrap();
+        commit_all(vec![fa, fb]).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), b"new a");
+        assert_eq!(std::fs::read(&b).unwrap(), b"new b");
+        assert!(leftovers(dir.path()).is_empty());
+    }
+
+    #[test]
+    fn pending_temporaries_are_listed_until_committed() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("x.png");
+        let f = AtomicFile::create(&p).unwrap();
+        let tmp = f.tmp.clone();
+        assert!(pending().contains(&tmp), "a signal handler would remove it");
+        f.commit().unwrap();
+        assert!(!pending().contains(&tmp));
+    }
+
+    fn check(outputs: &[&Path], inputs: &Inputs<'_>, overwrite: bool) -> Result<(), String> {
+        check_distinct_outputs(outputs, inputs, overwrite)
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn outputs_never_replace_inputs_or_each_other() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let seq = d.join("seq");
+        std::fs::create_dir_all(seq.join("frames")).unwrap();
+        std::fs::write(seq.join("sequence.toml"), b"x").unwrap();
+        std::fs::write(seq.join("frames/000005.pgm"), b"x").unwrap();
+        let config = d.join("engine.toml");
+        std::fs::write(&config, b"x").unwrap();
+        let inputs = Inputs {
+            files: vec![&config],
+            folders: vec![&seq],
+        };
+        let out = d.join("out.png");
+        let poses = d.join("poses.csv");
+        check(&[&poses, &out], &inputs, false).unwrap();
+        // The same output twice, spelt two ways.
+        let e = check(&[&poses, &d.join("./poses.csv")], &inputs, true).unwrap_err();
+        assert!(e.contains("same file"), "{e}");
+        // Inputs, even with overwrite: the config, files of the sequence, the folder itself.
+        for bad in [
+            config.clone(),
+            seq.join("sequence.toml"),
+            seq.join("frames/000005.pgm"),
+            seq.join("frames/../sequence.toml"),
+            seq.clone(),
+        ] {
+            let e = check(&[&bad, &out], &inputs, true).unwrap_err();
+            assert!(
+                e.contains("input") || e.contains("folder"),
+                "{}: {e}",
+                bad.display()
+            );
+        }
+        // A new file inside the input folder is no input.
+        check(&[&seq.join("mosaic.png"), &out], &inputs, false).unwrap();
+        // Links are seen through: a symbolic and a hard link to an input.
+        let sym = d.join("sym.csv");
+        std::os::unix::fs::symlink(seq.join("sequence.toml"), &sym).unwrap();
+        let e = check(&[&sym], &inputs, true).unwrap_err();
+        assert!(e.contains("input"), "{e}");
+        let hard = d.join("hard.csv");
+        std::fs::hard_link(seq.join("frames/000005.pgm"), &hard).unwrap();
+        let e = check(&[&hard], &inputs, true).unwrap_err();
+        assert!(e.contains("input"), "{e}");
+        // Existing outputs need overwrite; a missing folder is named.
+        std::fs::write(&out, b"operator's").unwrap();
+        let e = check(&[&out], &inputs, false).unwrap_err();
+        assert!(e.contains("exists"), "{e}");
+        check(&[&out], &inputs, true).unwrap();
+        let e = check(&[&d.join("no/such/m.png")], &inputs, false).unwrap_err();
+        assert!(e.contains("no/such") && e.contains("does not exist"), "{e}");
+        assert_eq!(std::fs::read(&out).unwrap(), b"operator's");
     }
 
     #[test]

@@ -186,6 +186,32 @@ fn a_console_scan_is_checkpointed_as_the_engine_holds_it_and_a_save_finishes_it(
     assert!(brushcam::session::unfinished_sessions(root.path()).is_empty());
 }
 
+#[test]
+fn a_save_that_fails_leaves_the_session_unfinished_for_the_next_start() {
+    let root = tempfile::tempdir().unwrap();
+    let mut app = console(root.path(), Duration::from_millis(50));
+    app.perform(brushcam::console::action::Action::ToggleMosaicking);
+    let dir = poll(60, || {
+        app.tick(Instant::now());
+        let dir = app.engine().unwrap().session_dir()?;
+        let c = Checkpoint::load(&dir).ok()??;
+        (c.generation >= 1).then_some(dir)
+    })
+    .expect("a checkpointed console scan");
+    app.perform(brushcam::console::action::Action::ToggleMosaicking);
+    // The mosaic cannot be written: a folder stands where the file goes.
+    std::fs::create_dir(dir.join("mosaic.png")).unwrap();
+    assert!(app.save().is_err(), "the save fails");
+    app.shutdown();
+    assert!(!dir.join("finished").exists(), "a failed save finishes nothing");
+    assert!(
+        brushcam::session::unfinished_sessions(root.path()).contains(&dir),
+        "the next start restores it"
+    );
+    let r = recover(&dir).unwrap();
+    assert!(!r.finished && r.canvas.tile_count() > 0);
+}
+
 // ---- the real console in tmux, killed mid-scan ----------------------------------------------
 
 /// Starts the console in a detached tmux session; `exec` so the pane's process is the console.

@@ -1,7 +1,9 @@
 //! Crash safety: the real `brushcam` binary runs a long scripted scan with a crash-safe session,
 //! is killed with SIGKILL once checkpoints exist, and `brushcam recover` rebuilds a mosaic equal,
 //! pixel for pixel, to the mosaic a fresh in-process run has after the checkpoint's frame count.
-//! Plus recovery from a checkpoint interrupted half-way and from a torn journal, in-process.
+//! Plus recovery from a checkpoint interrupted half-way and from a torn journal, in-process, and
+//! best-effort recovery of damaged sessions: every intact tile and pose back, each loss named,
+//! the exit status non-zero when anything was lost.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -230,27 +232,43 @@ fn a_torn_journal_row_is_dropped_and_the_session_resumes() {
     assert_eq!(files, again.canvas.tile_count());
 }
 
+fn brushcam_recover(dir: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .args(["--log", "warn", "recover"])
+        .arg(dir)
+        .output()
+        .unwrap()
+}
+
+/// A checkpointed session of a few frames spread over several tiles.
+fn several_tiles(dir: &Path) -> Canvas {
+    let mut session = ScanSession::create(dir, info(), SessionOptions::default()).unwrap();
+    let mut canvas = Canvas::new(16);
+    for k in 0..6 {
+        let p = Pose::new(9.0 * k as f64, 5.0 * k as f64, 0.0);
+        canvas.paste(&frame(40, 30, k), 40, 30, p, BlendMode::Overwrite, 0);
+        session.record(k as u64, &report(p)).unwrap();
+    }
+    session.checkpoint(&mut canvas).unwrap();
+    assert!(canvas.tile_count() >= 6);
+    canvas
+}
+
 #[test]
-fn damaged_sessions_are_refused_with_the_file_named() {
+fn a_folder_that_is_no_session_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let e = recover(tmp.path()).unwrap_err();
     assert!(e.to_string().contains("not a scan session"), "{e}");
     let dir = tmp.path().join("s");
-    let mut session = ScanSession::create(&dir, info(), SessionOptions::default()).unwrap();
-    let mut canvas = Canvas::new(16);
-    canvas.paste(
-        &frame(40, 30, 1),
-        40,
-        30,
-        Pose::ORIGIN,
-        BlendMode::Overwrite,
-        0,
-    );
-    session.record(0, &report(Pose::ORIGIN)).unwrap();
-    session.checkpoint(&mut canvas).unwrap();
+    let _ = several_tiles(&dir);
     assert!(ScanSession::create(&dir, info(), SessionOptions::default()).is_err());
-    drop(session);
-    // A flipped bit in a tile.
+}
+
+#[test]
+fn one_flipped_byte_in_one_tile_costs_that_tile_only_and_is_named() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let canvas = several_tiles(&dir);
     let tile = std::fs::read_dir(dir.join("tiles"))
         .unwrap()
         .next()
@@ -261,15 +279,115 @@ fn damaged_sessions_are_refused_with_the_file_named() {
     let last = bytes.len() - 1;
     bytes[last] ^= 0x10;
     std::fs::write(&tile, &bytes).unwrap();
-    let e = recover(&dir).unwrap_err();
-    assert!(e.to_string().contains(&tile.display().to_string()), "{e}");
-    assert!(e.to_string().contains("checksum"), "{e}");
-    // A manifest with an unknown key names its line.
+    let r = recover(&dir).unwrap();
+    assert_eq!(r.canvas.tile_count(), canvas.tile_count() - 1);
+    assert_eq!(r.poses.len(), 6, "every pose recovered");
+    assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
+    assert_eq!(r.damaged[0].path, tile);
+    assert!(r.damaged[0].message.contains("checksum"), "{}", r.damaged[0]);
+    assert!(!r.is_complete());
+    // Every intact tile is the checkpointed one.
+    for (key, t) in r.canvas.tiles() {
+        let orig = canvas.tiles().find(|(k, _)| *k == key).unwrap().1;
+        assert_eq!((&t.rgb, &t.covered), (&orig.rgb, &orig.covered));
+    }
+    // The binary writes what it recovered, names the loss and says so in its exit status.
+    let out = brushcam_recover(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains(&tile.display().to_string()) && err.contains("checksum"), "{err}");
+    assert!(dir.join("recovered/mosaic.png").is_file());
+    let csv = std::fs::read_to_string(dir.join("recovered/poses.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+}
+
+#[test]
+fn a_tile_key_far_out_in_a_damaged_manifest_is_named_not_allocated() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let canvas = several_tiles(&dir);
+    let manifest = dir.join("checkpoint.toml");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    // A tile key of 100000 spans a 1.6-million-pixel-wide mosaic, petabytes as an image.
+    let text = text.replacen("tiles = [", "tiles = [[100000, 100000, 1], ", 1);
+    assert!(text.contains("100000"), "{text}");
+    std::fs::write(&manifest, text).unwrap();
+    let r = recover(&dir).unwrap();
+    assert_eq!(r.canvas.tile_count(), canvas.tile_count());
+    assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
+    assert!(r.damaged[0].message.contains("100000"), "{}", r.damaged[0]);
+    let out = brushcam_recover(&dir);
+    assert_eq!(out.status.code(), Some(2));
+    let png = image::open(dir.join("recovered/mosaic.png")).unwrap();
+    let (rgb, _, _) = canvas.to_image().unwrap();
+    assert_eq!((png.width(), png.height()), rgb.dimensions());
+}
+
+#[test]
+fn an_unreadable_manifest_falls_back_to_the_newest_tile_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let canvas = several_tiles(&dir);
     std::fs::write(
         dir.join("checkpoint.toml"),
         "generation = 1\nframes = 1\ncolour = 3\n",
     )
     .unwrap();
-    let e = recover(&dir).unwrap_err();
-    assert!(e.to_string().contains("line 3"), "{e}");
+    let r = recover(&dir).unwrap();
+    assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
+    assert!(r.damaged[0].message.contains("line 3"), "{}", r.damaged[0]);
+    assert!(r.canvas.to_image() == canvas.to_image(), "tiles from tiles/");
+    assert_eq!(r.poses.len(), 6);
+}
+
+#[test]
+fn a_missing_journal_is_a_loss_not_zero_poses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let canvas = several_tiles(&dir);
+    std::fs::remove_file(dir.join("poses.journal")).unwrap();
+    let r = recover(&dir).unwrap();
+    assert!(r.canvas.to_image() == canvas.to_image(), "the mosaic is intact");
+    assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
+    assert!(r.damaged[0].path.ends_with("poses.journal"));
+    let out = brushcam_recover(&dir);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("poses.journal") && err.contains("no poses"), "{err}");
+}
+
+#[test]
+fn a_damaged_journal_row_costs_that_pose_only() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let _ = several_tiles(&dir);
+    let journal = dir.join("poses.journal");
+    let text = std::fs::read_to_string(&journal).unwrap();
+    let damaged: String = text
+        .lines()
+        .enumerate()
+        .map(|(k, l)| if k == 2 { l.replace(',', ";") } else { l.to_string() } + "\n")
+        .collect();
+    std::fs::write(&journal, damaged).unwrap();
+    let r = recover(&dir).unwrap();
+    assert_eq!(r.poses.len(), 5);
+    assert_eq!(r.pose_frames, vec![0, 1, 3, 4, 5]);
+    assert_eq!(r.journalled, 6);
+    assert!(r.damaged[0].message.contains("line 3"), "{}", r.damaged[0]);
+    let out = brushcam_recover(&dir);
+    assert_eq!(out.status.code(), Some(2));
+    let csv = std::fs::read_to_string(dir.join("recovered/poses.csv")).unwrap();
+    let frames: Vec<&str> = csv.lines().skip(1).map(|l| &l[..1]).collect();
+    assert_eq!(frames, ["0", "1", "3", "4", "5"], "frame numbers keep the gap");
+}
+
+#[test]
+fn an_intact_session_recovers_with_success() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("s");
+    let _ = several_tiles(&dir);
+    let r = recover(&dir).unwrap();
+    assert!(r.is_complete(), "{:?}", r.damaged);
+    let out = brushcam_recover(&dir);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
 }

@@ -24,7 +24,7 @@ pub fn save_png(
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), ExportError> {
     let mut file = AtomicFile::create(path).map_err(|e| io_error(path, &e))?;
-    let size = encode_png(canvas, &mut file, px_per_mm).map_err(|e| io_error(path, &e))?;
+    let size = encode_png(canvas, &mut file, px_per_mm)?;
     file.commit().map_err(|e| io_error(path, &e))?;
     Ok(size)
 }

@@ -368,4 +368,44 @@ mod tests {
         assert!(e.to_string().contains("tile side"), "{e}");
         assert!(decode_tile(b"garbage", key, 16, p).is_err());
     }
+
+    fn sample_tile() -> ((i64, i64), Vec<u8>, Tile) {
+        let mut c = Canvas::new(16);
+        let frame: Vec<u8> = (0..20 * 10 * 3).map(|i| (i * 7 % 253) as u8).collect();
+        c.paste(&frame, 20, 10, Pose::new(3.0, 2.0, 0.0), BlendMode::Overwrite, 0);
+        let (&key, tile) = c.tiles().next().unwrap();
+        (key, encode_tile(key, 3, 16, tile), tile.clone())
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            rng_algorithm: proptest::test_runner::RngAlgorithm::ChaCha,
+            ..Default::default()
+        })]
+
+        /// Any bytes: an error or a tile of the right size, never a panic.
+        #[test]
+        fn any_bytes_decode_or_are_refused(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..2000)) {
+            if let Ok(t) = decode_tile(&bytes, (0, 0), 16, Path::new("t")) {
+                proptest::prop_assert_eq!((t.rgb.len(), t.covered.len()), (768, 256));
+            }
+        }
+
+        /// A valid tile file with one flipped bit is refused, or (a bit of the generation
+        /// field, which names the file and is not checked) decodes to the same pixels.
+        #[test]
+        fn a_flipped_bit_is_caught(at in 0usize..(HEADER_LEN + 4 * 256), bit in 0u8..8) {
+            let (key, mut bytes, tile) = sample_tile();
+            bytes[at] ^= 1 << bit;
+            match decode_tile(&bytes, key, 16, Path::new("t")) {
+                Err(_) => {}
+                Ok(t) => {
+                    proptest::prop_assert!((28..36).contains(&at), "flip at {} accepted", at);
+                    proptest::prop_assert_eq!(t.rgb, tile.rgb);
+                    proptest::prop_assert_eq!(t.covered, tile.covered);
+                }
+            }
+        }
+    }
 }
