@@ -232,6 +232,9 @@ fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
         let mut args: Vec<&std::ffi::OsStr> = vec![
             std::ffi::OsStr::new("mosaic"),
             std::ffi::OsStr::new("--force"),
+            // Uncorrected, the bent frames lose track now and then: compared by RMSE here.
+            std::ffi::OsStr::new("--max-lost"),
+            std::ffi::OsStr::new("120"),
             std::ffi::OsStr::new("--input"),
             seq.as_os_str(),
             std::ffi::OsStr::new("--poses"),

@@ -94,7 +94,7 @@ fn simulated_scan_round_trips() {
     );
     w.write_frame(&f).unwrap();
     let s = Sequence::open(dir.path()).unwrap();
-    assert_eq!(s.info().lens, cam.lens);
+    assert_eq!(s.info().lens, cam.lens.map(Into::into));
     assert_eq!(s.frame(0).unwrap().data, f.data);
     // The writer refuses a frame of another format.
     let wrong = test_frame(PixelFormat::Gray8, 0);
