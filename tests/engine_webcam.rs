@@ -232,6 +232,9 @@ fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
         let mut args: Vec<&std::ffi::OsStr> = vec![
             std::ffi::OsStr::new("mosaic"),
             std::ffi::OsStr::new("--force"),
+            // Uncorrected, the bent frames lose track now and then: compared by RMSE here.
+            std::ffi::OsStr::new("--max-lost"),
+            std::ffi::OsStr::new("120"),
             std::ffi::OsStr::new("--input"),
             seq.as_os_str(),
             std::ffi::OsStr::new("--poses"),
@@ -276,6 +279,7 @@ fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
         k2: 0.0,
         p1: 0.0,
         p2: 0.0,
+        k3: 0.0,
     };
     *profile.metadata_table("lens").expect("a table") = lens.to_toml_table();
     let profile_path = profile.save(tmp.path().join("profile")).expect("saves");
