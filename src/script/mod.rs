@@ -17,7 +17,7 @@ pub mod run;
 use std::path::PathBuf;
 
 pub use parse::{load, parse, Command, ParseError, Script, Step};
-pub use run::{RunOptions, Runner, ScriptReport, StepOutcome, StepStatus};
+pub use run::{fresh_run_dir, RunOptions, Runner, ScriptReport, StepOutcome, StepStatus};
 
 /// Errors of running a script step; each names the device, file or value involved.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +51,9 @@ pub enum ScriptError {
     /// The camera produced no frame in time.
     #[error("no frame from the camera within {seconds} s")]
     NoFrame { seconds: f64 },
+    /// The run was told to stop (SIGINT, SIGTERM) during the step.
+    #[error("interrupted by signal {signal}")]
+    Interrupted { signal: usize },
 }
 
 impl ScriptError {

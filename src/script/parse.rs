@@ -457,11 +457,17 @@ fn split_words(line: &str) -> Result<Vec<Word>, (usize, String)> {
     Ok(words)
 }
 
+/// How deeply `expect fail` may nest: `expect fail expect fail STEP` reads sensibly, a longer
+/// chain is a mistake, and an unbounded one would overflow the parser's (and the runner's) stack.
+pub const MAX_NESTING: usize = 4;
+
 /// Cursor over the words of one line.
 struct Line<'a> {
     words: &'a [Word],
     pos: usize,
     end_column: usize,
+    /// `expect fail` steps entered so far on this line.
+    depth: usize,
 }
 
 type PResult<T> = Result<T, (usize, String)>;
@@ -952,6 +958,15 @@ fn expectation(l: &mut Line) -> PResult<Command> {
     ])?;
     let e = match what {
         "fail" => {
+            l.depth += 1;
+            if l.depth > MAX_NESTING {
+                return Err((
+                    l.column(),
+                    format!(
+                        "`expect fail` nested more than {MAX_NESTING} deep (one `expect fail` per step is enough)"
+                    ),
+                ));
+            }
             let kind = match l.peek() {
                 Some("timeout") => FailKind::Timeout,
                 Some("not_connected") => FailKind::NotConnected,
@@ -1105,6 +1120,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Script, ParseError> {
             words: &words,
             pos: 0,
             end_column: raw.chars().count() + 1,
+            depth: 0,
         };
         let command = command(&mut line).map_err(err)?;
         line.done().map_err(err)?;

@@ -9,6 +9,8 @@
 //! queue the console uses, with the same counting, but deterministic.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crate::device::camera::{CameraEvent, CameraHandle};
@@ -43,6 +45,10 @@ pub struct RunOptions {
     pub frame_timeout: Duration,
     /// Freeze the scan after this many processed frames (to reproduce a checkpoint exactly).
     pub stop_scan_after: Option<u64>,
+    /// Set non-zero (to the signal's number) to stop the run: the step in progress ends with
+    /// [`ScriptError::Interrupted`] at its next frame, the rest are skipped, and the report is
+    /// still complete. The CLI's SIGINT/SIGTERM handler sets it.
+    pub cancel: Option<Arc<AtomicUsize>>,
 }
 
 impl Default for RunOptions {
@@ -54,6 +60,7 @@ impl Default for RunOptions {
             keep_going: false,
             frame_timeout: Duration::from_secs(30),
             stop_scan_after: None,
+            cancel: None,
         }
     }
 }
@@ -90,6 +97,22 @@ pub struct ScriptReport {
 }
 
 impl ScriptReport {
+    /// The report of a script that could not run at all (unreadable, a parse error, bad options):
+    /// one erroneous step at `line` (0: the file as a whole), so a JUnit report still says why.
+    pub fn unrunnable(path: &Path, line: usize, message: String) -> Self {
+        ScriptReport {
+            path: path.to_path_buf(),
+            steps: vec![StepOutcome {
+                line,
+                text: "(script not run)".into(),
+                status: StepStatus::Error,
+                message,
+                duration: Duration::ZERO,
+            }],
+            duration: Duration::ZERO,
+        }
+    }
+
     pub fn passed(&self) -> bool {
         self.steps
             .iter()
@@ -197,6 +220,31 @@ pub struct Runner {
     last_size: (u32, u32),
 }
 
+/// Creates a fresh run folder `base/STEM-N` (the smallest N from 1 not yet taken) for the
+/// outputs of the script at `script`, so that running a script again never finds the outputs
+/// of its last run. Creation is the claim: two runs started at once get different folders.
+pub fn fresh_run_dir(base: &Path, script: &Path) -> std::io::Result<PathBuf> {
+    let stem = script
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| "script".into());
+    std::fs::create_dir_all(base)?;
+    // Bounded: a folder with a million runs in it is a mistake worth an error, not a slow loop.
+    for n in 1..=1_000_000u32 {
+        let dir = base.join(format!("{stem}-{n}"));
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::new(
+        std::io::ErrorKind::AlreadyExists,
+        format!("{}: a million runs of {stem} already", base.display()),
+    ))
+}
+
 /// Frames of the simulated scanner's path are one frame period apart at this rate.
 fn fps_of(mode: &crate::device::camera::VideoMode) -> f64 {
     mode.frame_rates.first().copied().unwrap_or(30.0).max(0.1)
@@ -239,12 +287,19 @@ impl Runner {
         let mut steps = Vec::with_capacity(script.steps.len());
         let mut stop = false;
         for step in &script.steps {
+            if !stop && self.cancelled().is_some() {
+                stop = true;
+            }
             if stop {
+                let message = match self.cancelled() {
+                    Some(signal) => format!("not run: interrupted by signal {signal}"),
+                    None => "not run: an earlier step failed".into(),
+                };
                 let outcome = StepOutcome {
                     line: step.line,
                     text: step.text.clone(),
                     status: StepStatus::Skipped,
-                    message: "not run: an earlier step failed".into(),
+                    message,
                     duration: Duration::ZERO,
                 };
                 on_step(&outcome);
@@ -277,6 +332,22 @@ impl Runner {
             path: script.path.clone(),
             steps,
             duration: started.elapsed(),
+        }
+    }
+
+    /// The signal that asked the run to stop, if one did.
+    fn cancelled(&self) -> Option<usize> {
+        let flag = self.options.cancel.as_ref()?;
+        match flag.load(Ordering::SeqCst) {
+            0 => None,
+            signal => Some(signal),
+        }
+    }
+
+    fn check_cancelled(&self) -> Result<(), ScriptError> {
+        match self.cancelled() {
+            Some(signal) => Err(ScriptError::Interrupted { signal }),
+            None => Ok(()),
         }
     }
 
@@ -430,6 +501,10 @@ impl Runner {
             Command::Grab { frames, dir } => self.grab(*frames, dir),
             Command::Expect(e) => self.expect(e),
             Command::ExpectFail { kind, step } => match self.step(step) {
+                // Being told to stop is not the failure the script expected.
+                Err(StepFailure::Error(e @ ScriptError::Interrupted { .. })) => {
+                    Err(StepFailure::Error(e))
+                }
                 Ok(m) => Err(StepFailure::Expectation(format!(
                     "expected the step to fail, it passed: {m}"
                 ))),
@@ -483,6 +558,7 @@ impl Runner {
         self.rig_or_connect()?;
         let (before_lost, before_processed) = (self.scan.lost, self.scan.processed);
         for k in 0..n {
+            self.check_cancelled()?;
             match self.next_frame()? {
                 Some(frame) => self.arrive(frame)?,
                 None => {
@@ -705,6 +781,7 @@ impl Runner {
         let mut writer = crate::sequence::SequenceWriter::create(&out, &info)?;
         let mut truth = Vec::new();
         for _ in 0..n {
+            self.check_cancelled()?;
             let Some(frame) = self.next_frame()? else {
                 break;
             };
