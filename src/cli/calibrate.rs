@@ -58,9 +58,10 @@ pub struct CalibrateArgs {
     /// List the profiles in the profile directory (or in --output) and exit.
     #[arg(long)]
     list: bool,
-    /// Camera quirk profiles (for --mock).
-    #[arg(long, default_value = "configs/cameras")]
-    profiles: PathBuf,
+    /// Folder of camera quirk profiles, searched first; then the user's
+    /// `~/.config/brushcam/cameras`, the installed `configs/cameras`, the built-in profiles.
+    #[arg(long, value_name = "DIR")]
+    profiles: Option<PathBuf>,
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
@@ -148,7 +149,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn quirks(dir: &Path, spec: &MockSpec) -> CameraProfile {
+fn quirks(dir: Option<&Path>, spec: &MockSpec) -> anyhow::Result<CameraProfile> {
     let id = brushcam::device::camera::CameraIdentity {
         backend: "mock".into(),
         id: spec.model.clone(),
@@ -156,16 +157,8 @@ fn quirks(dir: &Path, spec: &MockSpec) -> CameraProfile {
         model: spec.model.clone(),
         serial: spec.serial.clone(),
     };
-    match ProfileLibrary::load_dir(dir) {
-        Ok(lib) => lib.find(&id),
-        Err(e) => {
-            tracing::warn!(
-                "no quirk profiles from {}: {e}; believing the camera",
-                dir.display()
-            );
-            CameraProfile::neutral()
-        }
-    }
+    // The search path, not the current folder: run from anywhere, the FO323C's corrections apply.
+    Ok(ProfileLibrary::search(dir)?.find(&id))
 }
 
 /// The simulated camera over a paper stack, driven in this thread.
@@ -180,7 +173,7 @@ fn simulated(
     } else {
         brushcam::sim::CameraModel::fo323c().px_per_mm
     };
-    let profile = quirks(&args.profiles, &spec);
+    let profile = quirks(args.profiles.as_deref(), &spec)?;
     let control = MockControl::simulated(
         spec,
         Arc::new(Surface::white_paper(args.seed)),
@@ -220,7 +213,7 @@ fn devices(path: &Path, args: &CalibrateArgs) -> anyhow::Result<Devices> {
     match &camera_config.camera {
         CameraSpec::Mock { model } => {
             let a = CalibrateArgs {
-                profiles: camera_config.profiles.clone(),
+                profiles: Some(camera_config.profiles.clone()).filter(|d| d.is_dir()),
                 seed: camera_config.seed,
                 ..clone_args(args)
             };
@@ -228,10 +221,7 @@ fn devices(path: &Path, args: &CalibrateArgs) -> anyhow::Result<Devices> {
             Ok((cam, light, Some(control), px))
         }
         spec => {
-            let profiles = camera_config
-                .profiles
-                .is_dir()
-                .then_some(camera_config.profiles.as_path());
+            let profiles = Some(camera_config.profiles.as_path()).filter(|d| d.is_dir());
             let handle =
                 open::open(spec, None, profiles).with_context(|| format!("opening {spec}"))?;
             let px = args

@@ -8,7 +8,9 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 
 use brushcam::device::camera::open::{self, CameraSpec};
-use brushcam::device::camera::{CameraHandle, Feature, FeatureMode, MockControl};
+use brushcam::device::camera::{
+    CameraHandle, Feature, FeatureMode, MockControl, Setting, TypedUnit, TypedValue,
+};
 use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline};
 use brushcam::sequence::{SequenceInfo, SequenceWriter};
@@ -22,9 +24,10 @@ pub struct CameraArgs {
     /// Use the simulated camera (same as --camera mock).
     #[arg(long, global = true)]
     mock: bool,
-    /// Folder of camera quirk profiles.
-    #[arg(long, global = true, default_value = "configs/cameras")]
-    profiles: PathBuf,
+    /// Folder of camera quirk profiles, searched first; then the user's
+    /// `~/.config/brushcam/cameras`, the installed `configs/cameras`, the built-in profiles.
+    #[arg(long, global = true, value_name = "DIR")]
+    profiles: Option<PathBuf>,
     #[command(subcommand)]
     command: CameraCommand,
 }
@@ -35,14 +38,14 @@ enum CameraCommand {
     List,
     /// Table of features: value, range, unit, modes, quirks applied.
     Features,
-    /// Set a feature: a raw integer, an absolute value with --absolute (or a decimal point),
-    /// or a mode (manual, auto, one_push).
+    /// Set a feature to a value with its unit (`5ms`, `0.005s`, `500us`, `6dB`, `raw:5`; a bare
+    /// number is in the display unit: ms for the shutter, dB for the gain, else as `features`
+    /// shows it), or to a mode (manual, auto, one_push).
     Set {
         feature: String,
+        /// The value: `5ms`, `5 ms` (quoted), `raw:5`, `5` (= 5 ms for the shutter), or a mode.
+        #[arg(allow_hyphen_values = true)]
         value: String,
-        /// Treat VALUE as an absolute value (seconds, dB, ...).
-        #[arg(long)]
-        absolute: bool,
     },
     /// Grab one frame to a PNG, or N frames to a sequence folder.
     Grab {
@@ -74,15 +77,8 @@ fn open_camera_with_mock(args: &CameraArgs) -> anyhow::Result<(CameraHandle, Opt
         CameraSpec::Mock { model } => Some(open::simulated_mock(model, 1, None)?),
         _ => None,
     };
-    let profiles = args.profiles.is_dir().then_some(args.profiles.as_path());
-    if profiles.is_none() {
-        tracing::warn!(
-            "no profile folder {}; believing the camera",
-            args.profiles.display()
-        );
-    }
-    let cam =
-        open::open(&spec, mock.clone(), profiles).with_context(|| format!("opening {spec}"))?;
+    let cam = open::open(&spec, mock.clone(), args.profiles.as_deref())
+        .with_context(|| format!("opening {spec}"))?;
     Ok((cam, mock))
 }
 
@@ -99,13 +95,9 @@ pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
             features(&mut cam)?;
             Ok(ExitCode::SUCCESS)
         }
-        CameraCommand::Set {
-            feature,
-            value,
-            absolute,
-        } => {
+        CameraCommand::Set { feature, value } => {
             let mut cam = open_camera(&args)?;
-            set(&mut cam, feature, value, *absolute)?;
+            set(&mut cam, feature, value)?;
             Ok(ExitCode::SUCCESS)
         }
         CameraCommand::Grab { output, frames } => {
@@ -154,7 +146,7 @@ fn features(cam: &mut CameraHandle) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn set(cam: &mut CameraHandle, feature: &str, value: &str, absolute: bool) -> anyhow::Result<()> {
+fn set(cam: &mut CameraHandle, feature: &str, value: &str) -> anyhow::Result<()> {
     let Some(f) = Feature::from_name(feature) else {
         let names: Vec<&str> = Feature::ALL.iter().map(|f| f.name()).collect();
         bail!("unknown feature `{feature}` (one of {})", names.join(", "));
@@ -168,18 +160,25 @@ fn set(cam: &mut CameraHandle, feature: &str, value: &str, absolute: bool) -> an
     if let Some(mode) = mode {
         cam.set_feature_mode(f, mode)?;
         println!("{f} mode = {}", mode.name());
-    } else if absolute || value.contains('.') || value.contains('e') {
-        let v: f64 = value
-            .parse()
-            .with_context(|| format!("`{value}` is not a number"))?;
-        cam.set_absolute(f, v)?;
-        println!("{f} = {}", cam.get_absolute(f)?);
     } else {
-        let v: u32 = value
-            .parse()
-            .with_context(|| format!("`{value}` is not a raw value (unsigned integer)"))?;
-        cam.set_raw(f, v)?;
-        println!("{f} = {}", cam.get_raw(f)?);
+        // The same parser as the console and scripts: `5` is 5 ms here too.
+        let info = cam.feature_info(f)?;
+        let typed = TypedValue::parse(value)?;
+        match typed.resolve(f, &info)? {
+            Setting::Raw(raw) => {
+                cam.set_raw(f, raw)?;
+                println!("{f} = raw {}", cam.get_raw(f)?);
+            }
+            Setting::Absolute(v) => {
+                cam.set_absolute(f, v)?;
+                let back = cam.get_absolute(f)?;
+                match TypedValue::display_unit(f, &info) {
+                    TypedUnit::Time(k) => println!("{f} = {} ms", back / k),
+                    TypedUnit::Absolute(u) => println!("{f} = {back} {}", u.symbol()),
+                    _ => println!("{f} = {back}"),
+                }
+            }
+        }
     }
     Ok(())
 }

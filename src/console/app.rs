@@ -628,34 +628,26 @@ impl App {
                 let Some(row) = self.state.camera_rows.get(i).cloned() else {
                     return;
                 };
-                let Ok(v) = typed.trim().parse::<f64>() else {
-                    self.state.error(format!("`{typed}` is not a number"));
-                    return;
-                };
-                let result = match row.info.absolute {
-                    Some(r) => {
-                        // Typed in the unit shown: shutter in milliseconds.
-                        let abs = if r.unit == crate::device::camera::Unit::Seconds {
-                            v / 1e3
-                        } else {
-                            v
-                        };
-                        self.rig.camera.set_absolute(row.feature, abs)
-                    }
-                    None if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
-                        self.rig.camera.set_raw(row.feature, v as u32)
-                    }
-                    None => {
-                        self.state.error(format!(
-                            "{}: raw values are whole numbers, got {typed}",
-                            row.feature
-                        ));
-                        return;
-                    }
+                // One meaning for a typed value everywhere (`5` is 5 ms, `raw:5`, `6dB`), and
+                // range errors in the unit typed: `device::camera::units`.
+                let setting = crate::device::camera::TypedValue::parse(typed)
+                    .and_then(|v| v.resolve(row.feature, &row.info));
+                let result = match setting {
+                    Ok(crate::device::camera::Setting::Absolute(abs)) => self
+                        .rig
+                        .camera
+                        .set_absolute(row.feature, abs)
+                        .map_err(|e| e.to_string()),
+                    Ok(crate::device::camera::Setting::Raw(raw)) => self
+                        .rig
+                        .camera
+                        .set_raw(row.feature, raw)
+                        .map_err(|e| e.to_string()),
+                    Err(e) => Err(e.to_string()),
                 };
                 self.feature_result(
                     i,
-                    result.map_err(|e| e.to_string()),
+                    result,
                     &format!("{} = {typed}", row.feature),
                 );
             }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use super::camera::config::CameraConfig;
 use super::camera::handle::{CameraHandle, HandleOptions, ProfileChoice};
 use super::camera::open::{opener, CameraSpec};
-use super::camera::profile::{CameraProfile, ProfileLibrary};
+use super::camera::profile::ProfileLibrary;
 use super::camera::CameraError;
 use super::light::{LightConfig, LightError};
 
@@ -70,18 +70,22 @@ impl DeviceConfig {
         }
     }
 
-    /// The quirk profiles the table points at (the neutral profile when the folder is absent).
+    /// The quirk profiles: the folder the table points at first, then the rest of the search
+    /// path ([`ProfileLibrary::search`]), so a device file copied elsewhere (whose relative
+    /// `profiles` folder is not beside it) still gets the shipped corrections.
     pub fn profile_choice(&self) -> Result<ProfileChoice, DeviceConfigError> {
         let dir = &self.camera.profiles;
-        if !dir.is_dir() {
+        let explicit = if dir.is_dir() {
+            Some(dir.as_path())
+        } else {
             tracing::warn!(
-                "{}: [camera] profiles folder {} not found; neutral profile",
+                "{}: [camera] profiles folder {} not found; using the profile search path",
                 self.path.display(),
                 dir.display()
             );
-            return Ok(ProfileChoice::Fixed(CameraProfile::neutral()));
-        }
-        ProfileLibrary::load_dir(dir)
+            None
+        };
+        ProfileLibrary::search(explicit)
             .map(ProfileChoice::Library)
             .map_err(DeviceConfigError::Camera)
     }

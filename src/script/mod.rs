@@ -51,6 +51,9 @@ pub enum ScriptError {
     /// The camera produced no frame in time.
     #[error("no frame from the camera within {seconds} s")]
     NoFrame { seconds: f64 },
+    /// A typed feature value does not fit the feature (unit, range), in the unit typed.
+    #[error(transparent)]
+    Value(crate::device::camera::ValueError),
     /// The run was told to stop (SIGINT, SIGTERM) during the step.
     #[error("interrupted by signal {signal}")]
     Interrupted { signal: usize },
@@ -65,6 +68,9 @@ impl ScriptError {
             ScriptError::Camera(e) | ScriptError::Calibration(Cal::Camera(e)) => camera_kind(e),
             ScriptError::Light(e) | ScriptError::Calibration(Cal::Light(e)) => light_kind(e),
             ScriptError::Config { .. } => F::Config,
+            ScriptError::Value(e) if e.is_out_of_range() => F::OutOfRange,
+            ScriptError::Value(e) if e.is_not_supported() => F::NotSupported,
+            ScriptError::Value(_) => F::Config,
             ScriptError::NotConnected => F::NotConnected,
             ScriptError::NoFrame { .. } => F::Timeout,
             ScriptError::Unsupported { .. } => F::NotSupported,

@@ -4,7 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::device::camera::Feature;
+use crate::device::camera::units::is_unit_word;
+use crate::device::camera::{Feature, TypedValue};
 use crate::device::light::Segment;
 
 /// A script file that failed to parse.
@@ -175,7 +176,8 @@ pub enum TrackingWord {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Expectation {
     Histogram(Channel, HistStat, Compare),
-    /// A camera feature read back (absolute value unless `raw`).
+    /// A camera feature read back: raw with `raw`, else in its display unit (ms for the
+    /// shutter, as `set camera` takes it).
     Feature {
         feature: Feature,
         raw: bool,
@@ -385,10 +387,10 @@ impl FrameMeasure {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
     Connect(ConnectTarget),
+    /// A feature to a typed value (`5ms`, `raw:5`, a bare number in the display unit).
     SetCamera {
         feature: Feature,
-        value: f64,
-        raw: bool,
+        value: TypedValue,
     },
     SetLight(LightSet),
     WaitFrames(u64),
@@ -668,19 +670,15 @@ fn command(l: &mut Line) -> PResult<Command> {
         "set" => match l.keyword(&["camera", "light"])? {
             "camera" => {
                 let feature = l.feature()?;
-                let value = l.number("a value")?;
-                let raw = l.accept("raw");
-                if raw && (value < 0.0 || value.fract() != 0.0 || value > u32::MAX as f64) {
-                    return Err((
-                        l.column(),
-                        format!("raw value {value} is not a whole number in 0..=4294967295"),
-                    ));
+                let w = l.next("a value (5ms, 0.005s, 6dB, raw:5, ...)")?;
+                // `5 ms` and `1000 raw` (two words) read as `5ms` and `raw:1000`.
+                let mut text = w.text.clone();
+                if let Some(unit) = l.peek().filter(|u| is_unit_word(u)) {
+                    text = format!("{text} {unit}");
+                    l.pos += 1;
                 }
-                Command::SetCamera {
-                    feature,
-                    value,
-                    raw,
-                }
+                let value = TypedValue::parse(&text).map_err(|e| (w.column, e.to_string()))?;
+                Command::SetCamera { feature, value }
             }
             _ => {
                 if l.accept("off") {

@@ -2,7 +2,7 @@
 //! so a script run is reproducible frame for frame) and the LED controller (the simulated one
 //! behind a pseudo-terminal, so faults go through the real serial driver).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -168,16 +168,20 @@ pub struct Rig {
     pub hangs: Vec<crate::device::camera::mock::HangGate>,
 }
 
-fn shipped_profiles() -> Option<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/cameras");
-    dir.is_dir().then_some(dir)
-}
-
+/// The quirk profiles: `dir` first when it exists, then the search path
+/// ([`ProfileLibrary::search`]).
 fn profile_choice(dir: Option<&Path>) -> Result<ProfileChoice, ScriptError> {
-    Ok(match dir {
-        Some(d) if d.is_dir() => ProfileChoice::Library(ProfileLibrary::load_dir(d)?),
-        _ => ProfileChoice::Fixed(crate::device::camera::CameraProfile::neutral()),
-    })
+    let dir = dir.filter(|d| {
+        let there = d.is_dir();
+        if !there {
+            tracing::warn!(
+                "profile folder {} not found; using the profile search path",
+                d.display()
+            );
+        }
+        there
+    });
+    Ok(ProfileChoice::Library(ProfileLibrary::search(dir)?))
 }
 
 #[cfg(unix)]
@@ -249,12 +253,11 @@ impl Rig {
                 credits: cam_rx.clone(),
             }) as Box<dyn Camera>)
         });
-        let profiles = profiles.map(Path::to_path_buf).or_else(shipped_profiles);
         let camera = CameraHandle::open(
             opener,
             HandleOptions {
                 label: format!("mock:{model}"),
-                profile: profile_choice(profiles.as_deref())?,
+                profile: profile_choice(profiles)?,
                 queue_capacity: 8,
             },
         )?;

@@ -13,7 +13,9 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use crate::device::camera::{CameraEvent, CameraHandle};
+use crate::device::camera::{
+    CameraEvent, CameraHandle, Feature, FeatureInfo, Setting, TypedUnit, TypedValue,
+};
 use crate::device::light::{LightConfig, LightController, SegmentLevels};
 use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
@@ -433,32 +435,26 @@ impl Runner {
         match command {
             Command::Connect(t) => Ok(self.connect(t)?),
             Command::Echo(t) => Ok(t.clone()),
-            Command::SetCamera {
-                feature,
-                value,
-                raw,
-            } => {
+            Command::SetCamera { feature, value } => {
                 let rig = self.rig_or_connect()?;
                 let cam = &mut rig.camera;
                 let info = cam.feature_info(*feature)?;
-                if *raw || info.absolute.is_none() {
-                    if value.fract() != 0.0 || *value < 0.0 {
-                        return Err(StepFailure::Error(ScriptError::Unsupported {
-                            what: format!("{feature} takes whole raw values, got {value}"),
-                        }));
+                match value.resolve(*feature, &info).map_err(ScriptError::Value)? {
+                    Setting::Raw(raw) => {
+                        cam.set_raw(*feature, raw)?;
+                        Ok(format!(
+                            "{feature} raw {} read back",
+                            cam.get_raw(*feature)?
+                        ))
                     }
-                    cam.set_raw(*feature, *value as u32)?;
-                    Ok(format!(
-                        "{feature} raw {} read back",
-                        cam.get_raw(*feature)?
-                    ))
-                } else {
-                    cam.set_absolute(*feature, *value)?;
-                    let unit = info.absolute.map(|a| a.unit.symbol()).unwrap_or_default();
-                    Ok(format!(
-                        "{feature} read back {} {unit}",
-                        cam.get_absolute(*feature)?
-                    ))
+                    Setting::Absolute(v) => {
+                        cam.set_absolute(*feature, v)?;
+                        let back = cam.get_absolute(*feature)?;
+                        Ok(format!(
+                            "{feature} read back {}",
+                            display_text(*feature, &info, back)
+                        ))
+                    }
                 }
             }
             Command::SetLight(set) => {
@@ -1139,12 +1135,22 @@ impl Runner {
                 compare,
             } => {
                 let cam = &mut self.rig_or_connect()?.camera;
-                let v = if *raw {
-                    cam.get_raw(*feature)? as f64
-                } else {
-                    cam.get_absolute(*feature)?
+                if *raw {
+                    let v = cam.get_raw(*feature)? as f64;
+                    return check(format!("{feature} raw"), v, compare);
+                }
+                let info = cam.feature_info(*feature)?;
+                let v = cam.get_absolute(*feature)?;
+                let (v, unit) = match TypedValue::display_unit(*feature, &info) {
+                    TypedUnit::Time(f) => (v / f, "ms"),
+                    TypedUnit::Absolute(u) => (v, u.symbol()),
+                    _ => (v, ""),
                 };
-                check(feature.to_string(), v, compare)
+                let what = match unit {
+                    "" => feature.to_string(),
+                    u => format!("{feature} ({u})"),
+                };
+                check(what, v, compare)
             }
             Expectation::CameraConnected(want) => {
                 let known = self.camera_lost.clone();
@@ -1393,6 +1399,15 @@ pub fn flatness(rgb: &[u8], w: usize, h: usize, cell: usize, border: usize) -> f
         worst = worst.max(rms);
     }
     worst
+}
+
+/// An absolute read-back in the feature's display unit (`5 ms`, `6 dB`).
+fn display_text(feature: Feature, info: &FeatureInfo, v: f64) -> String {
+    match TypedValue::display_unit(feature, info) {
+        TypedUnit::Time(f) => format!("{} ms", v / f),
+        TypedUnit::Absolute(u) => format!("{v} {}", u.symbol()).trim_end().to_string(),
+        _ => format!("{v}"),
+    }
 }
 
 fn pose_text(p: Pose) -> String {

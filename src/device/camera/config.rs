@@ -23,6 +23,10 @@ pub struct CameraConfig {
     pub seed: u64,
 }
 
+/// Most frames a `[camera]` table may buffer for a slow engine (`queue`): a few seconds of video
+/// at full size; more only hides a stalled engine behind memory.
+pub const MAX_QUEUE: usize = 256;
+
 #[derive(Deserialize)]
 struct File {
     camera: Option<Table>,
@@ -74,6 +78,16 @@ impl CameraConfig {
                 .map_or(1, |i| i + 1),
             message: e.to_string(),
         })?;
+        if t.queue > MAX_QUEUE {
+            return Err(CameraError::Config {
+                path: path.display().to_string(),
+                line: text
+                    .lines()
+                    .position(|l| l.trim_start().starts_with("queue"))
+                    .map_or(1, |i| i + 1),
+                message: format!("[camera] queue = {}: expected at most {MAX_QUEUE}", t.queue),
+            });
+        }
         let base = path.parent().unwrap_or(Path::new("."));
         Ok(Some(CameraConfig {
             camera,

@@ -3,6 +3,7 @@
 //! `aravis`, `iidc`, each behind its cargo feature).
 //!
 //! - [`feature`]: IIDC features and what a camera claims about them;
+//! - [`units`]: typed feature values (`5ms`, `raw:5`), one parser for every front-end;
 //! - [`traits`]: the [`Camera`] trait (few required calls, defaults on top);
 //! - [`profile`]: quirk profiles from `configs/cameras/*.toml`;
 //! - [`handle`]: [`CameraHandle`], timeouts, quirks, capture thread, reconnect;
@@ -21,6 +22,7 @@ pub mod open;
 pub mod profile;
 pub mod stream;
 pub mod traits;
+pub mod units;
 
 pub use error::{CameraError, ErrorKind, Operation};
 pub use feature::{AbsoluteRange, Feature, FeatureInfo, FeatureMode, FeatureModes, Unit};
@@ -29,3 +31,4 @@ pub use mock::{MockCamera, MockControl, MockSpec, SensorState};
 pub use profile::{CameraProfile, ProfileLibrary, Timeouts};
 pub use stream::{CameraEvent, FrameStream, StreamStats};
 pub use traits::{Camera, CameraIdentity, VideoMode};
+pub use units::{Setting, TypedUnit, TypedValue, ValueError};

@@ -150,16 +150,14 @@ pub fn opener(spec: &CameraSpec, mock: Option<MockControl>) -> Result<Opener, Ca
     })
 }
 
-/// Opens a camera with its quirk profile chosen from `profiles` (a folder of profile files).
+/// Opens a camera with its quirk profile chosen from the profile search path
+/// ([`ProfileLibrary::search`]), `profiles` first when given.
 pub fn open(
     spec: &CameraSpec,
     mock: Option<MockControl>,
     profiles: Option<&Path>,
 ) -> Result<CameraHandle, CameraError> {
-    let profile = match profiles {
-        Some(dir) => ProfileChoice::Library(ProfileLibrary::load_dir(dir)?),
-        None => ProfileChoice::Fixed(super::profile::CameraProfile::neutral()),
-    };
+    let profile = ProfileChoice::Library(ProfileLibrary::search(profiles)?);
     CameraHandle::open(
         opener(spec, mock)?,
         HandleOptions {

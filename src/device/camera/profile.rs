@@ -142,9 +142,9 @@ struct MatchTable {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct TimeoutsTable {
-    call_ms: Option<u64>,
-    frame_ms: Option<u64>,
-    open_ms: Option<u64>,
+    call_ms: Option<toml::Spanned<u64>>,
+    frame_ms: Option<toml::Spanned<u64>>,
+    open_ms: Option<toml::Spanned<u64>>,
 }
 
 #[derive(Deserialize)]
@@ -161,7 +161,36 @@ struct FeatureTable {
     raw_max: Option<u32>,
     #[serde(default)]
     verify_readback: bool,
-    timeout_ms: Option<u64>,
+    timeout_ms: Option<toml::Spanned<u64>>,
+}
+
+/// Longest timeout a quirk profile may set for a call, a frame or an open (`*_ms` keys): the
+/// slowest real stall seen (the FO323C's gamma, about 4 s) with a wide margin; a larger value
+/// is a typo that would freeze the console on a silent camera.
+pub const MAX_TIMEOUT_MS: u64 = 60_000;
+
+/// A timeout key's value, checked against 1..=[`MAX_TIMEOUT_MS`]; errors name the file, line,
+/// table, key, value and bound.
+fn bounded_ms(
+    path: &Path,
+    text: &str,
+    table: &str,
+    key: &str,
+    v: Option<toml::Spanned<u64>>,
+) -> Result<Option<Duration>, CameraError> {
+    let Some(v) = v else {
+        return Ok(None);
+    };
+    let line = line_of(text, v.span().start);
+    let ms = v.into_inner();
+    if ms == 0 || ms > MAX_TIMEOUT_MS {
+        return Err(CameraError::Config {
+            path: path.display().to_string(),
+            line,
+            message: format!("[{table}] {key} = {ms}: expected 1 to {MAX_TIMEOUT_MS} (ms)"),
+        });
+    }
+    Ok(Some(Duration::from_millis(ms)))
 }
 
 /// 1-based line of a byte offset.
@@ -200,12 +229,13 @@ impl CameraProfile {
     /// Parses profile text; `path` names it in errors.
     pub fn parse(path: &Path, text: &str) -> Result<Self, CameraError> {
         let file: ProfileFile = toml::from_str(text).map_err(|e| toml_error(path, text, &e))?;
-        let ms = |v: Option<u64>, d: Duration| v.map(Duration::from_millis).unwrap_or(d);
         let def = Timeouts::default();
+        let t = file.timeouts;
+        let ms = |key: &str, v| bounded_ms(path, text, "timeouts", key, v);
         let timeouts = Timeouts {
-            call: ms(file.timeouts.call_ms, def.call),
-            frame: ms(file.timeouts.frame_ms, def.frame),
-            open: ms(file.timeouts.open_ms, def.open),
+            call: ms("call_ms", t.call_ms)?.unwrap_or(def.call),
+            frame: ms("frame_ms", t.frame_ms)?.unwrap_or(def.frame),
+            open: ms("open_ms", t.open_ms)?.unwrap_or(def.open),
         };
         let mut features = BTreeMap::new();
         for (name, t) in file.features {
@@ -222,6 +252,13 @@ impl CameraProfile {
                     message: format!("unknown feature `{name}`"),
                 });
             };
+            let timeout = bounded_ms(
+                path,
+                text,
+                &format!("features.{name}"),
+                "timeout_ms",
+                t.timeout_ms,
+            )?;
             let quirk = FeatureQuirk {
                 note: t.note,
                 present: t.present,
@@ -232,7 +269,7 @@ impl CameraProfile {
                 raw_min: t.raw_min,
                 raw_max: t.raw_max,
                 verify_readback: t.verify_readback,
-                timeout: t.timeout_ms.map(Duration::from_millis),
+                timeout,
             };
             for f in list {
                 features.insert(f, quirk.clone());
@@ -292,15 +329,68 @@ impl CameraProfile {
     }
 }
 
-/// All profiles of a folder, for choosing by vendor and model.
+/// The profiles shipped in `configs/cameras/`, compiled in: the last folder of the search path,
+/// so that an installed binary run from any folder still applies the FO323C's corrections.
+const SHIPPED: &[(&str, &str)] = &[
+    (
+        "foculus-fo323c.toml",
+        include_str!("../../../configs/cameras/foculus-fo323c.toml"),
+    ),
+    ("mock.toml", include_str!("../../../configs/cameras/mock.toml")),
+];
+
+/// The folders quirk profiles are looked for in, first first: `explicit` (`--profiles DIR`, a
+/// device file's `[camera] profiles`), the user's `$XDG_CONFIG_HOME/brushcam/cameras` (the
+/// platform's config folder), and the `configs/cameras` of an installation or checkout found
+/// from the executable (beside it, or up to three folders above it, or `../share/brushcam/
+/// cameras`). The compiled-in copies of the shipped profiles come after all of them.
+pub fn search_path(explicit: Option<&Path>) -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(d) = explicit {
+        dirs.push(d.to_path_buf());
+    }
+    if let Some(c) = dirs::config_dir() {
+        dirs.push(c.join("brushcam").join("cameras"));
+    }
+    if let Some(exe_dir) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
+        dirs.push(exe_dir.join("../share/brushcam/cameras"));
+        for up in exe_dir.ancestors().take(4) {
+            let d = up.join("configs").join("cameras");
+            if d.is_dir() {
+                dirs.push(d);
+                break;
+            }
+        }
+    }
+    dirs
+}
+
+/// All profiles of a folder (or of a search path), for choosing by vendor and model.
 #[derive(Debug, Clone, Default)]
 pub struct ProfileLibrary {
     pub profiles: Vec<CameraProfile>,
+    /// Where the profiles were looked for, for the warning when none matches.
+    pub searched: Vec<String>,
 }
 
 impl ProfileLibrary {
     /// Loads every `*.toml` in `dir` (sorted by name, so ties resolve the same way every time).
     pub fn load_dir(dir: &Path) -> Result<Self, CameraError> {
+        let paths = Self::profile_files(dir)?;
+        let profiles = paths
+            .iter()
+            .map(|p| CameraProfile::load(p))
+            .collect::<Result<_, _>>()?;
+        Ok(ProfileLibrary {
+            profiles,
+            searched: vec![dir.display().to_string()],
+        })
+    }
+
+    fn profile_files(dir: &Path) -> Result<Vec<PathBuf>, CameraError> {
         let rd = std::fs::read_dir(dir).map_err(|e| CameraError::Config {
             path: dir.display().to_string(),
             line: 0,
@@ -311,14 +401,69 @@ impl ProfileLibrary {
             .filter(|p| p.extension().is_some_and(|x| x == "toml"))
             .collect();
         paths.sort();
-        let profiles = paths
-            .iter()
-            .map(|p| CameraProfile::load(p))
-            .collect::<Result<_, _>>()?;
-        Ok(ProfileLibrary { profiles })
+        Ok(paths)
     }
 
-    /// The most specific matching profile, or the neutral one.
+    /// The compiled-in copies of the shipped profiles.
+    pub fn builtin() -> Self {
+        let mut lib = ProfileLibrary {
+            profiles: Vec::new(),
+            searched: vec!["the built-in profiles".into()],
+        };
+        for (name, text) in SHIPPED {
+            let path = PathBuf::from(format!("built-in:{name}"));
+            match CameraProfile::parse(&path, text) {
+                Ok(p) => lib.profiles.push(p),
+                // A shipped profile is tested (see the tests below); never fail an open over it.
+                Err(e) => tracing::error!("{e}"),
+            }
+        }
+        lib
+    }
+
+    /// The profiles of every folder of [`search_path`]`(explicit)` that exists, then the
+    /// compiled-in ones. A file in an earlier folder hides one of the same name in a later
+    /// folder (so a user's `foculus-fo323c.toml` replaces the shipped one); among the rest the
+    /// most specific match wins ([`ProfileLibrary::find`]). An `explicit` folder that does not
+    /// exist is an error: the operator named it.
+    pub fn search(explicit: Option<&Path>) -> Result<Self, CameraError> {
+        if let Some(d) = explicit {
+            if !d.is_dir() {
+                return Err(CameraError::Config {
+                    path: d.display().to_string(),
+                    line: 0,
+                    message: "no such profile folder".into(),
+                });
+            }
+        }
+        Self::search_dirs(&search_path(explicit))
+    }
+
+    /// [`ProfileLibrary::search`] over the given folders (missing ones are skipped).
+    pub fn search_dirs(dirs: &[PathBuf]) -> Result<Self, CameraError> {
+        let mut lib = ProfileLibrary::default();
+        let mut names = std::collections::BTreeSet::new();
+        for d in dirs.iter().filter(|d| d.is_dir()) {
+            lib.searched.push(d.display().to_string());
+            for p in Self::profile_files(d)? {
+                let name = p.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+                if names.insert(name) {
+                    lib.profiles.push(CameraProfile::load(&p)?);
+                }
+            }
+        }
+        let builtin = Self::builtin();
+        lib.searched.extend(builtin.searched);
+        for (p, (name, _)) in builtin.profiles.into_iter().zip(SHIPPED) {
+            if names.insert((*name).into()) {
+                lib.profiles.push(p);
+            }
+        }
+        Ok(lib)
+    }
+
+    /// The most specific matching profile, or the neutral one (with a warning naming the
+    /// camera: its quirks, if it has any, are not being corrected).
     pub fn find(&self, id: &CameraIdentity) -> CameraProfile {
         let mut best: Option<(usize, &CameraProfile)> = None;
         for p in &self.profiles {
@@ -332,7 +477,84 @@ impl ProfileLibrary {
                 }
             }
         }
-        best.map(|(_, p)| p.clone())
-            .unwrap_or_else(CameraProfile::neutral)
+        match best {
+            Some((_, p)) => p.clone(),
+            None => {
+                tracing::warn!(
+                    "no quirk profile matches camera {id} (searched {}): believing everything \
+                     it claims",
+                    self.searched.join(", ")
+                );
+                CameraProfile::neutral()
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fo323c() -> CameraIdentity {
+        CameraIdentity {
+            backend: "iidc".into(),
+            id: "1".into(),
+            vendor: "New Electric Technology".into(),
+            model: "FO323C".into(),
+            serial: "1".into(),
+        }
+    }
+
+    #[test]
+    fn the_compiled_in_profiles_parse_and_match_the_fo323c() {
+        let lib = ProfileLibrary::builtin();
+        assert_eq!(lib.profiles.len(), SHIPPED.len());
+        let p = lib.find(&fo323c());
+        assert_eq!(p.name(), "built-in:foculus-fo323c.toml");
+        assert!(p.verify_readback(Feature::Gamma));
+    }
+
+    #[test]
+    fn an_earlier_folder_hides_a_profile_of_the_same_name_and_builtins_fill_in() {
+        let dir = tempfile::tempdir().unwrap();
+        let mine = "description = \"mine\"\n[match]\nmodel = \"FO323C\"\n";
+        std::fs::write(dir.path().join("foculus-fo323c.toml"), mine).unwrap();
+        let lib = ProfileLibrary::search_dirs(&[dir.path().to_path_buf()]).unwrap();
+        assert_eq!(lib.find(&fo323c()).description, "mine");
+        // mock.toml comes from the compiled-in copies.
+        assert!(lib.profiles.iter().any(|p| p.name() == "built-in:mock.toml"));
+        // Without it the shipped one applies, from any folder.
+        let empty = tempfile::tempdir().unwrap();
+        let lib = ProfileLibrary::search_dirs(&[empty.path().to_path_buf()]).unwrap();
+        assert!(lib.find(&fo323c()).verify_readback(Feature::Gamma));
+    }
+
+    #[test]
+    fn a_named_folder_that_does_not_exist_is_an_error() {
+        let e = ProfileLibrary::search(Some(Path::new("/no/such/profiles"))).unwrap_err();
+        assert!(
+            e.to_string().contains("/no/such/profiles") && e.to_string().contains("no such"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn timeouts_are_bounded_naming_file_line_table_key_value_and_bound() {
+        let text = "[match]\nmodel = \"X\"\n[timeouts]\ncall_ms = 3600000\n";
+        let e = CameraProfile::parse(Path::new("x.toml"), text).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("x.toml:4"), "{msg}");
+        assert!(
+            msg.contains("[timeouts] call_ms = 3600000: expected 1 to 60000 (ms)"),
+            "{msg}"
+        );
+        let text = "[match]\nmodel = \"X\"\n[features.gamma]\ntimeout_ms = 0\n";
+        let msg = CameraProfile::parse(Path::new("x.toml"), text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("x.toml:4") && msg.contains("[features.gamma] timeout_ms = 0"),
+            "{msg}"
+        );
     }
 }

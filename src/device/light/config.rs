@@ -13,6 +13,14 @@ use super::{LightError, SegmentMap};
 /// Port name that means "the simulated controller".
 pub const MOCK_PORT: &str = "mock";
 
+/// Longest wait for one reply that a `[light]` table may ask for (`timeout_ms`): a controller
+/// answers in milliseconds; anything near this is a typo, and a request waits
+/// `timeout x (retries + 1)` at worst before the operator hears it failed.
+pub const MAX_TIMEOUT_MS: u64 = 5_000;
+/// Most resends of one request a `[light]` table may ask for (`retries`); with
+/// [`MAX_TIMEOUT_MS`] a silent controller is reported within 55 s at worst.
+pub const MAX_RETRIES: u32 = 10;
+
 /// How to reach the LED controller and which channel drives which segment.
 #[derive(Debug, Clone)]
 pub struct LightConfig {
@@ -56,8 +64,8 @@ struct LightTable {
     port: Option<String>,
     baud: Option<u32>,
     address: Option<u8>,
-    timeout_ms: Option<u64>,
-    retries: Option<u32>,
+    timeout_ms: Option<toml::Spanned<u64>>,
+    retries: Option<toml::Spanned<u32>>,
     /// Channels on the controller; defaults to one past the highest mapped channel.
     channels: Option<u8>,
     segments: Option<toml::Spanned<SegmentTable>>,
@@ -117,12 +125,27 @@ impl LightConfig {
         }
         c.address = t.address.unwrap_or(0);
         if let Some(ms) = t.timeout_ms {
-            if ms == 0 {
-                return Err(err(table_line, "timeout_ms must be positive".into()));
+            let line = line_of(text, ms.span().start);
+            let ms = ms.into_inner();
+            if ms == 0 || ms > MAX_TIMEOUT_MS {
+                return Err(err(
+                    line,
+                    format!("[light] timeout_ms = {ms}: expected 1 to {MAX_TIMEOUT_MS} (ms)"),
+                ));
             }
             c.timeout = Duration::from_millis(ms);
         }
-        c.retries = t.retries.unwrap_or(c.retries);
+        if let Some(r) = t.retries {
+            let line = line_of(text, r.span().start);
+            let r = r.into_inner();
+            if r > MAX_RETRIES {
+                return Err(err(
+                    line,
+                    format!("[light] retries = {r}: expected at most {MAX_RETRIES}"),
+                ));
+            }
+            c.retries = r;
+        }
         if let Some(seg) = t.segments {
             let line = line_of(text, seg.span().start);
             let s = seg.into_inner();
@@ -189,6 +212,30 @@ mod tests {
             "[light]\n[light.segments]\nnorth = 0\neast = 0\nsouth = 1\nwest = 2\nring = 3\n";
         let e = LightConfig::from_toml(text, Path::new("d.toml")).unwrap_err();
         assert!(e.to_string().starts_with("d.toml:2:"), "{e}");
+    }
+
+    #[test]
+    fn retries_and_timeout_are_bounded_naming_file_table_key_value_and_bound() {
+        // Issue 13: these two against a silent controller waited for years.
+        let text = "[light]\nport = \"mock\"\nretries = 4000000000\n";
+        let e = LightConfig::from_toml(text, Path::new("dev.toml")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "dev.toml:3: [light] retries = 4000000000: expected at most 10"
+        );
+        let text = "[light]\nport = \"mock\"\n\ntimeout_ms = 3600000\n";
+        let e = LightConfig::from_toml(text, Path::new("dev.toml")).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "dev.toml:4: [light] timeout_ms = 3600000: expected 1 to 5000 (ms)"
+        );
+        let text = "[light]\ntimeout_ms = 0\n";
+        assert!(LightConfig::from_toml(text, Path::new("d.toml")).is_err());
+        // The bounds themselves are accepted.
+        let text = format!("[light]\ntimeout_ms = {MAX_TIMEOUT_MS}\nretries = {MAX_RETRIES}\n");
+        let c = LightConfig::from_toml(&text, Path::new("d.toml")).unwrap();
+        assert_eq!(c.timeout, Duration::from_millis(MAX_TIMEOUT_MS));
+        assert_eq!(c.retries, MAX_RETRIES);
     }
 
     #[test]
