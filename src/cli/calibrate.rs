@@ -129,13 +129,23 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         ),
     };
     let mut wf = Workflow::new(options);
-    wf.run_to_end(&mut *camera, &mut *light, &mut mover, &mut |o| {
-        println!("{}", o.step);
-        for l in &o.lines {
-            println!("    {l}");
-        }
-    })
-    .context("calibration")?;
+    // One tick per workflow step (the flat field's snapshots are the long one), on a tty only.
+    let bar = super::progress::bar(
+        brushcam::calibration::workflow::Step::ALL.len() as u64,
+        "steps",
+    );
+    bar.set_message("calibrate");
+    let done = wf.run_to_end(&mut *camera, &mut *light, &mut mover, &mut |o| {
+        bar.suspend(|| {
+            println!("{}", o.step);
+            for l in &o.lines {
+                println!("    {l}");
+            }
+        });
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    done.context("calibration")?;
     let saved = wf
         .data()
         .saved

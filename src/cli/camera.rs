@@ -52,7 +52,8 @@ enum CameraCommand {
         /// A .png file for one frame, or a folder for a sequence.
         #[arg(long)]
         output: PathBuf,
-        #[arg(long, default_value_t = 1)]
+        /// Frames to grab (1 to 10000: they are held in memory until written).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10_000))]
         frames: u32,
     },
 }
@@ -214,9 +215,13 @@ fn grab(
         return Ok(());
     }
     let mut grabbed = Vec::with_capacity(frames as usize);
+    let bar = super::progress::bar(frames as u64, "frames");
+    bar.set_message("grab");
     while grabbed.len() < frames as usize {
         grabbed.push(cam.next_frame(wait)?);
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     cam.stop()?;
     let mode = cam.current_mode()?;
     let fps = mode.frame_rates.first().copied().unwrap_or(30.0);

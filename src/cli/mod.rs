@@ -5,6 +5,7 @@ pub mod camera;
 pub mod console;
 pub mod light;
 pub mod mosaic;
+pub mod progress;
 pub mod recover;
 pub mod script;
 pub mod simulate;

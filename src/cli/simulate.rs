@@ -28,6 +28,9 @@ pub enum PathKind {
     Figure8,
 }
 
+/// Most frames one `simulate` run renders (a sequence of 1024x768 frames this long is 80 GB).
+const MAX_FRAMES: u64 = 100_000;
+
 #[derive(clap::Args)]
 pub struct SimulateArgs {
     /// Camera path.
@@ -42,9 +45,11 @@ pub struct SimulateArgs {
     /// grace_hopper.jpg --scale 2` keeps the figure-eight on the print (issue 8's webcam row).
     #[arg(long)]
     scale: Option<f64>,
-    /// Number of frames (default: the path's own).
-    #[arg(long)]
-    frames: Option<usize>,
+    /// Number of frames (default: the path's own), at least 2. The path keeps its speed: a raster
+    /// fits its rows to the frames, a loop or figure-eight grows or shrinks with them, a ramp
+    /// spans the same speeds.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(2..=MAX_FRAMES))]
+    frames: Option<u64>,
     /// Camera model: fo323c (1024x768 Bayer RGGB), webcam (320x240 YUV420P) or webcam_barrel
     /// (the webcam with k1 = -0.06 barrel distortion, written to the [lens] table).
     #[arg(long, default_value = "fo323c")]
@@ -108,6 +113,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     if poses.is_empty() {
         bail!("the path has no frames");
     }
+    warn_off_surface(&poses, &camera, surface.world_size());
 
     let info = SequenceInfo {
         width: camera.width,
@@ -127,14 +133,7 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     let sensor = SensorModel::default();
 
     let total = poses.len() + args.white;
-    let bar = indicatif::ProgressBar::new(total as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg:>8} [{bar:40}] {pos}/{len} frames, {per_sec}, eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
+    let bar = super::progress::bar(total as u64, "frames");
     bar.set_message("frames");
     let renderer = Renderer::new(surface, camera.clone(), sensor.clone(), args.seed);
     let mut scan = Scan::new(renderer, poses, settings, lights);
@@ -176,14 +175,38 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// Warns when the camera's view leaves the surface somewhere on the path (a long `--frames` on
+/// a loop, a small photograph): those frames show the blank beyond the edge.
+fn warn_off_surface(poses: &[Pose], camera: &CameraModel, (w, h): (f64, f64)) {
+    let r = 0.5 * (camera.width as f64).hypot(camera.height as f64);
+    let off = poses
+        .iter()
+        .filter(|p| p.x < r || p.y < r || p.x > w - r || p.y > h - r)
+        .count();
+    if off > 0 {
+        tracing::warn!(
+            "{off} of {} frames see past the surface's edge ({w:.0} x {h:.0} px); fewer --frames \
+             or a larger surface keep the view on it",
+            poses.len()
+        );
+    }
+}
+
 fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> Vec<Pose> {
     let view = (camera.width, camera.height);
     let seed = args.seed;
+    let frames = args.frames.map(|n| n as usize);
+    // A closed path walked in more (fewer) frames is made larger (smaller) in proportion, so its
+    // speed per frame stays the path's own instead of the loop being squeezed into N frames.
+    let stretch = |default: usize| match frames {
+        Some(n) => (n.max(2) - 1) as f64 / (default.max(2) - 1) as f64,
+        None => 1.0,
+    };
     match args.path {
         PathKind::Raster => {
             let d = path::Raster::default();
             path::raster(&path::Raster {
-                frames: args.frames.unwrap_or(d.frames),
+                frames: frames.unwrap_or(d.frames),
                 view,
                 centre,
                 seed,
@@ -195,20 +218,20 @@ fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> V
             // The default loop is sized for the FO323C; scale it with the frame width.
             let k = camera.width as f64 / 1024.0;
             path::closed_loop(&path::ClosedLoop {
-                frames: args.frames.unwrap_or(d.frames),
-                radius_x: d.radius_x * k,
-                radius_y: d.radius_y * k,
-                wobble_px: d.wobble_px * k,
+                frames: frames.unwrap_or(d.frames),
+                radius_x: d.radius_x * k * stretch(d.frames),
+                radius_y: d.radius_y * k * stretch(d.frames),
+                wobble_px: d.wobble_px * k * stretch(d.frames),
                 centre,
                 seed,
                 ..d
             })
         }
-        PathKind::Stationary => path::stationary(args.frames.unwrap_or(300), centre),
+        PathKind::Stationary => path::stationary(frames.unwrap_or(300), centre),
         PathKind::Speedramp => {
             let d = path::SpeedRamp::default();
             path::speed_ramp(&path::SpeedRamp {
-                frames: args.frames.unwrap_or(d.frames),
+                frames: frames.unwrap_or(d.frames),
                 end_speed: args.max_speed,
                 centre,
                 seed,
@@ -218,7 +241,7 @@ fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> V
         PathKind::Rotate => {
             let d = path::RotationRamp::default();
             path::rotation_ramp(&path::RotationRamp {
-                frames: args.frames.unwrap_or(d.frames),
+                frames: frames.unwrap_or(d.frames),
                 centre,
                 ..d
             })
@@ -227,9 +250,9 @@ fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> V
             let d = path::FigureEight::default();
             let k = camera.width as f64 / 320.0;
             path::figure_eight(&path::FigureEight {
-                frames: args.frames.unwrap_or(d.frames),
-                half_width: d.half_width * k,
-                half_height: d.half_height * k,
+                frames: frames.unwrap_or(d.frames),
+                half_width: d.half_width * k * stretch(d.frames),
+                half_height: d.half_height * k * stretch(d.frames),
                 centre,
                 seed,
                 ..d
