@@ -8,6 +8,7 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 
 use brushcam::device::camera::open::{self, CameraSpec};
+use brushcam::device::camera::units::format_number;
 use brushcam::device::camera::{
     CameraHandle, Feature, FeatureMode, MockControl, Setting, TypedUnit, TypedValue,
 };
@@ -174,9 +175,11 @@ fn set(cam: &mut CameraHandle, feature: &str, value: &str) -> anyhow::Result<()>
                 cam.set_absolute(f, v)?;
                 let back = cam.get_absolute(f)?;
                 match TypedValue::display_unit(f, &info) {
-                    TypedUnit::Time(k) => println!("{f} = {} ms", back / k),
-                    TypedUnit::Absolute(u) => println!("{f} = {back} {}", u.symbol()),
-                    _ => println!("{f} = {back}"),
+                    TypedUnit::Time(k) => println!("{f} = {} ms", format_number(back / k)),
+                    TypedUnit::Absolute(u) => {
+                        println!("{f} = {} {}", format_number(back), u.symbol())
+                    }
+                    _ => println!("{f} = {}", format_number(back)),
                 }
             }
         }

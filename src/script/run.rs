@@ -13,6 +13,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::device::camera::units::format_number;
 use crate::device::camera::{
     CameraEvent, CameraHandle, Feature, FeatureInfo, Setting, TypedUnit, TypedValue,
 };
@@ -1404,9 +1405,11 @@ pub fn flatness(rgb: &[u8], w: usize, h: usize, cell: usize, border: usize) -> f
 /// An absolute read-back in the feature's display unit (`5 ms`, `6 dB`).
 fn display_text(feature: Feature, info: &FeatureInfo, v: f64) -> String {
     match TypedValue::display_unit(feature, info) {
-        TypedUnit::Time(f) => format!("{} ms", v / f),
-        TypedUnit::Absolute(u) => format!("{v} {}", u.symbol()).trim_end().to_string(),
-        _ => format!("{v}"),
+        TypedUnit::Time(f) => format!("{} ms", format_number(v / f)),
+        TypedUnit::Absolute(u) => format!("{} {}", format_number(v), u.symbol())
+            .trim_end()
+            .to_string(),
+        _ => format_number(v),
     }
 }
 

@@ -125,7 +125,11 @@ impl ValueError {
     }
 }
 
-/// Shortest text of a number that reads back the same to six significant digits.
+/// Shortest text of a number to six significant digits (`5`, not `5.000000000000001`).
+pub fn format_number(v: f64) -> String {
+    num(v)
+}
+
 fn num(v: f64) -> String {
     if v == 0.0 || !v.is_finite() {
         return format!("{v}");
