@@ -60,7 +60,10 @@ fn the_fo323c_profile_applies_when_run_from_another_folder() {
     );
     assert!(!err.contains("believing"), "{err}");
     // The quirk is applied: white balance (claimed absent) is corrected to present.
-    assert!(out.lines().any(|l| l.starts_with("white_balance_ub")), "{out}");
+    assert!(
+        out.lines().any(|l| l.starts_with("white_balance_ub")),
+        "{out}"
+    );
 }
 
 #[test]
@@ -94,7 +97,13 @@ fn an_unmatched_camera_is_named_in_a_warning() {
     // A --profiles folder that does not exist is an error, not a silent fallback.
     let o = camera(
         dir.path(),
-        &["--camera", "mock:webcam", "--profiles", "nowhere", "features"],
+        &[
+            "--camera",
+            "mock:webcam",
+            "--profiles",
+            "nowhere",
+            "features",
+        ],
     );
     assert!(!o.status.success());
     assert!(text(&o).1.contains("nowhere"), "{:?}", text(&o));

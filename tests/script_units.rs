@@ -29,7 +29,9 @@ fn every_spelling_of_five_milliseconds_sets_the_same_register() {
     let mut r = runner(dir.path());
     ok(&mut r, "connect mock fo323c");
     // The simulated FO323C: 10 us per raw step, so 5 ms is raw 500.
-    for spelling in ["5", "5ms", "5 ms", "0.005s", "5000us", "5.0", "raw:500", "500 raw"] {
+    for spelling in [
+        "5", "5ms", "5 ms", "0.005s", "5000us", "5.0", "raw:500", "500 raw",
+    ] {
         ok(&mut r, "set camera shutter raw:1");
         let msg = ok(&mut r, &format!("set camera shutter {spelling}"));
         ok(&mut r, "expect camera shutter raw equals 500");
@@ -90,7 +92,10 @@ fn bad_values_are_parse_errors_naming_the_column() {
     let e = parse("set camera shutter 5parsecs\n", Path::new("u.bscr"))
         .unwrap_err()
         .to_string();
-    assert!(e.starts_with("u.bscr:1:20: `5parsecs` is not a value"), "{e}");
+    assert!(
+        e.starts_with("u.bscr:1:20: `5parsecs` is not a value"),
+        "{e}"
+    );
 }
 
 #[test]

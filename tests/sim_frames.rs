@@ -53,7 +53,11 @@ fn a_short_loop_keeps_the_loop_speed() {
         "--output",
         out.to_str().unwrap(),
     ]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let s = Sequence::open(&out).unwrap();
     assert_eq!(s.len(), 60);
     let truth = s.truth().unwrap().unwrap();

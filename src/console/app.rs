@@ -645,11 +645,7 @@ impl App {
                         .map_err(|e| e.to_string()),
                     Err(e) => Err(e.to_string()),
                 };
-                self.feature_result(
-                    i,
-                    result,
-                    &format!("{} = {typed}", row.feature),
-                );
+                self.feature_result(i, result, &format!("{} = {typed}", row.feature));
             }
             Focus::Light => {
                 let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];

@@ -98,15 +98,12 @@ fn default_profiles() -> Option<PathBuf> {
     dir.is_dir().then_some(dir)
 }
 
+/// `dir` first, then the profile search path (`ProfileLibrary::search`): an installed console
+/// run from any folder still finds the shipped profiles.
 fn profile_choice(dir: Option<&Path>) -> Result<ProfileChoice, ConsoleError> {
-    match dir {
-        Some(d) => Ok(ProfileChoice::Library(
-            ProfileLibrary::load_dir(d).map_err(ConsoleError::Camera)?,
-        )),
-        None => Ok(ProfileChoice::Fixed(
-            crate::device::camera::CameraProfile::neutral(),
-        )),
-    }
+    Ok(ProfileChoice::Library(
+        ProfileLibrary::search(dir).map_err(ConsoleError::Camera)?,
+    ))
 }
 
 impl Rig {

@@ -336,7 +336,10 @@ const SHIPPED: &[(&str, &str)] = &[
         "foculus-fo323c.toml",
         include_str!("../../../configs/cameras/foculus-fo323c.toml"),
     ),
-    ("mock.toml", include_str!("../../../configs/cameras/mock.toml")),
+    (
+        "mock.toml",
+        include_str!("../../../configs/cameras/mock.toml"),
+    ),
 ];
 
 /// The folders quirk profiles are looked for in, first first: `explicit` (`--profiles DIR`, a
@@ -522,7 +525,10 @@ mod tests {
         let lib = ProfileLibrary::search_dirs(&[dir.path().to_path_buf()]).unwrap();
         assert_eq!(lib.find(&fo323c()).description, "mine");
         // mock.toml comes from the compiled-in copies.
-        assert!(lib.profiles.iter().any(|p| p.name() == "built-in:mock.toml"));
+        assert!(lib
+            .profiles
+            .iter()
+            .any(|p| p.name() == "built-in:mock.toml"));
         // Without it the shipped one applies, from any folder.
         let empty = tempfile::tempdir().unwrap();
         let lib = ProfileLibrary::search_dirs(&[empty.path().to_path_buf()]).unwrap();

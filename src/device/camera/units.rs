@@ -326,7 +326,9 @@ mod tests {
     #[test]
     fn every_spelling_of_five_milliseconds_is_five_milliseconds() {
         let info = shutter();
-        for t in ["5", "5ms", "5 ms", "0.005s", "5000us", "5000 µs", "5e-3s", "5.0"] {
+        for t in [
+            "5", "5ms", "5 ms", "0.005s", "5000us", "5000 µs", "5e-3s", "5.0",
+        ] {
             match set(t, Feature::Shutter, &info) {
                 Ok(Setting::Absolute(s)) => assert!((s - 0.005).abs() < 1e-15, "{t}: {s}"),
                 other => panic!("{t}: {other:?}"),
@@ -340,8 +342,14 @@ mod tests {
     fn range_errors_speak_the_unit_typed() {
         let info = shutter();
         let e = |t: &str| set(t, Feature::Shutter, &info).unwrap_err().to_string();
-        assert_eq!(e("5000"), "shutter 5000 is out of range: 0.01 ms to 1000 ms");
-        assert_eq!(e("5000ms"), "shutter 5000ms is out of range: 0.01 ms to 1000 ms");
+        assert_eq!(
+            e("5000"),
+            "shutter 5000 is out of range: 0.01 ms to 1000 ms"
+        );
+        assert_eq!(
+            e("5000ms"),
+            "shutter 5000ms is out of range: 0.01 ms to 1000 ms"
+        );
         assert_eq!(e("2s"), "shutter 2s is out of range: 0.00001 s to 1 s");
         assert_eq!(e("5us"), "shutter 5us is out of range: 10 us to 1000000 us");
         assert_eq!(
@@ -403,7 +411,17 @@ mod tests {
 
     #[test]
     fn garbage_is_a_syntax_error_quoting_it() {
-        for t in ["", "ms", "five", "5 parsecs", "inf", "NaN ms", "raw:", "raw:x", "--5"] {
+        for t in [
+            "",
+            "ms",
+            "five",
+            "5 parsecs",
+            "inf",
+            "NaN ms",
+            "raw:",
+            "raw:x",
+            "--5",
+        ] {
             let e = TypedValue::parse(t).unwrap_err();
             assert!(matches!(e, ValueError::Syntax { .. }), "{t}: {e:?}");
         }
