@@ -34,10 +34,29 @@ fn headless_calibration_of_the_simulated_scanner() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&first.stderr)
     );
-    for n in 1..=8 {
+    // Every step's heading on a line of its own, in order, each followed by its result lines
+    // (indented). The titles are written out here, not taken from `Step`, so that a renamed or
+    // renumbered step shows.
+    const STEPS: [&str; 8] = [
+        "1. neutral camera",
+        "2. illumination (last linear level)",
+        "3. gain",
+        "4. white balance",
+        "5. exposure bound (Eq. 22)",
+        "6. white balance recheck",
+        "7. flat field",
+        "8. save profile",
+    ];
+    let lines: Vec<&str> = stdout.lines().collect();
+    let mut at = 0;
+    for step in STEPS {
+        let Some(k) = lines[at..].iter().position(|l| *l == step) else {
+            panic!("step {step:?} missing or out of order after line {at}:\n{stdout}");
+        };
+        at += k + 1;
         assert!(
-            stdout.contains(&format!("\n{n}. ")) || stdout.starts_with("1. "),
-            "step {n} missing:\n{stdout}"
+            lines.get(at).is_some_and(|l| l.starts_with("    ") && !l.trim().is_empty()),
+            "step {step:?} printed no result:\n{stdout}"
         );
     }
     assert!(

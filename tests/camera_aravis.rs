@@ -29,18 +29,17 @@ impl Drop for FakeCamera {
     }
 }
 
-fn start_fake() -> Option<FakeCamera> {
+/// Starts the fake camera; a machine without it fails the test (it cannot run, so it must not
+/// pass): `scripts/test.sh` installs it.
+fn start_fake() -> FakeCamera {
     match Command::new(FAKE)
         .args(["-i", ADDRESS])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
     {
-        Ok(child) => Some(FakeCamera(child)),
-        Err(e) => {
-            eprintln!("skipping: cannot run {FAKE} ({e}); install Debian's aravis-tools");
-            None
-        }
+        Ok(child) => FakeCamera(child),
+        Err(e) => panic!("cannot run {FAKE} ({e}): install Debian's aravis-tools"),
     }
 }
 
@@ -68,7 +67,7 @@ fn open_when_ready() -> Result<CameraHandle, CameraError> {
 
 #[test]
 fn fake_gige_camera_features_and_100_frames_into_the_engine() {
-    let Some(_fake) = start_fake() else { return };
+    let _fake = start_fake();
     let mut cam = open_when_ready().expect("fake camera opens by address");
     let id = cam.identity().clone();
     assert_eq!(id.backend, "aravis");

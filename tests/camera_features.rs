@@ -168,7 +168,11 @@ fn readback_catches_a_set_that_did_not_take() {
 #[test]
 fn hanging_call_times_out_naming_the_feature() {
     let control = MockControl::new(MockSpec::fo323c());
-    let text = "[match]\n[features.gain]\ntimeout_ms = 50\n";
+    // The gate holds a hung call until it is released, so a hung call times out whatever the
+    // timeout is; the timeout only decides how long the test waits for it (twice) and must not
+    // decide whether an ordinary call on a loaded machine finishes in time: 1 s, as the FO323C's
+    // own shutter timeout.
+    let text = "[match]\n[features.gain]\ntimeout_ms = 1000\n";
     let profile = CameraProfile::parse(Path::new("hang.toml"), text).unwrap();
     let mut cam = open(&control, ProfileChoice::Fixed(profile));
     cam.set_raw(Feature::Gain, 10).unwrap();

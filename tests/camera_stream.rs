@@ -187,9 +187,18 @@ fn slow_consumer_loses_oldest_frames_not_memory() {
     let control = mock();
     let mut cam = open(&control, 2);
     cam.start().unwrap();
-    // Let the device run ahead: wait until it has delivered well past the queue size.
+    // Let the device run ahead: wait until it has delivered well past the queue size. The
+    // deadline only turns a stalled device into a loud failure instead of a hang; nothing is
+    // decided by how long the wait took.
+    let deadline = std::time::Instant::now() + 6 * WAIT;
     while cam.stats().delivered < 50 {
-        std::thread::yield_now();
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the device delivered only {:?} in {:?}",
+            cam.stats(),
+            6 * WAIT
+        );
+        std::thread::sleep(Duration::from_millis(1));
     }
     cam.stop().unwrap();
     let s = cam.stats();

@@ -31,6 +31,26 @@ fn simulate(dir: &Path, path: &str, frames: u32) {
     );
 }
 
+/// `(position RMSE, max)` in px from the line `accuracy against truth.csv: position RMSE R px,
+/// max M px, ...` the mosaic command prints.
+fn accuracy(stdout: &str) -> (f64, f64) {
+    let line = stdout
+        .lines()
+        .find_map(|l| l.strip_prefix("accuracy against truth.csv: "))
+        .unwrap_or_else(|| panic!("no accuracy against truth.csv printed:\n{stdout}"));
+    let number_after = |key: &str| -> f64 {
+        let rest = line
+            .split(key)
+            .nth(1)
+            .unwrap_or_else(|| panic!("no {key:?} in {line:?}"));
+        rest.split_whitespace()
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no number after {key:?} in {line:?}"))
+    };
+    (number_after("position RMSE "), number_after(", max "))
+}
+
 #[test]
 fn sequence_to_mosaic_and_poses() {
     let tmp = tempfile::tempdir().unwrap();
@@ -54,9 +74,16 @@ fn sequence_to_mosaic_and_poses() {
             String::from_utf8_lossy(&out.stderr)
         );
         assert!(stdout.contains("60 frames"), "{stdout}");
+        let (rmse, max) = accuracy(&stdout);
+        eprintln!("{preset}: position RMSE {rmse} px, max {max} px");
+        // MEASURED_BOUNDS
+        let (rmse_bound, max_bound) = match preset {
+            "default" => (1.0, 1.0),
+            _ => (10.0, 10.0),
+        };
         assert!(
-            stdout.contains("position RMSE"),
-            "accuracy against truth.csv printed: {stdout}"
+            rmse < rmse_bound && max < max_bound,
+            "{preset}: accuracy against truth.csv {rmse} / {max} px, bound {rmse_bound} / {max_bound}:\n{stdout}"
         );
         let csv = std::fs::read_to_string(&poses).unwrap();
         let mut lines = csv.lines();

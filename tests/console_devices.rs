@@ -217,10 +217,8 @@ mod aravis {
             .spawn()
         {
             Ok(c) => FakeCamera(c),
-            Err(e) => {
-                eprintln!("skipping: cannot run {FAKE} ({e}); install Debian's aravis-tools");
-                return;
-            }
+            // A test that cannot run must not pass: scripts/test.sh installs the fake camera.
+            Err(e) => panic!("cannot run {FAKE} ({e}): install Debian's aravis-tools"),
         };
         let dir = tempfile::tempdir().unwrap();
         let path = write(

@@ -40,10 +40,11 @@ fn saved_files(root: &Path) -> Vec<String> {
 
 #[test]
 fn console_in_tmux_mosaics_saves_and_quits() {
-    if tmux(&["-V"]).is_none() {
-        eprintln!("tmux not installed: skipping the end-to-end console test");
-        return;
-    }
+    // A test that cannot run must not pass: scripts/test.sh installs tmux.
+    assert!(
+        tmux(&["-V"]).is_some(),
+        "tmux is not installed: the end-to-end console test needs it (apt-get install tmux)"
+    );
     let dir = tempfile::tempdir().unwrap();
     let sessions = dir.path().join("sessions");
     let name = format!("brushcam-e2e-{}", std::process::id());

@@ -238,10 +238,11 @@ fn checkpointed_mosaic(dir: &Path, c: &Checkpoint, tile_size: usize) -> Canvas {
 
 #[test]
 fn sigkill_of_the_console_mid_scan_then_recover_and_restart_restore_the_checkpoint() {
-    if tmux(&["-V"]).is_none() {
-        eprintln!("tmux not installed: skipping the console SIGKILL test");
-        return;
-    }
+    // A test that cannot run must not pass: scripts/test.sh installs tmux.
+    assert!(
+        tmux(&["-V"]).is_some(),
+        "tmux is not installed: the console SIGKILL test needs it (apt-get install tmux)"
+    );
     let tmp = tempfile::tempdir().unwrap();
     let sessions = tmp.path().join("sessions");
     let name = format!("brushcam-crash-{}", std::process::id());

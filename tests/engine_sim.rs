@@ -3,7 +3,7 @@
 //! limits), each run with the thesis' method (`EngineConfig::thesis()`, issue 2's baseline) and
 //! with the default keyframe method (issue 8's targets) on the same frames.
 //!
-//! The photograph is placed as if printed at 300 dpi (scale 1.5, see ../shared/surfaces/README).
+//! The photograph is placed as if printed at 300 dpi (scale 1.5): tests/fixtures/grace_hopper.jpg.
 
 mod common;
 
@@ -12,7 +12,7 @@ use brushcam::mosaic::EngineConfig;
 use brushcam::sim::path;
 use common::*;
 
-fn surface() -> Option<std::sync::Arc<brushcam::sim::Surface>> {
+fn surface() -> std::sync::Arc<brushcam::sim::Surface> {
     photograph(1.5)
 }
 
@@ -28,7 +28,7 @@ fn calibrated(
 
 #[test]
 fn raster_sweep() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let poses = centred(path::raster(&path::Raster::default()), &surface);
     let s = scan(surface, poses, 11);
     let (s, flat) = calibrated(s);
@@ -52,7 +52,7 @@ fn raster_sweep() {
 
 #[test]
 fn closed_loop() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let poses = centred(path::closed_loop(&path::ClosedLoop::default()), &surface);
     let s = scan(surface, poses, 12);
     let (s, flat) = calibrated(s);
@@ -84,7 +84,7 @@ fn closed_loop() {
 
 #[test]
 fn stationary_drift() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let (cx, cy) = surface.world_centre();
     let s = scan(surface, path::stationary(300, (cx, cy)), 13);
     let (s, flat) = calibrated(s);
@@ -115,7 +115,7 @@ fn stationary_drift() {
 /// accumulates nothing, because every frame is registered against the keyframe.
 #[test]
 fn slow_creep_is_followed_through_the_still_hold() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let (cx, cy) = surface.world_centre();
     // 0.003 px and 2e-6 rad a frame: 0.7 px and 0.02 degrees over the run.
     let poses: Vec<_> = (0..200)
@@ -154,7 +154,7 @@ fn slow_creep_is_followed_through_the_still_hold() {
 
 #[test]
 fn speed_ramp() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let p = path::SpeedRamp {
         end_speed: 200.0,
         ..path::SpeedRamp::default()
@@ -184,7 +184,7 @@ fn speed_ramp() {
 
 #[test]
 fn rotation_ramp() {
-    let Some(surface) = surface() else { return };
+    let surface = surface();
     let p = path::RotationRamp {
         max_rate_deg: 5.0,
         ..path::RotationRamp::default()

@@ -2,7 +2,7 @@
 //! figure-eight over a real photograph. The engine must reach a position RMSE of 0.5 px with the
 //! lens corrected in the image pipeline, and does worse on the same frames without the correction.
 //!
-//! The photograph (../shared/surfaces/grace_hopper.jpg, 512x600) is placed at 2 camera pixels per
+//! The photograph (tests/fixtures/grace_hopper.jpg, 512x600) is placed at 2 camera pixels per
 //! image pixel, as if printed at about 18x21 cm, so that the whole default figure-eight (600 x 400
 //! px plus the view) stays on the print.
 
@@ -72,8 +72,8 @@ struct Webcam {
     lens: LensModel,
 }
 
-fn render_figure_eight() -> Option<Webcam> {
-    let surface = common::photograph(2.0)?;
+fn render_figure_eight() -> Webcam {
+    let surface = common::photograph(2.0);
     let camera = CameraModel::webcam_barrel();
     let lens: LensModel = camera.lens.expect("webcam_barrel has a lens").into();
     let lights = LightLevels::square(0.6);
@@ -85,12 +85,12 @@ fn render_figure_eight() -> Option<Webcam> {
     let renderer = Renderer::new(surface, camera, SensorModel::default(), 21);
     let scan = Scan::new(renderer, poses, SensorSettings::default(), lights);
     let (frames, truth) = scan.render_all();
-    Some(Webcam {
+    Webcam {
         frames,
         truth,
         flat,
         lens,
-    })
+    }
 }
 
 fn metrics(track: &[(Pose, TrackStatus)], truth: &[Pose]) -> TrackMetrics {
@@ -99,9 +99,7 @@ fn metrics(track: &[(Pose, TrackStatus)], truth: &[Pose]) -> TrackMetrics {
 
 #[test]
 fn figure_eight_reaches_half_a_pixel_with_lens_correction() {
-    let Some(w) = render_figure_eight() else {
-        return;
-    };
+    let w = render_figure_eight();
     let config = EngineConfig::default();
     let corrected = metrics(
         &run(&config, Some(w.flat.clone()), Some(&w.lens), &w.frames),
@@ -141,9 +139,7 @@ fn corrected_frame_matches_an_ideal_lens() {
     // The whole convention chain (principal point, direction of the map, pose centre): a frame
     // through the barrel lens, corrected, must look like the same view through an ideal lens, as
     // closely as two renders of the ideal lens with different noise do.
-    let Some(surface) = common::photograph(2.0) else {
-        return;
-    };
+    let surface = common::photograph(2.0);
     let (cx, cy) = surface.world_centre();
     let pose = Pose::new(cx + 37.3, cy - 21.6, 0.05);
     let settings = SensorSettings::default();
@@ -205,7 +201,7 @@ fn position_rmse(report: &str) -> f64 {
 
 #[test]
 fn mosaic_cli_corrects_the_recorded_lens_unless_told_not_to() {
-    // The builtin surface, so that this runs without ../shared/surfaces.
+    // The builtin surface: what `brushcam simulate` scans by default.
     let tmp = tempfile::tempdir().unwrap();
     let seq = tmp.path().join("seq");
     let os = |s: &str| std::ffi::OsString::from(s);

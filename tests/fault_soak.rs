@@ -1,10 +1,11 @@
 //! Soak: a long simulated scan (100 000 frames by default) circling over the same area, with the
 //! crash-safe session journalling and checkpointing, whose memory must stay flat once the covered
-//! area stops growing. Opt-in, minutes long, not in default CI:
+//! area stops growing. Opt-in, minutes long, not in default CI: `#[ignore]`d, so that a default
+//! run reports it as ignored rather than passed.
 //!
 //! ```text
-//! BRUSHCAM_SOAK=1 cargo test --release --test fault_soak -- --nocapture
-//! BRUSHCAM_SOAK=1 BRUSHCAM_SOAK_FRAMES=200000 cargo test --release --test fault_soak -- --nocapture
+//! cargo test --release --test fault_soak -- --ignored --nocapture
+//! BRUSHCAM_SOAK_FRAMES=200000 cargo test --release --test fault_soak -- --ignored --nocapture
 //! ```
 //! Frames are cut from a texture at 160x120 (the cheap path: no sensor simulation), so the run
 //! measures the engine, canvas, queue and session, not the renderer.
@@ -51,11 +52,8 @@ fn texture(w: usize, h: usize) -> Vec<u8> {
 }
 
 #[test]
+#[ignore = "soak, minutes long: cargo test --release --test fault_soak -- --ignored"]
 fn memory_stays_flat_over_a_long_scan() {
-    if std::env::var_os("BRUSHCAM_SOAK").is_none() {
-        eprintln!("skipping the soak: set BRUSHCAM_SOAK=1 (see the file's header)");
-        return;
-    }
     let frames: u64 = std::env::var("BRUSHCAM_SOAK_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())

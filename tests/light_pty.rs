@@ -6,7 +6,9 @@
 #![cfg(unix)]
 
 use std::io::{Read, Write};
-use std::sync::{Mutex, MutexGuard, PoisonError};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use brushcam::device::light::mock::{ByteFaults, MockOptions};
@@ -44,6 +46,80 @@ fn start(
     let name = mock.port_name().to_string();
     let host = SerialLightController::new(port, &name, cfg).expect("handshake with the mock");
     (mock, host)
+}
+
+/// A line between the host and the mock that holds every reply back until the host sends again:
+/// the host's next bytes (a retry, or the next request) prove that it has stopped waiting for
+/// what came before, so each first attempt's reply arrives after that attempt's timeout however
+/// loaded the machine is. An explicit handshake in place of a race between a reply delay and the
+/// host's timeout. Bytes are passed on in order and none is lost, only delayed.
+struct HoldingRelay {
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl HoldingRelay {
+    /// Relays between `device` (the mock's host end) and a new pair; returns the host's end.
+    fn spawn(mut device: TTYPort) -> (HoldingRelay, TTYPort) {
+        let (mut host, host_end) = TTYPort::pair().expect("pty pair");
+        // Poll periods of the relay loop, not test timing.
+        serialport::SerialPort::set_timeout(&mut host, Duration::from_millis(2)).unwrap();
+        serialport::SerialPort::set_timeout(&mut device, Duration::from_millis(2)).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let idle = |e: &std::io::Error| {
+                    matches!(
+                        e.kind(),
+                        std::io::ErrorKind::TimedOut
+                            | std::io::ErrorKind::WouldBlock
+                            | std::io::ErrorKind::Interrupted
+                    )
+                };
+                let mut held = Vec::new();
+                let mut buf = [0u8; 256];
+                while !stop.load(Ordering::Acquire) {
+                    match host.read(&mut buf) {
+                        Ok(n) if n > 0 => {
+                            // The host moved on: what the device said before goes out now.
+                            if host.write_all(&held).is_err() {
+                                return;
+                            }
+                            held.clear();
+                            if device.write_all(&buf[..n]).is_err() {
+                                return;
+                            }
+                        }
+                        Ok(_) => {}
+                        Err(e) if idle(&e) => {}
+                        Err(_) => return,
+                    }
+                    match device.read(&mut buf) {
+                        Ok(n) => held.extend_from_slice(&buf[..n]),
+                        Err(e) if idle(&e) => {}
+                        Err(_) => return,
+                    }
+                }
+            })
+        };
+        (
+            HoldingRelay {
+                stop,
+                thread: Some(thread),
+            },
+            host_end,
+        )
+    }
+}
+
+impl Drop for HoldingRelay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
 }
 
 fn recording() -> MockOptions {
@@ -320,19 +396,28 @@ fn channel_faults_are_reported_and_shorts_refuse_power() {
 #[test]
 fn late_replies_are_matched_by_sequence_number() {
     let _g = serial();
-    let plan = FaultPlan {
-        reply_delay: Duration::from_millis(60),
-        ..FaultPlan::default()
-    };
-    let (mock, mut host) = start(recording(), plan, &config(40, 4));
+    let (mock, device_end) = PtyMock::spawn(recording(), FaultPlan::default()).expect("pty pair");
+    let (_relay, host_end) = HoldingRelay::spawn(device_end);
+    // The timeout is what every first attempt waits; it decides nothing (the relay holds the
+    // reply until the retry), and the retry's reply, already on its way, gets 4 more attempts.
+    let cfg = config(100, 4);
+    let mut host =
+        SerialLightController::new(host_end, mock.port_name(), &cfg).expect("handshake via relay");
     let dev = mock.device().clone();
+    let before = host.stats().retries;
     // Every reply comes after the first attempt's timeout; the retry is recognised by the device and
     // answered without acting twice, and the stale duplicate reply is skipped by the next request.
     for level in 1..6 {
         host.set(Segment::North, level).unwrap();
         assert_eq!(host.get().unwrap()[Segment::North], level);
     }
-    assert!(host.stats().retries >= 5, "{:?}", host.stats());
+    // Each of the 10 requests was retried at least once (more only if a retry's reply, held for
+    // nothing, was slower than 100 ms).
+    assert!(
+        host.stats().retries - before >= 10,
+        "{:?}",
+        host.stats()
+    );
     // Power-on zeros, then one apply per set: no retry applied twice.
     let applied: Vec<(u8, u8)> = dev.applied()[5..].to_vec();
     assert_eq!(applied, (1..6).map(|l| (0, l)).collect::<Vec<_>>());
@@ -341,7 +426,9 @@ fn late_replies_are_matched_by_sequence_number() {
 #[test]
 fn a_silent_device_times_out_and_an_unplugged_one_is_not_connected() {
     let _g = serial();
-    let (mut mock, mut host) = start(recording(), FaultPlan::default(), &config(30, 2));
+    // The silent device times out whatever the timeout is; 200 ms keeps the answering device's
+    // replies well inside it on a loaded machine.
+    let (mut mock, mut host) = start(recording(), FaultPlan::default(), &config(200, 2));
     mock.set_silent(true);
     let e = host.set(Segment::West, 3).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Timeout);

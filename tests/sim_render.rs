@@ -456,7 +456,38 @@ fn scan_yields_frames_with_relative_truth() {
     let (frames, truth) = scan.render_all();
     assert_eq!(frames.len(), 12);
     assert_eq!(truth[0], Pose::ORIGIN);
-    assert_eq!(truth, path::relative_truth(&poses));
+    // The truth is each pose seen from the first, written out here (not through `geometry`):
+    // the offset rotated back by the first pose's angle, and the angle difference.
+    let expect = |p: &Pose, o: &Pose| {
+        let (s, c) = o.theta.sin_cos();
+        let (dx, dy) = (p.x - o.x, p.y - o.y);
+        (c * dx + s * dy, -s * dx + c * dy, p.theta - o.theta)
+    };
+    let same_angle = |a: f64, b: f64| {
+        let d = (a - b).rem_euclid(TAU);
+        d.min(TAU - d) < 1e-12
+    };
+    for (k, (t, p)) in truth.iter().zip(&poses).enumerate() {
+        let (x, y, theta) = expect(p, &poses[0]);
+        assert!(
+            (t.x - x).abs() < 1e-9 && (t.y - y).abs() < 1e-9 && same_angle(t.theta, theta),
+            "frame {k}: truth {t:?}, expected ({x}, {y}, {theta})"
+        );
+    }
+    // The same from a rotated first pose, where the rotation matters.
+    let turned: Vec<Pose> = poses
+        .iter()
+        .map(|p| Pose::new(p.x, p.y, p.theta + 0.7))
+        .collect();
+    let rel = path::relative_truth(&turned);
+    assert!(rel.iter().skip(1).any(|p| p.x.abs() > 1.0 && p.y.abs() > 1.0));
+    for (k, (t, p)) in rel.iter().zip(&turned).enumerate() {
+        let (x, y, theta) = expect(p, &turned[0]);
+        assert!(
+            (t.x - x).abs() < 1e-9 && (t.y - y).abs() < 1e-9 && same_angle(t.theta, theta),
+            "rotated frame {k}: {t:?}, expected ({x}, {y}, {theta})"
+        );
+    }
     assert_eq!(frames[11].sequence, 11);
 }
 
@@ -465,21 +496,37 @@ fn builtin_surface_is_large_and_real_images_load() {
     let s = Surface::builtin(3);
     let (w, h) = s.texels();
     assert!(w >= 4000 && h >= 3000);
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/surfaces");
-    let page = dir.join("printed_page_457dpi.png");
-    if !page.exists() {
-        eprintln!("skipping the real-image part: {} is absent", dir.display());
-        return;
+    // The generated printed page: a portrait page at the scanner's resolution, deterministic,
+    // white paper with dark text covering a few per cent of it.
+    let page = Surface::printed_page(457);
+    assert_eq!(page.texels(), (3000, 4000));
+    assert_eq!(page.world_size(), (3000.0, 4000.0));
+    let again = Surface::printed_page(457);
+    let other = Surface::printed_page(458);
+    let (mut ink, mut differs) = (0usize, false);
+    for j in (0..4000).step_by(7) {
+        for i in (0..3000).step_by(5) {
+            let g = page.texel(1, i, j);
+            assert_eq!(g, again.texel(1, i, j), "seeded: ({i}, {j})");
+            differs |= g != other.texel(1, i, j);
+            ink += (g < 0.3) as usize;
+        }
     }
-    let s = Surface::from_image_file(&page, 1.0).unwrap();
-    assert_eq!(s.texels(), (3000, 4000));
-    let g = Surface::from_image_file(&dir.join("grace_hopper.jpg"), 8.0).unwrap();
+    let samples = (4000 / 7 + 1) * (3000 / 5);
+    let ink_share = ink as f64 / samples as f64;
+    eprintln!("generated printed page: ink covers {ink_share:.4} of it");
+    assert!(differs, "another seed, another page");
+    assert!((0.02..0.3).contains(&ink_share), "ink covers {ink_share}");
+    let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
+    assert!(photo.is_file(), "test fixture {} is missing", photo.display());
+    let g = Surface::from_image_file(&photo, 8.0).unwrap();
     assert_eq!(g.world_size(), (4096.0, 4800.0));
     // Downscaling for the webcam prefilters to about the requested size.
-    let small = Surface::from_image_file(&page, 0.31).unwrap();
+    let small = Surface::from_image_file(&photo, 0.31).unwrap();
+    assert_eq!(small.texels(), (159, 186), "512x600 texels shrunk by 0.31");
     let (ww, wh) = small.world_size();
     assert!(
-        (ww - 930.0).abs() < 1.0 && (wh - 1240.0).abs() < 1.0,
+        (ww - 158.72).abs() < 1e-9 && (wh - 186.0).abs() < 1e-9,
         "{ww} {wh}"
     );
 }

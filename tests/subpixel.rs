@@ -1,7 +1,7 @@
-//! Issue 8's sub-pixel study on real texture (../shared/surfaces/): bias and spread of the thesis'
-//! inverse-SSE refinement against the parabola fit, a per-template inverse-compositional
-//! Lucas-Kanade step and the engine's direct registration, on known sub-pixel shifts with 8-bit
-//! noise. Run with `--nocapture` to see the tables (markdown, for the closing note).
+//! Issue 8's sub-pixel study on real texture (the photograph in tests/fixtures/ and a generated
+//! printed page): bias and spread of the thesis' inverse-SSE refinement against the parabola fit,
+//! a per-template inverse-compositional Lucas-Kanade step and the engine's direct registration, on
+//! known sub-pixel shifts with 8-bit noise. Run with `--nocapture` to see the tables (markdown, for the closing note).
 //!
 //! The thresholds come from measured runs (see the report) with a safety factor; what is asserted
 //! is the ordering the issue asks for, not the exact numbers.
@@ -12,21 +12,18 @@ use brushcam::mosaic::subpixel::{study, Estimator, StudyConfig, StudyTable};
 use brushcam::sim::Surface;
 
 fn surfaces() -> Vec<(&'static str, Surface)> {
-    let mut out = Vec::new();
-    if let Some(p) = common::shared_surface("grace_hopper.jpg") {
+    vec![
         // As printed at 300 dpi (the engine tests' placement).
-        out.push((
+        (
             "photograph (grace_hopper.jpg, scale 1.5)",
-            Surface::from_image_file(&p, 1.5).expect("photograph loads"),
-        ));
-    }
-    if let Some(p) = common::shared_surface("printed_page_457dpi.png") {
-        out.push((
-            "printed page (printed_page_457dpi.png, scale 1)",
-            Surface::from_image_file(&p, 1.0).expect("page loads"),
-        ));
-    }
-    out
+            Surface::from_image_file(&common::fixture("grace_hopper.jpg"), 1.5)
+                .expect("photograph loads"),
+        ),
+        (
+            "printed page (generated, seed 457, scale 1)",
+            Surface::printed_page(common::PRINTED_PAGE_SEED),
+        ),
+    ]
 }
 
 fn run(config: &StudyConfig) -> Vec<(&'static str, StudyTable)> {
@@ -42,9 +39,7 @@ fn run(config: &StudyConfig) -> Vec<(&'static str, StudyTable)> {
 fn lk_beats_inverse_sse_on_real_texture() {
     let config = StudyConfig::default();
     let tables = run(&config);
-    if tables.is_empty() {
-        return;
-    }
+    assert_eq!(tables.len(), 2, "both surfaces studied");
     for (name, t) in &tables {
         println!(
             "\n{}\n",

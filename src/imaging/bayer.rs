@@ -957,9 +957,8 @@ mod tests {
             256,
             192,
         )];
-        if let Some((rgb, w, h)) = hopper() {
-            scenes.push(("grace_hopper.jpg".to_string(), rgb, w, h));
-        }
+        let (rgb, w, h) = hopper();
+        scenes.push(("grace_hopper.jpg".to_string(), rgb, w, h));
         for (name, truth, w, h) in scenes {
             for p in BayerPattern::ALL {
                 let raw = mosaic(&truth, w, h, p);

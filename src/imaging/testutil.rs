@@ -106,20 +106,17 @@ pub fn psnr(a: &[u8], b: &[u8], w: usize, h: usize, channels: usize, margin: usi
     10.0 * (255.0f64 * 255.0 / mse).log10()
 }
 
-/// The RGB photograph from `/work/shared/surfaces`, or `None` (with a message) when absent.
-pub fn hopper() -> Option<(Vec<u8>, usize, usize)> {
-    let path = std::path::Path::new("/work/shared/surfaces/grace_hopper.jpg");
-    if !path.exists() {
-        println!("skipping: {} is absent", path.display());
-        return None;
-    }
-    let img = match image::open(path) {
+/// The RGB photograph shipped with the tests (`tests/fixtures/grace_hopper.jpg`, found from the
+/// crate's folder). A missing or unreadable fixture panics: a test that cannot run must not pass.
+pub fn hopper() -> (Vec<u8>, usize, usize) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
+    let img = match image::open(&path) {
         Ok(img) => img.to_rgb8(),
-        Err(e) => {
-            println!("skipping: cannot read {}: {e}", path.display());
-            return None;
-        }
+        Err(e) => panic!(
+            "test fixture {} cannot be read ({e}); see tests/fixtures/README.md",
+            path.display()
+        ),
     };
     let (w, h) = (img.width() as usize, img.height() as usize);
-    Some((img.into_raw(), w, h))
+    (img.into_raw(), w, h)
 }

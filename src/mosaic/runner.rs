@@ -959,19 +959,32 @@ mod tests {
 
     #[test]
     fn slow_engine_drops_and_counts_frames() {
-        let (tx, h) = handle(2);
-        h.send(EngineCommand::Pause);
-        let sent = frames(40, 1);
-        for f in sent {
+        // An engine that has fallen behind: 40 frames reach a queue of 2 before the engine takes
+        // any (it starts after them). Capture never waits: the 38 oldest are dropped, and counted.
+        let (tx, rx) = drop_oldest(2);
+        let sent = frames(46, 1);
+        for f in sent[..40].iter().cloned() {
             tx.send(f);
         }
-        let dropped = tx.dropped();
-        drop(tx);
-        // At most the queue's capacity waits; everything else was dropped or consumed, never queued.
-        assert!(dropped <= 40);
-        h.send(EngineCommand::Resume);
+        assert_eq!(tx.dropped(), 38);
+        let engine = Engine::new(EngineConfig::default(), 160, 120).unwrap();
+        let pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
+        let h = EngineHandle::spawn(engine, pipeline, rx);
+        wait_reports(&h, 2);
+        // Capture skips frames 40-44 (lost before the queue, say on the bus): the engine counts
+        // the gap in the sequence numbers as missing.
+        tx.send(sent[45].clone());
+        wait_reports(&h, 1);
         let export = h.export(Duration::from_secs(30)).expect("export");
-        assert!(export.poses.len() as u64 <= 40 - dropped);
+        let sequences: Vec<u64> = export.poses.iter().map(|p| p.0).collect();
+        assert_eq!(sequences, [38, 39, 45], "the newest frames are the ones mosaicked");
+        let processed = h.stats.frames_processed.load(Ordering::Relaxed);
+        let missing = h.stats.frames_missing.load(Ordering::Relaxed);
+        assert_eq!((processed, missing), (3, 5));
+        // Every frame capture numbered is accounted for: dropped, missing or mosaicked.
+        assert_eq!(tx.dropped() + missing + processed, 46);
+        assert_eq!(h.stats.frames_lost.load(Ordering::Relaxed), 0);
+        drop(tx);
         h.stop();
     }
 

@@ -135,13 +135,22 @@ impl Surface {
     /// 18 px/mm): paper fibre noise at several scales, lines of text-like glyphs, a colour halftone
     /// picture and coloured headings. Deterministic from `seed`.
     pub fn builtin(seed: u64) -> Self {
-        Self::generate(seed, 4096, 3072, true)
+        Self::generate(seed, 4096, 3072, Print::Full)
+    }
+
+    /// A generated printed text page of 3000x4000 texels at scale 1 (about 166x222 mm at
+    /// 18 px/mm, the scanner's own resolution): paper fibre noise and two columns of text-like
+    /// glyph rows, with the odd coloured heading, and no pictures. It stands in for a scanned
+    /// page of a real document, whose licence would have to ship with the tests. Deterministic
+    /// from `seed`.
+    pub fn printed_page(seed: u64) -> Self {
+        Self::generate(seed, 3000, 4000, Print::Text)
     }
 
     /// A plain white target (a stack of paper): nearly uniform, with faint fibre texture, for
     /// calibration. 2048x2048 texels at scale 1; mirrored beyond.
     pub fn white_paper(seed: u64) -> Self {
-        Self::generate(seed, 2048, 2048, false)
+        Self::generate(seed, 2048, 2048, Print::Blank)
     }
 
     /// Width and height in texels.
@@ -457,7 +466,8 @@ impl Surface {
         (k0, k1)
     }
 
-    fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
+    fn generate(seed: u64, width: u32, height: u32, print: Print) -> Self {
+        let printed = print != Print::Blank;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5e_55ed_5eed_cafe);
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
@@ -480,14 +490,27 @@ impl Surface {
             planes[1][i] = base[1] * l;
             planes[2][i] = base[2] * l * (1.0 - tint[i]);
         }
-        if printed {
+        if print == Print::Full {
             print_halftone(&mut planes, w, h, &mut rng);
+        }
+        if printed {
             print_text(&mut planes, w, h, &mut rng);
         }
         // Values are in 0..1 by construction; the clamp in the conversion guards the noise tails.
         Surface::from_linear_planes(width, height, planes, 1.0)
             .unwrap_or_else(|_| unreachable!("generated planes have the declared size"))
     }
+}
+
+/// What a generated surface has printed on its paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Print {
+    /// Nothing: a white target.
+    Blank,
+    /// Text only: a printed page.
+    Text,
+    /// Halftone pictures and text.
+    Full,
 }
 
 fn check_scale(scale: f64) -> Result<(), SimError> {
@@ -1410,9 +1433,9 @@ mod tests {
 
     #[test]
     fn builtin_is_deterministic_textured_and_in_range() {
-        let a = Surface::generate(7, 512, 384, true);
-        let b = Surface::generate(7, 512, 384, true);
-        let c = Surface::generate(8, 512, 384, true);
+        let a = Surface::generate(7, 512, 384, Print::Full);
+        let b = Surface::generate(7, 512, 384, Print::Full);
+        let c = Surface::generate(8, 512, 384, Print::Full);
         assert_eq!(a.values(1), b.values(1));
         assert_ne!(a.values(1), c.values(1));
         let g = a.values(1);
@@ -1424,7 +1447,7 @@ mod tests {
             "printed surface must have contrast, sd {}",
             var.sqrt()
         );
-        let white = Surface::generate(7, 256, 256, false);
+        let white = Surface::generate(7, 256, 256, Print::Blank);
         let g = white.values(1);
         let mean = g.iter().sum::<f32>() / g.len() as f32;
         let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32).sqrt();

@@ -1,5 +1,6 @@
-//! Shared helpers of the engine's whole-run tests: surfaces from `../shared/surfaces/` (skipping
-//! cleanly when absent), simulated scans, and running the engine over them.
+//! Shared helpers of the engine's whole-run tests: surfaces (the photograph in `tests/fixtures/`,
+//! a missing fixture failing the test; a generated printed page), simulated scans, and running the
+//! engine over them.
 #![allow(dead_code)]
 
 use std::path::PathBuf;
@@ -13,33 +14,32 @@ use brushcam::sim::{
     CameraModel, LightLevels, Renderer, Scan, SensorModel, SensorSettings, Surface,
 };
 
-/// `../shared/surfaces/NAME` relative to the repository, if present.
-pub fn shared_surface(name: &str) -> Option<PathBuf> {
+/// `tests/fixtures/NAME` of this crate. A missing fixture is a failure, never a skip: a test that
+/// cannot run must not pass.
+pub fn fixture(name: &str) -> PathBuf {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/surfaces")
+        .join("tests/fixtures")
         .join(name);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: {} is absent", p.display());
-        None
-    }
+    assert!(
+        p.is_file(),
+        "test fixture {} is missing (see tests/fixtures/README.md)",
+        p.display()
+    );
+    p
 }
 
-/// The printed page at the scanner's own resolution.
-pub fn printed_page() -> Option<Arc<Surface>> {
-    let p = shared_surface("printed_page_457dpi.png")?;
-    Some(Arc::new(
-        Surface::from_image_file(&p, 1.0).expect("printed page loads"),
-    ))
+/// Seed of the generated printed page the tests scan.
+pub const PRINTED_PAGE_SEED: u64 = 457;
+
+/// A printed text page at the scanner's own resolution (about 18 px/mm), generated.
+pub fn printed_page() -> Arc<Surface> {
+    Arc::new(Surface::printed_page(PRINTED_PAGE_SEED))
 }
 
-/// The photograph, upscaled as if printed large.
-pub fn photograph(scale: f64) -> Option<Arc<Surface>> {
-    let p = shared_surface("grace_hopper.jpg")?;
-    Some(Arc::new(
-        Surface::from_image_file(&p, scale).expect("photograph loads"),
-    ))
+/// The photograph (tests/fixtures/grace_hopper.jpg), upscaled as if printed large.
+pub fn photograph(scale: f64) -> Arc<Surface> {
+    let p = fixture("grace_hopper.jpg");
+    Arc::new(Surface::from_image_file(&p, scale).expect("photograph loads"))
 }
 
 /// Renders `poses` (surface coordinates, centred on the surface) with the FO323C model.

@@ -166,21 +166,42 @@ mod tests {
 
     #[test]
     fn pfnc_codes_round_trip() {
-        for code in [
+        // The PFNC 2.x table (and Aravis' arvenums.h), written out: code, SFNC name, the frame
+        // format brushcam takes it as.
+        let table = [
+            (0x0108_0001, "Mono8", PixelFormat::Gray8),
+            (0x0108_0008, "BayerGR8", PixelFormat::Bayer8(BayerPattern::Grbg)),
+            (0x0108_0009, "BayerRG8", PixelFormat::Bayer8(BayerPattern::Rggb)),
+            (0x0108_000a, "BayerGB8", PixelFormat::Bayer8(BayerPattern::Gbrg)),
+            (0x0108_000b, "BayerBG8", PixelFormat::Bayer8(BayerPattern::Bggr)),
+            (0x0218_0014, "RGB8", PixelFormat::Rgb8),
+        ];
+        for (code, name, format) in table {
+            assert_eq!(pixel_format_from_pfnc(code), Some(format), "{name} {code:#x}");
+            assert_eq!(pfnc_name(format), Some(name), "{format:?}");
+        }
+        // The constants the backend uses are the table's codes.
+        let consts = [
             PFNC_MONO8,
             PFNC_BAYER_GR8,
             PFNC_BAYER_RG8,
             PFNC_BAYER_GB8,
             PFNC_BAYER_BG8,
             PFNC_RGB8,
+        ];
+        assert_eq!(consts, table.map(|(code, _, _)| code));
+        // Formats brushcam does not take as they are: Mono10, Mono16, BayerRG10, BayerRG12p,
+        // YUV422_8, BGR8.
+        for code in [
+            0x0110_0003,
+            0x0110_0007,
+            0x0110_000d,
+            0x010c_0059,
+            0x0210_0032,
+            0x0218_0015,
         ] {
-            let f = pixel_format_from_pfnc(code).unwrap();
-            assert!(pfnc_name(f).is_some());
+            assert_eq!(pixel_format_from_pfnc(code), None, "{code:#x}");
         }
-        assert_eq!(
-            pfnc_name(PixelFormat::Bayer8(BayerPattern::Rggb)),
-            Some("BayerRG8")
-        );
-        assert_eq!(pixel_format_from_pfnc(0x0110_0003), None);
+        assert_eq!(pfnc_name(PixelFormat::Yuv420p), None);
     }
 }

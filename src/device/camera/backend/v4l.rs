@@ -412,11 +412,11 @@ mod tests {
     use super::*;
 
     #[test]
+    #[ignore = "needs a V4L2 capture device: cargo test --features v4l -- --ignored real_device"]
     fn real_device_if_present() {
         let devices = enumerate();
         let Some((CameraSpec::V4l { path }, what)) = devices.into_iter().next() else {
-            eprintln!("skipping: no /dev/video* capture device on this machine");
-            return;
+            panic!("no /dev/video* capture device on this machine");
         };
         let mut cam = V4lCamera::open(&path).expect("listed device opens");
         let id = cam.identify().unwrap();
