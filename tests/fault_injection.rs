@@ -18,12 +18,14 @@ fn runner() -> Runner {
     Runner::new(RunOptions::default())
 }
 
-/// Runs each line as a step; panics on the first one that does not pass.
+/// Runs each line as a step; panics on the first one that does not pass. What each step measured
+/// is printed (`--nocapture`), for the thresholds' comments.
 fn steps(r: &mut Runner, text: &str) {
     let s = parse(text, Path::new("inline")).unwrap();
     for step in &s.steps {
-        if let Err(e) = r.step(&step.command) {
-            panic!("line {}: {}: {e:?}", step.line, step.text);
+        match r.step(&step.command) {
+            Ok(m) => eprintln!("{}: {m}", step.text),
+            Err(e) => panic!("line {}: {}: {e:?}", step.line, step.text),
         }
     }
 }
@@ -47,7 +49,8 @@ fn dropped_frames_are_counted_and_tracking_holds_across_the_gap() {
     // The gap shows in the sequence numbers; every frame around it tracked.
     assert_eq!(poses[15].0 - poses[14].0, 5);
     assert!(poses.iter().all(|p| p.2.is_tracked()), "{poses:?}");
-    steps(&mut r, "expect pose_error max below 2");
+    // Measured: 0.0124 px.
+    steps(&mut r, "expect pose_error max below 0.025");
 }
 
 #[test]
@@ -101,10 +104,10 @@ fn disconnect_mid_scan_keeps_the_mosaic_and_resumes_onto_it() {
         .last_reacquisition()
         .expect("re-acquired against the mosaic");
     assert!(re.inliers > 0, "{re:?}");
-    // Independent check: the re-acquired pose against the simulator's truth.
+    // Independent check: the re-acquired pose against the simulator's truth. Measured: 0.0404 px.
     steps(
         &mut r,
-        "expect pose_error max below 2.5\nexpect lost equals 0",
+        "expect pose_error max below 0.08\nexpect lost equals 0",
     );
     let canvas = r.canvas().unwrap();
     assert!(canvas.covered_pixels() > before.covered_pixels());
@@ -211,9 +214,10 @@ fn a_slow_engine_drops_frames_counted_with_a_bounded_queue() {
     assert_eq!(processed + c.queue_dropped, 70, "{c:?}");
     // About one in 2.5 frames gets through while slow.
     assert!((20..=32).contains(&(processed - 10)), "{processed}");
+    // Measured: 0.0164 px.
     steps(
         &mut r,
-        "expect lost equals 0\nexpect pose_error max below 2.5",
+        "expect lost equals 0\nexpect pose_error max below 0.03",
     );
 }
 

@@ -560,7 +560,10 @@ fn one_percent_corruption_both_ways_never_applies_a_wrong_level() {
         to_host: faults,
         reply_delay: Duration::ZERO,
     };
-    let (mock, mut host) = start(recording(), plan, &config(25, 12));
+    // A corrupted request gets no answer, so that attempt waits out the timeout (about 140 times
+    // in the run). 100 ms keeps an answered attempt's reply inside it on a loaded machine; a
+    // timeout that fires anyway is only one more retry.
+    let (mock, mut host) = start(recording(), plan, &config(100, 12));
     let dev = mock.device().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(2006);
 
@@ -617,13 +620,14 @@ fn one_percent_corruption_both_ways_never_applies_a_wrong_level() {
 
     let stats = host.stats();
     let rx_errors = dev.status().rx_errors;
+    // Measured (seeds 7 and 2006): 292 retries, 140 corrupt replies, 140 device rx errors, no
+    // command unresolved. Bounds at about half: the faults follow the bytes on the line, which
+    // a late retry changes.
     assert!(
-        stats.retries > 20 && stats.corrupt_replies > 5 && rx_errors > 5,
+        stats.retries > 150 && stats.corrupt_replies > 70 && rx_errors > 70,
         "faults really happened: {stats:?}, device rx errors {rx_errors}"
     );
-    assert!(
-        failed <= 3,
-        "{failed} commands lost every attempt: {stats:?}"
-    );
+    // Thirteen attempts all lost at 1 % corruption a byte does not happen on a working link.
+    assert_eq!(failed, 0, "commands lost every attempt: {stats:?}");
     eprintln!("600 commands: {stats:?}, device rx errors {rx_errors}, {failed} unresolved");
 }

@@ -516,7 +516,8 @@ fn builtin_surface_is_large_and_real_images_load() {
     let ink_share = ink as f64 / samples as f64;
     eprintln!("generated printed page: ink covers {ink_share:.4} of it");
     assert!(differs, "another seed, another page");
-    assert!((0.02..0.3).contains(&ink_share), "ink covers {ink_share}");
+    // Measured (seed 457): 0.122.
+    assert!((0.06..0.24).contains(&ink_share), "ink covers {ink_share}");
     let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
     assert!(photo.is_file(), "test fixture {} is missing", photo.display());
     let g = Surface::from_image_file(&photo, 8.0).unwrap();

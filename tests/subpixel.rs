@@ -56,8 +56,9 @@ fn lk_beats_inverse_sse_on_real_texture() {
         let parabola = t.summary(Estimator::Parabola).unwrap();
         eprintln!("{name}: thesis {thesis:?}\n  lk {lk:?}\n  parabola {parabola:?}");
         // Measured (seed 8), thesis / LK bicubic: max |bias| 0.093 / 0.017 px (photograph) and
-        // 0.085 / 0.019 px (page), ratios 5.4 and 4.6; RMS bias ratios 5.3 and 4.2; RMS std
-        // 0.187 / 0.026 and 0.196 / 0.064 px, ratios 7.2 and 3.1. Asserted with about 1.5x slack.
+        // 0.067 / 0.016 px (generated page), ratios 5.4 and 4.2; RMS bias ratios 5.4 and 4.0;
+        // RMS std 0.187 / 0.026 and 0.162 / 0.050 px, ratios 7.2 and 3.2. Asserted with about
+        // 1.5x slack.
         assert!(
             lk.max_abs_bias * 3.0 < thesis.max_abs_bias,
             "{name}: LK bias {lk:?} vs thesis {thesis:?}"
