@@ -55,7 +55,9 @@ fn headless_calibration_of_the_simulated_scanner() {
         };
         at += k + 1;
         assert!(
-            lines.get(at).is_some_and(|l| l.starts_with("    ") && !l.trim().is_empty()),
+            lines
+                .get(at)
+                .is_some_and(|l| l.starts_with("    ") && !l.trim().is_empty()),
             "step {step:?} printed no result:\n{stdout}"
         );
     }

@@ -413,11 +413,7 @@ fn late_replies_are_matched_by_sequence_number() {
     }
     // Each of the 10 requests was retried at least once (more only if a retry's reply, held for
     // nothing, was slower than 100 ms).
-    assert!(
-        host.stats().retries - before >= 10,
-        "{:?}",
-        host.stats()
-    );
+    assert!(host.stats().retries - before >= 10, "{:?}", host.stats());
     // Power-on zeros, then one apply per set: no retry applied twice.
     let applied: Vec<(u8, u8)> = dev.applied()[5..].to_vec();
     assert_eq!(applied, (1..6).map(|l| (0, l)).collect::<Vec<_>>());

@@ -480,7 +480,10 @@ fn scan_yields_frames_with_relative_truth() {
         .map(|p| Pose::new(p.x, p.y, p.theta + 0.7))
         .collect();
     let rel = path::relative_truth(&turned);
-    assert!(rel.iter().skip(1).any(|p| p.x.abs() > 1.0 && p.y.abs() > 1.0));
+    assert!(rel
+        .iter()
+        .skip(1)
+        .any(|p| p.x.abs() > 1.0 && p.y.abs() > 1.0));
     for (k, (t, p)) in rel.iter().zip(&turned).enumerate() {
         let (x, y, theta) = expect(p, &turned[0]);
         assert!(
@@ -518,8 +521,13 @@ fn builtin_surface_is_large_and_real_images_load() {
     assert!(differs, "another seed, another page");
     // Measured (seed 457): 0.122.
     assert!((0.06..0.24).contains(&ink_share), "ink covers {ink_share}");
-    let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
-    assert!(photo.is_file(), "test fixture {} is missing", photo.display());
+    let photo =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
+    assert!(
+        photo.is_file(),
+        "test fixture {} is missing",
+        photo.display()
+    );
     let g = Surface::from_image_file(&photo, 8.0).unwrap();
     assert_eq!(g.world_size(), (4096.0, 4800.0));
     // Downscaling for the webcam prefilters to about the requested size.

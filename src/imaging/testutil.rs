@@ -109,7 +109,8 @@ pub fn psnr(a: &[u8], b: &[u8], w: usize, h: usize, channels: usize, margin: usi
 /// The RGB photograph shipped with the tests (`tests/fixtures/grace_hopper.jpg`, found from the
 /// crate's folder). A missing or unreadable fixture panics: a test that cannot run must not pass.
 pub fn hopper() -> (Vec<u8>, usize, usize) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/grace_hopper.jpg");
     let img = match image::open(&path) {
         Ok(img) => img.to_rgb8(),
         Err(e) => panic!(

@@ -977,7 +977,11 @@ mod tests {
         wait_reports(&h, 1);
         let export = h.export(Duration::from_secs(30)).expect("export");
         let sequences: Vec<u64> = export.poses.iter().map(|p| p.0).collect();
-        assert_eq!(sequences, [38, 39, 45], "the newest frames are the ones mosaicked");
+        assert_eq!(
+            sequences,
+            [38, 39, 45],
+            "the newest frames are the ones mosaicked"
+        );
         let processed = h.stats.frames_processed.load(Ordering::Relaxed);
         let missing = h.stats.frames_missing.load(Ordering::Relaxed);
         assert_eq!((processed, missing), (3, 5));

@@ -170,14 +170,34 @@ mod tests {
         // format brushcam takes it as.
         let table = [
             (0x0108_0001, "Mono8", PixelFormat::Gray8),
-            (0x0108_0008, "BayerGR8", PixelFormat::Bayer8(BayerPattern::Grbg)),
-            (0x0108_0009, "BayerRG8", PixelFormat::Bayer8(BayerPattern::Rggb)),
-            (0x0108_000a, "BayerGB8", PixelFormat::Bayer8(BayerPattern::Gbrg)),
-            (0x0108_000b, "BayerBG8", PixelFormat::Bayer8(BayerPattern::Bggr)),
+            (
+                0x0108_0008,
+                "BayerGR8",
+                PixelFormat::Bayer8(BayerPattern::Grbg),
+            ),
+            (
+                0x0108_0009,
+                "BayerRG8",
+                PixelFormat::Bayer8(BayerPattern::Rggb),
+            ),
+            (
+                0x0108_000a,
+                "BayerGB8",
+                PixelFormat::Bayer8(BayerPattern::Gbrg),
+            ),
+            (
+                0x0108_000b,
+                "BayerBG8",
+                PixelFormat::Bayer8(BayerPattern::Bggr),
+            ),
             (0x0218_0014, "RGB8", PixelFormat::Rgb8),
         ];
         for (code, name, format) in table {
-            assert_eq!(pixel_format_from_pfnc(code), Some(format), "{name} {code:#x}");
+            assert_eq!(
+                pixel_format_from_pfnc(code),
+                Some(format),
+                "{name} {code:#x}"
+            );
             assert_eq!(pfnc_name(format), Some(name), "{format:?}");
         }
         // The constants the backend uses are the table's codes.
