@@ -38,11 +38,14 @@ fn raster_sweep() {
     let t = compare(&thesis, &truth, 1024, 768);
     eprintln!("raster sweep, thesis: {t}");
     assert_eq!(t.lost, 0, "{t}");
+    // Measured: 9.07 px (max 12.6 px): the thesis' frame-to-frame method drifts over the 756
+    // frames, so the bound is already near it (an engine ten times worse fails).
     assert!(t.position_rmse < 10.0, "{t}");
     let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
     let k = compare(&kf, &truth, 1024, 768);
     eprintln!("raster sweep, keyframe: {k}");
     assert_eq!(k.lost, 0, "{k}");
+    // Measured: 0.067 px (max 0.106 px).
     assert!(k.position_rmse <= 0.15, "{k}");
     assert!(
         k.position_rmse * 20.0 < t.position_rmse,
