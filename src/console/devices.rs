@@ -13,8 +13,9 @@ use crate::device::camera::{
 use crate::device::config::{DeviceConfig, DeviceConfigError};
 use crate::device::light::{
     LightController, LightError, LightState, MockLightController, SegmentLevels,
-    SerialLightController,
+    SerialLightController, TrackedLight, SAFE_LEVELS, WATCHDOG_TIMEOUT,
 };
+use crate::device::state::DeviceStore;
 use crate::geometry::Pose;
 use crate::sim::{CameraModel, LightLevels, SensorModel, Surface};
 
@@ -71,7 +72,11 @@ pub type Light = Box<dyn LightController + Send>;
 /// Camera, light, and the simulated scanner's steering when there is one.
 pub struct Rig {
     pub camera: CameraHandle,
+    /// The controller behind a [`TrackedLight`]: every change it reports lands in `store`, and
+    /// its watchdog is armed.
     pub light: Light,
+    /// What the devices reported: the one state every view renders from.
+    pub store: DeviceStore,
     /// Steering and fault injection of the simulated camera.
     pub mock: Option<MockControl>,
     /// What the simulated LEDs really emit.
@@ -179,9 +184,11 @@ impl Rig {
         )
         .map_err(ConsoleError::Camera)?;
         let description = format!("simulated: {}", camera.identity());
+        let (camera, light, store) = Self::connect(camera, light)?;
         let mut rig = Rig {
             camera,
             light,
+            store,
             mock: Some(control),
             light_state,
             px_per_mm,
@@ -246,9 +253,11 @@ impl Rig {
     fn real(config: &DeviceConfig, light: Light) -> Result<Rig, ConsoleError> {
         let camera = config.open_camera().map_err(ConsoleError::Devices)?;
         let description = format!("{} (config {})", camera.identity(), config.path.display());
+        let (camera, light, store) = Self::connect(camera, light)?;
         let mut rig = Rig {
             camera,
             light,
+            store,
             mock: None,
             light_state: None,
             // Nothing in the table says; the thesis scanner's optics (FO323C, ~18 px/mm).
@@ -264,6 +273,33 @@ impl Rig {
             .set_all(SegmentLevels::new(8, 8, 8, 8, 0))
             .map_err(ConsoleError::Light)?;
         Ok(rig)
+    }
+
+    /// One store for both devices; the light's watchdog armed ([`WATCHDOG_TIMEOUT`], falling to
+    /// [`SAFE_LEVELS`]) so that the lights go safe if this process dies.
+    fn connect(
+        mut camera: CameraHandle,
+        light: Light,
+    ) -> Result<(CameraHandle, Light, DeviceStore), ConsoleError> {
+        let store = DeviceStore::new();
+        camera.set_store(store.clone());
+        let light = TrackedLight::connect(light, store.clone(), WATCHDOG_TIMEOUT)
+            .map_err(ConsoleError::Light)?;
+        Ok((camera, Box::new(light), store))
+    }
+
+    /// Sets the lights to their safe levels (a clean exit, a signal); the watchdog does it if
+    /// the process is killed.
+    pub fn make_lights_safe(&mut self) -> Result<(), LightError> {
+        self.light.set_all(SAFE_LEVELS)
+    }
+
+    /// Reads every camera feature and the light levels back into the store.
+    pub fn read_back_all(&mut self) -> Result<(), ConsoleError> {
+        let cam = self.camera.read_back_all().map(|_| ());
+        let light = self.light.get().map(|_| ());
+        cam.map_err(ConsoleError::Camera)?;
+        light.map_err(ConsoleError::Light)
     }
 
     /// The camera is the simulated one (steering keys and the scripted path work).

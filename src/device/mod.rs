@@ -3,3 +3,5 @@
 pub mod camera;
 pub mod config;
 pub mod light;
+pub mod preset;
+pub mod state;

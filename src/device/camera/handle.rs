@@ -3,6 +3,10 @@
 //! camera's quirk profile to every feature call, and runs the capture loop that feeds frames into a
 //! drop-oldest queue.
 //!
+//! Every change made through the handle (a set, a mode switch, a video-mode change, a
+//! reconnect) is read back from the camera in one device-thread round trip and published to the
+//! handle's [`DeviceStore`], the one place views read the camera's settings from.
+//!
 //! A call that times out leaves the device thread stuck inside the driver. The handle then
 //! refuses further calls until `reconnect()`, which abandons the stuck thread (it ends on its own
 //! once the driver returns) and reopens the camera on a fresh one.
@@ -21,6 +25,7 @@ use super::feature::{Feature, FeatureInfo, FeatureMode};
 use super::profile::{CameraProfile, ProfileLibrary};
 use super::stream::{CameraEvent, FrameStream, StatsShared, StreamStats};
 use super::traits::{Camera, CameraIdentity, VideoMode};
+use crate::device::state::{DeviceStore, FeatureState};
 
 /// Opens a camera. Called on the device thread (so backends bound to one thread work), again on
 /// every reopen.
@@ -103,6 +108,50 @@ pub struct CameraHandle {
     events_rx: Receiver<CameraEvent>,
     streaming: bool,
     needs_reconnect: Option<String>,
+    /// Where every read-back is published.
+    store: DeviceStore,
+}
+
+/// Reads one feature back on the device thread: claimed and corrected info, values, mode.
+fn read_feature(
+    cam: &mut Box<dyn Camera>,
+    profile: &CameraProfile,
+    feature: Feature,
+) -> Result<FeatureState, CameraError> {
+    let claimed = cam.feature_info(feature)?;
+    let info = profile.apply(feature, claimed);
+    let readable = info.present && info.readable;
+    let raw = if readable {
+        cam.get_raw(feature).ok()
+    } else {
+        None
+    };
+    let absolute = if readable && info.absolute.is_some() {
+        cam.get_absolute(feature).ok()
+    } else {
+        None
+    };
+    let mode = if info.present {
+        cam.get_mode(feature).ok()
+    } else {
+        None
+    };
+    let quirk = profile.quirk(feature).map(|q| {
+        if q.note.is_empty() {
+            q.summary()
+        } else {
+            format!("{}: {}", q.summary(), q.note)
+        }
+    });
+    Ok(FeatureState {
+        feature,
+        info,
+        claimed,
+        raw,
+        absolute,
+        mode,
+        quirk,
+    })
 }
 
 fn spawn_worker(
@@ -325,6 +374,7 @@ impl CameraHandle {
             events_rx,
             streaming: false,
             needs_reconnect: None,
+            store: DeviceStore::new(),
         };
         if handle.profile.timeouts.frame != open_profile.timeouts.frame {
             // Restart the device thread with the profile's frame timeout.
@@ -453,6 +503,63 @@ impl CameraHandle {
     /// Sets a raw value: range-checked against the corrected info, and verified by read-back for
     /// features the profile marks (the FO323C reports failure for a gamma set that took effect).
     pub fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
+        let result = self.set_raw_unpublished(feature, raw);
+        self.publish_after(feature, &result);
+        result
+    }
+
+    /// Reads `feature` back after a change (whether or not the call said it worked: a refused
+    /// or timed-out set may still have changed something) and publishes it.
+    fn publish_after(&mut self, feature: Feature, result: &Result<(), CameraError>) {
+        if self.needs_reconnect.is_some() {
+            return;
+        }
+        if let Err(e) = self.read_back(feature) {
+            tracing::debug!(?result, "read-back of {feature} after a set failed: {e}");
+        }
+    }
+
+    /// Reads one feature back from the camera (one device-thread round trip) and publishes it.
+    pub fn read_back(&mut self, feature: Feature) -> Result<FeatureState, CameraError> {
+        let profile = self.profile.clone();
+        let t = self.profile.feature_timeout(feature) * 4;
+        let state = self.call(Operation::Feature(feature), t, move |c| {
+            read_feature(c, &profile, feature)
+        })?;
+        self.store.publish_feature(state.clone());
+        Ok(state)
+    }
+
+    /// Reads every feature back from the camera (one device-thread round trip) and publishes
+    /// the present ones.
+    pub fn read_back_all(&mut self) -> Result<Vec<FeatureState>, CameraError> {
+        let profile = self.profile.clone();
+        let t = Feature::ALL
+            .iter()
+            .map(|&f| self.profile.feature_timeout(f) * 4)
+            .sum();
+        let all = self.call(Operation::Modes, t, move |c| {
+            Feature::ALL
+                .iter()
+                .map(|&f| read_feature(c, &profile, f))
+                .collect::<Result<Vec<_>, _>>()
+        })?;
+        self.store.publish_features(all.clone());
+        Ok(all)
+    }
+
+    /// The device-state store this handle publishes to (share it with the light controller and
+    /// every view).
+    pub fn store(&self) -> &DeviceStore {
+        &self.store
+    }
+
+    /// Publishes to `store` from now on (a rig shares one store between its devices).
+    pub fn set_store(&mut self, store: DeviceStore) {
+        self.store = store;
+    }
+
+    fn set_raw_unpublished(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
         let info = self.feature_info(feature)?;
         info.check_raw(self.device(), feature, raw)?;
         let t = self.profile.feature_timeout(feature);
@@ -488,6 +595,12 @@ impl CameraHandle {
 
     /// Sets an absolute value, range-checked, verified by read-back where the profile says so.
     pub fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
+        let result = self.set_absolute_unpublished(feature, value);
+        self.publish_after(feature, &result);
+        result
+    }
+
+    fn set_absolute_unpublished(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
         let info = self.feature_info(feature)?;
         info.check_absolute(self.device(), feature, value)?;
         let t = self.profile.feature_timeout(feature);
@@ -530,6 +643,16 @@ impl CameraHandle {
 
     /// Switches a feature's control mode, if the corrected info offers it.
     pub fn set_feature_mode(
+        &mut self,
+        feature: Feature,
+        mode: FeatureMode,
+    ) -> Result<(), CameraError> {
+        let result = self.set_feature_mode_unpublished(feature, mode);
+        self.publish_after(feature, &result);
+        result
+    }
+
+    fn set_feature_mode_unpublished(
         &mut self,
         feature: Feature,
         mode: FeatureMode,
@@ -608,9 +731,16 @@ impl CameraHandle {
         frame_rate: Option<f64>,
     ) -> Result<(), CameraError> {
         let t = self.profile.timeouts.call;
-        self.call(Operation::SetMode, t, move |c| {
+        let result = self.call(Operation::SetMode, t, move |c| {
             c.set_mode(&mode, frame_rate)
-        })
+        });
+        // A mode change may change what every feature offers and holds.
+        if self.needs_reconnect.is_none() {
+            if let Err(e) = self.read_back_all() {
+                tracing::debug!("read-back after a video-mode change failed: {e}");
+            }
+        }
+        result
     }
 
     fn stream_cmd(&mut self, on: bool) -> Result<(), CameraError> {
@@ -736,6 +866,10 @@ impl CameraHandle {
             self.stream_cmd(true)?;
         }
         tracing::info!(camera = %self.identity, "camera reconnected");
+        // A reopened camera may have come back with other settings: what it has is the truth.
+        if let Err(e) = self.read_back_all() {
+            tracing::warn!("read-back after the reconnect failed: {e}");
+        }
         let _ = self.events_tx.send(CameraEvent::Reconnected);
         Ok(())
     }

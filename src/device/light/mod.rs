@@ -5,6 +5,8 @@
 //! - [`config`]: [`LightConfig`], the `[light]` table (port, baud, timeouts, segment -> channel map);
 //! - [`client`]: the protocol client shared by every controller (sequence numbers, retries, belief);
 //! - [`serial`]: [`SerialLightController`] over the `serialport` crate;
+//! - [`tracked`]: [`TrackedLight`], any controller publishing what it reports to the device-state
+//!   store, with the watchdog armed on connect;
 //! - [`mock`]: the reference device from `firmware-protocol` in-process ([`MockLightController`]) or
 //!   behind a pseudo-terminal ([`PtyMock`]), with fault injection, and [`LightState`], the handle the
 //!   simulated camera samples to see what the LEDs actually emit.
@@ -16,6 +18,7 @@ pub mod config;
 pub mod error;
 pub mod mock;
 pub mod serial;
+pub mod tracked;
 
 use std::fmt;
 use std::str::FromStr;
@@ -28,6 +31,7 @@ pub use firmware_protocol::{
 };
 pub use mock::{FaultPlan, LightState, MockDevice, MockLightController, PtyMock};
 pub use serial::{Port, SerialLightController};
+pub use tracked::{TrackedLight, SAFE_LEVELS, WATCHDOG_TIMEOUT};
 
 /// One light of the scanner: the four grazing segments of the square light and the ring light.
 #[derive(
