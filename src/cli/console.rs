@@ -107,13 +107,28 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         );
     }
     app.set_checkpoint_every(std::time::Duration::from_secs_f64(args.checkpoint_every));
+    // Before the engine starts: a signal from here on is an orderly shutdown.
+    let signals = brushcam::console::run::ExitSignals::install()?;
     app.start_engine()?;
-    let result = brushcam::console::run::run(&mut app);
+    let result = brushcam::console::run::run(&mut app, Some(&signals));
+    if let Ok(Some(sig)) = &result {
+        // Nothing the operator made is lost: unsaved work is saved before the engine stops.
+        app.save_on_signal(*sig);
+    }
     let last = app.state.last_save.clone();
+    // Final checkpoint (the engine finishes the open session), lights to their safe levels.
     app.shutdown();
-    result?;
+    let removed = brushcam::fsio::remove_pending_temporaries();
+    if removed > 0 {
+        tracing::warn!(removed, "unfinished temporaries removed on exit");
+    }
+    let signal = result?;
     if let Some(dir) = last {
         println!("last session saved in {}", dir.display());
+    }
+    if let Some(sig) = signal {
+        println!("stopped by signal {sig}; lights at their safe levels");
+        return Ok(ExitCode::from(128u8.saturating_add(sig as u8)));
     }
     Ok(ExitCode::SUCCESS)
 }

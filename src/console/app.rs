@@ -73,6 +73,10 @@ pub struct App {
     nominal_fps: f64,
     /// Time between checkpoints of a scan's crash-safe session.
     checkpoint_every: Duration,
+    /// The device-store revision the panels show.
+    synced_revision: Option<u64>,
+    /// The lights were set to their safe levels on shutdown.
+    lights_safe: bool,
 }
 
 impl App {
@@ -112,6 +116,8 @@ impl App {
             requested_preview: None,
             nominal_fps: 30.0,
             checkpoint_every: crate::session::SessionOptions::default().checkpoint_every,
+            synced_revision: None,
+            lights_safe: false,
         };
         app.refresh_camera();
         app.refresh_light(true);
@@ -275,6 +281,7 @@ impl App {
                 };
                 overlay.key(key, &mut host)
             };
+            self.sync_from_store();
             match outcome {
                 OverlayOutcome::Keep => self.overlay = Some(overlay),
                 OverlayOutcome::Close => {}
@@ -468,52 +475,60 @@ impl App {
 
     // ---- camera -----------------------------------------------------------------------------
 
-    /// Reads every present feature back from the camera.
+    /// Reads every present feature back from the camera (one device-thread round trip) into
+    /// the store, and the panels from it.
     pub fn refresh_camera(&mut self) {
-        match self.rig.camera.features() {
-            Ok(reports) => {
-                let mut rows = Vec::new();
-                for r in reports.into_iter().filter(|r| r.effective.present) {
-                    let mode = self.rig.camera.get_mode(r.feature).ok();
-                    rows.push(CameraRow {
-                        feature: r.feature,
-                        info: r.effective,
-                        claimed: r.claimed,
-                        raw: r.raw,
-                        absolute: r.absolute,
-                        mode,
-                        quirk: r.quirk,
-                        error: None,
-                    });
-                }
-                self.state.camera_rows = rows;
-                self.state.camera_selected = self
-                    .state
-                    .camera_selected
-                    .min(self.state.camera_rows.len().saturating_sub(1));
-            }
-            Err(e) => self.state.error(format!("camera features: {e}")),
+        if let Err(e) = self.rig.camera.read_back_all() {
+            self.state.error(format!("camera features: {e}"));
         }
-        self.update_exposure();
+        self.sync_from_store();
     }
 
-    /// Reads one feature back into its row.
-    fn refresh_row(&mut self, index: usize) {
-        let Some(feature) = self.state.camera_rows.get(index).map(|r| r.feature) else {
+    /// Redraws the panels' device values from the device-state store when it changed: the
+    /// panels never keep a setting of their own, whoever changed it (a key, the wizard, a
+    /// profile, a reconnect).
+    pub fn sync_from_store(&mut self) {
+        let revision = self.rig.store.revision();
+        if self.synced_revision == Some(revision) {
             return;
-        };
-        let raw = self.rig.camera.get_raw(feature).ok();
-        let has_abs = self.state.camera_rows[index].info.absolute.is_some();
-        let absolute = if has_abs {
-            self.rig.camera.get_absolute(feature).ok()
-        } else {
-            None
-        };
-        let mode = self.rig.camera.get_mode(feature).ok();
-        let row = &mut self.state.camera_rows[index];
-        row.raw = raw;
-        row.absolute = absolute;
-        row.mode = mode;
+        }
+        self.synced_revision = Some(revision);
+        let snap = self.rig.store.snapshot();
+        let errors: std::collections::HashMap<Feature, String> = self
+            .state
+            .camera_rows
+            .iter()
+            .filter_map(|r| r.error.clone().map(|e| (r.feature, e)))
+            .collect();
+        self.state.camera_rows = snap
+            .features
+            .iter()
+            .map(|f| CameraRow {
+                feature: f.feature,
+                info: f.info,
+                claimed: f.claimed,
+                raw: f.raw,
+                absolute: f.absolute,
+                mode: f.mode,
+                quirk: f.quirk.clone(),
+                error: errors.get(&f.feature).cloned(),
+            })
+            .collect();
+        self.state.camera_selected = self
+            .state
+            .camera_selected
+            .min(self.state.camera_rows.len().saturating_sub(1));
+        match snap.light.levels {
+            Some(l) => self.state.light.levels = l,
+            None => {
+                self.state.light.error =
+                    Some("levels unknown until the controller reports".into())
+            }
+        }
+        if snap.light.status.is_some() {
+            self.state.light.status = snap.light.status;
+        }
+        self.state.settings_profile = snap.profile.clone();
         self.update_exposure();
     }
 
@@ -540,6 +555,8 @@ impl App {
     }
 
     fn step_selected(&mut self, direction: i64, coarse: bool) {
+        // A step goes from what the device has now, whoever set it last.
+        self.sync_from_store();
         match self.state.focus {
             Focus::Camera => {
                 let i = self.state.camera_selected;
@@ -584,8 +601,11 @@ impl App {
     }
 
     fn feature_result(&mut self, index: usize, result: Result<(), String>, what: &str) {
-        self.refresh_row(index);
-        let row = &mut self.state.camera_rows[index];
+        // The handle read the feature back after the call; the row shows that.
+        self.sync_from_store();
+        let Some(row) = self.state.camera_rows.get_mut(index) else {
+            return;
+        };
         match result {
             Ok(()) => {
                 row.error = None;
@@ -718,14 +738,14 @@ impl App {
                 Err(e) => self.state.light.error = Some(e.to_string()),
             }
         }
-        match self.rig.light.get() {
-            Ok(l) => self.state.light.levels = l,
-            Err(e) => self.state.light.error = Some(e.to_string()),
+        // The tracked controller publishes both replies to the store.
+        if let Err(e) = self.rig.light.get() {
+            self.state.light.error = Some(e.to_string());
         }
-        match self.rig.light.status() {
-            Ok(s) => self.state.light.status = Some(s),
-            Err(e) => self.state.light.error = Some(e.to_string()),
+        if let Err(e) = self.rig.light.status() {
+            self.state.light.error = Some(e.to_string());
         }
+        self.sync_from_store();
     }
 
     // ---- engine -----------------------------------------------------------------------------
@@ -742,6 +762,7 @@ impl App {
             overlay.tick(&mut host);
             self.overlay = Some(overlay);
         }
+        self.sync_from_store();
         while let Ok(ev) = self.rig.camera.events().try_recv() {
             use crate::device::camera::CameraEvent;
             match ev {
@@ -825,10 +846,12 @@ impl App {
             .is_none_or(|t| now.duration_since(t) >= LIGHT_POLL)
         {
             self.last_light_poll = Some(now);
-            if let Ok(s) = self.rig.light.status() {
-                self.state.light.status = Some(s);
+            // Also what feeds the controller's watchdog while the console runs.
+            if let Err(e) = self.rig.light.status() {
+                self.state.light.error = Some(e.to_string());
             }
         }
+        self.sync_from_store();
     }
 
     /// Tells the engine the preview panel's size (in cells) when it or the zoom changed.
@@ -854,12 +877,13 @@ impl App {
 
     // ---- saving -----------------------------------------------------------------------------
 
-    /// The settings in force, for `settings.toml`.
+    /// The settings in force, for `settings.toml`: what the device-state store holds (the
+    /// devices' read-backs), never a panel's copy.
     pub fn settings(&self) -> SessionSettings {
         let id = self.rig.camera.identity();
-        let features = self
-            .state
-            .camera_rows
+        let snap = self.rig.store.snapshot();
+        let features = snap
+            .features
             .iter()
             .map(|r| {
                 (
@@ -877,17 +901,16 @@ impl App {
                 )
             })
             .collect();
-        let levels = self
-            .state
+        let levels = snap
             .light
             .levels
-            .iter()
-            .map(|(s, l)| (s.name().to_string(), l))
-            .collect();
+            .map(|l| l.iter().map(|(s, l)| (s.name().to_string(), l)).collect())
+            .unwrap_or_default();
         let exposure = self.state.exposure_s;
         SessionSettings {
             saved: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
             devices: self.state.devices.clone(),
+            profile: snap.profile.clone(),
             scanner: ScannerSettings {
                 px_per_mm: self.rig.px_per_mm,
                 dpi: self.rig.px_per_mm * 25.4,
@@ -955,10 +978,29 @@ impl App {
         }
     }
 
-    /// Stops the engine and capture.
+    /// After SIGINT / SIGTERM / SIGHUP: saves an unsaved mosaic (there is no one to ask).
+    pub fn save_on_signal(&mut self, signal: i32) {
+        if self.state.unsaved {
+            tracing::info!(signal, "saving the unsaved mosaic before exiting");
+            let _ = self.save();
+        }
+    }
+
+    /// Stops the engine and capture (the engine writes the final checkpoint and finishes the
+    /// open session) and sets the lights to their safe levels. Safe to call twice.
     pub fn shutdown(&mut self) {
         if let Some(engine) = self.engine.take() {
             engine.stop(&mut self.rig);
+        }
+        if !self.lights_safe {
+            match self.rig.make_lights_safe() {
+                Ok(()) => {
+                    self.lights_safe = true;
+                    tracing::info!("lights set to their safe levels");
+                }
+                // The watchdog still takes them there once the host stops talking.
+                Err(e) => tracing::error!("setting the lights safe: {e}"),
+            }
         }
     }
 }

@@ -1,8 +1,14 @@
 //! The terminal loop: raw mode and the alternate screen (restored on exit, on error and on panic),
 //! input read without blocking the engine, and a redraw at most ~30 times a second, each draw
 //! wrapped in synchronized output so the terminal shows whole frames only.
+//!
+//! SIGINT, SIGTERM and SIGHUP end the loop like a quit ([`ExitSignals`]): the caller then saves
+//! unsaved work, writes the final checkpoint, sets the lights safe and the terminal is restored.
+//! A second signal while that runs exits at once.
 
 use std::io::{self, Stdout, Write};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
@@ -50,6 +56,38 @@ pub fn install_panic_hook() {
     }));
 }
 
+/// SIGINT, SIGTERM and SIGHUP, turned into a flag the loop polls.
+#[derive(Debug, Clone)]
+pub struct ExitSignals {
+    raised: Arc<AtomicBool>,
+    which: Arc<AtomicUsize>,
+}
+
+impl ExitSignals {
+    /// Installs the handlers. The first signal sets the flag; a second one, while the console
+    /// is still shutting down, exits the process at once (status 1).
+    pub fn install() -> Result<Self, ConsoleError> {
+        use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+        let raised = Arc::new(AtomicBool::new(false));
+        let which = Arc::new(AtomicUsize::new(0));
+        for sig in [SIGINT, SIGTERM, SIGHUP] {
+            // Registered first, so it sees the flag as it was before this signal.
+            signal_hook::flag::register_conditional_shutdown(sig, 1, raised.clone())
+                .and_then(|_| signal_hook::flag::register(sig, raised.clone()))
+                .and_then(|_| signal_hook::flag::register_usize(sig, which.clone(), sig as usize))
+                .map_err(term_err)?;
+        }
+        Ok(ExitSignals { raised, which })
+    }
+
+    /// The signal received, if one was.
+    pub fn received(&self) -> Option<i32> {
+        self.raised
+            .load(Ordering::Acquire)
+            .then(|| self.which.load(Ordering::Acquire) as i32)
+    }
+}
+
 /// Restores the terminal when dropped, on every exit path.
 struct TerminalGuard;
 
@@ -68,8 +106,9 @@ fn setup() -> Result<(TerminalGuard, Terminal<CrosstermBackend<Stdout>>), Consol
     Ok((guard, terminal))
 }
 
-/// Runs the console until the operator quits.
-pub fn run(app: &mut App) -> Result<(), ConsoleError> {
+/// Runs the console until the operator quits or a signal arrives (returned, the terminal
+/// already restored).
+pub fn run(app: &mut App, signals: Option<&ExitSignals>) -> Result<Option<i32>, ConsoleError> {
     install_panic_hook();
     let (_guard, mut terminal) = setup()?;
     // The graphics query reads its answer from stdin: before any input is read.
@@ -77,6 +116,10 @@ pub fn run(app: &mut App) -> Result<(), ConsoleError> {
     let mut ui = Ui::new();
     let mut next_draw = Instant::now();
     loop {
+        if let Some(sig) = signals.and_then(ExitSignals::received) {
+            tracing::info!(signal = sig, "signal received: shutting down");
+            return Ok(Some(sig));
+        }
         // Read every pending key before drawing, waiting no longer than the next frame is due.
         let wait = next_draw.saturating_duration_since(Instant::now());
         if event::poll(wait).map_err(term_err)? {
@@ -115,5 +158,5 @@ pub fn run(app: &mut App) -> Result<(), ConsoleError> {
         execute!(terminal.backend_mut(), EndSynchronizedUpdate).map_err(term_err)?;
         drawn.map_err(term_err)?;
     }
-    Ok(())
+    Ok(None)
 }

@@ -59,6 +59,9 @@ pub struct ScannerSettings {
 pub struct SessionSettings {
     pub saved: String,
     pub devices: String,
+    /// The calibration profile or settings preset in force (`None`: the operator's own).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<String>,
     pub scanner: ScannerSettings,
     pub camera: CameraSettings,
     pub light: LightSettings,

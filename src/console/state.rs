@@ -1,5 +1,5 @@
-//! The console's data model: what every panel shows, filled by the app from device read-backs and
-//! engine snapshots, free of devices and terminals so panels render from it in tests.
+//! The console's data model: what every panel shows, filled by the app from the device-state
+//! store ([`crate::device::state`]: device read-backs only) and engine snapshots, free of devices and terminals so panels render from it in tests.
 
 use std::path::PathBuf;
 
@@ -133,6 +133,8 @@ pub struct ConsoleState {
     pub graphics: super::graphics::GraphicsState,
     /// Engine snapshots folded in so far (the graphics preview recomposes only on a new one).
     pub snapshots: u64,
+    /// The calibration profile or preset whose settings are in force (from the device store).
+    pub settings_profile: Option<String>,
 }
 
 impl ConsoleState {
@@ -171,6 +173,7 @@ impl ConsoleState {
             mosaic_size: None,
             graphics: super::graphics::GraphicsState::default(),
             snapshots: 0,
+            settings_profile: None,
         }
     }
 

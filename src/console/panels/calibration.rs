@@ -1,8 +1,12 @@
 //! The calibration wizard overlay (`c`, issue 6): runs the guided white-target calibration
 //! ([`crate::calibration::Workflow`]) from the UI tick, one step a screen, with the histogram of
 //! the frame the step last measured and the step's measurement; Enter accepts, `r` redoes, `+`/`-`
-//! adjust the step's quantity by hand, Esc leaves. At the end Enter applies the new gain map to
-//! the engine and marks the profile active.
+//! adjust the step's quantity by hand, Esc leaves and puts back the camera and light settings
+//! from before the wizard. At the end Enter applies the new gain map to the engine, keeps the
+//! settings found and marks the profile active (and in force in the device store).
+//!
+//! Every device call goes through the camera handle and the tracked light controller, so the
+//! panels behind the wizard show what the devices read back at every step.
 //!
 //! Frames come from the engine link's tap (the capture thread copies the newest raw frame while
 //! the wizard is open), or straight from the camera when no engine runs. On the simulated scanner
@@ -26,6 +30,7 @@ use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer}
 use crate::device::camera::{
     CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode, VideoMode,
 };
+use crate::device::preset::DevicePreset;
 use crate::geometry::Pose;
 use crate::imaging::{Frame, PixelFormat};
 use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
@@ -46,6 +51,9 @@ pub struct CalibrationOverlay {
     message: Option<String>,
     /// Where the active-profile mark goes; `None`: the user's profile directory.
     profiles_dir: Option<std::path::PathBuf>,
+    /// The devices' settings when the wizard began (Esc puts them back), and the profile then
+    /// in force.
+    before: Option<(DevicePreset, Option<String>)>,
 }
 
 impl CalibrationOverlay {
@@ -68,6 +76,7 @@ impl CalibrationOverlay {
             started: false,
             message: None,
             profiles_dir: None,
+            before: None,
         }
     }
 
@@ -84,6 +93,15 @@ impl CalibrationOverlay {
     /// First tick: the simulated scanner goes onto a paper stack; the engine starts tapping.
     fn begin(&mut self, host: &mut OverlayHost<'_>) {
         self.started = true;
+        // What Esc restores: the devices' read-back, not what the panels last drew.
+        if let Err(e) = host.rig.read_back_all() {
+            tracing::warn!("reading the settings before the wizard: {e}");
+        }
+        let snap = host.rig.store.snapshot();
+        self.before = Some((
+            DevicePreset::from_state(&snap, "settings from before the wizard"),
+            snap.profile,
+        ));
         if let Some(e) = host.engine {
             e.set_frame_tap(true);
         }
@@ -139,6 +157,25 @@ impl CalibrationOverlay {
         }
     }
 
+    /// Puts back the camera and light settings from before the wizard (Esc) and says so.
+    fn restore(&mut self, host: &mut OverlayHost<'_>) {
+        let Some((before, profile)) = self.before.take() else {
+            host.state.info("calibration wizard closed (nothing was changed)");
+            return;
+        };
+        let report = before.apply(&mut host.rig.camera, Some(&mut *host.rig.light));
+        host.rig.store.set_profile(profile);
+        let text = format!(
+            "calibration wizard left: settings from before it restored ({})",
+            report.summary()
+        );
+        if report.refused.is_empty() {
+            host.state.info(text);
+        } else {
+            host.state.error(text);
+        }
+    }
+
     /// Applies the finished calibration: the gain map to the engine, the profile marked active.
     fn apply(&mut self, host: &mut OverlayHost<'_>) {
         match (self.workflow.applied_flat_field(), host.engine) {
@@ -157,6 +194,8 @@ impl CalibrationOverlay {
                 Some(d) => Ok(d.clone()),
                 None => crate::calibration::profile::default_dir(),
             };
+            // The settings the wizard found stay on the devices; they are this profile's.
+            host.rig.store.set_profile(Some(saved.display().to_string()));
             match dir.and_then(|d| crate::calibration::profile::set_active(&d, &saved)) {
                 Ok(()) => tracing::info!(profile = %saved.display(), "active calibration profile"),
                 Err(e) => host.state.error(format!("marking the profile active: {e}")),
@@ -216,7 +255,7 @@ impl Overlay for CalibrationOverlay {
         match key.code {
             KeyCode::Esc => {
                 self.end(host);
-                host.state.info("calibration wizard closed");
+                self.restore(host);
                 return OverlayOutcome::Close;
             }
             KeyCode::Enter | KeyCode::Char('a') => match phase {

@@ -236,10 +236,20 @@ fn device_loop(
             break;
         }
         let cmd = if streaming {
-            match cmd_rx.try_recv() {
-                Ok(c) => Some(c),
-                Err(TryRecvError::Empty) => None,
-                Err(TryRecvError::Disconnected) => break,
+            // Wait for commands until the next frame is due where the camera says when, so a
+            // call is answered at once instead of after the frame (50 calls a frame period
+            // each froze the console's wizard for seconds).
+            match cam.frame_wait().filter(|w| !w.is_zero()) {
+                Some(wait) => match cmd_rx.recv_timeout(wait) {
+                    Ok(c) => Some(c),
+                    Err(RecvTimeoutError::Timeout) => None,
+                    Err(RecvTimeoutError::Disconnected) => break,
+                },
+                None => match cmd_rx.try_recv() {
+                    Ok(c) => Some(c),
+                    Err(TryRecvError::Empty) => None,
+                    Err(TryRecvError::Disconnected) => break,
+                },
             }
         } else {
             match cmd_rx.recv() {

@@ -311,7 +311,61 @@ struct MockDevice {
     previous_pose: Option<Pose>,
     truth: VecDeque<(u64, Pose)>,
     set_calls: HashMap<Feature, u64>,
+    /// When the stream started (frame timestamps count from it).
     started: Option<Instant>,
+    pacer: Pacer,
+    timeline: Timeline,
+}
+
+/// Wall-clock pacing of the simulated camera: frame `tick` is due one period after the last
+/// anchor's frame per tick since. The anchor moves when the frame rate changes (pacing every
+/// tick at the new rate from the first frame would put the next frame in the past or far in the
+/// future: the 42-66 fr/s burst after the wizard) and when the consumer fell more than a frame
+/// behind (a real camera drops what nobody took; it does not burst to catch up).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Pacer {
+    anchor: Option<(Instant, u64, f64)>,
+}
+
+impl Pacer {
+    /// When frame `tick` is due at `fps`, the time now being `now`.
+    pub(crate) fn due(&mut self, now: Instant, tick: u64, fps: f64) -> Instant {
+        let period = Duration::from_secs_f64(1.0 / fps);
+        if let Some((t0, k0, f0)) = self.anchor {
+            if f0 == fps && tick >= k0 {
+                let due = t0 + period.mul_f64((tick - k0) as f64);
+                if now <= due + period {
+                    return due;
+                }
+            }
+        }
+        // Start, a new rate, or too far behind: this frame now, the next a period later.
+        self.anchor = Some((now, tick, fps));
+        now
+    }
+
+    /// Forgets the anchor (a restarted stream paces from its first frame).
+    pub(crate) fn reset(&mut self) {
+        self.anchor = None;
+    }
+}
+
+/// Frame timestamps that stay one period apart across frame-rate changes (a timestamp of
+/// `tick / fps` jumps when the rate changes).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Timeline {
+    last: Option<(u64, Duration, f64)>,
+}
+
+impl Timeline {
+    pub(crate) fn timestamp(&mut self, tick: u64, fps: f64) -> Duration {
+        let ts = match self.last {
+            Some((k, t, f)) if tick >= k => t + Duration::from_secs_f64((tick - k) as f64 / f),
+            _ => Duration::from_secs_f64(tick as f64 / fps),
+        };
+        self.last = Some((tick, ts, fps));
+        ts
+    }
 }
 
 /// Shared control of a mock camera: fault injection, steering, truth. Clone freely.
@@ -367,6 +421,8 @@ impl MockControl {
                 truth: VecDeque::new(),
                 set_calls: HashMap::new(),
                 started: None,
+                pacer: Pacer::default(),
+                timeline: Timeline::default(),
             })),
         }
     }
@@ -696,6 +752,7 @@ impl Camera for MockCamera {
         d.streaming = true;
         d.started = Some(Instant::now());
         // Pace from the current sequence so a restarted stream does not burst to catch up.
+        d.pacer.reset();
         d.previous_pose = None;
         Ok(())
     }
@@ -718,9 +775,9 @@ impl Camera for MockCamera {
         let state = d.spec.sensor_state();
         let fps = state.fps.max(0.1);
         if d.spec.paced {
-            let started = d.started.unwrap_or_else(Instant::now);
-            let due = Duration::from_secs_f64(d.tick as f64 / fps);
-            let now = started.elapsed();
+            let tick = d.tick;
+            let now = Instant::now();
+            let due = d.pacer.due(now, tick, fps);
             if due > now {
                 let wait = due - now;
                 if wait > timeout {
@@ -767,7 +824,7 @@ impl Camera for MockCamera {
             false
         };
         let mode = d.spec.mode.clone();
-        let timestamp = Duration::from_secs_f64(tick as f64 / fps);
+        let timestamp = d.timeline.timestamp(tick, fps);
         let mut frame = match d.render.as_mut() {
             Some(render) => render(pose, previous, &state, sequence),
             None => {
@@ -798,6 +855,18 @@ impl Camera for MockCamera {
         Ok(frame)
     }
 
+    fn frame_wait(&mut self) -> Option<Duration> {
+        let mut d = self.control.lock();
+        if !d.spec.paced || !d.streaming || !d.connected {
+            return None;
+        }
+        let fps = d.spec.sensor_state().fps.max(0.1);
+        let tick = d.tick;
+        let now = Instant::now();
+        let due = d.pacer.due(now, tick, fps);
+        Some(due.saturating_duration_since(now))
+    }
+
     fn reconnect(&mut self) -> Result<(), CameraError> {
         // A bus reset clears the jam; the camera comes back idle with its settings kept.
         let mut d = self.control.lock();
@@ -811,5 +880,58 @@ fn next_pose(d: &mut MockDevice) -> Pose {
     match &mut d.motion {
         Motion::Scripted(path) => path(d.tick),
         Motion::Live(p) => *p,
+    }
+}
+
+#[cfg(test)]
+mod pacing_tests {
+    use super::*;
+
+    /// A fake clock: the pacer is a pure function of the times it is given.
+    #[test]
+    fn pacing_holds_the_rate_across_rate_changes_and_never_bursts() {
+        let t0 = Instant::now();
+        let mut p = Pacer::default();
+        let ms = |n: f64| t0 + Duration::from_secs_f64(n / 1000.0);
+        // 30 fr/s from the start: frame k is due k/30 s in.
+        assert_eq!(p.due(t0, 0, 30.0), t0);
+        let d5 = p.due(ms(100.0), 5, 30.0);
+        assert!((d5 - t0).as_secs_f64() - 5.0 / 30.0 < 1e-9);
+        // 60 frames at 7.5 fr/s (a long exposure) ...
+        let mut now = ms(200.0);
+        let mut due = p.due(now, 6, 7.5);
+        for tick in 7..66 {
+            now = due;
+            due = p.due(now, tick, 7.5);
+            assert!((due - now).as_secs_f64() - 1.0 / 7.5 < 1e-9);
+        }
+        // ... then 30 fr/s again: the next frames come 1/30 s apart, not all at once to catch
+        // up with tick / 30 (the burst seen after the wizard).
+        now = due;
+        let mut last = p.due(now, 66, 30.0);
+        for tick in 67..100 {
+            let d = p.due(last, tick, 30.0);
+            let gap = (d - last).as_secs_f64();
+            assert!((gap - 1.0 / 30.0).abs() < 1e-6, "tick {tick}: gap {gap}");
+            last = d;
+        }
+        // A consumer 2 s late gets the frame now and the next one a period later.
+        let late = last + Duration::from_secs(2);
+        assert_eq!(p.due(late, 100, 30.0), late);
+        let next = p.due(late, 101, 30.0);
+        assert!(((next - late).as_secs_f64() - 1.0 / 30.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn timestamps_stay_one_period_apart_across_rate_changes() {
+        let mut t = Timeline::default();
+        let mut prev = t.timestamp(0, 30.0);
+        for (tick, fps) in (1..200u64).map(|k| (k, if (50..120).contains(&k) { 7.5 } else { 30.0 })) {
+            let ts = t.timestamp(tick, fps);
+            let gap = (ts - prev).as_secs_f64();
+            let fps_before = if (51..121).contains(&tick) { 7.5 } else { 30.0 };
+            assert!((gap - 1.0 / fps_before).abs() < 1e-6, "tick {tick}: {gap}");
+            prev = ts;
+        }
     }
 }

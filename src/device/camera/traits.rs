@@ -117,6 +117,14 @@ pub trait Camera {
     /// (gaps mean dropped frames) and its capture time since the stream started.
     fn next_frame(&mut self, timeout: Duration) -> Result<Frame, CameraError>;
 
+    /// How long until the next frame is due, for a camera that knows (the simulated one paces
+    /// itself): the device thread waits that long for commands instead of inside
+    /// [`Camera::next_frame`], so a feature call is served at once, not after the next frame.
+    /// `None` (the default): unknown, `next_frame` waits.
+    fn frame_wait(&mut self) -> Option<Duration> {
+        None
+    }
+
     /// Brings a lost device back (bus reset where the backend has one). The default reports that
     /// the backend cannot, and the handle then reopens the camera instead.
     fn reconnect(&mut self) -> Result<(), CameraError> {
@@ -183,6 +191,9 @@ impl<T: Camera + ?Sized> Camera for Box<T> {
     }
     fn next_frame(&mut self, timeout: Duration) -> Result<Frame, CameraError> {
         (**self).next_frame(timeout)
+    }
+    fn frame_wait(&mut self) -> Option<Duration> {
+        (**self).frame_wait()
     }
     fn reconnect(&mut self) -> Result<(), CameraError> {
         (**self).reconnect()
