@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::device::camera::Feature;
 use crate::device::light::{LightController, Segment, SegmentLevels};
+use crate::device::preset::{ApplyReport, DevicePreset, PresetCamera, PresetFeature};
 use crate::imaging::{FlatField, FlatFieldProfile};
 
 use super::device::CalibrationCamera;
@@ -399,39 +400,46 @@ impl CalibrationProfile {
         Ok(out)
     }
 
-    /// Puts the camera and lights back as they were calibrated (every settable feature's raw
-    /// value, every segment's level). Returns one line per change; a feature that refuses is
-    /// reported, not fatal. The caller hands [`CalibrationProfile::flat_field`] to the engine.
-    pub fn apply(
-        &self,
-        cam: &mut dyn CalibrationCamera,
-        light: &mut dyn LightController,
-    ) -> Result<Vec<String>, CalibrationError> {
-        let mut lines = Vec::new();
-        for (name, v) in &self.settings {
-            let (Some(feature), Some(raw), true) = (Feature::from_name(name), v.raw, v.settable)
-            else {
-                continue;
-            };
-            match cam.set_raw(feature, raw) {
-                Ok(()) => lines.push(format!("{name} = raw {raw}")),
-                Err(e) => lines.push(format!("{name}: {e}")),
-            }
-        }
+    /// The profile's camera settings (every settable feature's raw value, in manual mode) and
+    /// light levels as a settings preset named `name`.
+    pub fn preset(&self, name: impl Into<String>) -> DevicePreset {
+        let features = self
+            .settings
+            .iter()
+            .filter(|(n, v)| v.settable && v.raw.is_some() && Feature::from_name(n).is_some())
+            .map(|(n, v)| {
+                (
+                    n.clone(),
+                    PresetFeature {
+                        raw: v.raw,
+                        absolute: v.absolute,
+                        mode: "manual".into(),
+                    },
+                )
+            })
+            .collect();
         let mut levels = SegmentLevels::OFF;
         for s in Segment::ALL {
             levels[s] = self.lights.levels.get(s.name()).copied().unwrap_or(0);
         }
-        light.set_all(levels)?;
-        lines.push(format!(
-            "lights N{} E{} S{} W{} R{}",
-            levels[Segment::North],
-            levels[Segment::East],
-            levels[Segment::South],
-            levels[Segment::West],
-            levels[Segment::Ring]
-        ));
-        Ok(lines)
+        DevicePreset {
+            name: name.into(),
+            features,
+            light: Some(levels),
+        }
+    }
+
+    /// Puts the camera and lights back as they were calibrated: shutter, gain, white balance,
+    /// gamma and every other settable feature the profile recorded, and every segment's level,
+    /// each judged by the devices' read-back. Returns what was applied and what the camera or
+    /// controller refused; nothing is fatal. The caller hands [`CalibrationProfile::flat_field`]
+    /// to the engine.
+    pub fn apply(
+        &self,
+        cam: &mut dyn PresetCamera,
+        light: &mut dyn LightController,
+    ) -> ApplyReport {
+        self.preset("calibration profile").apply(cam, Some(light))
     }
 }
 

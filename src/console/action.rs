@@ -68,6 +68,10 @@ pub enum Action {
     LightsOff,
     /// Open the calibration wizard overlay (issue 6).
     Calibrate,
+    /// Pick a calibration profile or settings preset and apply it.
+    PickSettings,
+    /// Save the settings in force as a preset.
+    SavePreset,
     /// Reconnect the camera after a loss or a hang.
     Reconnect,
     /// Answers of the confirmation dialogs (not bound to keys directly).
@@ -115,6 +119,8 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('1') => Action::OnePush,
         KeyCode::Char('0') => Action::LightsOff,
         KeyCode::Char('c') => Action::Calibrate,
+        KeyCode::Char('P') => Action::PickSettings,
+        KeyCode::Char('w') => Action::SavePreset,
         KeyCode::Char('x') => Action::Reconnect,
         KeyCode::Enter => Action::BeginEdit,
         KeyCode::Up if focus == Focus::Preview => Action::Pan(0, -1),
@@ -158,6 +164,8 @@ pub const HELP: &[(&str, &str)] = &[
     ("p", "scripted path / key steering"),
     ("x", "reconnect the camera"),
     ("c", "calibration wizard"),
+    ("P", "apply a calibration profile or settings preset"),
+    ("w", "save the settings in force as a preset"),
     ("? / F1", "this help"),
 ];
 

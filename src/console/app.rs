@@ -147,8 +147,9 @@ impl App {
         Ok(())
     }
 
-    /// Hands the active calibration profile's gain map to the engine, if there is one and it was
-    /// taken with this camera model in this video mode; otherwise says why it is not applied.
+    /// Applies the active calibration profile in full (camera settings, lights, gain map), if
+    /// there is one and it was taken with this camera model in this video mode; otherwise says
+    /// why it is not applied.
     fn apply_active_calibration(&mut self, link: &EngineLink) {
         let Some(dir) = self.calibration.clone() else {
             return;
@@ -156,36 +157,13 @@ impl App {
         let Some(path) = crate::calibration::profile::active(&dir) else {
             return;
         };
-        let profile = match crate::calibration::CalibrationProfile::load(&path) {
-            Ok(p) => p,
-            Err(e) => {
-                self.state
-                    .error(format!("active calibration not applied: {e}"));
-                return;
-            }
+        let mut host = OverlayHost {
+            rig: &mut self.rig,
+            state: &mut self.state,
+            engine: Some(link),
         };
-        let ident = self.rig.camera.identity().clone();
-        let mode = self.rig.camera.current_mode().ok();
-        let flat = profile.flat_field();
-        let fits = mode.as_ref().is_some_and(|m| {
-            m.format == profile.flat.pixel_format
-                && (m.width, m.height) == (flat.width(), flat.height())
-        });
-        if profile.camera.vendor != ident.vendor || profile.camera.model != ident.model || !fits {
-            self.state.info(format!(
-                "active calibration {} is for {} {} ({}x{} {}), not this camera: not applied",
-                path.display(),
-                profile.camera.vendor,
-                profile.camera.model,
-                flat.width(),
-                flat.height(),
-                profile.flat.pixel_format
-            ));
-            return;
-        }
-        link.set_flat_field(Some(flat.clone()));
-        self.state
-            .info(format!("calibration {} applied", path.display()));
+        super::panels::settings::apply_profile(&mut host, &path, true);
+        self.sync_from_store();
     }
 
     /// Recovers every scan session under the sessions folder that was killed mid-way
@@ -423,6 +401,21 @@ impl App {
                 }
                 let overlay = super::panels::calibration::CalibrationOverlay::new(&self.state);
                 self.open_overlay(Box::new(overlay));
+            }
+            Action::PickSettings => {
+                let items = super::panels::settings::list_items(
+                    self.calibration.as_deref(),
+                    &self.sessions,
+                );
+                self.open_overlay(Box::new(super::panels::settings::SettingsPicker::new(items)));
+            }
+            Action::SavePreset => {
+                let mut host = OverlayHost {
+                    rig: &mut self.rig,
+                    state: &mut self.state,
+                    engine: self.engine.as_ref(),
+                };
+                super::panels::settings::save_preset(&mut host, &self.sessions);
             }
             Action::Reconnect => match self.rig.camera.reconnect() {
                 Ok(()) => {

@@ -9,6 +9,7 @@ pub mod histogram;
 pub mod light;
 pub mod log;
 pub mod preview;
+pub mod settings;
 pub mod status;
 
 use ratatui::style::{Color, Modifier, Style};
