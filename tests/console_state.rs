@@ -234,3 +234,84 @@ fn leaving_the_wizard_with_esc_after_three_steps_restores_the_settings_from_befo
     assert_right_steps_from_the_real_gain(&mut app);
     app.shutdown();
 }
+
+#[test]
+fn a_new_console_applies_the_whole_active_profile_and_names_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = console(dir.path(), None);
+    app.open_overlay(Box::new(wizard(&app, dir.path())));
+    run_wizard(&mut app, usize::MAX);
+    let saved = dir.path().join("profiles/webcam/calibration.toml");
+    let profile = brushcam::calibration::CalibrationProfile::load(&saved).unwrap();
+    app.shutdown();
+    drop(app);
+
+    // A fresh console starts from the rig's neutral settings; the active profile's settings and
+    // lights, not only its gain map, must end on the devices.
+    let mut again = console(dir.path(), Some(dir.path().join("profiles")));
+    let notice = again.state.notice.clone().unwrap();
+    assert!(notice.text.contains("applied"), "{notice:?}");
+    let mut checked = 0;
+    for (name, v) in &profile.settings {
+        let (Some(f), Some(raw), true) = (Feature::from_name(name), v.raw, v.settable) else {
+            continue;
+        };
+        assert_eq!(again.rig.camera.get_raw(f).unwrap(), raw, "{name} from the profile");
+        checked += 1;
+    }
+    assert!(checked >= 3, "gain, white balance ... were in the profile");
+    let levels = again.rig.light.get().unwrap();
+    for (s, level) in levels.iter() {
+        assert_eq!(profile.lights.levels[s.name()], level, "{s} from the profile");
+    }
+    assert_views_match_devices(&mut again);
+    assert_eq!(
+        again.settings().profile.as_deref(),
+        Some(saved.display().to_string().as_str())
+    );
+    again.shutdown();
+}
+
+#[test]
+fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = console(dir.path(), None);
+    app.rig.light.set_all(SegmentLevels::new(3, 4, 5, 6, 1)).unwrap();
+    app.rig.camera.set_raw(Feature::Gain, 4321).unwrap();
+    app.tick(Instant::now());
+    let wanted = read_devices(&mut app);
+    app.handle_key(key(KeyCode::Char('w')));
+    let notice = app.state.notice.clone().unwrap();
+    assert!(notice.text.contains("saved as preset"), "{notice:?}");
+    // A session's settings.toml is a preset too.
+    app.handle_key(key(KeyCode::Char(' ')));
+    for _ in 0..20 {
+        app.tick(Instant::now());
+    }
+    let saved = app.save().unwrap();
+    // Change everything, then load the preset back through the picker.
+    app.rig.light.set_all(SegmentLevels::new(9, 9, 9, 9, 9)).unwrap();
+    app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
+    for target in [dir.path().join("sessions/presets"), saved.dir.clone()] {
+        app.rig.light.set_all(SegmentLevels::new(9, 9, 9, 9, 9)).unwrap();
+        app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
+        app.handle_key(key(KeyCode::Char('P')));
+        assert!(app.overlay_open());
+        let text = overlay_text(&mut app);
+        assert!(text.contains("preset"), "{text}");
+        // Select the entry under `target`.
+        let items = brushcam::console::panels::settings::list_items(None, &dir.path().join("sessions"));
+        let i = items.iter().position(|it| it.path.starts_with(&target)).unwrap();
+        for _ in 0..i {
+            app.handle_key(key(KeyCode::Down));
+        }
+        app.handle_key(key(KeyCode::Enter));
+        assert!(!app.overlay_open());
+        let notice = app.state.notice.clone().unwrap();
+        assert!(notice.text.contains("applied"), "{notice:?}");
+        assert_eq!(read_devices(&mut app), wanted, "loaded from {}", target.display());
+        assert_views_match_devices(&mut app);
+        assert!(app.settings().profile.is_some(), "settings.toml names the preset");
+    }
+    app.shutdown();
+}

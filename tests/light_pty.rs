@@ -540,3 +540,82 @@ fn one_percent_corruption_both_ways_never_applies_a_wrong_level() {
     );
     eprintln!("600 commands: {stats:?}, device rx errors {rx_errors}, {failed} unresolved");
 }
+
+/// Issue 12 point 4: the console's rig arms the controller's watchdog when it connects, its
+/// status poll feeds it, and a host that stops talking (killed) leaves the lights at their safe
+/// levels. The simulated controller's manual clock makes the timing exact.
+#[cfg(unix)]
+#[test]
+fn the_console_rig_arms_the_watchdog_and_a_silent_host_leaves_the_lights_safe() {
+    use brushcam::console::app::{App, AppOptions};
+    use brushcam::console::color::ColorMode;
+    use brushcam::console::devices::{MockModel, Rig, RigOptions};
+    use brushcam::console::logging::LogBuffer;
+    use brushcam::device::light::mock::MockOptions;
+    use brushcam::device::light::{FaultPlan, PtyMock, WATCHDOG_TIMEOUT};
+    let (mock, host_end) = PtyMock::spawn(
+        MockOptions {
+            manual_clock: true,
+            ..MockOptions::default()
+        },
+        FaultPlan::default(),
+    )
+    .expect("pseudo-terminal pair");
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("devices.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[light]\nport = \"{}\"\ntimeout_ms = 300\nretries = 3\n\n[camera]\ncamera = \"mock:webcam\"\n",
+            mock.port_name()
+        ),
+    )
+    .unwrap();
+    let rig = Rig::from_config(
+        &config,
+        &RigOptions {
+            model: MockModel::Webcam,
+            paced: false,
+            ..RigOptions::default()
+        },
+    )
+    .unwrap();
+    drop(host_end);
+    let mut app = App::new(
+        rig,
+        AppOptions {
+            sessions: dir.path().join("sessions"),
+            engine: brushcam::mosaic::EngineConfig::default(),
+            color_mode: ColorMode::TrueColor,
+            calibration: None,
+        },
+        LogBuffer::new(),
+    );
+    let status = mock.device().status();
+    assert!(
+        status.flags & brushcam::device::light::Status::WATCHDOG_ENABLED != 0,
+        "armed on connect"
+    );
+    assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 0]);
+    // The console's once-a-second status poll feeds it: ten seconds of device time pass with
+    // the lights on.
+    let t0 = std::time::Instant::now();
+    let step = std::time::Duration::from_millis(1100);
+    let ms = (step.as_millis() as u32).min(WATCHDOG_TIMEOUT.as_millis() as u32 - 1);
+    for k in 1..=10u32 {
+        mock.device().advance_ms(ms);
+        app.tick(t0 + step * k);
+        assert_eq!(
+            mock.device().levels().as_slice(),
+            &[8, 8, 8, 8, 0],
+            "fed at tick {k}"
+        );
+    }
+    // The console is killed: nothing talks to the controller any more.
+    std::mem::forget(app);
+    mock.device().advance_ms(WATCHDOG_TIMEOUT.as_millis() as u32 - 10);
+    assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 0]);
+    mock.device().advance_ms(20);
+    assert_eq!(mock.device().levels().as_slice(), &[0; 5], "the watchdog set the safe levels");
+    assert!(mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED != 0);
+}

@@ -1,0 +1,169 @@
+//! Safe lights on every exit of the real console (issue 12 point 4), in tmux, with the simulated
+//! LED controller on a pseudo-terminal in this test process: after SIGINT, SIGTERM and SIGHUP
+//! the console saves the unsaved mosaic, writes the final checkpoint, sets the lights to their
+//! safe levels and restores the terminal; after SIGKILL the controller's watchdog (armed by the
+//! console on connect) does it. Every wait is a poll of the state with a deadline; no sleep
+//! decides pass or fail. Skipped, with a message, without tmux.
+
+#![cfg(unix)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use brushcam::device::light::mock::MockOptions;
+use brushcam::device::light::{FaultPlan, PtyMock};
+
+#[path = "support/tmux.rs"]
+mod tmux_support;
+use tmux_support::{capture, tmux, TmuxSession};
+
+/// Polls `f` every 20 ms until it gives a value, for at most `seconds`.
+fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn start_console(name: &str, config: &Path, sessions: &Path, log: &Path) -> TmuxSession {
+    let cmd = format!(
+        "exec {} console --config {} --colors 256 --sessions {} --log-file {} --checkpoint-every 0.2 --scripted",
+        env!("CARGO_BIN_EXE_brushcam"),
+        config.display(),
+        sessions.display(),
+        log.display()
+    );
+    tmux(&["new-session", "-d", "-s", name, "-x", "120", "-y", "40", &cmd]).expect("tmux session");
+    // Keep the pane after the console exits, to read what it left on the terminal.
+    tmux(&["set-option", "-t", name, "remain-on-exit", "on"]);
+    TmuxSession(name.to_string())
+}
+
+fn pane(name: &str, format: &str) -> String {
+    tmux(&["display-message", "-p", "-t", name, format])
+        .unwrap_or_default()
+        .trim()
+        .to_string()
+}
+
+struct Run {
+    _tmp: tempfile::TempDir,
+    mock: PtyMock,
+    name: String,
+    guard: Option<TmuxSession>,
+    sessions: PathBuf,
+}
+
+/// The console up on the pty controller, mosaicking (so there is unsaved work).
+fn console_up(tag: &str) -> Run {
+    let (mock, host_end) =
+        PtyMock::spawn(MockOptions::default(), FaultPlan::default()).expect("pseudo-terminal pair");
+    let tmp = tempfile::tempdir().unwrap();
+    let config = tmp.path().join("devices.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[light]\nport = \"{}\"\ntimeout_ms = 300\nretries = 3\n\n[camera]\ncamera = \"mock:webcam\"\n",
+            mock.port_name()
+        ),
+    )
+    .unwrap();
+    let sessions = tmp.path().join("sessions");
+    let name = format!("brushcam-exit-{tag}-{}", std::process::id());
+    let guard = start_console(&name, &config, &sessions, &tmp.path().join("console.log"));
+    poll(60, || capture(&name).contains("mosaic empty").then_some(()))
+        .unwrap_or_else(|| panic!("console did not come up:\n{}", capture(&name)));
+    // The console has the port open by now: the spawn's own end may go.
+    drop(host_end);
+    assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 0]);
+    let st = mock.device().status();
+    assert!(st.flags & brushcam::device::light::Status::WATCHDOG_ENABLED != 0);
+    tmux(&["send-keys", "-t", &name, "Space"]).unwrap();
+    poll(60, || {
+        let t = capture(&name);
+        (t.contains("Mosaic ") && !t.contains("mosaic empty")).then_some(())
+    })
+    .unwrap_or_else(|| panic!("no mosaic:\n{}", capture(&name)));
+    Run {
+        _tmp: tmp,
+        mock,
+        name,
+        guard: Some(guard),
+        sessions,
+    }
+}
+
+fn tmux_or_skip() -> bool {
+    if tmux(&["-V"]).is_none() {
+        eprintln!("tmux not installed: skipping the console exit tests");
+        return false;
+    }
+    true
+}
+
+#[test]
+fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_terminal() {
+    if !tmux_or_skip() {
+        return;
+    }
+    for (sig, num) in [("TERM", 15), ("INT", 2), ("HUP", 1)] {
+        let mut run = console_up(&sig.to_lowercase());
+        let pid = pane(&run.name, "#{pane_pid}");
+        assert!(Command::new("kill")
+            .args([&format!("-{sig}"), &pid])
+            .status()
+            .unwrap()
+            .success());
+        poll(60, || (pane(&run.name, "#{pane_dead}") == "1").then_some(()))
+            .unwrap_or_else(|| panic!("SIG{sig}: the console did not exit:\n{}", capture(&run.name)));
+        let text = capture(&run.name);
+        assert_eq!(pane(&run.name, "#{pane_dead_status}"), (128 + num).to_string(), "{text}");
+        // Off the alternate screen, raw mode off: the shell's screen with the console's last words.
+        assert_eq!(pane(&run.name, "#{alternate_on}"), "0", "SIG{sig}: terminal left on the alternate screen");
+        assert!(
+            text.contains(&format!("stopped by signal {num}; lights at their safe levels")),
+            "SIG{sig}:\n{text}"
+        );
+        assert_eq!(run.mock.device().levels().as_slice(), &[0; 5], "SIG{sig}: lights safe");
+        assert!(
+            run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED == 0,
+            "SIG{sig}: set safe by the console, not left to the watchdog"
+        );
+        // The unsaved mosaic was saved into its session, which is finished (final checkpoint).
+        let dirs: Vec<PathBuf> = std::fs::read_dir(&run.sessions)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.join("session.toml").is_file())
+            .collect();
+        assert_eq!(dirs.len(), 1, "SIG{sig}: {dirs:?}");
+        for f in ["mosaic.png", "poses.csv", "settings.toml", "finished"] {
+            assert!(dirs[0].join(f).exists(), "SIG{sig}: {f} in {}", dirs[0].display());
+        }
+        drop(run.guard.take());
+    }
+}
+
+#[test]
+fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
+    if !tmux_or_skip() {
+        return;
+    }
+    let mut run = console_up("kill");
+    let pid = pane(&run.name, "#{pane_pid}");
+    assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
+    poll(30, || (pane(&run.name, "#{pane_dead}") == "1").then_some(()))
+        .expect("the killed console's pane is dead");
+    // Nothing on the host side set them: the controller's watchdog must (its timeout is 3 s).
+    poll(30, || (run.mock.device().levels().as_slice() == [0; 5]).then_some(()))
+        .unwrap_or_else(|| panic!("lights still {:?} after SIGKILL", run.mock.device().levels()));
+    assert!(run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED != 0);
+    drop(run.guard.take());
+}
