@@ -287,8 +287,10 @@ fn guided_calibration_on_the_simulated_fo323c_meets_every_number_of_issue_6() {
     assert_eq!(listed[0].path, path);
 
     let mut fresh = rig();
-    let lines = loaded.apply(&mut fresh.camera, &mut fresh.light).unwrap();
-    eprintln!("applied: {lines:?}");
+    let report = loaded.apply(&mut fresh.camera, &mut fresh.light);
+    eprintln!("applied: {report:?}");
+    assert!(report.refused.is_empty(), "{report:?}");
+    assert!(report.applied.len() >= 4, "{report:?}");
     for f in [
         Feature::Shutter,
         Feature::Gain,

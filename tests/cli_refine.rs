@@ -27,7 +27,7 @@ fn refined_figures(stdout: &str) -> (f64, f64, f64, f64) {
         (a, b)
     };
     let (rb, ra) = pair("position RMSE ");
-    let (fb, fa) = pair("loop-closing) error ");
+    let (fb, fa) = pair("loop-closing error ");
     (rb, ra, fb, fa)
 }
 

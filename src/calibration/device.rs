@@ -201,3 +201,23 @@ impl<C: Camera> CalibrationCamera for DirectCamera<C> {
         timeout_to_none(self.camera.next_frame(timeout))
     }
 }
+
+/// A profile or preset applies to a bare camera through the same quirk-corrected,
+/// read-back-verified calls the calibration uses.
+impl<C: Camera> crate::device::preset::PresetCamera for DirectCamera<C> {
+    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
+        CalibrationCamera::feature_info(self, feature)
+    }
+    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
+        CalibrationCamera::get_raw(self, feature)
+    }
+    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
+        CalibrationCamera::set_raw(self, feature, raw)
+    }
+    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
+        CalibrationCamera::get_mode(self, feature)
+    }
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
+        self.camera.set_feature_mode(feature, mode)
+    }
+}

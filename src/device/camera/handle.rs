@@ -610,7 +610,11 @@ impl CameraHandle {
         result
     }
 
-    fn set_absolute_unpublished(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
+    fn set_absolute_unpublished(
+        &mut self,
+        feature: Feature,
+        value: f64,
+    ) -> Result<(), CameraError> {
         let info = self.feature_info(feature)?;
         info.check_absolute(self.device(), feature, value)?;
         let t = self.profile.feature_timeout(feature);
@@ -877,11 +881,42 @@ impl CameraHandle {
         }
         tracing::info!(camera = %self.identity, "camera reconnected");
         // A reopened camera may have come back with other settings: what it has is the truth.
-        if let Err(e) = self.read_back_all() {
-            tracing::warn!("read-back after the reconnect failed: {e}");
-        }
+        self.read_back_after_reconnect();
         let _ = self.events_tx.send(CameraEvent::Reconnected);
         Ok(())
+    }
+
+    /// Reads every feature of a reopened camera back, one call per feature: a feature whose
+    /// read-back hangs (the fault that may have caused the reconnect) is left unknown and the
+    /// thread stuck in it abandoned, so that one hung feature does not wedge the handle again
+    /// and every other feature is still read and published.
+    fn read_back_after_reconnect(&mut self) {
+        let mut states = Vec::with_capacity(Feature::ALL.len());
+        for &feature in Feature::ALL.iter() {
+            let profile = self.profile.clone();
+            let timeout = self.profile.feature_timeout(feature) * 4;
+            match self.call(Operation::Feature(feature), timeout, move |c| {
+                read_feature(c, &profile, feature)
+            }) {
+                Ok(state) => states.push(state),
+                Err(e) => {
+                    tracing::warn!("read-back of {feature} after the reconnect failed: {e}");
+                    if self.needs_reconnect.take().is_some() {
+                        if let Err(e) = self.respawn() {
+                            tracing::warn!("reopening after a hung read-back failed: {e}");
+                            self.needs_reconnect = Some(e.to_string());
+                            break;
+                        }
+                        if self.streaming {
+                            if let Err(e) = self.stream_cmd(true) {
+                                tracing::warn!("restarting the stream failed: {e}");
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        self.store.publish_features(states);
     }
 }
 

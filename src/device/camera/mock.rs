@@ -351,19 +351,28 @@ impl Pacer {
 }
 
 /// Frame timestamps that stay one period apart across frame-rate changes (a timestamp of
-/// `tick / fps` jumps when the rate changes).
+/// `tick / fps` jumps when the rate changes). Each timestamp is computed from the anchor of the
+/// current rate, not added up frame by frame, so that rounding does not accumulate: at a steady
+/// rate frame `k` is at exactly `k / fps`.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct Timeline {
-    last: Option<(u64, Duration, f64)>,
+    /// (tick, timestamp, frames per second) of the last rate change.
+    anchor: Option<(u64, Duration, f64)>,
 }
 
 impl Timeline {
     pub(crate) fn timestamp(&mut self, tick: u64, fps: f64) -> Duration {
-        let ts = match self.last {
-            Some((k, t, f)) if tick >= k => t + Duration::from_secs_f64((tick - k) as f64 / f),
-            _ => Duration::from_secs_f64(tick as f64 / fps),
+        let (k0, t0, f0) = match self.anchor {
+            Some(a) if tick >= a.0 => a,
+            _ => (0, Duration::ZERO, fps),
         };
-        self.last = Some((tick, ts, fps));
+        let ts = t0 + Duration::from_secs_f64((tick - k0) as f64 / f0);
+        // The gap up to this frame ran at the old rate; the next one runs at `fps`.
+        self.anchor = Some(if f0 != fps {
+            (tick, ts, fps)
+        } else {
+            (k0, t0, f0)
+        });
         ts
     }
 }
@@ -926,7 +935,8 @@ mod pacing_tests {
     fn timestamps_stay_one_period_apart_across_rate_changes() {
         let mut t = Timeline::default();
         let mut prev = t.timestamp(0, 30.0);
-        for (tick, fps) in (1..200u64).map(|k| (k, if (50..120).contains(&k) { 7.5 } else { 30.0 })) {
+        for (tick, fps) in (1..200u64).map(|k| (k, if (50..120).contains(&k) { 7.5 } else { 30.0 }))
+        {
             let ts = t.timestamp(tick, fps);
             let gap = (ts - prev).as_secs_f64();
             let fps_before = if (51..121).contains(&tick) { 7.5 } else { 30.0 };
