@@ -319,9 +319,17 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     assert!(notice.text.contains("saved as preset"), "{notice:?}");
     // A session's settings.toml is a preset too.
     app.handle_key(key(KeyCode::Char(' ')));
-    for _ in 0..20 {
+    // Bounded polling until the engine has pasted frames (a save of nothing is refused).
+    let mut pasted = false;
+    for _ in 0..1500 {
         app.tick(Instant::now());
+        if app.state.telemetry.frames_processed >= 5 {
+            pasted = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    assert!(pasted, "the engine mosaicked nothing");
     let saved = app.save().unwrap();
     // Change everything, then load the preset back through the picker.
     app.rig

@@ -974,6 +974,11 @@ impl App {
 
     /// After SIGINT / SIGTERM / SIGHUP: saves an unsaved mosaic (there is no one to ask).
     pub fn save_on_signal(&mut self, signal: i32) {
+        // Paused first: frames after the save would otherwise open a new session folder.
+        if let Some(engine) = &self.engine {
+            engine.set_mosaicking(false);
+            self.state.mosaicking = false;
+        }
         if self.state.unsaved {
             tracing::info!(signal, "saving the unsaved mosaic before exiting");
             let _ = self.save();
