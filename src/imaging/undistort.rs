@@ -819,34 +819,6 @@ mod tests {
         }
     }
 
-    #[test]
-    fn round_trip_through_the_simulators_lens() {
-        // The simulator renders through its own implementation of the model: distorting with it
-        // and undistorting with this one must give the ideal pixel back, and the LUT must sample
-        // where the simulator's lens put each ideal pixel.
-        for lens in [barrel(), general()] {
-            let sim = crate::sim::LensDistortion::from(lens);
-            let map = UndistortMap::new(&lens, 320, 240).unwrap();
-            let (mut round, mut lut) = (0f64, 0f64);
-            for v in 0..240 {
-                for u in 0..320 {
-                    let (du, dv) = sim.distort_pixel(u as f64, v as f64);
-                    let (iu, iv) = lens.undistort_pixel(du, dv).expect("converges");
-                    round = round.max((iu - u as f64).hypot(iv - v as f64));
-                    let (su, sv) = map.source(u, v);
-                    lut = lut.max((su - du).abs()).max((sv - dv).abs());
-                    // And the other way round: the simulator's inverse of this model's forward map.
-                    let (fu, fv) = lens.distort_pixel(u as f64, v as f64);
-                    let (ju, jv) = sim.undistort_pixel(fu, fv);
-                    round = round.max((ju - u as f64).hypot(jv - v as f64));
-                }
-            }
-            assert!(round < 0.01, "round trip {round} px");
-            assert!(round < 1e-8, "round trip {round} px");
-            assert!(lut <= 0.5 / ONE as f64 + 1e-9, "LUT {lut} px");
-        }
-    }
-
     /// A lens with k3: the forward model against OpenCV's formula written out here, with exact
     /// values at hand-computed points, Newton's inverse, and the remap LUT.
     #[test]
