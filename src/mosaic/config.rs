@@ -226,11 +226,24 @@ impl Default for EngineConfig {
 }
 
 impl EngineConfig {
-    /// The thesis' method with its parameters, selectable as `--preset thesis`, so that its
-    /// results can be reproduced and compared.
+    /// The thesis' method as published, selectable as `--preset thesis` (and shipped as
+    /// `configs/engine-thesis.toml`), so that its results can be reproduced and compared: point
+    /// trackers and RANSAC frame to frame, each search window "established around the previous
+    /// known position of the point" (section 4.1), with no motion prediction.
+    ///
+    /// Without a prediction every frame is searched the way the engine searches when no
+    /// prediction exists yet, at `acquire_radius`: the window must hold a whole frame's motion,
+    /// not only the error of a prediction, so the preset's speed limit is that radius in pixels
+    /// per frame.
     pub fn thesis() -> Self {
+        let tracker = TrackerConfig::default();
         EngineConfig {
             method: Method::Thesis,
+            tracker: TrackerConfig {
+                predict_motion: false,
+                search_radius: tracker.acquire_radius,
+                ..tracker
+            },
             ..EngineConfig::default()
         }
     }
@@ -468,6 +481,29 @@ mod tests {
         let text = include_str!("../../configs/engine.toml");
         let cfg = EngineConfig::from_toml_str(text, "configs/engine.toml").unwrap();
         assert_eq!(cfg, EngineConfig::default());
+    }
+
+    #[test]
+    fn shipped_thesis_config_is_the_thesis_preset() {
+        let text = include_str!("../../configs/engine-thesis.toml");
+        let cfg = EngineConfig::from_toml_str(text, "configs/engine-thesis.toml").unwrap();
+        assert_eq!(cfg, EngineConfig::thesis());
+        assert_eq!(EngineConfig::preset("thesis").unwrap(), cfg);
+    }
+
+    #[test]
+    fn the_thesis_preset_searches_around_the_previous_position() {
+        let t = EngineConfig::thesis();
+        assert_eq!(t.method, Method::Thesis);
+        assert!(!t.tracker.predict_motion, "the thesis predicted no motion");
+        // Every frame gets the window of a frame without a prediction.
+        assert_eq!(t.tracker.search_radius, TrackerConfig::default().acquire_radius);
+        t.validate().unwrap();
+        // Nothing else differs from the defaults.
+        let mut back = t.clone();
+        back.method = Method::Keyframe;
+        back.tracker = TrackerConfig::default();
+        assert_eq!(back, EngineConfig::default());
     }
 
     #[test]
