@@ -48,7 +48,33 @@ fn headless_calibration_of_the_simulated_scanner() {
         "8. save profile",
     ];
     let lines: Vec<&str> = stdout.lines().collect();
+    // First the thesis' manual set-up: with no terminal, each printed with its instruction and
+    // skipped with a note, before step 1.
+    const MANUAL: [(&str, &str); 3] = [
+        ("a. open the aperture", "aperture completely"),
+        ("b. focus on texture", "textured target"),
+        ("c. polariser to the dimmest position", "dimmest"),
+    ];
     let mut at = 0;
+    for (step, words) in MANUAL {
+        let Some(k) = lines[at..].iter().position(|l| *l == step) else {
+            panic!("manual step {step:?} missing or out of order after line {at}:\n{stdout}");
+        };
+        at += k + 1;
+        assert!(
+            lines
+                .get(at)
+                .is_some_and(|l| l.starts_with("    ") && l.contains(words)),
+            "{step:?} printed no instruction:\n{stdout}"
+        );
+        assert!(
+            lines
+                .get(at + 1)
+                .is_some_and(|l| l.starts_with("    skipped (non-interactive run)")
+                    && l.contains("not confirmed")),
+            "{step:?} printed no note:\n{stdout}"
+        );
+    }
     for step in STEPS {
         let Some(k) = lines[at..].iter().position(|l| *l == step) else {
             panic!("step {step:?} missing or out of order after line {at}:\n{stdout}");

@@ -71,7 +71,10 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
         assert!(ticks < 200_000, "the wizard did not finish");
         app.tick(Instant::now());
         let text = screen_text(&mut app);
-        if text.contains("result (Enter accept") {
+        if text.contains("Enter when done") {
+            // The manual set-up before step 1 (its own test below): done.
+            app.handle_key(enter);
+        } else if text.contains("result (Enter accept") {
             // A step's measurement is on screen: note it and accept.
             let title = Step::ALL
                 .iter()
@@ -138,4 +141,91 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
         assert!(notice.text.contains("calibration"), "{notice:?}");
         again.shutdown();
     }
+}
+
+/// The thesis' manual set-up (section 5.6) comes before step 1: each prompt on screen in turn,
+/// Enter confirms it, `s` skips it (marked, and noted as not confirmed), and no device is
+/// touched or frame measured until the last one is answered.
+#[test]
+fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
+    use brushcam::calibration::ManualStep;
+    let dir = tempfile::tempdir().unwrap();
+    let rig = Rig::simulated(&RigOptions {
+        model: MockModel::Webcam,
+        seed: 3,
+        paced: false,
+        profiles: None,
+        scripted: false,
+    })
+    .unwrap();
+    let mut app = App::new(
+        rig,
+        AppOptions {
+            sessions: dir.path().join("sessions"),
+            engine: EngineConfig::default(),
+            color_mode: ColorMode::TrueColor,
+            calibration: None,
+        },
+        LogBuffer::new(),
+    );
+    app.start_engine().unwrap();
+    let overlay = CalibrationOverlay::with_options(WorkflowOptions {
+        snapshots: 4,
+        px_per_mm: app.state.px_per_mm,
+        output: Some(dir.path().join("profiles").join("webcam")),
+        frame_timeout: std::time::Duration::from_millis(20),
+        ..WorkflowOptions::default()
+    })
+    .with_profiles_dir(dir.path().join("profiles"));
+    app.open_overlay(Box::new(overlay));
+    let key = |c| KeyEvent::new(c, KeyModifiers::NONE);
+    // Enter for the aperture, `s` for the focus, Enter for the polariser.
+    let answers = [KeyCode::Enter, KeyCode::Char('s'), KeyCode::Enter];
+    for (i, (step, answer)) in ManualStep::ALL.iter().zip(answers).enumerate() {
+        // Ticks do not move past a prompt: it waits for the operator.
+        for _ in 0..5 {
+            app.tick(Instant::now());
+        }
+        let text = screen_text(&mut app);
+        let title = format!(
+            "before the measured steps, {} of 3: {}",
+            step.letter(),
+            step.title()
+        );
+        assert!(text.contains(&title), "no {title:?}:\n{text}");
+        // The instruction's first words (it wraps) and the keys.
+        let start: String = step.instruction().chars().take(30).collect();
+        assert!(text.contains(&start), "no {start:?}:\n{text}");
+        assert!(text.contains("Enter when done, s to skip"), "{text}");
+        assert!(text.contains("no frame measured yet"), "{text}");
+        // The list shows every manual step and the eight measured ones, this one current.
+        assert!(text.contains(&format!("▶ {step}")), "{text}");
+        assert!(text.contains("  1. neutral camera"), "{text}");
+        // The ones answered before carry their mark.
+        for done in &ManualStep::ALL[..i] {
+            assert!(
+                !text.contains(&format!("  {done}")),
+                "{done} unmarked:\n{text}"
+            );
+        }
+        app.handle_key(key(answer));
+    }
+    let text = screen_text(&mut app);
+    assert!(text.contains("✓ a. open the aperture"), "{text}");
+    assert!(text.contains("– b. focus on texture"), "{text}");
+    assert!(
+        text.contains("✓ c. polariser to the dimmest position"),
+        "{text}"
+    );
+    assert!(text.contains("step 1 of 8: neutral camera"), "{text}");
+    // Then the measured steps run as before: step 1 comes to its review.
+    let mut ticks = 0;
+    while !screen_text(&mut app).contains("result (Enter accept") {
+        ticks += 1;
+        assert!(ticks < 20_000, "step 1 did not finish");
+        app.tick(Instant::now());
+    }
+    app.handle_key(key(KeyCode::Esc));
+    assert!(!app.overlay_open());
+    app.shutdown();
 }

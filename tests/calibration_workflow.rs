@@ -154,6 +154,8 @@ fn guided_calibration_on_the_simulated_fo323c_meets_every_number_of_issue_6() {
     let mut reviewed = Vec::new();
     loop {
         match wf.phase().clone() {
+            // The manual set-up has nothing the simulator can check.
+            Phase::Manual(_) => wf.confirm(),
             Phase::Measuring => wf.poll(&mut r.camera, &mut r.light, &mut mover).unwrap(),
             Phase::Review => {
                 let o = wf.current_outcome().unwrap().clone();
@@ -352,6 +354,7 @@ fn redo_and_adjust_by_hand_change_the_step_result() {
     // Through step 1 and into step 2's review.
     while wf.step() != Step::Illumination || *wf.phase() != Phase::Review {
         match wf.phase() {
+            Phase::Manual(_) => wf.skip("test"),
             Phase::Measuring => wf.poll(&mut r.camera, &mut r.light, &mut mover).unwrap(),
             Phase::Review => wf.accept(),
             other => panic!("{other:?}"),

@@ -173,7 +173,10 @@ fn run_wizard(app: &mut App, accepted: usize) -> usize {
         assert!(ticks < 200_000, "the wizard did not finish");
         app.tick(Instant::now());
         let text = overlay_text(app);
-        if text.contains("result (Enter accept") {
+        if text.contains("Enter when done") {
+            // The manual set-up before step 1: the operator did it.
+            app.handle_key(key(KeyCode::Enter));
+        } else if text.contains("result (Enter accept") {
             app.handle_key(key(KeyCode::Enter));
             n += 1;
         } else if text.contains("calibrated: Enter applies") {

@@ -38,8 +38,14 @@ fn the_thesis_preset_searches_around_the_previous_position() {
     eprintln!("thesis preset, speed ramp 10 -> 40 px/frame: first failure {failure:?}");
     let (k, speed) = failure.expect("the preset cannot follow 40 px/frame with a 24 px window");
     // Every step up to the radius is followed, and the first one past it is not (measured: ...).
-    assert!(speed > radius, "failed at {speed} px/frame, radius {radius}: {failure:?}");
-    assert!(speed <= radius + 1.0, "failed at {speed} px/frame, radius {radius}: {failure:?}");
+    assert!(
+        speed > radius,
+        "failed at {speed} px/frame, radius {radius}: {failure:?}"
+    );
+    assert!(
+        speed <= radius + 1.0,
+        "failed at {speed} px/frame, radius {radius}: {failure:?}"
+    );
     let tracked = compare(&track[..k], &truth[..k], 1024, 768);
     eprintln!("thesis preset, up to the failure: {tracked}");
     assert_eq!(tracked.lost, 0, "{tracked}");

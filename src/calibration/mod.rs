@@ -5,7 +5,8 @@
 //! - [`measure`]: what each step reads off a frame (site histograms, percentiles, linearity);
 //! - [`device`]: the camera as the workflow drives it ([`CalibrationCamera`], over a
 //!   [`crate::device::camera::CameraHandle`] or any [`crate::device::camera::Camera`]);
-//! - [`workflow`]: the state machine, one step a screen, each step measuring;
+//! - [`workflow`]: the state machine, one step a screen, each step measuring (one module a
+//!   step), after the thesis' manual set-up (aperture, focus, polariser) the operator confirms;
 //! - [`profile`]: the calibration profile on disk (TOML + 16-bit gain map), list, load, apply.
 
 pub mod device;
@@ -21,7 +22,7 @@ pub use flatfield::{
     Rejection, Smoothing, SnapshotChecker,
 };
 pub use profile::{CalibrationProfile, ProfileSummary};
-pub use workflow::{Phase, Step, StepOutcome, Workflow, WorkflowOptions};
+pub use workflow::{ManualRecord, ManualStep, Phase, Step, StepOutcome, Workflow, WorkflowOptions};
 
 use std::path::PathBuf;
 

@@ -1,6 +1,9 @@
 //! `brushcam calibrate`: the guided white-target calibration, headless, printing each step's
-//! result; or the list of saved profiles.
+//! result; or the list of saved profiles. The thesis' manual set-up (aperture, focus, polariser)
+//! comes first: on a terminal each is confirmed with Enter; otherwise (or with `--skip-manual`)
+//! each is printed and skipped with a note.
 
+use std::io::{BufRead, IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -9,7 +12,6 @@ use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
 use brushcam::calibration::profile::{default_dir, set_active};
-use brushcam::fsio;
 use brushcam::calibration::{
     CalibrationCamera, CalibrationProfile, DirectCamera, Workflow, WorkflowOptions,
 };
@@ -20,6 +22,7 @@ use brushcam::device::camera::{CameraProfile, MockControl, MockSpec, ProfileLibr
 use brushcam::device::light::{
     LightConfig, LightController, MockLightController, SerialLightController,
 };
+use brushcam::fsio;
 use brushcam::geometry::Pose;
 use brushcam::sim::{LightLevels, SensorModel, Surface};
 
@@ -53,6 +56,10 @@ pub struct CalibrateArgs {
     /// user's profile directory. Never overwritten.
     #[arg(long, value_name = "PROFILE")]
     output: Option<PathBuf>,
+    /// Print the manual set-up steps (aperture, focus, polariser) without waiting for Enter,
+    /// noting them as not confirmed (as a run without a terminal does).
+    #[arg(long)]
+    skip_manual: bool,
     /// Do not mark the new profile as the active one.
     #[arg(long)]
     no_activate: bool,
@@ -135,6 +142,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         ),
     };
     let mut wf = Workflow::new(options);
+    manual_steps(&mut wf, &args)?;
     // One tick per workflow step (the flat field's snapshots are the long one), on a tty only.
     let bar = super::progress::bar(
         brushcam::calibration::workflow::Step::ALL.len() as u64,
@@ -165,6 +173,43 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The thesis' manual set-up, printed before the measured steps: each confirmed with Enter on a
+/// terminal (`s` Enter skips it), or skipped with a note when nobody can answer.
+fn manual_steps(wf: &mut Workflow, args: &CalibrateArgs) -> anyhow::Result<()> {
+    let skip = if args.skip_manual {
+        Some("--skip-manual")
+    } else if !(std::io::stdin().is_terminal() && std::io::stdout().is_terminal()) {
+        Some("non-interactive run")
+    } else {
+        None
+    };
+    let mut stdin = std::io::stdin().lock();
+    while let Some(step) = wf.manual_step() {
+        println!("{step}");
+        println!("    {}", step.instruction());
+        match skip {
+            Some(reason) => wf.skip(reason),
+            None => {
+                print!("    Enter when done, s Enter to skip: ");
+                std::io::stdout().flush().context("writing the prompt")?;
+                let mut answer = String::new();
+                let read = stdin.read_line(&mut answer).context("reading the answer")?;
+                if read == 0 {
+                    wf.skip("no answer: input closed");
+                } else if answer.trim().eq_ignore_ascii_case("s") {
+                    wf.skip("skipped by the operator");
+                } else {
+                    wf.confirm();
+                }
+            }
+        }
+        if let Some(r) = wf.manual_records().last() {
+            println!("    {}", r.note);
+        }
+    }
+    Ok(())
+}
+
 /// Checks, before any work, that a profile can be saved to `out`: its folder exists (or, for a
 /// folder `out`, its parent does), none of its files exists, none is an input, and the folder
 /// takes a file.
@@ -191,12 +236,18 @@ fn check_output(out: &Path, args: &CalibrateArgs) -> anyhow::Result<()> {
                 parent.display()
             );
         }
-        drop(fsio::AtomicFile::create(&parent.join(".brushcam-write-probe"))?);
+        drop(fsio::AtomicFile::create(
+            &parent.join(".brushcam-write-probe"),
+        )?);
         return Ok(());
     }
     let refs: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
-    fsio::check_distinct_outputs(&refs, &inputs, false)
-        .map_err(|e| anyhow::anyhow!("--output {}: {e}; a profile is never overwritten", out.display()))?;
+    fsio::check_distinct_outputs(&refs, &inputs, false).map_err(|e| {
+        anyhow::anyhow!(
+            "--output {}: {e}; a profile is never overwritten",
+            out.display()
+        )
+    })?;
     drop(fsio::AtomicFile::create(&files[0])?);
     Ok(())
 }
@@ -295,6 +346,7 @@ fn clone_args(a: &CalibrateArgs) -> CalibrateArgs {
         dark: a.dark,
         seed: a.seed,
         output: a.output.clone(),
+        skip_manual: a.skip_manual,
         no_activate: a.no_activate,
         list: a.list,
         profiles: a.profiles.clone(),

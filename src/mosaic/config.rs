@@ -497,7 +497,10 @@ mod tests {
         assert_eq!(t.method, Method::Thesis);
         assert!(!t.tracker.predict_motion, "the thesis predicted no motion");
         // Every frame gets the window of a frame without a prediction.
-        assert_eq!(t.tracker.search_radius, TrackerConfig::default().acquire_radius);
+        assert_eq!(
+            t.tracker.search_radius,
+            TrackerConfig::default().acquire_radius
+        );
         t.validate().unwrap();
         // Nothing else differs from the defaults.
         let mut back = t.clone();

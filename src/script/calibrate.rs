@@ -187,6 +187,26 @@ pub(crate) fn run_white(
         c.set_pose(Pose::new(cx, cy, 0.0));
     }
     result?;
+    // A script has no operator to confirm the thesis' manual set-up: say it was not confirmed.
+    let skipped: Vec<&str> = wf
+        .manual_records()
+        .iter()
+        .filter(|r| !r.confirmed)
+        .map(|r| r.step.title())
+        .collect();
+    if !skipped.is_empty() {
+        tracing::warn!(
+            "manual set-up not confirmed in a scripted run: {}",
+            skipped.join(", ")
+        );
+        lines.insert(
+            0,
+            format!(
+                "manual set-up skipped (scripted run): {}",
+                skipped.join(", ")
+            ),
+        );
+    }
     let data = wf.data();
     let flat = wf
         .applied_flat_field()

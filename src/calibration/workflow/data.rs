@@ -8,11 +8,13 @@ use crate::imaging::{FlatField, Frame};
 use crate::calibration::flatfield::FlatFieldStats;
 use crate::calibration::measure::FrameReading;
 
-use super::{ExposureBound, LinearityPoint, Step};
+use super::{ExposureBound, LinearityPoint, ManualRecord, Step};
 
 /// Everything the steps found, the profile's content.
 #[derive(Debug, Clone, Default)]
 pub struct CalibrationData {
+    /// The manual set-up before step 1: confirmed or skipped, in order.
+    pub manual: Vec<ManualRecord>,
     pub identity: Option<CameraIdentity>,
     pub camera_profile: String,
     pub mode: Option<VideoMode>,

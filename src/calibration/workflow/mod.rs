@@ -19,13 +19,17 @@
 //!    ([`super::flatfield`]), optionally after a dark frame with the lights off;
 //! 8. [`Step::Save`]: the calibration profile written ([`super::profile`]).
 //!
+//! Before step 1 the wizard prompts for the thesis' manual set-up ([`ManualStep`]: open the
+//! aperture, focus on texture, turn the polariser to its dimmest), each confirmed or skipped by
+//! the operator ([`Workflow::confirm`], [`Workflow::skip`]); a headless run skips them with a note.
+//!
 //! The machine never blocks: [`Workflow::poll`] does at most one frame's work, so the console
 //! runs it from its UI tick and the headless command from a loop. After each step the operator
 //! (or the headless loop) accepts, redoes, or adjusts by hand ([`Workflow::adjust`]).
 //!
 //! One module a step: `reset` (1), `illumination` (2), `gain` (3), `white_balance` (4),
-//! `exposure` (5), `recheck` (6), `flat_field` (7), `save` (8), and `adjust` for the adjustment
-//! by hand of any step. This module holds the sequence and the machine that drives them;
+//! `exposure` (5), `recheck` (6), `flat_field` (7), `save` (8), `adjust` for the adjustment
+//! by hand of any step, and `setup` for the manual steps before them. This module holds the sequence and the machine that drives them;
 //! `options` the run's settings and `data` what the steps found.
 
 mod adjust;
@@ -38,6 +42,7 @@ mod options;
 mod recheck;
 mod reset;
 mod save;
+mod setup;
 mod white_balance;
 
 use crate::device::light::{LightController, Segment, SegmentLevels};
@@ -53,6 +58,7 @@ pub use exposure::{blur_delta_px, max_exposure_s, ExposureBound};
 pub use flat_field::block_flatness;
 pub use illumination::LinearityPoint;
 pub use options::WorkflowOptions;
+pub use setup::{ManualRecord, ManualStep};
 pub use white_balance::fold_white_balance;
 
 use adjust::ManualTask;
@@ -140,6 +146,8 @@ impl std::fmt::Display for Step {
 /// Where the machine is.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Phase {
+    /// A manual set-up step awaits the operator: [`Workflow::confirm`] or [`Workflow::skip`].
+    Manual(ManualStep),
     /// The step is measuring (poll drives it).
     Measuring,
     /// The step's result awaits accept, redo or adjust.
@@ -220,7 +228,7 @@ impl Workflow {
         Workflow {
             options,
             step: Step::Reset,
-            phase: Phase::Measuring,
+            phase: Phase::Manual(ManualStep::ALL[0]),
             task: None,
             waiting: None,
             data: CalibrationData {
@@ -238,6 +246,43 @@ impl Workflow {
 
     pub fn options(&self) -> &WorkflowOptions {
         &self.options
+    }
+
+    /// The manual set-up step awaiting the operator, if the machine is at one.
+    pub fn manual_step(&self) -> Option<ManualStep> {
+        match self.phase {
+            Phase::Manual(m) => Some(m),
+            _ => None,
+        }
+    }
+
+    /// How the manual set-up steps ended so far, in order.
+    pub fn manual_records(&self) -> &[ManualRecord] {
+        &self.data.manual
+    }
+
+    /// The operator did the current manual step: on to the next one, or to step 1.
+    pub fn confirm(&mut self) {
+        if let Phase::Manual(m) = self.phase {
+            self.end_manual(ManualRecord::confirmed(m));
+        }
+    }
+
+    /// Skips the current manual step; `reason` goes into its note ("non-interactive run").
+    pub fn skip(&mut self, reason: &str) {
+        if let Phase::Manual(m) = self.phase {
+            self.end_manual(ManualRecord::skipped(m, reason));
+        }
+    }
+
+    fn end_manual(&mut self, record: ManualRecord) {
+        tracing::info!(step = %record.step, "{}", record.note);
+        let next = record.step.next();
+        self.data.manual.push(record);
+        self.phase = match next {
+            Some(m) => Phase::Manual(m),
+            None => Phase::Measuring,
+        };
     }
 
     pub fn step(&self) -> Step {
@@ -409,7 +454,8 @@ impl Workflow {
     }
 
     /// Runs every step to the end, accepting each result, printing nothing: for headless runs
-    /// and tests. `on_step` sees every outcome as it arrives.
+    /// and tests. Manual set-up steps still pending are skipped (no operator to confirm them),
+    /// with a note in [`Workflow::manual_records`]. `on_step` sees every outcome as it arrives.
     pub fn run_to_end(
         &mut self,
         cam: &mut dyn CalibrationCamera,
@@ -419,6 +465,7 @@ impl Workflow {
     ) -> Result<(), CalibrationError> {
         loop {
             match self.phase.clone() {
+                Phase::Manual(_) => self.skip("non-interactive run"),
                 Phase::Measuring => self.poll(cam, light, mover)?,
                 Phase::Review => {
                     if let Some(o) = self.current_outcome() {
@@ -536,4 +583,43 @@ fn reading_text(r: &FrameReading) -> String {
 
 fn channel_name(c: usize) -> &'static str {
     ["R", "G", "B"][c.min(2)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_manual_setup_comes_first_and_each_is_confirmed_or_skipped() {
+        let mut wf = Workflow::new(WorkflowOptions::default());
+        assert_eq!(wf.phase(), &Phase::Manual(ManualStep::Aperture));
+        // Nothing but an answer moves a manual step on.
+        wf.accept();
+        wf.redo();
+        wf.adjust(1);
+        assert_eq!(wf.manual_step(), Some(ManualStep::Aperture));
+        wf.confirm();
+        assert_eq!(wf.manual_step(), Some(ManualStep::Focus));
+        wf.skip("non-interactive run");
+        assert_eq!(wf.manual_step(), Some(ManualStep::Polariser));
+        wf.confirm();
+        assert_eq!(wf.phase(), &Phase::Measuring);
+        assert_eq!(wf.step(), Step::Reset);
+        let r = wf.manual_records();
+        assert_eq!(
+            r.iter().map(|r| (r.step, r.confirmed)).collect::<Vec<_>>(),
+            [
+                (ManualStep::Aperture, true),
+                (ManualStep::Focus, false),
+                (ManualStep::Polariser, true)
+            ]
+        );
+        assert!(r[1].note.contains("non-interactive run"), "{r:?}");
+        assert_eq!(wf.data().manual, r);
+        // Past the set-up, answers do nothing.
+        wf.confirm();
+        wf.skip("late");
+        assert_eq!(wf.manual_records().len(), 3);
+        assert_eq!(wf.phase(), &Phase::Measuring);
+    }
 }

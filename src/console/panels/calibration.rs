@@ -1,7 +1,9 @@
 //! The calibration wizard overlay (`c`, issue 6): runs the guided white-target calibration
 //! ([`crate::calibration::Workflow`]) from the UI tick, one step a screen, with the histogram of
 //! the frame the step last measured and the step's measurement; Enter accepts, `r` redoes, `+`/`-`
-//! adjust the step's quantity by hand, Esc leaves and puts back the camera and light settings
+//! adjust the step's quantity by hand. Before step 1 it prompts for the thesis' manual set-up
+//! (open the aperture, focus on texture, polariser to its dimmest): Enter when done, `s` skips
+//! (noted as not confirmed). Esc leaves and puts back the camera and light settings
 //! from before the wizard. At the end Enter applies the new gain map to the engine, keeps the
 //! settings found and marks the profile active (and in force in the device store).
 //!
@@ -25,7 +27,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 
 use crate::calibration::workflow::Phase;
-use crate::calibration::{CalibrationCamera, Step, Workflow, WorkflowOptions};
+use crate::calibration::{CalibrationCamera, ManualStep, Step, Workflow, WorkflowOptions};
 use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer};
 use crate::device::camera::{
     CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode, VideoMode,
@@ -160,7 +162,8 @@ impl CalibrationOverlay {
     /// Puts back the camera and light settings from before the wizard (Esc) and says so.
     fn restore(&mut self, host: &mut OverlayHost<'_>) {
         let Some((before, profile)) = self.before.take() else {
-            host.state.info("calibration wizard closed (nothing was changed)");
+            host.state
+                .info("calibration wizard closed (nothing was changed)");
             return;
         };
         let report = before.apply(&mut host.rig.camera, Some(&mut *host.rig.light));
@@ -195,7 +198,9 @@ impl CalibrationOverlay {
                 None => crate::calibration::profile::default_dir(),
             };
             // The settings the wizard found stay on the devices; they are this profile's.
-            host.rig.store.set_profile(Some(saved.display().to_string()));
+            host.rig
+                .store
+                .set_profile(Some(saved.display().to_string()));
             match dir.and_then(|d| crate::calibration::profile::set_active(&d, &saved)) {
                 Ok(()) => tracing::info!(profile = %saved.display(), "active calibration profile"),
                 Err(e) => host.state.error(format!("marking the profile active: {e}")),
@@ -259,6 +264,7 @@ impl Overlay for CalibrationOverlay {
                 return OverlayOutcome::Close;
             }
             KeyCode::Enter | KeyCode::Char('a') => match phase {
+                Phase::Manual(_) => self.workflow.confirm(),
                 Phase::Review => self.workflow.accept(),
                 Phase::Done => {
                     self.end(host);
@@ -267,6 +273,9 @@ impl Overlay for CalibrationOverlay {
                 }
                 _ => {}
             },
+            KeyCode::Char('s') if matches!(phase, Phase::Manual(_)) => {
+                self.workflow.skip("skipped in the wizard")
+            }
             KeyCode::Char('r') => self.workflow.redo(),
             KeyCode::Char('+') | KeyCode::Right => self.workflow.adjust(1),
             KeyCode::Char('-') | KeyCode::Left => self.workflow.adjust(-1),
@@ -322,35 +331,66 @@ impl Component for CalibrationOverlay {
                     .fg(Color::Yellow)
                     .add_modifier(Modifier::BOLD),
             )
-            .title(format!(
-                " Calibration · step {} of 8: {} ",
-                step.number(),
-                step.title()
-            ))
-            .title_bottom(" Enter accept · r redo · +/- adjust by hand · Esc leave ");
+            .title(match wf.manual_step() {
+                Some(m) => format!(
+                    " Calibration · before the measured steps, {} of {}: {} ",
+                    m.letter(),
+                    ManualStep::ALL.len(),
+                    m.title()
+                ),
+                None => format!(
+                    " Calibration · step {} of {}: {} ",
+                    step.number(),
+                    Step::ALL.len(),
+                    step.title()
+                ),
+            })
+            .title_bottom(if wf.manual_step().is_some() {
+                " Enter done · s skip · Esc leave "
+            } else {
+                " Enter accept · r redo · +/- adjust by hand · Esc leave "
+            });
         let inner = block.inner(area);
         block.render(area, buf);
         let [steps_area, body] =
             Layout::horizontal([Constraint::Length(34), Constraint::Min(10)]).areas(inner);
-        // The steps, with where the wizard is.
-        let lines: Vec<Line> = Step::ALL
+        // The manual set-up and the steps, with where the wizard is.
+        let current = wf.manual_step();
+        let mut lines: Vec<Line> = ManualStep::ALL
             .iter()
-            .map(|&s| {
-                let (mark, style) = if s < step || *wf.phase() == Phase::Done {
-                    ("✓", Style::default().fg(Color::Green))
-                } else if s == step {
-                    (
+            .map(|&m| {
+                let record = wf.manual_records().iter().find(|r| r.step == m);
+                let (mark, style) = match record {
+                    Some(r) if r.confirmed => ("✓", Style::default().fg(Color::Green)),
+                    Some(_) => ("–", Style::default().fg(Color::Yellow)),
+                    None if current == Some(m) => (
                         "▶",
                         Style::default()
                             .fg(Color::Yellow)
                             .add_modifier(Modifier::BOLD),
-                    )
-                } else {
-                    (" ", Style::default().fg(Color::DarkGray))
+                    ),
+                    None => (" ", Style::default().fg(Color::DarkGray)),
                 };
-                Line::from(Span::styled(format!("{mark} {s}"), style))
+                Line::from(Span::styled(format!("{mark} {m}"), style))
             })
             .collect();
+        lines.extend(Step::ALL.iter().map(|&s| {
+            let (mark, style) = if current.is_some() {
+                (" ", Style::default().fg(Color::DarkGray))
+            } else if s < step || *wf.phase() == Phase::Done {
+                ("✓", Style::default().fg(Color::Green))
+            } else if s == step {
+                (
+                    "▶",
+                    Style::default()
+                        .fg(Color::Yellow)
+                        .add_modifier(Modifier::BOLD),
+                )
+            } else {
+                (" ", Style::default().fg(Color::DarkGray))
+            };
+            Line::from(Span::styled(format!("{mark} {s}"), style))
+        }));
         Paragraph::new(lines).render(steps_area, buf);
         let [chart_area, sat_area, text_area] = Layout::vertical([
             Constraint::Percentage(45),
@@ -367,6 +407,19 @@ impl Component for CalibrationOverlay {
         }
         let mut text: Vec<Line> = Vec::new();
         match wf.phase() {
+            Phase::Manual(m) => {
+                text.push(Line::styled(
+                    format!("by hand: {}", m.title()),
+                    Style::default()
+                        .fg(Color::Cyan)
+                        .add_modifier(Modifier::BOLD),
+                ));
+                text.push(Line::raw(m.instruction()));
+                text.push(Line::styled(
+                    "Enter when done, s to skip (noted as not confirmed)",
+                    Style::default().fg(Color::Green),
+                ));
+            }
             Phase::Measuring => {
                 text.push(Line::styled(
                     format!("measuring… {}", step.instruction()),
