@@ -53,7 +53,7 @@ fn headless_calibration_of_the_simulated_scanner() {
     const MANUAL: [(&str, &str); 3] = [
         ("a. open the aperture", "aperture completely"),
         ("b. focus on texture", "textured target"),
-        ("c. polariser to the dimmest position", "dimmest"),
+        ("c. polariser to its dimmest", "dimmest"),
     ];
     let mut at = 0;
     for (step, words) in MANUAL {

@@ -214,7 +214,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
     assert!(text.contains("✓ a. open the aperture"), "{text}");
     assert!(text.contains("– b. focus on texture"), "{text}");
     assert!(
-        text.contains("✓ c. polariser to the dimmest position"),
+        text.contains("✓ c. polariser to its dimmest"),
         "{text}"
     );
     assert!(text.contains("step 1 of 8: neutral camera"), "{text}");

@@ -10,7 +10,7 @@ use crate::calibration::CalibrationError;
 use super::{reading_text, Ctx, Next, Step};
 
 /// Adjust by hand: turn the step's quantity and measure.
-pub(super) struct ManualTask {
+pub(super) struct AdjustTask {
     pub(super) step: Step,
     pub(super) delta: i32,
 }
@@ -20,7 +20,7 @@ fn nudge(raw: u32, delta: i32, step: u32, min: u32, max: u32) -> u32 {
     v.clamp(min as i64, max as i64) as u32
 }
 
-impl ManualTask {
+impl AdjustTask {
     pub(super) fn start(&mut self, ctx: &mut Ctx) -> Result<Next, CalibrationError> {
         match self.step {
             Step::Illumination => {

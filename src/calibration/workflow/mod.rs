@@ -27,10 +27,11 @@
 //! runs it from its UI tick and the headless command from a loop. After each step the operator
 //! (or the headless loop) accepts, redoes, or adjusts by hand ([`Workflow::adjust`]).
 //!
-//! One module a step: `reset` (1), `illumination` (2), `gain` (3), `white_balance` (4),
-//! `exposure` (5), `recheck` (6), `flat_field` (7), `save` (8), `adjust` for the adjustment
-//! by hand of any step, and `setup` for the manual steps before them. This module holds the sequence and the machine that drives them;
-//! `options` the run's settings and `data` what the steps found.
+//! One module a step: `setup` for the manual steps before them, then `reset` (1),
+//! `illumination` (2), `gain` (3), `white_balance` (4), `exposure` (5), `recheck` (6),
+//! `flat_field` (7), `save` (8), and `adjust` for the adjustment by hand of any step. This module
+//! holds the sequence and the machine that drives them; `options` the run's settings and `data`
+//! what the steps found.
 
 mod adjust;
 mod data;
@@ -61,7 +62,7 @@ pub use options::WorkflowOptions;
 pub use setup::{ManualRecord, ManualStep};
 pub use white_balance::fold_white_balance;
 
-use adjust::ManualTask;
+use adjust::AdjustTask;
 use exposure::ExposureTask;
 use flat_field::FlatTask;
 use gain::GainTask;
@@ -218,7 +219,7 @@ pub struct Workflow {
     frames_in_step: u32,
     last: Option<FrameReading>,
     /// An adjustment by hand waiting to be made on the next poll.
-    pending_manual: Option<i32>,
+    pending_adjust: Option<i32>,
     /// A hint for the operator while measuring (the flat field's last rejection).
     pub hint: Option<String>,
 }
@@ -239,7 +240,7 @@ impl Workflow {
             outcomes: Vec::new(),
             frames_in_step: 0,
             last: None,
-            pending_manual: None,
+            pending_adjust: None,
             hint: None,
         }
     }
@@ -353,8 +354,8 @@ impl Workflow {
         };
         let next = match self.task.as_mut() {
             None => {
-                let mut task = match self.pending_manual.take() {
-                    Some(delta) => Task::Manual(ManualTask {
+                let mut task = match self.pending_adjust.take() {
+                    Some(delta) => Task::Adjust(AdjustTask {
                         step: self.step,
                         delta,
                     }),
@@ -396,7 +397,7 @@ impl Workflow {
         match next {
             Next::Frame { settle } => self.waiting = Some(settle),
             Next::Done(lines) => {
-                let manual = matches!(self.task, Some(Task::Manual(_)));
+                let manual = matches!(self.task, Some(Task::Adjust(_)));
                 if let Some(r) = &self.last {
                     self.data.readings.retain(|(s, _)| *s != self.step);
                     self.data.readings.push((self.step, r.clone()));
@@ -447,7 +448,7 @@ impl Workflow {
         if !self.step.adjustable() || !matches!(self.phase, Phase::Review | Phase::Failed(_)) {
             return;
         }
-        self.pending_manual = Some(delta);
+        self.pending_adjust = Some(delta);
         self.task = None;
         self.waiting = None;
         self.phase = Phase::Measuring;
@@ -503,7 +504,7 @@ enum Task {
     Recheck(RecheckTask),
     Flat(FlatTask),
     Save,
-    Manual(ManualTask),
+    Adjust(AdjustTask),
 }
 
 impl Task {
@@ -533,7 +534,7 @@ impl Task {
             Task::Recheck(_) => Ok(ctx.settle()),
             Task::Flat(t) => t.start(ctx),
             Task::Save => save(ctx),
-            Task::Manual(t) => t.start(ctx),
+            Task::Adjust(t) => t.start(ctx),
         }
     }
 
@@ -556,7 +557,7 @@ impl Task {
             Task::Recheck(t) => t.on_frame(ctx, r),
             Task::Flat(t) => t.on_frame(ctx, frame),
             Task::Save => Ok(Next::Done(Vec::new())),
-            Task::Manual(t) => t.on_frame(ctx, r),
+            Task::Adjust(t) => t.on_frame(ctx, r),
         }
     }
 

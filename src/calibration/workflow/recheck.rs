@@ -91,10 +91,7 @@ impl RecheckTask {
                 q[2],
                 100.0 * off
             ));
-            let mut t = WbTask {
-                neutral: r.mean,
-                ..WbTask::default()
-            };
+            let mut t = WbTask::with_neutral(r.mean);
             let next = t.begin_channel(ctx)?;
             self.stage = RecheckStage::Balance(t);
             return Ok(next);

@@ -29,7 +29,7 @@ impl ManualStep {
         match self {
             ManualStep::Aperture => "open the aperture",
             ManualStep::Focus => "focus on texture",
-            ManualStep::Polariser => "polariser to the dimmest position",
+            ManualStep::Polariser => "polariser to its dimmest",
         }
     }
 
@@ -103,7 +103,7 @@ mod tests {
             [
                 "a. open the aperture",
                 "b. focus on texture",
-                "c. polariser to the dimmest position"
+                "c. polariser to its dimmest"
             ]
         );
         assert_eq!(ManualStep::Aperture.next(), Some(ManualStep::Focus));

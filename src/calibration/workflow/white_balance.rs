@@ -49,7 +49,7 @@ pub(super) struct WbTask {
     stage: WbStage,
     /// 0: red (V/R), 1: blue (U/B).
     channel: usize,
-    pub(super) neutral: [f64; 3],
+    neutral: [f64; 3],
     lo: u32,
     hi: u32,
     probing: u32,
@@ -71,6 +71,14 @@ pub(super) const WB_FEATURES: [Feature; 2] = [Feature::WhiteBalanceVR, Feature::
 const WB_CHANNEL: [usize; 2] = [0, 2];
 
 impl WbTask {
+    /// A balance from channel means already measured (step 6 has them in hand).
+    pub(super) fn with_neutral(neutral: [f64; 3]) -> Self {
+        WbTask {
+            neutral,
+            ..WbTask::default()
+        }
+    }
+
     pub(super) fn start(&mut self, ctx: &mut Ctx) -> Result<Next, CalibrationError> {
         self.stage = WbStage::Neutral;
         self.channel = 0;
