@@ -12,8 +12,12 @@ use brushcam::calibration::{
     CalibrationCamera, CalibrationProfile, DirectCamera, Step, Workflow, WorkflowOptions,
 };
 use brushcam::device::camera::mock::controller_lights;
-use brushcam::device::camera::{CameraProfile, Feature, MockCamera, MockControl, MockSpec};
+use brushcam::device::camera::{
+    Camera, CameraError, CameraProfile, Feature, FeatureInfo, FeatureMode, MockCamera, MockControl,
+    MockSpec,
+};
 use brushcam::device::light::{LightController, LightState, MockLightController, Segment};
+use brushcam::device::preset::PresetCamera;
 use brushcam::geometry::Pose;
 use brushcam::imaging::{BayerPattern, PixelFormat};
 use brushcam::sim::sensor::SensorSettings;
@@ -289,8 +293,11 @@ fn guided_calibration_on_the_simulated_fo323c_meets_every_number_of_issue_6() {
     assert_eq!(listed[0].path, path);
 
     let mut fresh = rig();
-    let lines = loaded.apply(&mut fresh.camera, &mut fresh.light).unwrap();
-    eprintln!("applied: {lines:?}");
+    let report = loaded.apply(&mut Preset(&mut fresh.camera), &mut fresh.light);
+    eprintln!(
+        "applied: {:?}, refused: {:?}",
+        report.applied, report.refused
+    );
     for f in [
         Feature::Shutter,
         Feature::Gain,
@@ -304,6 +311,27 @@ fn guided_calibration_on_the_simulated_fo323c_meets_every_number_of_issue_6() {
         );
     }
     assert_eq!(fresh.light.get().unwrap(), r.light.get().unwrap());
+}
+
+/// The profile applies through the preset interface; the test rig drives its camera directly.
+struct Preset<'a>(&'a mut DirectCamera<MockCamera>);
+
+impl PresetCamera for Preset<'_> {
+    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
+        CalibrationCamera::feature_info(self.0, feature)
+    }
+    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
+        CalibrationCamera::get_raw(self.0, feature)
+    }
+    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
+        CalibrationCamera::set_raw(self.0, feature, raw)
+    }
+    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
+        CalibrationCamera::get_mode(self.0, feature)
+    }
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
+        self.0.camera().set_feature_mode(feature, mode)
+    }
 }
 
 fn site_means(raw: &[u8], w: usize, h: usize) -> [f64; 3] {

@@ -170,14 +170,17 @@ fn speed_ramp() {
     let (thesis, _) = run_engine_with(EngineConfig::thesis(), flat.clone(), frames.iter().cloned());
     let tf = first_step_failure(&thesis, &truth, 1.0);
     eprintln!("speed ramp 2 -> 200 px/frame, thesis: first failure {tf:?}");
-    let t60 = truth
+    // The thesis searched around the previous position (no prediction): it follows every step
+    // up to its search radius and fails at the first one past it.
+    let radius = EngineConfig::thesis().tracker.search_radius as f64;
+    let within = truth
         .iter()
         .zip(truth.iter().skip(1))
-        .take_while(|(a, b)| (b.x - a.x).hypot(b.y - a.y) < 60.0)
+        .take_while(|(a, b)| (b.x - a.x).hypot(b.y - a.y) < radius - 1.0)
         .count();
     assert!(
-        tf.is_none_or(|(k, _)| k > t60),
-        "thesis method fails below 60 px/frame: {tf:?}"
+        tf.is_some_and(|(k, v)| k > within && v < radius + 2.0),
+        "thesis preset fails below {radius} - 1 px/frame or follows beyond it: {tf:?}"
     );
     let (kf, _) = run_engine_with(EngineConfig::default(), flat.clone(), frames.into_iter());
     let kf_fail = first_step_failure(&kf, &truth, 1.0);

@@ -37,7 +37,8 @@ fn the_thesis_preset_searches_around_the_previous_position() {
     let failure = first_step_failure(&track, &truth, 1.0);
     eprintln!("thesis preset, speed ramp 10 -> 40 px/frame: first failure {failure:?}");
     let (k, speed) = failure.expect("the preset cannot follow 40 px/frame with a 24 px window");
-    // Every step up to the radius is followed, and the first one past it is not (measured: ...).
+    // Every step up to the radius is followed, and the first one past it is not (measured: the
+    // 25 px step from frame 15 to 16 fails; up to it RMSE 0.043 px, max 0.069 px).
     assert!(
         speed > radius,
         "failed at {speed} px/frame, radius {radius}: {failure:?}"
@@ -76,6 +77,6 @@ fn the_thesis_preset_tracks_a_slow_scan() {
     eprintln!("thesis preset, slow raster sweep: {m}");
     assert_eq!(m.lost, 0, "{m}");
     assert_eq!(first_step_failure(&track, &truth, 1.0), None, "{m}");
-    // Measured: ... px.
+    // Measured: RMSE 2.26 px, max 4.48 px (frame-to-frame drift over 160 frames).
     assert!(m.position_rmse < 5.0, "{m}");
 }
