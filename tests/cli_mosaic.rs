@@ -82,7 +82,8 @@ fn sequence_to_mosaic_and_poses() {
         eprintln!("{preset}: position RMSE {rmse} px, max {max} px");
         assert!(stdout.contains(", lost 0"), "{preset}: {stdout}");
         // Measured (seed 5): default 0.0412 / 0.1196 px, thesis 0.9866 / 2.0269 px (RMSE / max);
-        // bounds about 1.5-2x.
+        // bounds about 1.5-2x. The thesis preset without motion prediction (24 px window around
+        // the previous position): 0.6212 / 1.2983 px; the default measured 0.0138 / 0.053 px then.
         let (rmse_bound, max_bound) = match preset {
             "default" => (0.08, 0.2),
             _ => (1.5, 3.0),

@@ -80,7 +80,9 @@ fn refine_closes_the_loop() {
     eprintln!("{thesis}");
     assert!(thesis.contains("refinement: "), "{thesis}");
     let (rb, ra, fb, fa) = refined_figures(&thesis);
-    // Measured (seed 7): RMSE 0.98 -> 0.13 px, loop-closing error 1.38 -> 0.0007 px.
+    // Measured (seed 7): RMSE 0.98 -> 0.13 px, loop-closing error 1.38 -> 0.0007 px; with the
+    // preset's search around the previous position (no prediction): 0.58 -> 0.18 px, 1.11 ->
+    // 0.0008 px.
     assert!(ra <= rb, "thesis RMSE {rb} -> {ra}");
     assert!(ra < 0.6 * rb, "thesis RMSE {rb} -> {ra}");
     assert!(fa * 10.0 < fb, "thesis loop-closing error {fb} -> {fa}");
