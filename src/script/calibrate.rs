@@ -195,7 +195,7 @@ pub(crate) fn run_white(
         .map(|r| r.step.title())
         .collect();
     if !skipped.is_empty() {
-        tracing::warn!(
+        tracing::info!(
             "manual set-up not confirmed in a scripted run: {}",
             skipped.join(", ")
         );
