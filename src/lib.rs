@@ -10,6 +10,7 @@
 //! - [`fsio`]: crash-safe file output (temporary, fsync, rename), shared by every writer;
 //! - [`device`]: cameras and the LED light controller behind traits, with mock twins;
 //! - [`calibration`]: the guided white-target calibration and its profiles;
+//! - [`scanner`]: what every front-end shares: one rig, one scan step, the engine thread;
 //! - [`console`]: the terminal instrument console;
 //! - [`script`]: scripted device tests;
 //! - [`session`]: crash-safe scan journals, checkpoints and recovery;
@@ -22,6 +23,7 @@ pub mod fsio;
 pub mod geometry;
 pub mod imaging;
 pub mod mosaic;
+pub mod scanner;
 pub mod script;
 pub mod sequence;
 pub mod session;

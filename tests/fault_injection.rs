@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use brushcam::device::light::{LightController, Segment};
 use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline, PixelFormat};
-use brushcam::mosaic::runner::{EngineCommand, EngineHandle};
 use brushcam::mosaic::{Engine, EngineConfig};
+use brushcam::scanner::live::{EngineCommand, EngineHandle};
 use brushcam::script::run::StepFailure;
 use brushcam::script::{parse, RunOptions, Runner};
 

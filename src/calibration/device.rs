@@ -1,89 +1,35 @@
-//! The camera as the calibration drives it: feature calls corrected by the quirk profile, and a
-//! frame source. Implemented for the console's [`CameraHandle`] (quirks, timeouts, its own
-//! device thread) and, through [`DirectCamera`], for any [`Camera`] driven in the caller's thread
-//! (headless runs and tests, where frames are rendered only when asked for).
+//! The camera as the calibration drives it: the one feature-control interface
+//! ([`FeatureControl`], corrected by the quirk profile) and a [`FrameSource`]. A rig's camera
+//! handle with its frame source is the scanner layer's (`crate::scanner::calibration`);
+//! [`DirectCamera`] drives any [`Camera`] in the caller's thread, frames rendered only when asked
+//! for (the workflow's headless tests).
 
 use std::time::Duration;
 
+pub use crate::device::camera::FeatureControl;
 use crate::device::camera::{
-    Camera, CameraError, CameraHandle, CameraIdentity, CameraProfile, ErrorKind, Feature,
-    FeatureInfo, FeatureMode, VideoMode,
+    Camera, CameraError, CameraIdentity, CameraProfile, ErrorKind, Feature, FeatureInfo,
+    FeatureMode, VideoMode,
 };
 use crate::imaging::Frame;
 
-/// What the workflow needs of a camera.
-pub trait CalibrationCamera {
-    fn identity(&mut self) -> Result<CameraIdentity, CameraError>;
-
-    /// Name of the quirk profile in force.
-    fn profile_name(&self) -> String;
-
-    /// What the feature offers, corrected by the quirk profile.
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError>;
-
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError>;
-
-    /// Sets a raw value (range-checked, judged by read-back where the profile says so).
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError>;
-
-    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError>;
-
-    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError>;
-
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError>;
-
-    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError>;
-
-    fn current_mode(&mut self) -> Result<VideoMode, CameraError>;
-
+/// Where the calibration's frames come from.
+pub trait FrameSource {
     /// The next frame, waiting at most `timeout`; `None` when none came.
     fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError>;
 }
 
-fn timeout_to_none(r: Result<Frame, CameraError>) -> Result<Option<Frame>, CameraError> {
+/// What the workflow needs of a camera: its features and its frames.
+pub trait CalibrationCamera: FeatureControl + FrameSource {}
+
+impl<T: FeatureControl + FrameSource + ?Sized> CalibrationCamera for T {}
+
+/// A frame, or `None` for a timeout.
+pub fn timeout_to_none(r: Result<Frame, CameraError>) -> Result<Option<Frame>, CameraError> {
     match r {
         Ok(f) => Ok(Some(f)),
         Err(e) if e.kind() == ErrorKind::Timeout => Ok(None),
         Err(e) => Err(e),
-    }
-}
-
-impl CalibrationCamera for CameraHandle {
-    fn identity(&mut self) -> Result<CameraIdentity, CameraError> {
-        Ok(CameraHandle::identity(self).clone())
-    }
-    fn profile_name(&self) -> String {
-        self.profile().name()
-    }
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
-        CameraHandle::feature_info(self, feature)
-    }
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
-        CameraHandle::get_raw(self, feature)
-    }
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
-        CameraHandle::set_raw(self, feature, raw)
-    }
-    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError> {
-        CameraHandle::get_absolute(self, feature)
-    }
-    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
-        CameraHandle::set_absolute(self, feature, value)
-    }
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
-        CameraHandle::get_mode(self, feature)
-    }
-    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError> {
-        CameraHandle::set_feature_mode(self, feature, FeatureMode::Manual)
-    }
-    fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
-        CameraHandle::current_mode(self)
-    }
-    fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
-        if !self.is_streaming() {
-            self.start()?;
-        }
-        timeout_to_none(self.next_frame(timeout))
     }
 }
 
@@ -113,7 +59,7 @@ impl<C: Camera> DirectCamera<C> {
     }
 }
 
-impl<C: Camera> CalibrationCamera for DirectCamera<C> {
+impl<C: Camera> FeatureControl for DirectCamera<C> {
     fn identity(&mut self) -> Result<CameraIdentity, CameraError> {
         self.camera.identify()
     }
@@ -187,12 +133,15 @@ impl<C: Camera> CalibrationCamera for DirectCamera<C> {
     fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
         self.camera.get_mode(feature)
     }
-    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError> {
-        self.camera.set_feature_mode(feature, FeatureMode::Manual)
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
+        self.camera.set_feature_mode(feature, mode)
     }
     fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
         self.camera.current_mode()
     }
+}
+
+impl<C: Camera> FrameSource for DirectCamera<C> {
     fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
         if !self.streaming {
             self.camera.start()?;

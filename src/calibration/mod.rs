@@ -15,7 +15,7 @@ pub mod planes;
 pub mod profile;
 pub mod workflow;
 
-pub use device::{CalibrationCamera, DirectCamera};
+pub use device::{CalibrationCamera, DirectCamera, FeatureControl, FrameSource};
 pub use flatfield::{
     flat_field_from_white_frames, Combine, FlatFieldOptions, FlatFieldStats, Normalisation,
     Rejection, Smoothing, SnapshotChecker,

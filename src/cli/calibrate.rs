@@ -3,25 +3,16 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::Arc;
 
 use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
 use brushcam::calibration::profile::{default_dir, set_active};
+use brushcam::calibration::{CalibrationProfile, Workflow, WorkflowOptions};
 use brushcam::fsio;
-use brushcam::calibration::{
-    CalibrationCamera, CalibrationProfile, DirectCamera, Workflow, WorkflowOptions,
-};
-use brushcam::device::camera::config::CameraConfig;
-use brushcam::device::camera::mock::{controller_lights, fixed_lights};
-use brushcam::device::camera::open::{self, CameraSpec};
-use brushcam::device::camera::{CameraProfile, MockControl, MockSpec, ProfileLibrary};
-use brushcam::device::light::{
-    LightConfig, LightController, MockLightController, SerialLightController,
-};
 use brushcam::geometry::Pose;
-use brushcam::sim::{LightLevels, SensorModel, Surface};
+use brushcam::scanner::calibration::RigCamera;
+use brushcam::scanner::rig::{LockstepOptions, Rig};
 
 #[derive(clap::Args)]
 pub struct CalibrateArgs {
@@ -95,21 +86,29 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     if let Some(out) = &args.output {
         check_output(out, &args)?;
     }
-    let (mut camera, mut light, mock, px_per_mm): (
-        Box<dyn CalibrationCamera>,
-        Box<dyn LightController>,
-        Option<MockControl>,
-        f64,
-    ) = match (&args.mock, &args.config) {
+    // The one rig, in lockstep (frames rendered when the workflow asks for them) with the
+    // simulated controller in-process, looking at a white paper stack when simulated.
+    let lockstep = LockstepOptions {
+        white: true,
+        pty_light: None,
+    };
+    let mut rig = match (&args.mock, &args.config) {
         (Some(model), _) => {
-            let light = MockLightController::default();
-            let (cam, control, px) =
-                simulated(model, &args, controller_lights(light.light_state()))?;
-            (cam, Box::new(light), Some(control), px)
+            Rig::lockstep_by_name(model, args.seed, &lockstep, args.profiles.as_deref())?
         }
-        (None, Some(path)) => devices(path, &args)?,
+        (None, Some(path)) => Rig::from_config_lockstep(path, false, true)?,
         (None, None) => anyhow::bail!("say which devices: --mock or --config DEVICES"),
     };
+    let px_per_mm = if rig.is_simulated() {
+        rig.px_per_mm
+    } else {
+        args.px_per_mm
+            .context("a real camera needs --px-per-mm (camera pixels per mm on the surface)")?
+    };
+    let mock = rig.mock.clone();
+    if let Some(c) = &mock {
+        c.set_pose(Pose::new(1024.0, 1024.0, 0.0));
+    }
     let options = WorkflowOptions {
         snapshots: args.snapshots,
         max_speed_mm_s: args.max_speed,
@@ -141,7 +140,9 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         "steps",
     );
     bar.set_message("calibrate");
-    let done = wf.run_to_end(&mut *camera, &mut *light, &mut mover, &mut |o| {
+    let credits = RigCamera::credits_of(&rig);
+    let mut camera = RigCamera::new(&mut rig.camera, credits);
+    let done = wf.run_to_end(&mut camera, &mut rig.light, &mut mover, &mut |o| {
         bar.suspend(|| {
             println!("{}", o.step);
             for l in &o.lines {
@@ -191,112 +192,18 @@ fn check_output(out: &Path, args: &CalibrateArgs) -> anyhow::Result<()> {
                 parent.display()
             );
         }
-        drop(fsio::AtomicFile::create(&parent.join(".brushcam-write-probe"))?);
+        drop(fsio::AtomicFile::create(
+            &parent.join(".brushcam-write-probe"),
+        )?);
         return Ok(());
     }
     let refs: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
-    fsio::check_distinct_outputs(&refs, &inputs, false)
-        .map_err(|e| anyhow::anyhow!("--output {}: {e}; a profile is never overwritten", out.display()))?;
+    fsio::check_distinct_outputs(&refs, &inputs, false).map_err(|e| {
+        anyhow::anyhow!(
+            "--output {}: {e}; a profile is never overwritten",
+            out.display()
+        )
+    })?;
     drop(fsio::AtomicFile::create(&files[0])?);
     Ok(())
-}
-
-fn quirks(dir: Option<&Path>, spec: &MockSpec) -> anyhow::Result<CameraProfile> {
-    let id = brushcam::device::camera::CameraIdentity {
-        backend: "mock".into(),
-        id: spec.model.clone(),
-        vendor: spec.vendor.clone(),
-        model: spec.model.clone(),
-        serial: spec.serial.clone(),
-    };
-    // The search path, not the current folder: run from anywhere, the FO323C's corrections apply.
-    Ok(ProfileLibrary::search(dir)?.find(&id))
-}
-
-/// The simulated camera over a paper stack, driven in this thread.
-fn simulated(
-    model: &str,
-    args: &CalibrateArgs,
-    lights: brushcam::device::camera::mock::LightSource,
-) -> anyhow::Result<(Box<dyn CalibrationCamera>, MockControl, f64)> {
-    let spec = CameraSpec::mock_spec(model)?;
-    let px = if spec.mode.format == brushcam::imaging::PixelFormat::Yuv420p {
-        brushcam::sim::CameraModel::webcam().px_per_mm
-    } else {
-        brushcam::sim::CameraModel::fo323c().px_per_mm
-    };
-    let profile = quirks(args.profiles.as_deref(), &spec)?;
-    let control = MockControl::simulated(
-        spec,
-        Arc::new(Surface::white_paper(args.seed)),
-        SensorModel::default(),
-        args.seed,
-        lights,
-    );
-    control.set_pose(Pose::new(1024.0, 1024.0, 0.0));
-    Ok((
-        Box::new(DirectCamera::new(control.camera(), profile)),
-        control,
-        px,
-    ))
-}
-
-type Devices = (
-    Box<dyn CalibrationCamera>,
-    Box<dyn LightController>,
-    Option<MockControl>,
-    f64,
-);
-
-/// The devices of a configuration file.
-fn devices(path: &Path, args: &CalibrateArgs) -> anyhow::Result<Devices> {
-    let light_config = LightConfig::from_file(path)?;
-    let (light, lights): (Box<dyn LightController>, _) = if light_config.is_mock() {
-        let l = MockLightController::from_config(&light_config);
-        let s = controller_lights(l.light_state());
-        (Box::new(l), s)
-    } else {
-        let l = SerialLightController::open(&light_config)
-            .with_context(|| format!("opening the light controller on {}", light_config.port))?;
-        (Box::new(l), fixed_lights(LightLevels::default()))
-    };
-    let camera_config = CameraConfig::load(path)?
-        .with_context(|| format!("{} has no [camera] table", path.display()))?;
-    match &camera_config.camera {
-        CameraSpec::Mock { model } => {
-            let a = CalibrateArgs {
-                profiles: Some(camera_config.profiles.clone()).filter(|d| d.is_dir()),
-                seed: camera_config.seed,
-                ..clone_args(args)
-            };
-            let (cam, control, px) = simulated(model, &a, lights)?;
-            Ok((cam, light, Some(control), px))
-        }
-        spec => {
-            let profiles = Some(camera_config.profiles.as_path()).filter(|d| d.is_dir());
-            let handle =
-                open::open(spec, None, profiles).with_context(|| format!("opening {spec}"))?;
-            let px = args
-                .px_per_mm
-                .context("a real camera needs --px-per-mm (camera pixels per mm on the surface)")?;
-            Ok((Box::new(handle), light, None, px))
-        }
-    }
-}
-
-fn clone_args(a: &CalibrateArgs) -> CalibrateArgs {
-    CalibrateArgs {
-        mock: a.mock.clone(),
-        config: a.config.clone(),
-        snapshots: a.snapshots,
-        max_speed: a.max_speed,
-        px_per_mm: a.px_per_mm,
-        target: a.target,
-        dark: a.dark,
-        seed: a.seed,
-        output: a.output.clone(),
-        no_activate: a.no_activate,
-        list: a.list,
-        profiles: a.profiles.clone(),
-    }
 }

@@ -11,6 +11,8 @@ use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
 use brushcam::mosaic::refine::{RefineConfig, Refiner};
 use brushcam::mosaic::{export, metrics, Engine, EngineConfig, TrackStatus};
+use brushcam::scanner::scan::FnSink;
+use brushcam::scanner::{ScanStep, Scanned, ScannerError, StepOutcome};
 use brushcam::sequence::pose_csv::{self, PoseStatus};
 use brushcam::sequence::Sequence;
 
@@ -114,8 +116,8 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     let lens = lens_correction(args.no_lens, profile_lens, &info, &args.input)?;
-    let mut pipeline = FramePipeline::new(args.demosaic, flat).with_undistort(lens);
-    let mut engine = Engine::new(config.clone(), info.width, info.height).with_context(|| {
+    let pipeline = FramePipeline::new(args.demosaic, flat).with_undistort(lens);
+    let engine = Engine::new(config.clone(), info.width, info.height).with_context(|| {
         format!(
             "{}: sequence of {}x{}",
             args.input.display(),
@@ -124,6 +126,8 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         )
     })?;
     let truth = seq.truth()?;
+    // The one scan step every front-end uses: gaps, pipeline, engine, counters.
+    let mut step = ScanStep::new(engine, pipeline);
 
     println!(
         "mosaicking {} frames of {}",
@@ -141,9 +145,7 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let mut rows: Vec<(Pose, PoseStatus)> = Vec::with_capacity(seq.len());
     let mut track: Vec<(Pose, TrackStatus)> = Vec::with_capacity(seq.len());
-    let (mut lost, mut corrupt, mut gap) = (0usize, 0usize, 1u32);
-    // Frames pasted into the mosaic at a pose the tracker doubted.
-    let mut doubtful = 0usize;
+    let mut corrupt = 0usize;
     let mut engine_time = std::time::Duration::ZERO;
     let mut refiner = args.refine.then(|| {
         let rc = RefineConfig {
@@ -157,11 +159,11 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         let frame = match frame {
             Ok(f) => f,
             Err(e) => {
-                // A corrupt frame is reported and skipped; the next frame's motion spans the gap.
+                // A corrupt frame is reported and skipped; the next frame's motion spans the gap
+                // (the step sees the jump in sequence numbers).
                 bar.suspend(|| tracing::warn!("frame {k} skipped: {e}"));
                 corrupt += 1;
-                gap += 1;
-                let pose = engine.pose();
+                let pose = step.engine().pose();
                 rows.push((pose, PoseStatus::Lost));
                 track.push((pose, TrackStatus::Lost));
                 if let Some(r) = refiner.as_mut() {
@@ -171,18 +173,34 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             }
         };
         let t0 = Instant::now();
-        let converted = pipeline
-            .process(&frame)
-            .with_context(|| format!("frame {k} ({})", seq.frame_path(k).display()))?;
-        let report = engine.process(converted.gray, converted.rgb, gap)?;
+        // The refiner takes every mosaicked frame's gray plane and pose.
+        let mut refine = FnSink(|s: &Scanned<'_>, _: &mut Engine| {
+            let (Some(r), Some(report)) = (refiner.as_mut(), s.report) else {
+                return Ok(());
+            };
+            let keyframe = report.keyframe.map(|id| (id, report.new_keyframe));
+            r.push(
+                Some(s.gray),
+                report.pose,
+                report.status.is_tracked(),
+                keyframe,
+            )
+            .map_err(|e| ScannerError::Sink {
+                message: e.to_string(),
+            })
+        });
+        let outcome = step.process(&frame, true, &mut [&mut refine])?;
         engine_time += t0.elapsed();
-        gap = 1;
-        if report.status == TrackStatus::Lost {
-            lost += 1;
-        }
-        if report.pasted && report.status == TrackStatus::Weak {
-            doubtful += 1;
-        }
+        let report = match outcome {
+            StepOutcome::Processed(r) => r,
+            StepOutcome::Rejected(why) => {
+                bail!("frame {k} ({}): {why}", seq.frame_path(k).display())
+            }
+            // Every frame is handed to the engine here.
+            StepOutcome::Converted => {
+                bail!("frame {k} ({}): not mosaicked", seq.frame_path(k).display())
+            }
+        };
         rows.push((
             report.pose,
             if report.status.is_tracked() {
@@ -192,15 +210,6 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             },
         ));
         track.push((report.pose, report.status));
-        if let Some(r) = refiner.as_mut() {
-            let keyframe = report.keyframe.map(|id| (id, report.new_keyframe));
-            r.push(
-                Some(converted.gray),
-                report.pose,
-                report.status.is_tracked(),
-                keyframe,
-            )?;
-        }
         if k % 16 == 0 {
             bar.set_message(format!(
                 "{:?} inliers {} alive {}",
@@ -208,13 +217,15 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             ));
         }
     }
+    let counts = step.counters();
+    let (lost, doubtful) = (counts.lost as usize, counts.doubtful as usize);
     bar.finish_and_clear();
     let wall = started.elapsed();
     if rows.is_empty() {
         bail!("{}: the sequence has no frames", args.input.display());
     }
     let refined = match refiner.as_mut() {
-        Some(r) => Some(refine_run(r, &seq, &mut pipeline, &config, &track)?),
+        Some(r) => Some(refine_run(r, &seq, step.pipeline_mut(), &config, &track)?),
         None => None,
     };
     if let Some((refined_track, _)) = &refined {
@@ -222,7 +233,7 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             row.0 = r.0;
         }
     }
-    let canvas = refined.as_ref().map_or(engine.canvas(), |r| &r.1);
+    let canvas = refined.as_ref().map_or(step.canvas(), |r| &r.1);
     // Both files are written and fsynced before either is put in place.
     std::io::Write::write_all(&mut poses_file, pose_csv::format(&rows).as_bytes())
         .with_context(|| format!("writing {}", args.poses.display()))?;

@@ -2,7 +2,7 @@
 //! camera's stream into the engine's drop-oldest queue (counting them), the engine runs on its own
 //! thread, and the console only sends commands and takes the newest snapshot, never blocking.
 //! With [`EngineLink::start_journalled`] every scan is a crash-safe session in the sessions
-//! folder, journalled and checkpointed on the engine's side ([`crate::mosaic::runner`]); a scan
+//! folder, journalled and checkpointed on the engine's side ([`crate::scanner::live`]); a scan
 //! killed earlier and recovered goes on in its own session folder.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -11,8 +11,8 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use crate::imaging::{DemosaicMethod, FlatField, Frame, FramePipeline};
-use crate::mosaic::runner::{EngineCommand, EngineHandle, JournalOptions, MosaicExport, Snapshot};
 use crate::mosaic::{Engine, EngineConfig, FrameReport};
+use crate::scanner::live::{EngineCommand, EngineHandle, JournalOptions, MosaicExport, Snapshot};
 use crate::session::{Recovered, ScanSession, SessionOptions};
 use crate::stream::{drop_oldest, Latest};
 
@@ -256,6 +256,12 @@ impl EngineLink {
         } else {
             EngineCommand::Pause
         });
+    }
+
+    /// The camera was lost: the engine re-acquires the track on the mosaic with the next
+    /// mosaicked frame (the scanner may have moved meanwhile).
+    pub fn camera_lost(&self) {
+        self.engine.send(EngineCommand::CameraLost);
     }
 
     pub fn reset(&self) {

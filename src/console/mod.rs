@@ -70,6 +70,26 @@ pub enum ConsoleError {
     Terminal { message: String },
 }
 
+impl From<crate::scanner::ScannerError> for ConsoleError {
+    fn from(e: crate::scanner::ScannerError) -> Self {
+        use crate::scanner::ScannerError as S;
+        match e {
+            S::Camera(e) => ConsoleError::Camera(e),
+            S::Light(e) => ConsoleError::Light(e),
+            S::Devices(e) => ConsoleError::Devices(e),
+            S::Engine(e) => ConsoleError::Engine(e),
+            S::Session(e) => ConsoleError::Io {
+                path: std::path::PathBuf::from("scan session"),
+                message: e.to_string(),
+            },
+            S::Config { path, message } => ConsoleError::Io { path, message },
+            other => ConsoleError::Terminal {
+                message: other.to_string(),
+            },
+        }
+    }
+}
+
 impl ConsoleError {
     pub fn io(path: &Path, e: std::io::Error) -> Self {
         ConsoleError::Io {

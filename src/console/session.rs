@@ -99,25 +99,22 @@ pub fn new_session_dir(root: &Path, now: SystemTime) -> Result<PathBuf, ConsoleE
     })
 }
 
-/// Writes the pose CSV: `frame,sequence,x,y,theta,status` (pixels, radians, `ok`/`weak`/`lost`).
+/// Writes the pose CSV: `frame,sequence,x,y,theta,status` (pixels, radians, `ok`/`weak`/`lost`),
+/// through the one scan-log writer ([`crate::sequence::pose_csv::write_scan`]).
 pub fn write_poses_csv(
     path: &Path,
     poses: &[(u64, Pose, TrackStatus)],
 ) -> Result<(), ConsoleError> {
-    let mut text = String::with_capacity(64 * poses.len() + 64);
-    text.push_str("frame,sequence,x,y,theta,status\n");
-    for (k, (seq, p, status)) in poses.iter().enumerate() {
-        let word = match status {
-            TrackStatus::Ok => "ok",
-            TrackStatus::Weak => "weak",
-            TrackStatus::Lost => "lost",
-        };
-        text.push_str(&format!(
-            "{k},{seq},{:.4},{:.4},{:.6},{word}\n",
-            p.x, p.y, p.theta
-        ));
-    }
-    write_atomic(path, text.as_bytes())
+    let rows = poses
+        .iter()
+        .map(|&(seq, p, status)| (seq, p, crate::session::status_word(status)));
+    crate::sequence::pose_csv::write_scan(path, rows).map_err(|e| match e {
+        crate::sequence::SequenceError::Io { path, source } => ConsoleError::io(&path, source),
+        other => ConsoleError::Io {
+            path: path.to_path_buf(),
+            message: other.to_string(),
+        },
+    })
 }
 
 /// Writes through [`crate::fsio`] (temporary beside it, fsync, rename), so a crash never leaves

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::device::camera::{CameraError, CameraHandle, Feature, FeatureInfo, FeatureMode};
+use crate::device::camera::{Feature, FeatureMode};
 use crate::device::light::{LightController, Segment, SegmentLevels};
 use crate::device::state::DeviceState;
 
@@ -103,37 +103,9 @@ impl ApplyReport {
     }
 }
 
-/// What a preset needs of a camera (the console's [`CameraHandle`]; a test's double).
-pub trait PresetCamera {
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError>;
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError>;
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError>;
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError>;
-    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode)
-        -> Result<(), CameraError>;
-}
-
-impl PresetCamera for CameraHandle {
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
-        CameraHandle::feature_info(self, feature)
-    }
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
-        CameraHandle::get_raw(self, feature)
-    }
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
-        CameraHandle::set_raw(self, feature, raw)
-    }
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
-        CameraHandle::get_mode(self, feature)
-    }
-    fn set_feature_mode(
-        &mut self,
-        feature: Feature,
-        mode: FeatureMode,
-    ) -> Result<(), CameraError> {
-        CameraHandle::set_feature_mode(self, feature, mode)
-    }
-}
+/// What a preset needs of a camera: the one feature-control interface (the console's
+/// [`crate::device::camera::CameraHandle`]; a test's double).
+pub use crate::device::camera::FeatureControl as PresetCamera;
 
 fn mode_from_name(name: &str) -> Option<FeatureMode> {
     match name {
@@ -299,7 +271,9 @@ fn apply_feature(
         }
     };
     if !info.present {
-        report.refused.push(format!("{feature}: the camera has none"));
+        report
+            .refused
+            .push(format!("{feature}: the camera has none"));
         return;
     }
     if !info.modes.manual {
@@ -336,9 +310,7 @@ fn apply_feature(
         Some(FeatureMode::Manual) | None => {}
         Some(m) => match cam.set_feature_mode(feature, m) {
             Ok(()) => report.applied.push(format!("{feature} {}", m.name())),
-            Err(e) => report
-                .refused
-                .push(format!("{feature} {}: {e}", m.name())),
+            Err(e) => report.refused.push(format!("{feature} {}: {e}", m.name())),
         },
     }
 }

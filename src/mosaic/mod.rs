@@ -16,7 +16,6 @@ pub mod pyramid;
 pub mod ransac;
 pub mod refine;
 pub mod rigid;
-pub mod runner;
 pub mod sse;
 pub mod subpixel;
 pub mod tracker;

@@ -7,15 +7,12 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crossbeam_channel::Sender;
 use rand::{Rng, SeedableRng};
 
-use crate::calibration::{CalibrationCamera, CalibrationError, Workflow, WorkflowOptions};
-use crate::device::camera::{
-    CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode, VideoMode,
-};
+use crate::calibration::{CalibrationError, Workflow, WorkflowOptions};
 use crate::geometry::Pose;
-use crate::imaging::{FlatField, Frame};
+use crate::imaging::FlatField;
+use crate::scanner::calibration::RigCamera;
 
 use super::parse::CalibrateOptions;
 use super::rig::Rig;
@@ -38,59 +35,6 @@ pub(crate) struct CalibrationResult {
     pub bound_s: Option<f64>,
     /// One line per step, for the step's message.
     pub summary: String,
-}
-
-/// The rig's camera as the workflow drives it. The simulated camera renders only on credit
-/// (lockstep): one credit is outstanding at a time, so a frame that comes late is still the one
-/// asked for and no stale frame from before a device change is measured.
-struct RigCamera<'a> {
-    handle: &'a mut CameraHandle,
-    credits: Option<Sender<()>>,
-    outstanding: bool,
-}
-
-impl CalibrationCamera for RigCamera<'_> {
-    fn identity(&mut self) -> Result<CameraIdentity, CameraError> {
-        CalibrationCamera::identity(self.handle)
-    }
-    fn profile_name(&self) -> String {
-        CalibrationCamera::profile_name(&*self.handle)
-    }
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
-        CalibrationCamera::feature_info(self.handle, feature)
-    }
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
-        CalibrationCamera::get_raw(self.handle, feature)
-    }
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
-        CalibrationCamera::set_raw(self.handle, feature, raw)
-    }
-    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError> {
-        CalibrationCamera::get_absolute(self.handle, feature)
-    }
-    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
-        CalibrationCamera::set_absolute(self.handle, feature, value)
-    }
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
-        CalibrationCamera::get_mode(self.handle, feature)
-    }
-    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError> {
-        CalibrationCamera::set_manual(self.handle, feature)
-    }
-    fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
-        CalibrationCamera::current_mode(self.handle)
-    }
-    fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
-        if let (Some(tx), false) = (&self.credits, self.outstanding) {
-            let _ = tx.send(());
-            self.outstanding = true;
-        }
-        let f = CalibrationCamera::frame(self.handle, timeout)?;
-        if f.is_some() {
-            self.outstanding = false;
-        }
-        Ok(f)
-    }
 }
 
 /// A profile path under `work_dir/calibration/` that does not exist yet, named after the script.
@@ -149,14 +93,12 @@ pub(crate) fn run_white(
         ..defaults
     };
     // Frames granted before the step and not taken would be measured as if taken after a change.
-    if let Some((_, rx)) = &rig.credits {
-        while rx.try_recv().is_ok() {}
-    }
+    let credits = RigCamera::credits_of(rig);
     let stream = rig.camera.stream();
     while stream.try_recv().is_some() {}
 
     let mock = rig.mock.clone();
-    let (cx, cy) = rig.centre;
+    let (cx, cy) = (rig.home.x, rig.home.y);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ca1b);
     let mut mover = move |i: usize| match &mock {
         // The simulated operator puts the scanner somewhere new on the white target.
@@ -170,11 +112,7 @@ pub(crate) fn run_white(
             i + 1
         ),
     };
-    let mut camera = RigCamera {
-        handle: &mut rig.camera,
-        credits: rig.credits.as_ref().map(|(tx, _)| tx.clone()),
-        outstanding: false,
-    };
+    let mut camera = RigCamera::new(&mut rig.camera, credits);
     let mut wf = Workflow::new(options);
     let mut lines = Vec::new();
     let result = wf.run_to_end(&mut camera, &mut rig.light, &mut mover, &mut |outcome| {

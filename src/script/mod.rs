@@ -59,6 +59,32 @@ pub enum ScriptError {
     Interrupted { signal: usize },
 }
 
+impl From<crate::scanner::ScannerError> for ScriptError {
+    fn from(e: crate::scanner::ScannerError) -> Self {
+        use crate::device::config::DeviceConfigError as D;
+        use crate::scanner::ScannerError as S;
+        match e {
+            S::Camera(e) => ScriptError::Camera(e),
+            S::Light(e) => ScriptError::Light(e),
+            S::Engine(e) => ScriptError::Engine(e),
+            S::Session(e) => ScriptError::Session(e),
+            S::Devices(D::Light(e)) => ScriptError::Light(e),
+            S::Devices(D::Camera(e)) | S::Devices(D::OpenCamera { source: e, .. }) => {
+                ScriptError::Camera(e)
+            }
+            S::Devices(D::NoCamera { path }) => {
+                let message = D::NoCamera { path: path.clone() }.to_string();
+                ScriptError::Config { path, message }
+            }
+            S::Config { path, message } => ScriptError::Config { path, message },
+            S::Unsupported { what } => ScriptError::Unsupported { what },
+            other => ScriptError::Unsupported {
+                what: other.to_string(),
+            },
+        }
+    }
+}
+
 impl ScriptError {
     /// The error class `expect fail KIND` matches.
     pub fn fail_kind(&self) -> parse::FailKind {

@@ -22,7 +22,8 @@ use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
 use crate::imaging::{DemosaicMethod, Frame, FramePipeline};
 use crate::mosaic::{Canvas, Engine, EngineConfig, FrameReport, TrackStatus};
-use crate::session::{reacquire, Reacquired, ScanSession, SessionInfo, SessionOptions};
+use crate::scanner::{ScanSink, ScanStep, Scanned, ScannerError, StepOutcome as ScanOutcome};
+use crate::session::{Reacquired, ScanSession, SessionInfo, SessionOptions};
 use crate::stream::{drop_oldest, DropReceiver, DropSender};
 
 use super::calibrate::{self, CalibrationResult};
@@ -31,7 +32,7 @@ use super::parse::{
     Expectation, FailKind, Fault, FrameMeasure, HistStat, LightSet, MosaicMeasure, MoveCommand,
     PoseErrorKind, ScanCommand, Script, TrackingWord,
 };
-use super::rig::Rig;
+use super::rig::{LightLink, LockstepOptions, Rig};
 use super::ScriptError;
 
 /// How a script run is set up.
@@ -157,7 +158,8 @@ from_error!(
     crate::mosaic::EngineError,
     crate::session::SessionError,
     crate::sequence::SequenceError,
-    crate::calibration::CalibrationError
+    crate::calibration::CalibrationError,
+    crate::scanner::ScannerError
 );
 
 type StepResult = Result<String, StepFailure>;
@@ -171,24 +173,58 @@ pub struct Counters {
     pub queue_peak: u64,
 }
 
-/// The scan in progress (or last stopped).
+/// The scan in progress (or last stopped); the scan step keeps its counters and pose log.
 #[derive(Default)]
 struct Scan {
     active: bool,
     frozen: bool,
     session: Option<ScanSession>,
-    processed: u64,
-    lost: u64,
     checkpoints: u64,
-    last_sequence: Option<u64>,
-    last_pose: Pose,
-    needs_reacquire: bool,
     truth_origin: Option<Pose>,
     err_sum2: f64,
     err_max: f64,
     err_last: f64,
     err_count: u64,
-    poses: Vec<(u64, Pose, TrackStatus)>,
+}
+
+/// The script's session as a sink of the scan step: every processed frame journalled, a
+/// checkpoint when one is due (on the runner's thread: a script run is reproducible).
+struct SessionSink<'a> {
+    session: Option<&'a mut ScanSession>,
+    checkpoints: &'a mut u64,
+}
+
+impl ScanSink for SessionSink<'_> {
+    fn scanned(&mut self, frame: &Scanned<'_>, engine: &mut Engine) -> Result<(), ScannerError> {
+        let (Some(session), Some(report)) = (self.session.as_mut(), frame.report) else {
+            return Ok(());
+        };
+        session.record(frame.sequence, report)?;
+        if session
+            .maybe_checkpoint(engine.canvas_mut(), Instant::now())?
+            .is_some()
+        {
+            *self.checkpoints += 1;
+        }
+        Ok(())
+    }
+}
+
+/// What `expect histogram` and `expect frame` measure: the last converted frame.
+struct FrameView<'a> {
+    histogram: &'a mut Option<RgbHistogram>,
+    rgb: &'a mut Vec<u8>,
+    size: &'a mut (u32, u32),
+}
+
+impl ScanSink for FrameView<'_> {
+    fn scanned(&mut self, frame: &Scanned<'_>, _engine: &mut Engine) -> Result<(), ScannerError> {
+        *self.histogram = Some(RgbHistogram::from_rgb(frame.rgb, 4));
+        self.rgb.clear();
+        self.rgb.extend_from_slice(frame.rgb);
+        *self.size = (frame.width, frame.height);
+        Ok(())
+    }
 }
 
 /// The simulated capture -> engine queue of `fault engine slow`.
@@ -203,8 +239,10 @@ struct SlowEngine {
 pub struct Runner {
     options: RunOptions,
     rig: Option<Rig>,
-    engine: Option<Engine>,
-    pipeline: FramePipeline,
+    /// The scan step of the connected rig (its pipeline carries over to the next rig).
+    step: Option<ScanStep>,
+    /// The pipeline before any rig is connected.
+    pipeline: Option<FramePipeline>,
     scan: Scan,
     counters: Counters,
     last_report: Option<FrameReport>,
@@ -213,7 +251,6 @@ pub struct Runner {
     clock: f64,
     camera_lost: Option<String>,
     last_true: Option<Pose>,
-    reacquired: Option<Reacquired>,
     script_dir: PathBuf,
     script_name: String,
     /// What the last `calibrate white` found.
@@ -258,8 +295,8 @@ impl Runner {
         Runner {
             options,
             rig: None,
-            engine: None,
-            pipeline: FramePipeline::new(DemosaicMethod::Bilinear, None),
+            step: None,
+            pipeline: Some(FramePipeline::new(DemosaicMethod::Bilinear, None)),
             scan: Scan::default(),
             counters: Counters::default(),
             last_report: None,
@@ -268,7 +305,6 @@ impl Runner {
             clock: 0.0,
             camera_lost: None,
             last_true: None,
-            reacquired: None,
             script_dir: PathBuf::from("."),
             script_name: String::new(),
             calibration: None,
@@ -356,7 +392,7 @@ impl Runner {
 
     /// The mosaic of the current (or last) scan.
     pub fn canvas(&self) -> Option<&Canvas> {
-        self.engine.as_ref().map(Engine::canvas)
+        self.step.as_ref().map(ScanStep::canvas)
     }
 
     /// The devices, once connected.
@@ -374,12 +410,12 @@ impl Runner {
 
     /// Poses of the current (or last) scan: (camera sequence, pose, status).
     pub fn scan_poses(&self) -> &[(u64, Pose, TrackStatus)] {
-        &self.scan.poses
+        self.step.as_ref().map_or(&[][..], |s| s.poses().as_slice())
     }
 
     /// The last re-acquisition after a reconnect.
     pub fn last_reacquisition(&self) -> Option<Reacquired> {
-        self.reacquired
+        self.step.as_ref().and_then(ScanStep::last_reacquisition)
     }
 
     fn out_path(&self, p: &Path) -> PathBuf {
@@ -409,12 +445,24 @@ impl Runner {
                     timeout: Duration::from_millis(50),
                     ..LightConfig::default()
                 };
-                Rig::simulated(model, *seed, *white, &light, None)?
+                let lockstep = LockstepOptions {
+                    white: *white,
+                    pty_light: Some(light),
+                };
+                Rig::lockstep_by_name(model, *seed, &lockstep, None)?
             }
-            ConnectTarget::Config(p) => Rig::from_config(&self.in_path(p))?,
+            ConnectTarget::Config(p) => Rig::from_config_lockstep(&self.in_path(p), true, false)?,
         };
         let (w, h) = (rig.mode.width, rig.mode.height);
-        self.engine = Some(Engine::new(self.options.engine.clone(), w, h)?);
+        let engine = Engine::new(self.options.engine.clone(), w, h)?;
+        let pipeline = match self.step.take() {
+            Some(step) => step.into_pipeline(),
+            None => self
+                .pipeline
+                .take()
+                .unwrap_or_else(|| FramePipeline::new(DemosaicMethod::Bilinear, None)),
+        };
+        self.step = Some(ScanStep::new(engine, pipeline));
         self.camera_lost = None;
         self.counters = Counters::default();
         self.scan = Scan::default();
@@ -530,14 +578,10 @@ impl Runner {
                 let rig = self.rig_or_connect()?;
                 rig.hangs.clear();
                 rig.camera.reconnect()?;
-                if let Some((_, rx)) = &rig.credits {
-                    while rx.try_recv().is_ok() {}
-                }
+                rig.drain_credits();
                 while rig.camera.events().try_recv().is_ok() {}
                 self.camera_lost = None;
-                if self.scan.active {
-                    self.scan.needs_reacquire = true;
-                }
+                self.note_camera_lost();
                 Ok(format!(
                     "reconnected {}",
                     self.rig
@@ -553,7 +597,7 @@ impl Runner {
     /// Takes `n` frames (fewer if the camera is lost).
     fn frames(&mut self, n: u64) -> StepResult {
         self.rig_or_connect()?;
-        let (before_lost, before_processed) = (self.scan.lost, self.scan.processed);
+        let before = self.scan_counters();
         for k in 0..n {
             self.check_cancelled()?;
             match self.next_frame()? {
@@ -570,9 +614,13 @@ impl Runner {
         if self.scan.active {
             msg += &format!(
                 ", {} processed, {} lost, pose {}",
-                self.scan.processed - before_processed,
-                self.scan.lost - before_lost,
-                pose_text(self.scan.last_pose)
+                self.scan_counters().processed - before.processed,
+                self.scan_counters().lost - before.lost,
+                pose_text(
+                    self.step
+                        .as_ref()
+                        .map_or(Pose::default(), ScanStep::last_pose)
+                )
             );
         }
         Ok(msg)
@@ -595,9 +643,7 @@ impl Runner {
         let deadline = Instant::now() + timeout;
         loop {
             // One credit per attempt: a corrupt frame uses its credit up.
-            if let Some((tx, _)) = &rig.credits {
-                let _ = tx.send(());
-            }
+            rig.grant_frame();
             let outcome = wait_frame(&rig.camera, deadline);
             match outcome {
                 Waited::Frame(f) => {
@@ -608,14 +654,10 @@ impl Runner {
                 }
                 Waited::Corrupt => continue,
                 Waited::Lost(reason) => {
-                    if let Some((_, rx)) = &rig.credits {
-                        while rx.try_recv().is_ok() {}
-                    }
+                    rig.drain_credits();
                     tracing::warn!("camera lost: {reason}");
                     self.camera_lost = Some(reason);
-                    if self.scan.active {
-                        self.scan.needs_reacquire = true;
-                    }
+                    self.note_camera_lost();
                     return Ok(None);
                 }
                 Waited::Timeout => {
@@ -653,87 +695,49 @@ impl Runner {
         Ok(())
     }
 
-    /// Pipeline, histogram and (while scanning) the engine and the session journal.
+    /// The counters of the current (or last) scan.
+    fn scan_counters(&self) -> crate::scanner::ScanCounters {
+        self.step
+            .as_ref()
+            .map(ScanStep::counters)
+            .unwrap_or_default()
+    }
+
+    /// A camera loss during a scan: the next frame is re-acquired on the mosaic first.
+    fn note_camera_lost(&mut self) {
+        if self.scan.active {
+            if let Some(step) = self.step.as_mut() {
+                step.camera_lost();
+            }
+        }
+    }
+
+    /// The scan step: pipeline, histogram and (while scanning) the engine and the session
+    /// journal; then the pose error against the simulator's truth.
     fn process(&mut self, frame: Frame) -> Result<(), ScriptError> {
-        let converted = match self.pipeline.process(&frame) {
-            Ok(c) => c,
-            Err(e) => {
-                self.counters.rejected += 1;
-                tracing::warn!(sequence = frame.sequence, "frame rejected: {e}");
-                return Ok(());
-            }
-        };
-        self.histogram = Some(RgbHistogram::from_rgb(converted.rgb, 4));
-        self.last_rgb.clear();
-        self.last_rgb.extend_from_slice(converted.rgb);
-        self.last_size = (frame.width, frame.height);
-        if !self.scan.active || self.scan.frozen {
-            return Ok(());
-        }
-        let Some(engine) = self.engine.as_mut() else {
+        let Some(step) = self.step.as_mut() else {
             return Ok(());
         };
-        let mut gap = match self.scan.last_sequence {
-            Some(prev) if frame.sequence > prev => {
-                (frame.sequence - prev).min(u32::MAX as u64) as u32
-            }
-            _ => 1,
+        let mosaic = self.scan.active && !self.scan.frozen;
+        let mut view = FrameView {
+            histogram: &mut self.histogram,
+            rgb: &mut self.last_rgb,
+            size: &mut self.last_size,
         };
-        if self.scan.needs_reacquire {
-            self.scan.needs_reacquire = false;
-            gap = 1;
-            let (w, h) = engine.frame_size();
-            let found = if engine.canvas().bounds().is_some() {
-                reacquire(
-                    engine.canvas(),
-                    converted.gray,
-                    converted.rgb,
-                    w,
-                    h,
-                    self.scan.last_pose,
-                    w.max(h) / 3,
-                    &self.options.engine,
-                )
-            } else {
-                None
-            };
-            match found {
-                Some(r) => {
-                    tracing::info!(
-                        "re-acquired on the mosaic at {} (shift {:?}, {} inliers)",
-                        pose_text(r.pose),
-                        r.shift,
-                        r.inliers
-                    );
-                    engine.resume_at(r.pose);
-                    self.reacquired = Some(r);
-                }
-                None => {
-                    tracing::warn!(
-                        "could not re-acquire against the mosaic; resuming at the last pose"
-                    );
-                    engine.resume_at(self.scan.last_pose);
-                    self.reacquired = None;
-                }
-            }
-        }
-        let report = match engine.process(converted.gray, converted.rgb, gap) {
-            Ok(r) => r,
-            Err(e) => {
+        let mut session = SessionSink {
+            session: self.scan.session.as_mut(),
+            checkpoints: &mut self.scan.checkpoints,
+        };
+        let report = match step.process(&frame, mosaic, &mut [&mut view, &mut session])? {
+            ScanOutcome::Rejected(_) => {
                 self.counters.rejected += 1;
-                tracing::warn!(sequence = frame.sequence, "engine refused frame: {e}");
                 return Ok(());
             }
+            ScanOutcome::Converted => return Ok(()),
+            ScanOutcome::Processed(r) => *r,
         };
+        let processed = step.counters().processed;
         let scan = &mut self.scan;
-        scan.processed += 1;
-        if report.status == TrackStatus::Lost {
-            scan.lost += 1;
-        }
-        scan.last_sequence = Some(frame.sequence);
-        scan.last_pose = report.pose;
-        scan.poses
-            .push((frame.sequence, report.pose, report.status));
         if let Some(truth) = self
             .rig
             .as_ref()
@@ -748,16 +752,7 @@ impl Runner {
             scan.err_last = e;
             scan.err_count += 1;
         }
-        if let Some(session) = scan.session.as_mut() {
-            session.record(frame.sequence, &report)?;
-            if session
-                .maybe_checkpoint(engine.canvas_mut(), Instant::now())?
-                .is_some()
-            {
-                scan.checkpoints += 1;
-            }
-        }
-        if self.options.stop_scan_after == Some(scan.processed) {
+        if self.options.stop_scan_after == Some(processed) {
             scan.frozen = true;
         }
         self.last_report = Some(report);
@@ -813,14 +808,16 @@ impl Runner {
         };
         let seed = self.counters.frames;
         let rig = self.rig_or_connect()?;
-        let centre = Pose::new(rig.centre.0, rig.centre.1, 0.0);
+        let centre = Pose::new(rig.home.x, rig.home.y, 0.0);
         // The old gain map must not be folded into the new measurements: the workflow reads raw
         // frames, the pipeline is only the runner's.
         let (result, flat) = calibrate::run_white(rig, o, output, seed)?;
         if rig.mock.is_some() {
             self.last_true = Some(centre);
         }
-        self.pipeline.set_flat_field(Some(flat));
+        if let Some(step) = self.step.as_mut() {
+            step.set_flat_field(Some(flat));
+        }
         self.histogram = None;
         let msg = format!(
             "profile {}: {} snapshots, illumination non-uniformity {:.1} %, R/G {:.4}, B/G {:.4}; gain map in force ({})",
@@ -838,8 +835,8 @@ impl Runner {
     // ---- scan -------------------------------------------------------------------------------
 
     fn finish_scan(&mut self) {
-        if let (Some(session), Some(engine)) = (self.scan.session.take(), self.engine.as_mut()) {
-            if let Err(e) = session.finish(engine.canvas_mut()) {
+        if let (Some(session), Some(step)) = (self.scan.session.take(), self.step.as_mut()) {
+            if let Err(e) = session.finish(step.engine_mut().canvas_mut()) {
                 tracing::error!("finishing the scan session: {e}");
             }
         }
@@ -858,10 +855,9 @@ impl Runner {
                     let rig = self.rig.as_ref().ok_or(ScriptError::NotConnected)?;
                     (rig.mode.width, rig.mode.height, rig.px_per_mm)
                 };
-                let engine =
-                    self.engine
-                        .get_or_insert(Engine::new(self.options.engine.clone(), w, h)?);
-                engine.reset();
+                let step = self.step.as_mut().ok_or(ScriptError::NotConnected)?;
+                step.reset();
+                step.reset_counters();
                 self.scan = Scan {
                     active: true,
                     ..Scan::default()
@@ -891,7 +887,7 @@ impl Runner {
                 self.finish_scan();
                 Ok(format!(
                     "stopped after {} frames{}",
-                    self.scan.processed,
+                    self.scan_counters().processed,
                     if had_session {
                         ", session finished"
                     } else {
@@ -900,8 +896,9 @@ impl Runner {
                 ))
             }
             ScanCommand::Reset => {
-                if let Some(e) = self.engine.as_mut() {
-                    e.reset();
+                if let Some(step) = self.step.as_mut() {
+                    step.reset();
+                    step.reset_counters();
                 }
                 let active = self.scan.active;
                 let session = self.scan.session.take();
@@ -925,14 +922,19 @@ impl Runner {
                     path: dir.join("mosaic.png"),
                     message: e.to_string(),
                 })?;
-                crate::console::session::write_poses_csv(&dir.join("poses.csv"), &self.scan.poses)
-                    .map_err(|e| ScriptError::Io {
+                let rows = self
+                    .scan_poses()
+                    .iter()
+                    .map(|&(seq, p, status)| (seq, p, crate::session::status_word(status)));
+                crate::sequence::pose_csv::write_scan(&dir.join("poses.csv"), rows).map_err(
+                    |e| ScriptError::Io {
                         path: dir.join("poses.csv"),
                         message: e.to_string(),
-                    })?;
+                    },
+                )?;
                 Ok(format!(
                     "saved {w}x{h} mosaic and {} poses to {}",
-                    self.scan.poses.len(),
+                    self.scan_poses().len(),
                     dir.display()
                 ))
             }
@@ -947,7 +949,7 @@ impl Runner {
                 what: "moving needs the simulated scanner".into(),
             }));
         };
-        let (cx, cy) = rig.centre;
+        let (cx, cy) = (rig.home.x, rig.home.y);
         let here = last_true.unwrap_or(Pose::new(cx, cy, 0.0));
         match *m {
             MoveCommand::Raster { frames } => {
@@ -1057,14 +1059,14 @@ impl Runner {
                 "the camera bus jams".into()
             }
             Fault::LightSilent | Fault::LightTalk | Fault::LightUnplug => {
-                match &mut rig.light {
+                match rig.light.inner_mut() {
                     #[cfg(unix)]
-                    super::rig::LightLink::Pty { mock, .. } => match f {
+                    LightLink::Pty { mock, .. } => match f {
                         Fault::LightSilent => mock.set_silent(true),
                         Fault::LightTalk => mock.set_silent(false),
                         _ => mock.unplug(),
                     },
-                    super::rig::LightLink::Serial(_) => {
+                    _ => {
                         return Err(StepFailure::Error(ScriptError::Unsupported {
                             what: "light faults need the simulated light controller".into(),
                         }))
@@ -1209,8 +1211,8 @@ impl Runner {
                 let retries = self.rig.as_ref().map_or(0, |r| r.light.retries());
                 let v = match counter {
                     Counter::Frames => self.counters.frames,
-                    Counter::Processed => self.scan.processed,
-                    Counter::Lost => self.scan.lost,
+                    Counter::Processed => self.scan_counters().processed,
+                    Counter::Lost => self.scan_counters().lost,
                     Counter::Dropped => stats.dropped,
                     Counter::Corrupt => stats.corrupt,
                     Counter::Rejected => self.counters.rejected,
@@ -1299,7 +1301,7 @@ impl Runner {
                 };
                 check(format!("frame {}", m.name()), v, c)
             }
-            Expectation::Reacquired => match self.reacquired {
+            Expectation::Reacquired => match self.last_reacquisition() {
                 Some(r) if r.inliers > 0 => Ok(format!(
                     "re-acquired at {} (shift {:?}, {} inliers, overlap {:.2})",
                     pose_text(r.pose),

@@ -1,6 +1,13 @@
-//! Pose CSV files (`truth.csv` and the engine's `--poses` output): header `frame,x,y,theta,status`,
-//! one row per frame from 0, status `ok` or `lost`. Values are written in Rust's shortest
-//! round-trip form, so a file read back gives the same poses bit for bit.
+//! Pose CSV files, the one writer of them all:
+//! - `truth.csv` and the engine's `--poses` output: header `frame,x,y,theta,status`, one row per
+//!   frame from 0, status `ok` or `lost`. Values are written in Rust's shortest round-trip form,
+//!   so a file read back gives the same poses bit for bit.
+//! - the scan log (`poses.csv` of a console or script save): header
+//!   `frame,sequence,x,y,theta,status`, one row per processed frame with the camera's sequence
+//!   number and the tracker's word (`ok`, `weak`, `lost`), fixed precision for people to read.
+//!
+//! Every file goes through [`crate::fsio`] (temporary, fsync, rename): a crash never leaves half
+//! a pose file.
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -40,9 +47,36 @@ pub fn format(rows: &[(Pose, PoseStatus)]) -> String {
 
 /// Writes a pose CSV file.
 pub fn write(path: &Path, rows: &[(Pose, PoseStatus)]) -> Result<(), SequenceError> {
-    std::fs::write(path, format(rows)).map_err(|e| SequenceError::Io {
-        path: path.to_path_buf(),
-        source: e,
+    write_text(path, &format(rows))
+}
+
+/// Header of the scan log.
+pub const SCAN_HEADER: &str = "frame,sequence,x,y,theta,status";
+
+/// Renders a scan log: rows of (camera sequence number, pose, tracker word), numbered from 0.
+pub fn format_scan<'a>(rows: impl IntoIterator<Item = (u64, Pose, &'a str)>) -> String {
+    let rows = rows.into_iter();
+    let mut out = String::with_capacity(64 * (rows.size_hint().0 + 1));
+    out.push_str(SCAN_HEADER);
+    out.push('\n');
+    for (k, (seq, p, word)) in rows.enumerate() {
+        let _ = writeln!(out, "{k},{seq},{:.4},{:.4},{:.6},{word}", p.x, p.y, p.theta);
+    }
+    out
+}
+
+/// Writes a scan log (see [`format_scan`]).
+pub fn write_scan<'a>(
+    path: &Path,
+    rows: impl IntoIterator<Item = (u64, Pose, &'a str)>,
+) -> Result<(), SequenceError> {
+    write_text(path, &format_scan(rows))
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), SequenceError> {
+    crate::fsio::write_atomic(path, text.as_bytes()).map_err(|e| SequenceError::Io {
+        path: e.path,
+        source: e.source,
     })
 }
 
@@ -145,6 +179,32 @@ mod tests {
         // CRLF line ends and a trailing blank line are fine.
         let crlf = text.replace('\n', "\r\n") + "\r\n";
         assert_eq!(parse(crlf.as_bytes(), Path::new("p.csv")).unwrap(), rows);
+    }
+
+    #[test]
+    fn scan_log_rows_and_atomic_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("poses.csv");
+        write_scan(
+            &p,
+            [
+                (0, Pose::ORIGIN, "ok"),
+                (2, Pose::new(1.5, -2.25, 0.01), "weak"),
+            ],
+        )
+        .unwrap();
+        let text = std::fs::read_to_string(&p).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(
+            lines,
+            [
+                SCAN_HEADER,
+                "0,0,0.0000,0.0000,0.000000,ok",
+                "1,2,1.5000,-2.2500,0.010000,weak"
+            ]
+        );
+        let left: Vec<_> = std::fs::read_dir(dir.path()).unwrap().flatten().collect();
+        assert_eq!(left.len(), 1, "no temporary left beside it");
     }
 
     #[test]

@@ -21,7 +21,8 @@ pub struct JournalRow {
     pub status: TrackStatus,
 }
 
-fn status_word(s: TrackStatus) -> &'static str {
+/// The tracker's word in the journal and the scan log (`ok`, `weak`, `lost`).
+pub fn status_word(s: TrackStatus) -> &'static str {
     match s {
         TrackStatus::Ok => "ok",
         TrackStatus::Weak => "weak",
@@ -168,8 +169,10 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<JournalContents, SessionError>
             break;
         }
         if line_no > MAX_ROWS {
-            out.damaged
-                .push((line_no, format!("more than {MAX_ROWS} rows: the rest is not read")));
+            out.damaged.push((
+                line_no,
+                format!("more than {MAX_ROWS} rows: the rest is not read"),
+            ));
             break;
         }
         let parsed = std::str::from_utf8(&bytes[start..end])

@@ -30,7 +30,7 @@ use crate::geometry::Pose;
 use crate::mosaic::{Canvas, FrameReport};
 
 pub use checkpoint::{Checkpoint, CheckpointStats, TileBatch};
-pub use journal::{JournalRow, PoseJournal};
+pub use journal::{status_word, JournalRow, PoseJournal};
 pub use reacquire::{reacquire, Reacquired};
 pub use recover::{
     recover, unfinished_sessions, write_recovered, Damage, Recovered, RecoveredFiles,

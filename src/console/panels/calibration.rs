@@ -25,18 +25,15 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 
 use crate::calibration::workflow::Phase;
-use crate::calibration::{CalibrationCamera, Step, Workflow, WorkflowOptions};
+use crate::calibration::{Step, Workflow, WorkflowOptions};
 use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer};
-use crate::device::camera::{
-    CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode, VideoMode,
-};
 use crate::device::preset::DevicePreset;
 use crate::geometry::Pose;
-use crate::imaging::{Frame, PixelFormat};
+use crate::imaging::PixelFormat;
+use crate::scanner::calibration::RigCamera;
 use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
 
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
-use super::super::engine_link::EngineLink;
 use super::super::state::ConsoleState;
 use super::histogram::{draw_chart, saturation_line};
 
@@ -160,10 +157,11 @@ impl CalibrationOverlay {
     /// Puts back the camera and light settings from before the wizard (Esc) and says so.
     fn restore(&mut self, host: &mut OverlayHost<'_>) {
         let Some((before, profile)) = self.before.take() else {
-            host.state.info("calibration wizard closed (nothing was changed)");
+            host.state
+                .info("calibration wizard closed (nothing was changed)");
             return;
         };
-        let report = before.apply(&mut host.rig.camera, Some(&mut *host.rig.light));
+        let report = before.apply(&mut host.rig.camera, Some(&mut host.rig.light));
         host.rig.store.set_profile(profile);
         let text = format!(
             "calibration wizard left: settings from before it restored ({})",
@@ -195,56 +193,13 @@ impl CalibrationOverlay {
                 None => crate::calibration::profile::default_dir(),
             };
             // The settings the wizard found stay on the devices; they are this profile's.
-            host.rig.store.set_profile(Some(saved.display().to_string()));
+            host.rig
+                .store
+                .set_profile(Some(saved.display().to_string()));
             match dir.and_then(|d| crate::calibration::profile::set_active(&d, &saved)) {
                 Ok(()) => tracing::info!(profile = %saved.display(), "active calibration profile"),
                 Err(e) => host.state.error(format!("marking the profile active: {e}")),
             }
-        }
-    }
-}
-
-/// The console's camera handle with frames from the engine's tap.
-struct ConsoleCamera<'a> {
-    handle: &'a mut CameraHandle,
-    engine: Option<&'a EngineLink>,
-}
-
-impl CalibrationCamera for ConsoleCamera<'_> {
-    fn identity(&mut self) -> Result<CameraIdentity, CameraError> {
-        Ok(CameraHandle::identity(self.handle).clone())
-    }
-    fn profile_name(&self) -> String {
-        CameraHandle::profile(self.handle).name()
-    }
-    fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
-        CameraHandle::feature_info(self.handle, feature)
-    }
-    fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError> {
-        CameraHandle::get_raw(self.handle, feature)
-    }
-    fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError> {
-        CameraHandle::set_raw(self.handle, feature, raw)
-    }
-    fn get_absolute(&mut self, feature: Feature) -> Result<f64, CameraError> {
-        CameraHandle::get_absolute(self.handle, feature)
-    }
-    fn set_absolute(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
-        CameraHandle::set_absolute(self.handle, feature, value)
-    }
-    fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
-        CameraHandle::get_mode(self.handle, feature)
-    }
-    fn set_manual(&mut self, feature: Feature) -> Result<(), CameraError> {
-        CameraHandle::set_feature_mode(self.handle, feature, FeatureMode::Manual)
-    }
-    fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
-        CameraHandle::current_mode(self.handle)
-    }
-    fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
-        match self.engine {
-            Some(e) => Ok(e.tapped_frame()),
-            None => CalibrationCamera::frame(self.handle, timeout),
         }
     }
 }
@@ -293,13 +248,17 @@ impl Overlay for CalibrationOverlay {
                 ));
             }
         };
-        let mut cam = ConsoleCamera {
-            handle: &mut host.rig.camera,
-            engine: host.engine,
+        // Frames from the engine's tap while the engine owns the stream, else from the camera.
+        let mut cam = match host.engine {
+            Some(e) => RigCamera::with_tap(&mut host.rig.camera, move || e.tapped_frame()),
+            None => {
+                let credits = RigCamera::credits_of(host.rig);
+                RigCamera::new(&mut host.rig.camera, credits)
+            }
         };
         if let Err(e) = self
             .workflow
-            .poll(&mut cam, &mut *host.rig.light, &mut mover)
+            .poll(&mut cam, &mut host.rig.light, &mut mover)
         {
             self.message = Some(e.to_string());
         }

@@ -115,7 +115,7 @@ pub fn apply_profile(host: &mut OverlayHost<'_>, path: &Path, only_if_fits: bool
         ));
         return false;
     }
-    let report = profile.apply(&mut host.rig.camera, &mut *host.rig.light);
+    let report = profile.apply(&mut host.rig.camera, &mut host.rig.light);
     let gain_map = match (fits, host.engine) {
         (true, Some(e)) => {
             e.set_flat_field(Some(flat.clone()));
@@ -150,7 +150,7 @@ pub fn apply_preset(host: &mut OverlayHost<'_>, path: &Path) -> bool {
             return false;
         }
     };
-    let report = preset.apply(&mut host.rig.camera, Some(&mut *host.rig.light));
+    let report = preset.apply(&mut host.rig.camera, Some(&mut host.rig.light));
     host.rig.store.set_profile(Some(path.display().to_string()));
     let text = format!("preset {} applied: {}", path.display(), report.summary());
     if report.refused.is_empty() {

@@ -14,6 +14,7 @@
 
 pub mod backend;
 pub mod config;
+pub mod control;
 pub mod error;
 pub mod feature;
 pub mod handle;
@@ -24,6 +25,7 @@ pub mod stream;
 pub mod traits;
 pub mod units;
 
+pub use control::{FeatureControl, HandleRef};
 pub use error::{CameraError, ErrorKind, Operation};
 pub use feature::{AbsoluteRange, Feature, FeatureInfo, FeatureMode, FeatureModes, Unit};
 pub use handle::{CameraHandle, FeatureReport, HandleOptions, Opener, ProfileChoice};

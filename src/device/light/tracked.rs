@@ -61,6 +61,10 @@ impl<L: LightController> TrackedLight<L> {
         &self.store
     }
 
+    pub fn inner(&self) -> &L {
+        &self.inner
+    }
+
     pub fn inner_mut(&mut self) -> &mut L {
         &mut self.inner
     }
@@ -83,6 +87,15 @@ impl<L: LightController> TrackedLight<L> {
                 self.store.publish_light_levels(None);
             }
         }
+    }
+}
+
+/// A read-only view of the link (its statistics, what the host believes): requests still go
+/// through the tracked controller, so every change is read back.
+impl<L: LightController> std::ops::Deref for TrackedLight<L> {
+    type Target = L;
+    fn deref(&self) -> &L {
+        &self.inner
     }
 }
 
@@ -126,9 +139,12 @@ mod tests {
     #[test]
     fn every_change_is_read_back_into_the_store() {
         let store = DeviceStore::new();
-        let mut light =
-            TrackedLight::connect(MockLightController::default(), store.clone(), WATCHDOG_TIMEOUT)
-                .unwrap();
+        let mut light = TrackedLight::connect(
+            MockLightController::default(),
+            store.clone(),
+            WATCHDOG_TIMEOUT,
+        )
+        .unwrap();
         light.set(Segment::North, 9).unwrap();
         assert_eq!(store.snapshot().light_levels().unwrap()[Segment::North], 9);
         light.set_all(SegmentLevels::new(1, 2, 3, 4, 5)).unwrap();

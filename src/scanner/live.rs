@@ -1,15 +1,12 @@
-//! The engine on its own thread: frames arrive through a drop-oldest queue (capture never waits),
-//! per-frame reports leave on a bounded channel (dropped, and counted, if nobody reads them), and a
+//! The engine on its own thread (the console's): frames arrive through a drop-oldest queue
+//! (capture never waits) and go through the one scan step ([`super::scan::ScanStep`]); per-frame
+//! reports leave on a bounded channel (dropped, and counted, if nobody reads them), and a
 //! downscaled mosaic snapshot is published for previews. Commands come back on their own channel.
 //!
-//! With journalling on ([`EngineCommand::Journal`]), every scan is a crash-safe
-//! [`crate::session::ScanSession`]: opened in a new folder when the first frame is mosaicked,
-//! each processed frame's pose journalled, the changed tiles checkpointed every few seconds,
-//! closed on [`EngineCommand::ExportFinishing`] (the save marks it finished once its files are
-//! written), finished on [`EngineCommand::Reset`] and stop. The engine
-//! thread only copies the changed tiles ([`TileBatch::take_dirty`]); a writer thread per session
-//! does the file work (journal appends, fsyncs, tile files, the manifest's rename), so neither the
-//! console nor the engine waits for the disk.
+//! With journalling on ([`EngineCommand::Journal`]), every scan is a crash-safe session kept by
+//! the session sink ([`super::journal::Journal`]): opened with the first mosaicked frame, closed
+//! on [`EngineCommand::ExportFinishing`] (the save marks it finished once its files are written),
+//! finished on [`EngineCommand::Reset`] and stop.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -19,13 +16,17 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 
-use super::canvas::{Canvas, Overview};
-use super::engine::{Engine, FrameReport, TrackStatus};
 use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
 use crate::imaging::{FlatField, Frame, FramePipeline};
-use crate::session::{JournalRow, ScanSession, SessionInfo, SessionOptions, TileBatch};
+use crate::mosaic::{Canvas, Engine, FrameReport, Overview};
 use crate::stream::{DropReceiver, Latest, RecvError};
+
+use super::journal::Journal;
+pub use super::journal::JournalOptions;
+pub use super::scan::PoseLog;
+use super::scan::{ScanSink, ScanStep, Scanned, StepOutcome};
+use super::ScannerError;
 
 /// What the console (or a script) can ask of a running engine.
 #[derive(Debug)]
@@ -44,6 +45,9 @@ pub enum EngineCommand {
     SetFlatField(Option<FlatField>),
     /// Continue onto the same mosaic from `pose` after a reconnect.
     ResumeAt(Pose),
+    /// The camera was lost and is back: the next mosaicked frame is registered against the
+    /// mosaic around the last pose first.
+    CameraLost,
     /// A copy of the whole canvas and the pose log, for saving.
     Export(Sender<MosaicExport>),
     /// As `Export`, and the open scan session is finished at the same frame (its folder is in
@@ -55,31 +59,12 @@ pub enum EngineCommand {
     Stop,
 }
 
-/// How the engine journals and checkpoints its scans.
-#[derive(Debug)]
-pub struct JournalOptions {
-    /// New sessions get a new folder here, named by the time ([`crate::session::new_session_dir`]).
-    pub root: PathBuf,
-    /// Camera pixels per millimetre, for `session.toml` (and the recovered mosaic's DPI).
-    pub px_per_mm: Option<f64>,
-    /// Who scanned, for `session.toml`.
-    pub source: String,
-    /// Checkpoint period and journal fsync rate.
-    pub session: SessionOptions,
-    /// A recovered session to go on with: its mosaic is already the engine's (tiles clean, as
-    /// checkpointed), its poses open the pose log.
-    pub resume: Option<(ScanSession, PoseLog)>,
-}
-
-/// The pose log: one row per processed frame, (camera sequence number, pose, status).
-pub type PoseLog = Vec<(u64, Pose, TrackStatus)>;
-
 /// A copy of the engine's product, taken on request.
 #[derive(Debug, Clone)]
 pub struct MosaicExport {
     pub canvas: Canvas,
     /// One row per processed frame: (camera sequence number, pose, status).
-    pub poses: Vec<(u64, Pose, TrackStatus)>,
+    pub poses: PoseLog,
     /// The folder of the scan session the mosaic belongs to (journalling on and a session open).
     pub session: Option<PathBuf>,
 }
@@ -142,18 +127,21 @@ impl EngineHandle {
         let snapshot = Arc::new(Latest::new());
         let stats = Arc::new(EngineStats::default());
         let worker = Worker {
-            engine,
-            pipeline,
+            step: ScanStep::new(engine, pipeline),
             frames,
             commands: cmd_rx,
-            reports: rep_tx,
-            snapshot: snapshot.clone(),
+            reports: ReportSink {
+                tx: rep_tx,
+                stats: stats.clone(),
+            },
+            preview: PreviewSink {
+                snapshot: snapshot.clone(),
+                size: (160, 96),
+                last: None,
+                paused: false,
+            },
             stats: stats.clone(),
-            preview: (160, 96),
             paused: false,
-            last_sequence: None,
-            poses: Vec::new(),
-            last_snapshot: None,
             journal: None,
         };
         let thread = std::thread::Builder::new()
@@ -208,18 +196,13 @@ impl Drop for EngineHandle {
 }
 
 struct Worker {
-    engine: Engine,
-    pipeline: FramePipeline,
+    step: ScanStep,
     frames: DropReceiver<Frame>,
     commands: Receiver<EngineCommand>,
-    reports: Sender<FrameReport>,
-    snapshot: Arc<Latest<Snapshot>>,
+    reports: ReportSink,
+    preview: PreviewSink,
     stats: Arc<EngineStats>,
-    preview: (u32, u32),
     paused: bool,
-    last_sequence: Option<u64>,
-    poses: Vec<(u64, Pose, TrackStatus)>,
-    last_snapshot: Option<Instant>,
     journal: Option<Journal>,
 }
 
@@ -239,7 +222,9 @@ impl Worker {
                     return;
                 }
             }
-            self.journal_tick(Instant::now());
+            if let Some(j) = self.journal.as_mut() {
+                j.tick(Instant::now(), self.step.engine_mut().canvas_mut());
+            }
             let frame = match self.frames.recv_timeout(Duration::from_millis(20)) {
                 Ok(f) => f,
                 Err(RecvError::Timeout) => continue,
@@ -269,6 +254,32 @@ impl Worker {
         }
     }
 
+    fn session_dir(&self) -> Option<PathBuf> {
+        self.journal.as_ref().and_then(Journal::dir)
+    }
+
+    fn export(&self, session: Option<PathBuf>) -> MosaicExport {
+        MosaicExport {
+            canvas: self.step.canvas().clone(),
+            poses: self.step.poses().clone(),
+            session,
+        }
+    }
+
+    /// Finishes the open session (if `mark`, marked finished).
+    fn finish_session(&mut self, mark: bool) {
+        if let Some(j) = self.journal.as_mut() {
+            j.finish_session(mark, self.step.engine_mut().canvas_mut());
+        }
+    }
+
+    /// Finishes the open session and waits for its writer.
+    fn close_journal(&mut self) {
+        if let Some(j) = self.journal.take() {
+            j.close(self.step.engine_mut().canvas_mut());
+        }
+    }
+
     /// Handles a command; false means stop.
     fn command(&mut self, cmd: EngineCommand) -> bool {
         match cmd {
@@ -277,149 +288,102 @@ impl Worker {
             EngineCommand::Reset => {
                 // The session keeps what was scanned before the reset, finished.
                 self.finish_session(true);
-                self.engine.reset();
-                self.poses.clear();
-                self.last_sequence = None;
+                self.step.reset();
             }
             EngineCommand::PreviewSize { width, height } => {
-                self.preview = (width.clamp(1, 4096), height.clamp(1, 4096));
+                self.preview.size = (width.clamp(1, 4096), height.clamp(1, 4096));
             }
-            EngineCommand::SetFlatField(ff) => self.pipeline.set_flat_field(ff),
-            EngineCommand::ResumeAt(pose) => self.engine.resume_at(pose),
+            EngineCommand::SetFlatField(ff) => self.step.set_flat_field(ff),
+            EngineCommand::ResumeAt(pose) => self.step.resume_at(pose),
+            EngineCommand::CameraLost => self.step.camera_lost(),
             EngineCommand::Export(reply) => {
-                let _ = reply.send(MosaicExport {
-                    canvas: self.engine.canvas().clone(),
-                    poses: self.poses.clone(),
-                    session: self.session_dir(),
-                });
+                let _ = reply.send(self.export(self.session_dir()));
             }
             EngineCommand::ExportFinishing(reply) => {
                 let session = self.session_dir();
                 // The save marks it finished once the saved files are on disk.
                 self.finish_session(false);
-                let _ = reply.send(MosaicExport {
-                    canvas: self.engine.canvas().clone(),
-                    poses: self.poses.clone(),
-                    session,
-                });
+                let _ = reply.send(self.export(session));
             }
             EngineCommand::Journal(options) => {
                 self.close_journal();
-                if let Some(mut o) = options.map(|b| *b) {
-                    let resume = o.resume.take();
-                    let mut journal = Journal {
-                        options: o,
-                        open: None,
-                        finishing: Vec::new(),
-                        retry_at: None,
-                    };
-                    if let Some((session, poses)) = resume {
-                        self.poses.splice(0..0, poses);
-                        journal.open = Some(OpenSession::spawn(
-                            SessionStart::Resume(Box::new(session)),
-                            &self.stats,
-                        ));
-                    }
+                if let Some(o) = options {
+                    let (journal, poses) = Journal::start(*o, self.stats.clone());
+                    self.step.prepend_poses(poses);
                     self.journal = Some(journal);
-                    self.publish_session_dir();
                 }
             }
             EngineCommand::Stop => return false,
         }
         self.stats.paused.store(self.paused, Ordering::Relaxed);
+        self.preview.paused = self.paused;
         true
     }
 
     fn frame(&mut self, frame: Frame) {
-        let gap = match self.last_sequence {
-            Some(prev) if frame.sequence > prev => frame.sequence - prev,
-            _ => 1,
-        };
-        if gap > 1 {
-            self.stats
-                .frames_missing
-                .fetch_add(gap - 1, Ordering::Relaxed);
-        }
-        self.last_sequence = Some(frame.sequence);
         let started = Instant::now();
-        let (w, h) = self.engine.frame_size();
-        if frame.width != w || frame.height != h {
-            self.stats.frames_rejected.fetch_add(1, Ordering::Relaxed);
-            tracing::warn!(
-                sequence = frame.sequence,
-                "frame of {}x{} rejected: the engine runs at {w}x{h}",
-                frame.width,
-                frame.height
-            );
-            return;
+        let mut sinks: Vec<&mut dyn ScanSink> = Vec::with_capacity(3);
+        if let Some(j) = self.journal.as_mut() {
+            sinks.push(j);
         }
-        let due = self
-            .last_snapshot
-            .is_none_or(|t| t.elapsed() >= SNAPSHOT_PERIOD);
-        let converted = match self.pipeline.process(&frame) {
-            Ok(c) => c,
-            Err(e) => {
-                self.stats.frames_rejected.fetch_add(1, Ordering::Relaxed);
-                tracing::warn!(sequence = frame.sequence, "frame rejected: {e}");
-                return;
+        sinks.push(&mut self.reports);
+        sinks.push(&mut self.preview);
+        let outcome = self.step.process(&frame, !self.paused, &mut sinks);
+        let c = self.step.counters();
+        let s = &self.stats;
+        s.frames_processed.store(c.processed, Ordering::Relaxed);
+        s.frames_lost.store(c.lost, Ordering::Relaxed);
+        s.frames_missing.store(c.missing, Ordering::Relaxed);
+        s.frames_rejected.store(c.rejected, Ordering::Relaxed);
+        match outcome {
+            Ok(StepOutcome::Processed(_)) => {
+                s.last_frame_us
+                    .store(started.elapsed().as_micros() as u64, Ordering::Relaxed);
             }
-        };
-        // Live view and histogram only when a snapshot is due: they cost a pass over the frame.
-        let live = due.then(|| {
-            (
-                downscale_rgb(converted.rgb, w, h, self.preview),
-                RgbHistogram::from_rgb(converted.rgb, 4),
-            )
-        });
-        let report = if self.paused {
-            None
-        } else {
-            match self.engine.process(
-                converted.gray,
-                converted.rgb,
-                gap.min(u32::MAX as u64) as u32,
-            ) {
-                Ok(r) => Some(r),
-                Err(e) => {
-                    self.stats.frames_rejected.fetch_add(1, Ordering::Relaxed);
-                    tracing::warn!(sequence = frame.sequence, "engine refused frame: {e}");
-                    return;
-                }
-            }
-        };
-        if let Some(report) = &report {
-            self.stats.frames_processed.fetch_add(1, Ordering::Relaxed);
-            if report.status == TrackStatus::Lost {
-                self.stats.frames_lost.fetch_add(1, Ordering::Relaxed);
-            }
-            self.stats
-                .last_frame_us
-                .store(started.elapsed().as_micros() as u64, Ordering::Relaxed);
-            self.poses
-                .push((frame.sequence, report.pose, report.status));
-            self.journal_row(JournalRow {
-                sequence: frame.sequence,
-                pose: report.pose,
-                status: report.status,
-            });
-            if let Err(TrySendError::Full(_)) = self.reports.try_send(report.clone()) {
+            Ok(_) => {}
+            Err(e) => tracing::error!(sequence = frame.sequence, "{e}"),
+        }
+    }
+}
+
+/// The reports channel as a sink: every mosaicked frame's report, dropped (and counted) when
+/// nobody reads them in time.
+struct ReportSink {
+    tx: Sender<FrameReport>,
+    stats: Arc<EngineStats>,
+}
+
+impl ScanSink for ReportSink {
+    fn scanned(&mut self, frame: &Scanned<'_>, _engine: &mut Engine) -> Result<(), ScannerError> {
+        if let Some(report) = frame.report {
+            if let Err(TrySendError::Full(_)) = self.tx.try_send(report.clone()) {
                 self.stats.reports_dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
-        if let Some((live, histogram)) = live {
-            self.publish(report, live, histogram);
-        }
+        Ok(())
     }
+}
 
-    fn publish(
-        &mut self,
-        report: Option<FrameReport>,
-        live: (u32, u32, Vec<u8>),
-        histogram: RgbHistogram,
-    ) {
-        self.last_snapshot = Some(Instant::now());
-        let (w, h) = self.engine.frame_size();
-        let pose = self.engine.pose();
+/// The preview snapshot as a sink: at most every [`SNAPSHOT_PERIOD`], the live view, the
+/// histogram, the footprint and a downscaled mosaic.
+struct PreviewSink {
+    snapshot: Arc<Latest<Snapshot>>,
+    size: (u32, u32),
+    last: Option<Instant>,
+    paused: bool,
+}
+
+impl ScanSink for PreviewSink {
+    fn scanned(&mut self, frame: &Scanned<'_>, engine: &mut Engine) -> Result<(), ScannerError> {
+        // Live view and histogram only when a snapshot is due: they cost a pass over the frame.
+        if !self.last.is_none_or(|t| t.elapsed() >= SNAPSHOT_PERIOD) {
+            return Ok(());
+        }
+        self.last = Some(Instant::now());
+        let (w, h) = (frame.width, frame.height);
+        let live = downscale_rgb(frame.rgb, w, h, self.size);
+        let histogram = RgbHistogram::from_rgb(frame.rgb, 4);
+        let pose = engine.pose();
         let corners = [
             (0.0, 0.0),
             (w as f64 - 1.0, 0.0),
@@ -427,293 +391,21 @@ impl Worker {
             (0.0, h as f64 - 1.0),
         ];
         let footprint = corners.map(|(x, y)| pose.pixel_to_world(x, y, w, h));
-        let report =
-            report.unwrap_or_else(|| FrameReport::idle(self.engine.frames_processed(), pose));
+        let report = frame
+            .report
+            .cloned()
+            .unwrap_or_else(|| FrameReport::idle(engine.frames_processed(), pose));
         self.snapshot.publish(Snapshot {
             report,
-            overview: self
-                .engine
-                .canvas()
-                .overview(self.preview.0, self.preview.1),
+            overview: engine.canvas().overview(self.size.0, self.size.1),
             footprint,
-            trackers: self.engine.tracker_positions().collect(),
+            trackers: engine.tracker_positions().collect(),
             live: Some(live),
             histogram: Some(histogram),
             frame_size: (w, h),
             paused: self.paused,
         });
-    }
-}
-
-// ---- crash-safe sessions ------------------------------------------------------------------------
-
-/// Journalling state of the engine thread.
-struct Journal {
-    options: JournalOptions,
-    open: Option<OpenSession>,
-    /// Writers finishing their last checkpoint; joined on stop.
-    finishing: Vec<JoinHandle<()>>,
-    /// After a session could not be opened, no new attempt before this.
-    retry_at: Option<Instant>,
-}
-
-enum SessionStart {
-    Create {
-        dir: PathBuf,
-        info: SessionInfo,
-        options: SessionOptions,
-    },
-    Resume(Box<ScanSession>),
-}
-
-enum WriterMsg {
-    Row(JournalRow),
-    Checkpoint(TileBatch),
-    /// The last checkpoint; `true`: also the `finished` marker (false for a save, which marks
-    /// the session itself once its files are written).
-    Finish(TileBatch, bool),
-}
-
-/// The engine's side of an open session: the writer thread and when to checkpoint next.
-struct OpenSession {
-    dir: PathBuf,
-    tx: Sender<WriterMsg>,
-    thread: Option<JoinHandle<()>>,
-    every: Duration,
-    last_checkpoint: Instant,
-    /// Rows sent, and rows covered by the last batch sent.
-    rows: u64,
-    rows_checkpointed: u64,
-    /// Set by the writer when a write failed: every tile goes into the next batch.
-    failed: Arc<AtomicBool>,
-}
-
-impl OpenSession {
-    fn spawn(start: SessionStart, stats: &Arc<EngineStats>) -> OpenSession {
-        let (dir, every) = match &start {
-            SessionStart::Create { dir, options, .. } => (dir.clone(), options.checkpoint_every),
-            SessionStart::Resume(s) => (s.dir().to_path_buf(), s.options().checkpoint_every),
-        };
-        let (tx, rx) = crossbeam_channel::unbounded();
-        let failed = Arc::new(AtomicBool::new(false));
-        let (f, st) = (failed.clone(), stats.clone());
-        let thread = std::thread::Builder::new()
-            .name("brushcam-session".into())
-            .spawn(move || session_writer(start, rx, f, st))
-            .map_err(|e| tracing::error!("cannot start the session writer thread: {e}"))
-            .ok();
-        OpenSession {
-            dir,
-            tx,
-            thread,
-            every,
-            last_checkpoint: Instant::now(),
-            rows: 0,
-            rows_checkpointed: 0,
-            failed,
-        }
-    }
-
-    /// Whether the writer is still there to take work.
-    fn alive(&self) -> bool {
-        self.thread.as_ref().is_some_and(|t| !t.is_finished())
-    }
-}
-
-/// The writer thread of one session: creates or continues it, appends rows, writes checkpoints,
-/// and on `Finish` (or when the engine lets go) the last checkpoint and the `finished` marker.
-fn session_writer(
-    start: SessionStart,
-    rx: Receiver<WriterMsg>,
-    failed: Arc<AtomicBool>,
-    stats: Arc<EngineStats>,
-) {
-    let fail = |what: &str, e: &dyn std::fmt::Display| {
-        stats.session_errors.fetch_add(1, Ordering::Relaxed);
-        failed.store(true, Ordering::Release);
-        tracing::error!("scan session: {what}: {e}");
-    };
-    let mut session = match start {
-        SessionStart::Create { dir, info, options } => {
-            match ScanSession::create(&dir, info, options) {
-                Ok(s) => s,
-                Err(e) => return fail("cannot open it", &e),
-            }
-        }
-        SessionStart::Resume(s) => *s,
-    };
-    tracing::info!(dir = %session.dir().display(), "scan session open");
-    let mut row_errors = 0u64;
-    for msg in rx.iter() {
-        match msg {
-            WriterMsg::Row(row) => {
-                if let Err(e) = session.record_row(&row) {
-                    // One message per failing run of rows, not one per frame.
-                    if row_errors == 0 {
-                        fail("journal", &e);
-                    }
-                    row_errors += 1;
-                } else {
-                    row_errors = 0;
-                }
-            }
-            WriterMsg::Checkpoint(batch) => match session.checkpoint_batch(&batch) {
-                Ok(_) => {
-                    stats.checkpoints.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(e) => fail("checkpoint", &e),
-            },
-            WriterMsg::Finish(batch, mark) => {
-                let dir = session.dir().to_path_buf();
-                let done = if mark {
-                    session.finish_batch(&batch)
-                } else {
-                    session.close_batch(&batch)
-                };
-                match done {
-                    Ok(_) => {
-                        stats.checkpoints.fetch_add(1, Ordering::Relaxed);
-                        tracing::info!(dir = %dir.display(), "scan session finished");
-                    }
-                    Err(e) => fail("finishing", &e),
-                }
-                return;
-            }
-        }
-    }
-    // The engine went away without finishing (it cannot, short of a panic): the journal and
-    // the last checkpoint stand, the session stays unfinished and recoverable.
-}
-
-impl Worker {
-    fn session_dir(&self) -> Option<PathBuf> {
-        self.journal
-            .as_ref()
-            .and_then(|j| j.open.as_ref())
-            .map(|o| o.dir.clone())
-    }
-
-    fn publish_session_dir(&self) {
-        if let Ok(mut d) = self.stats.session_dir.lock() {
-            *d = self.session_dir();
-        }
-    }
-
-    /// Journals a processed frame, opening a session first if none is open.
-    fn journal_row(&mut self, row: JournalRow) {
-        let Some(journal) = self.journal.as_mut() else {
-            return;
-        };
-        if journal.open.is_none() {
-            if journal.retry_at.is_some_and(|t| Instant::now() < t) {
-                return;
-            }
-            let root = &journal.options.root;
-            match crate::session::new_session_dir(root, std::time::SystemTime::now()) {
-                Ok(dir) => {
-                    let (w, h) = self.engine.frame_size();
-                    let info = SessionInfo {
-                        frame_width: w,
-                        frame_height: h,
-                        tile_size: self.engine.canvas().tile_size() as u32,
-                        px_per_mm: journal.options.px_per_mm,
-                        started: humantime::format_rfc3339_seconds(std::time::SystemTime::now())
-                            .to_string(),
-                        source: journal.options.source.clone(),
-                    };
-                    // A new session holds the whole mosaic, not only what changes from now on.
-                    TileBatch::mark_all_dirty(self.engine.canvas_mut());
-                    journal.open = Some(OpenSession::spawn(
-                        SessionStart::Create {
-                            dir,
-                            info,
-                            options: journal.options.session,
-                        },
-                        &self.stats,
-                    ));
-                    journal.retry_at = None;
-                }
-                Err(e) => {
-                    self.stats.session_errors.fetch_add(1, Ordering::Relaxed);
-                    tracing::error!("scan session: cannot make its folder: {e}");
-                    journal.retry_at =
-                        Some(Instant::now() + journal.options.session.checkpoint_every);
-                    return;
-                }
-            }
-            self.publish_session_dir();
-        }
-        let Some(open) = self.journal.as_mut().and_then(|j| j.open.as_mut()) else {
-            return;
-        };
-        open.rows += 1;
-        let _ = open.tx.send(WriterMsg::Row(row));
-    }
-
-    /// Checkpoints the open session when one is due and something changed; notices a writer
-    /// that failed or ended.
-    fn journal_tick(&mut self, now: Instant) {
-        let Some(journal) = self.journal.as_mut() else {
-            return;
-        };
-        journal.finishing.retain(|t| !t.is_finished());
-        let Some(open) = journal.open.as_mut() else {
-            return;
-        };
-        if !open.alive() {
-            // The writer could not open the session (the error is counted and logged): try a new
-            // one after a period.
-            journal.open = None;
-            journal.retry_at = Some(now + journal.options.session.checkpoint_every);
-            self.publish_session_dir();
-            return;
-        }
-        if now.duration_since(open.last_checkpoint) < open.every
-            || open.rows == open.rows_checkpointed
-        {
-            return;
-        }
-        if open.failed.swap(false, Ordering::AcqRel) {
-            TileBatch::mark_all_dirty(self.engine.canvas_mut());
-        }
-        let batch = TileBatch::take_dirty(self.engine.canvas_mut());
-        open.last_checkpoint = now;
-        open.rows_checkpointed = open.rows;
-        let _ = open.tx.send(WriterMsg::Checkpoint(batch));
-    }
-
-    /// Finishes the open session (last checkpoint, and the `finished` marker if `mark`) on its
-    /// writer thread.
-    fn finish_session(&mut self, mark: bool) {
-        let Some(journal) = self.journal.as_mut() else {
-            return;
-        };
-        let Some(mut open) = journal.open.take() else {
-            return;
-        };
-        if open.failed.swap(false, Ordering::AcqRel) {
-            TileBatch::mark_all_dirty(self.engine.canvas_mut());
-        }
-        let batch = TileBatch::take_dirty(self.engine.canvas_mut());
-        let _ = open.tx.send(WriterMsg::Finish(batch, mark));
-        if let Some(t) = open.thread.take() {
-            journal.finishing.push(t);
-        }
-        self.publish_session_dir();
-    }
-
-    /// Finishes the open session and waits for every writer: on stop and when journalling is
-    /// turned off, so that the last checkpoint is on disk when the engine is gone.
-    fn close_journal(&mut self) {
-        self.finish_session(true);
-        if let Some(journal) = self.journal.take() {
-            for t in journal.finishing {
-                if t.join().is_err() {
-                    tracing::error!("the session writer thread panicked");
-                }
-            }
-        }
-        self.publish_session_dir();
+        Ok(())
     }
 }
 
@@ -744,50 +436,12 @@ pub fn downscale_rgb(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::imaging::{DemosaicMethod, PixelFormat};
+    use crate::imaging::DemosaicMethod;
     use crate::mosaic::EngineConfig;
+    use crate::session::SessionOptions;
     use crate::stream::drop_oldest;
 
-    /// Gray frames of a smooth random texture seen through a window moving `step` px per frame.
-    fn frames(count: usize, step: i64) -> Vec<Frame> {
-        let (tw, th) = (600usize, 200usize);
-        let mut state = 7u32;
-        let noise: Vec<f32> = (0..tw * th)
-            .map(|_| {
-                state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-                (state >> 24) as f32
-            })
-            .collect();
-        // Box-blur the noise so that it is trackable texture, not pixel noise.
-        let tex: Vec<u8> = (0..tw * th)
-            .map(|i| {
-                let (x, y) = ((i % tw) as i64, (i / tw) as i64);
-                let mut s = 0.0;
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let (xx, yy) = (
-                            (x + dx).clamp(0, tw as i64 - 1),
-                            (y + dy).clamp(0, th as i64 - 1),
-                        );
-                        s += noise[yy as usize * tw + xx as usize];
-                    }
-                }
-                (s / 9.0) as u8
-            })
-            .collect();
-        let (w, h) = (160usize, 120usize);
-        (0..count)
-            .map(|k| {
-                let x0 = 20 + k as i64 * step;
-                let data: Vec<u8> = (0..w * h)
-                    .map(|i| tex[(40 + i / w) * tw + (x0 as usize + i % w)])
-                    .collect();
-                Frame::new(PixelFormat::Gray8, w as u32, h as u32, data)
-                    .unwrap()
-                    .with_meta(k as u64, Duration::from_millis(33 * k as u64))
-            })
-            .collect()
-    }
+    use crate::scanner::test_frames as frames;
 
     fn handle(capacity: usize) -> (crate::stream::DropSender<Frame>, EngineHandle) {
         let (tx, rx) = drop_oldest(capacity);
