@@ -287,7 +287,8 @@ fn guided_calibration_on_the_simulated_fo323c_meets_every_number_of_issue_6() {
     assert_eq!(listed[0].path, path);
 
     let mut fresh = rig();
-    let lines = loaded.apply(&mut fresh.camera, &mut fresh.light).unwrap();
+    // What was refused is in the report; the read-backs below are the check.
+    let lines = loaded.apply(&mut fresh.camera, &mut fresh.light);
     eprintln!("applied: {lines:?}");
     for f in [
         Feature::Shutter,

@@ -49,7 +49,7 @@ fn press(app: &mut App, c: char) {
     app.handle_key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
 }
 
-fn err_text(r: Result<Rig, brushcam::console::ConsoleError>) -> String {
+fn err_text(r: Result<Rig, brushcam::scanner::ScannerError>) -> String {
     match r {
         Ok(_) => panic!("expected an error"),
         Err(e) => e.to_string(),

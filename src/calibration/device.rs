@@ -54,6 +54,11 @@ impl<C: Camera> DirectCamera<C> {
         &mut self.camera
     }
 
+    /// The next frame ([`FrameSource::frame`]), callable without the trait in scope.
+    pub fn frame(&mut self, timeout: Duration) -> Result<Option<Frame>, CameraError> {
+        FrameSource::frame(self, timeout)
+    }
+
     fn device(&mut self) -> String {
         self.camera.identify().map(|i| i.id).unwrap_or_default()
     }
