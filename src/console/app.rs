@@ -749,6 +749,9 @@ impl App {
             use crate::device::camera::CameraEvent;
             match ev {
                 CameraEvent::Lost(e) | CameraEvent::Hung(e) => {
+                    if let Some(engine) = &self.engine {
+                        engine.camera_lost();
+                    }
                     self.state.error(format!("{e} (x: reconnect)"))
                 }
                 CameraEvent::Corrupt(e) => tracing::debug!("{e}"),

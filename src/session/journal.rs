@@ -21,7 +21,8 @@ pub struct JournalRow {
     pub status: TrackStatus,
 }
 
-fn status_word(s: TrackStatus) -> &'static str {
+/// The tracker's word in the journal and the scan log (`ok`, `weak`, `lost`).
+pub fn status_word(s: TrackStatus) -> &'static str {
     match s {
         TrackStatus::Ok => "ok",
         TrackStatus::Weak => "weak",

@@ -61,6 +61,10 @@ impl<L: LightController> TrackedLight<L> {
         &self.store
     }
 
+    pub fn inner(&self) -> &L {
+        &self.inner
+    }
+
     pub fn inner_mut(&mut self) -> &mut L {
         &mut self.inner
     }
@@ -83,6 +87,15 @@ impl<L: LightController> TrackedLight<L> {
                 self.store.publish_light_levels(None);
             }
         }
+    }
+}
+
+/// A read-only view of the link (its statistics, what the host believes): requests still go
+/// through the tracked controller, so every change is read back.
+impl<L: LightController> std::ops::Deref for TrackedLight<L> {
+    type Target = L;
+    fn deref(&self) -> &L {
+        &self.inner
     }
 }
 
