@@ -8,6 +8,7 @@
 //! - [`sim`]: the scene simulator that renders what the camera would see, with known truth;
 //! - [`sequence`]: the recorded-sequence folder format and pose CSV files;
 //! - [`fsio`]: crash-safe file output (temporary, fsync, rename), shared by every writer;
+//! - [`output`]: mosaic files written tile by tile (streaming PNG, pyramidal BigTIFF);
 //! - [`device`]: cameras and the LED light controller behind traits, with mock twins;
 //! - [`calibration`]: the guided white-target calibration and its profiles;
 //! - [`console`]: the terminal instrument console;
@@ -22,6 +23,7 @@ pub mod fsio;
 pub mod geometry;
 pub mod imaging;
 pub mod mosaic;
+pub mod output;
 pub mod script;
 pub mod sequence;
 pub mod session;

@@ -9,7 +9,7 @@ use anyhow::{bail, Context};
 use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
 use brushcam::mosaic::refine::{RefineConfig, Refiner};
-use brushcam::mosaic::{export, metrics, Engine, EngineConfig, TrackStatus};
+use brushcam::mosaic::{metrics, Engine, EngineConfig, TrackStatus};
 use brushcam::sequence::pose_csv::{self, PoseStatus};
 use brushcam::sequence::Sequence;
 
@@ -21,7 +21,7 @@ pub struct MosaicArgs {
     /// Pose CSV to write (frame,x,y,theta,status).
     #[arg(long)]
     poses: PathBuf,
-    /// Mosaic PNG to write.
+    /// Mosaic file to write: `.png` (streaming PNG) or `.tif`/`.tiff` (tiled pyramidal BigTIFF).
     #[arg(long)]
     output: PathBuf,
     /// Engine config (TOML); defaults to the built-in values of configs/engine.toml.
@@ -187,7 +187,7 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     }
     let canvas = refined.as_ref().map_or(engine.canvas(), |r| &r.1);
     pose_csv::write(&args.poses, &rows)?;
-    let (mw, mh) = export::save_png(canvas, &args.output, info.px_per_mm)
+    let (mw, mh) = brushcam::output::save_mosaic(canvas, &args.output, info.px_per_mm)
         .with_context(|| format!("writing {}", args.output.display()))?;
     let frames = rows.len();
     println!(

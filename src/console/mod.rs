@@ -59,6 +59,9 @@ pub enum ConsoleError {
     /// The mosaic could not be written.
     #[error(transparent)]
     Export(crate::mosaic::export::ExportError),
+    /// The mosaic file could not be written (streamed tile by tile).
+    #[error(transparent)]
+    Output(crate::output::OutputError),
     /// The settings could not be serialised.
     #[error("settings.toml: {message}")]
     Settings { message: String },

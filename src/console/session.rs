@@ -148,8 +148,8 @@ pub fn save_session_into(
 ) -> Result<SavedSession, ConsoleError> {
     let dir = dir.to_path_buf();
     let mosaic = dir.join("mosaic.png");
-    let size = crate::mosaic::export::save_png(canvas, &mosaic, Some(settings.scanner.px_per_mm))
-        .map_err(ConsoleError::Export)?;
+    let size = crate::output::save_mosaic(canvas, &mosaic, Some(settings.scanner.px_per_mm))
+        .map_err(ConsoleError::Output)?;
     let poses_path = dir.join("poses.csv");
     write_poses_csv(&poses_path, poses)?;
     let settings_path = dir.join("settings.toml");

@@ -1,15 +1,126 @@
 //! The mosaic canvas: an unbounded plane of RGB tiles allocated only where the camera has been, so
-//! memory follows the covered area, not its bounding box.
+//! memory follows the covered area, not its bounding box; and at most a budget of tiles stays in
+//! memory, the least recently pasted ones going to a [`TileStore`] (the session's spill file), so
+//! memory stays bounded however large the scan grows.
 //!
 //! Mosaic pixel `(X, Y)` is the world square `[X, X+1) x [Y, Y+1)`; world coordinates are those of
 //! [`crate::geometry::Pose`]. Frames are pasted without blending (the thesis' rough mosaic, which
 //! shows alignment errors) or feathered towards their border.
+//!
+//! The engine knows no disk: the store is a trait, with [`MemoryStore`] here and the file-backed
+//! store in `crate::session::spill`. Every read path ([`Canvas::pixel`], the overview,
+//! [`Canvas::read_rgba`], [`Canvas::for_each_tile`]) sees spilled tiles as if they were resident.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use crate::geometry::{frame_centre, Pose};
 
 use super::config::BlendMode;
+
+/// A tile's position: mosaic pixel `(X, Y)` is in tile `(X >> log2(size), Y >> log2(size))`.
+pub type TileKey = (i64, i64);
+
+/// Largest frame side the canvas pastes: larger frames are refused before any arithmetic on
+/// their size (the biggest camera here is 1024 x 768).
+pub const MAX_FRAME_SIDE: u32 = 16384;
+
+/// Largest mosaic coordinate magnitude (pixels): 2^32 px is 238 km at 18 px/mm. Keeping every
+/// footprint inside it keeps tile keys and `key * size` far from `i64` overflow.
+pub const MAX_CANVAS_COORD: i64 = 1 << 32;
+
+/// Errors of the canvas and its tile stores.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CanvasError {
+    #[error("frame of {width}x{height} is larger than the canvas accepts ({cap} px a side) or its buffer of {len} bytes is short")]
+    FrameSize {
+        width: u32,
+        height: u32,
+        len: usize,
+        cap: u32,
+    },
+    #[error("frame footprint reaches mosaic coordinate {coord}, beyond the canvas extent of +-{cap} px (pose {pose:?})")]
+    OutOfExtent { coord: f64, cap: i64, pose: Pose },
+    #[error("tile key ({x}, {y}) is outside the canvas extent of +-{cap} px for {size}-px tiles")]
+    TileKey { x: i64, y: i64, size: usize, cap: i64 },
+    #[error("tile store: {0}")]
+    Store(#[from] TileStoreError),
+}
+
+/// Errors of a [`TileStore`].
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum TileStoreError {
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("tile ({x}, {y}): {message}")]
+    Damaged { x: i64, y: i64, message: String },
+    #[error("{0}")]
+    Limit(String),
+}
+
+/// Where the canvas keeps the tiles it evicts from memory. Keys and tile sizes are the canvas'
+/// own (already bounded); an implementation still checks what it reads back.
+pub trait TileStore: Send + std::fmt::Debug {
+    /// Stores `tile` under `key`, replacing any earlier copy.
+    fn put(&mut self, key: TileKey, tile: &Tile) -> Result<(), TileStoreError>;
+    /// Copies the tile stored under `key` into `into` (buffers of the canvas' tile size); false
+    /// when the store has no such tile.
+    fn read(&self, key: TileKey, into: &mut Tile) -> Result<bool, TileStoreError>;
+    /// Forgets `key` (its copy has been paged back in).
+    fn remove(&mut self, key: TileKey);
+    /// Forgets everything.
+    fn clear(&mut self);
+    /// An independent store with the same contents, for a copy of the canvas.
+    fn duplicate(&self) -> Result<Box<dyn TileStore>, TileStoreError>;
+}
+
+/// The in-memory store: tiles "spilled" here stay in memory. The default of a canvas without a
+/// budget (where it is never called), and a disk-free twin of the spill file for tests.
+#[derive(Debug, Default, Clone)]
+pub struct MemoryStore {
+    tiles: HashMap<TileKey, Tile>,
+}
+
+impl TileStore for MemoryStore {
+    fn put(&mut self, key: TileKey, tile: &Tile) -> Result<(), TileStoreError> {
+        self.tiles.insert(key, tile.clone());
+        Ok(())
+    }
+
+    fn read(&self, key: TileKey, into: &mut Tile) -> Result<bool, TileStoreError> {
+        match self.tiles.get(&key) {
+            Some(t) if t.rgb.len() == into.rgb.len() && t.covered.len() == into.covered.len() => {
+                into.rgb.copy_from_slice(&t.rgb);
+                into.covered.copy_from_slice(&t.covered);
+                into.dirty = t.dirty;
+                Ok(true)
+            }
+            Some(_) => Err(TileStoreError::Damaged {
+                x: key.0,
+                y: key.1,
+                message: "stored with another tile size".into(),
+            }),
+            None => Ok(false),
+        }
+    }
+
+    fn remove(&mut self, key: TileKey) {
+        self.tiles.remove(&key);
+    }
+
+    fn clear(&mut self) {
+        self.tiles.clear();
+    }
+
+    fn duplicate(&self) -> Result<Box<dyn TileStore>, TileStoreError> {
+        Ok(Box::new(self.clone()))
+    }
+}
 
 /// One square tile of the canvas.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,12 +134,43 @@ pub struct Tile {
 }
 
 impl Tile {
-    fn new(size: usize) -> Self {
+    /// A blank (uncovered, clean) tile of `size` x `size` pixels.
+    pub fn new(size: usize) -> Self {
         Tile {
             rgb: vec![0; size * size * 3],
             covered: vec![0; size * size],
             dirty: false,
         }
+    }
+
+    fn blank(&mut self) {
+        self.rgb.fill(0);
+        self.covered.fill(0);
+        self.dirty = false;
+    }
+
+    /// Bounds of the covered pixels of this tile at `key`, or `None` when nothing is covered.
+    fn covered_bounds(&self, key: TileKey, size: usize) -> Option<Bounds> {
+        let s = size as i64;
+        let mut b: Option<Bounds> = None;
+        for ly in 0..size {
+            let row = &self.covered[ly * size..(ly + 1) * size];
+            let (Some(first), Some(last)) = (
+                row.iter().position(|&c| c != 0),
+                row.iter().rposition(|&c| c != 0),
+            ) else {
+                continue;
+            };
+            let y = key.1 * s + ly as i64;
+            let p = Bounds {
+                min_x: key.0 * s + first as i64,
+                min_y: y,
+                max_x: key.0 * s + last as i64 + 1,
+                max_y: y + 1,
+            };
+            b = Some(b.map_or(p, |b| b.union(p)));
+        }
+        b
     }
 }
 
@@ -74,27 +216,124 @@ pub struct Overview {
     pub scale: f64,
 }
 
-/// The tiled mosaic.
+/// A tile in memory and when it was last pasted on (the eviction order).
 #[derive(Debug, Clone)]
+struct Resident {
+    tile: Tile,
+    used: u64,
+}
+
+/// The tiled mosaic.
+#[derive(Debug)]
 pub struct Canvas {
     size: usize,
     shift: u32,
-    tiles: HashMap<(i64, i64), Tile>,
+    tiles: HashMap<TileKey, Resident>,
+    /// Keys whose only copy is in `store`.
+    spilled: HashSet<TileKey>,
+    store: Box<dyn TileStore>,
+    /// Most tiles kept in memory; `usize::MAX` never spills.
+    budget: usize,
+    /// Paste counter: the `used` stamp of the tiles a paste touches.
+    clock: u64,
+    /// A tile buffer kept from the last eviction, so that paging in allocates nothing.
+    spare: Option<Tile>,
+    /// Set when the store failed: spilling stops (memory grows, nothing is lost).
+    store_failed: bool,
     bounds: Option<Bounds>,
     pasted: u64,
+}
+
+impl Clone for Canvas {
+    /// A copy with its own store. When the store cannot be duplicated (a full disk), the copy
+    /// holds every tile in memory instead, so that it is never missing any.
+    fn clone(&self) -> Self {
+        let mut copy = Canvas {
+            size: self.size,
+            shift: self.shift,
+            tiles: self.tiles.clone(),
+            spilled: HashSet::new(),
+            store: Box::new(MemoryStore::default()),
+            budget: self.budget,
+            clock: self.clock,
+            spare: None,
+            store_failed: self.store_failed,
+            bounds: self.bounds,
+            pasted: self.pasted,
+        };
+        if self.spilled.is_empty() {
+            return copy;
+        }
+        match self.store.duplicate() {
+            Ok(store) => {
+                copy.store = store;
+                copy.spilled = self.spilled.clone();
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot duplicate the tile store; the canvas copy keeps every tile in memory");
+                copy.budget = usize::MAX;
+                for &key in &self.spilled {
+                    let mut t = Tile::new(self.size);
+                    match self.store.read(key, &mut t) {
+                        Ok(true) => {
+                            copy.tiles.insert(key, Resident { tile: t, used: 0 });
+                        }
+                        Ok(false) => tracing::error!(?key, "spilled tile missing from its store"),
+                        Err(e) => tracing::error!(?key, error = %e, "spilled tile unreadable"),
+                    }
+                }
+            }
+        }
+        copy
+    }
 }
 
 impl Canvas {
     /// `tile_size` must be a power of two (validated by the engine config).
     pub fn new(tile_size: u32) -> Self {
-        let size = tile_size.max(16).next_power_of_two() as usize;
+        let size = tile_size.clamp(16, 4096).next_power_of_two() as usize;
         Canvas {
             size,
             shift: size.trailing_zeros(),
             tiles: HashMap::new(),
+            spilled: HashSet::new(),
+            store: Box::new(MemoryStore::default()),
+            budget: usize::MAX,
+            clock: 0,
+            spare: None,
+            store_failed: false,
             bounds: None,
             pasted: 0,
         }
+    }
+
+    /// Keeps at most `max_resident` tiles (at least 4) in memory, spilling the least recently
+    /// pasted ones to `store`. Tiles spilled to the previous store move to the new one, one at a
+    /// time; on an error the canvas keeps its previous store.
+    pub fn set_store(
+        &mut self,
+        mut store: Box<dyn TileStore>,
+        max_resident: usize,
+    ) -> Result<(), CanvasError> {
+        if !self.spilled.is_empty() {
+            let mut buf = self.spare.take().unwrap_or_else(|| Tile::new(self.size));
+            for &key in &self.spilled {
+                if self.store.read(key, &mut buf)? {
+                    store.put(key, &buf)?;
+                }
+            }
+            self.spare = Some(buf);
+        }
+        self.store = store;
+        self.budget = max_resident.max(4);
+        self.store_failed = false;
+        self.evict_over_budget();
+        Ok(())
+    }
+
+    /// The resident-tile budget for a memory budget in bytes (tile pixel data only).
+    pub fn tiles_for_bytes(&self, bytes: usize) -> usize {
+        (bytes / (self.size * self.size * 4)).max(4)
     }
 
     pub fn tile_size(&self) -> usize {
@@ -106,9 +345,24 @@ impl Canvas {
         self.bounds
     }
 
-    /// Tiles in memory.
+    /// Tiles of the mosaic, in memory or spilled.
     pub fn tile_count(&self) -> usize {
+        self.tiles.len() + self.spilled.len()
+    }
+
+    /// Tiles in memory now.
+    pub fn resident_count(&self) -> usize {
         self.tiles.len()
+    }
+
+    /// Tiles whose only copy is in the store.
+    pub fn spilled_count(&self) -> usize {
+        self.spilled.len()
+    }
+
+    /// True once the store has failed and spilling stopped.
+    pub fn store_failed(&self) -> bool {
+        self.store_failed
     }
 
     /// Frames pasted so far.
@@ -116,50 +370,229 @@ impl Canvas {
         self.pasted
     }
 
-    /// Bytes held by tile pixel data.
+    /// Bytes held in memory by tile pixel data.
     pub fn memory_bytes(&self) -> usize {
-        self.tiles.len() * self.size * self.size * 4
+        (self.tiles.len() + self.spare.is_some() as usize) * self.size * self.size * 4
     }
 
+    /// Every tile key, resident or spilled, sorted (row by row).
+    pub fn tile_keys(&self) -> Vec<TileKey> {
+        let mut keys: Vec<TileKey> = self.tiles.keys().chain(self.spilled.iter()).copied().collect();
+        keys.sort_unstable_by_key(|&(x, y)| (y, x));
+        keys
+    }
+
+    /// The tiles in memory. Without a budget that is every tile; with one, use
+    /// [`Canvas::for_each_tile`] to see the spilled ones too.
     pub fn tiles(&self) -> impl Iterator<Item = (&(i64, i64), &Tile)> {
-        self.tiles.iter()
+        self.tiles.iter().map(|(k, r)| (k, &r.tile))
     }
 
+    /// The tiles in memory, mutably (see [`Canvas::tiles`]).
     pub fn tiles_mut(&mut self) -> impl Iterator<Item = (&(i64, i64), &mut Tile)> {
-        self.tiles.iter_mut()
+        self.tiles.iter_mut().map(|(k, r)| (k, &mut r.tile))
     }
 
-    /// Puts a tile back (recovery from a checkpoint). The tile's buffers must match the tile size.
+    /// Calls `f` on every tile, resident or spilled (spilled ones read one at a time into one
+    /// buffer), in no particular order.
+    pub fn for_each_tile(&self, mut f: impl FnMut(TileKey, &Tile)) -> Result<(), CanvasError> {
+        for (&k, r) in &self.tiles {
+            f(k, &r.tile);
+        }
+        if self.spilled.is_empty() {
+            return Ok(());
+        }
+        let mut buf = Tile::new(self.size);
+        for &k in &self.spilled {
+            if self.store.read(k, &mut buf)? {
+                f(k, &buf);
+            }
+        }
+        Ok(())
+    }
+
+    /// Calls `f` on every tile mutably; a spilled tile `f` changes is written back to the store.
+    pub fn for_each_tile_mut(
+        &mut self,
+        mut f: impl FnMut(TileKey, &mut Tile),
+    ) -> Result<(), CanvasError> {
+        for (&k, r) in self.tiles.iter_mut() {
+            f(k, &mut r.tile);
+        }
+        if self.spilled.is_empty() {
+            return Ok(());
+        }
+        let mut buf = self.spare.take().unwrap_or_else(|| Tile::new(self.size));
+        let mut before = Tile::new(self.size);
+        let keys: Vec<TileKey> = self.spilled.iter().copied().collect();
+        for k in keys {
+            if !self.store.read(k, &mut buf)? {
+                continue;
+            }
+            before.clone_from(&buf);
+            f(k, &mut buf);
+            if buf != before {
+                self.store.put(k, &buf)?;
+            }
+        }
+        self.spare = Some(buf);
+        Ok(())
+    }
+
+    /// Puts a tile back (recovery from a checkpoint). The tile's buffers must match the tile size
+    /// and its key the canvas extent.
     pub fn insert_tile(&mut self, key: (i64, i64), tile: Tile) -> bool {
         let n = self.size * self.size;
-        if tile.rgb.len() != 3 * n || tile.covered.len() != n {
+        if tile.rgb.len() != 3 * n || tile.covered.len() != n || self.check_key(key).is_err() {
             return false;
         }
-        self.tiles.insert(key, tile);
-        self.recompute_bounds();
+        let replaced = self.tiles.contains_key(&key) || self.spilled.remove(&key);
+        if replaced {
+            self.store.remove(key);
+        }
+        let b = tile.covered_bounds(key, self.size);
+        self.tiles.insert(
+            key,
+            Resident {
+                tile,
+                used: self.clock,
+            },
+        );
+        if replaced {
+            // The old tile may have covered more: recompute from every tile.
+            self.recompute_bounds();
+        } else if let Some(b) = b {
+            self.bounds = Some(self.bounds.map_or(b, |a| a.union(b)));
+        }
+        self.evict_over_budget();
+        self.clock += 1;
         true
+    }
+
+    /// Checks that `key` lies inside the canvas extent.
+    pub fn check_key(&self, key: TileKey) -> Result<(), CanvasError> {
+        let lim = MAX_CANVAS_COORD >> self.shift;
+        if key.0.abs() > lim || key.1.abs() > lim {
+            return Err(CanvasError::TileKey {
+                x: key.0,
+                y: key.1,
+                size: self.size,
+                cap: MAX_CANVAS_COORD,
+            });
+        }
+        Ok(())
     }
 
     pub fn clear(&mut self) {
         self.tiles.clear();
+        self.spilled.clear();
+        self.store.clear();
         self.bounds = None;
         self.pasted = 0;
     }
 
     /// Number of covered mosaic pixels.
     pub fn covered_pixels(&self) -> u64 {
-        self.tiles
-            .values()
-            .map(|t| t.covered.iter().filter(|&&c| c != 0).count() as u64)
-            .sum()
+        let mut n = 0u64;
+        let counted = self.for_each_tile(|_, t| {
+            n += t.covered.iter().filter(|&&c| c != 0).count() as u64;
+        });
+        if let Err(e) = counted {
+            tracing::error!(error = %e, "covered pixel count misses unreadable spilled tiles");
+        }
+        n
     }
 
-    /// Colour and coverage of one mosaic pixel.
+    /// Colour and coverage of one mosaic pixel (a spilled tile is read from the store).
     pub fn pixel(&self, x: i64, y: i64) -> Option<[u8; 3]> {
         let (key, lx, ly) = self.locate(x, y);
-        let t = self.tiles.get(&key)?;
         let i = ly * self.size + lx;
-        (t.covered[i] != 0).then(|| [t.rgb[3 * i], t.rgb[3 * i + 1], t.rgb[3 * i + 2]])
+        let at = |t: &Tile| (t.covered[i] != 0).then(|| [t.rgb[3 * i], t.rgb[3 * i + 1], t.rgb[3 * i + 2]]);
+        if let Some(r) = self.tiles.get(&key) {
+            return at(&r.tile);
+        }
+        if !self.spilled.contains(&key) {
+            return None;
+        }
+        let mut t = Tile::new(self.size);
+        match self.store.read(key, &mut t) {
+            Ok(true) => at(&t),
+            Ok(false) => None,
+            Err(e) => {
+                tracing::error!(?key, error = %e, "spilled tile unreadable");
+                None
+            }
+        }
+    }
+
+    /// Copies the mosaic rectangle `width` x `rows` at `(x0, y0)` into `out` as RGBA (alpha is
+    /// the coverage; uncovered pixels are zero), reading spilled tiles through `scratch`. Each
+    /// tile under the rectangle is read once; memory is the caller's buffers only.
+    pub fn read_rgba(
+        &self,
+        (x0, y0): (i64, i64),
+        width: usize,
+        rows: usize,
+        out: &mut [u8],
+        scratch: &mut Option<Tile>,
+    ) -> Result<(), CanvasError> {
+        let need = width
+            .checked_mul(rows)
+            .and_then(|n| n.checked_mul(4))
+            .filter(|&n| n <= out.len())
+            .ok_or_else(|| {
+                TileStoreError::Limit(format!(
+                    "region {width}x{rows} does not fit a buffer of {} bytes",
+                    out.len()
+                ))
+            })?;
+        let out = &mut out[..need];
+        out.fill(0);
+        if width == 0 || rows == 0 {
+            return Ok(());
+        }
+        let s = self.size as i64;
+        let (x1, y1) = (x0 + width as i64, y0 + rows as i64);
+        for ty in y0.div_euclid(s)..=(y1 - 1).div_euclid(s) {
+            for tx in x0.div_euclid(s)..=(x1 - 1).div_euclid(s) {
+                let key = (tx, ty);
+                let tile = if let Some(r) = self.tiles.get(&key) {
+                    &r.tile
+                } else if self.spilled.contains(&key) {
+                    let buf = scratch.get_or_insert_with(|| Tile::new(self.size));
+                    if buf.covered.len() != self.size * self.size {
+                        *buf = Tile::new(self.size);
+                    }
+                    if !self.store.read(key, buf)? {
+                        continue;
+                    }
+                    &*buf
+                } else {
+                    continue;
+                };
+                let (ox, oy) = (tx * s, ty * s);
+                let (gx0, gx1) = (x0.max(ox), x1.min(ox + s));
+                let (gy0, gy1) = (y0.max(oy), y1.min(oy + s));
+                let n = (gx1 - gx0) as usize;
+                for gy in gy0..gy1 {
+                    let src = ((gy - oy) as usize) * self.size + (gx0 - ox) as usize;
+                    let dst = ((gy - y0) as usize * width + (gx0 - x0) as usize) * 4;
+                    let cov = &tile.covered[src..src + n];
+                    let rgb = &tile.rgb[3 * src..3 * (src + n)];
+                    for (k, (px, &c)) in out[dst..dst + 4 * n]
+                        .chunks_exact_mut(4)
+                        .zip(cov)
+                        .enumerate()
+                    {
+                        if c != 0 {
+                            px[..3].copy_from_slice(&rgb[3 * k..3 * k + 3]);
+                            px[3] = 255;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     fn locate(&self, x: i64, y: i64) -> ((i64, i64), usize, usize) {
@@ -172,31 +605,79 @@ impl Canvas {
     }
 
     fn recompute_bounds(&mut self) {
-        let s = self.size as i64;
         self.bounds = None;
-        for (&(tx, ty), tile) in &self.tiles {
-            let mut b: Option<Bounds> = None;
-            for ly in 0..self.size {
-                for lx in 0..self.size {
-                    if tile.covered[ly * self.size + lx] != 0 {
-                        let (x, y) = (tx * s + lx as i64, ty * s + ly as i64);
-                        let p = Bounds {
-                            min_x: x,
-                            min_y: y,
-                            max_x: x + 1,
-                            max_y: y + 1,
-                        };
-                        b = Some(b.map_or(p, |b| b.union(p)));
+        let size = self.size;
+        let mut all: Option<Bounds> = None;
+        let done = self.for_each_tile(|key, tile| {
+            if let Some(b) = tile.covered_bounds(key, size) {
+                all = Some(all.map_or(b, |a| a.union(b)));
+            }
+        });
+        if let Err(e) = done {
+            tracing::error!(error = %e, "bounds miss unreadable spilled tiles");
+        }
+        self.bounds = all;
+    }
+
+    /// The resident tile at `key`, paged in from the store or created blank, stamped as used now.
+    fn resident_mut(&mut self, key: TileKey) -> &mut Tile {
+        let clock = self.clock;
+        if !self.tiles.contains_key(&key) {
+            let mut t = match self.spare.take() {
+                Some(mut t) => {
+                    t.blank();
+                    t
+                }
+                None => Tile::new(self.size),
+            };
+            if self.spilled.remove(&key) {
+                match self.store.read(key, &mut t) {
+                    Ok(true) => self.store.remove(key),
+                    Ok(false) => tracing::error!(?key, "spilled tile missing from its store"),
+                    Err(e) => {
+                        // Keep the stored copy: the tile starts blank here, and is written
+                        // back (over the copy) only if it is evicted again.
+                        tracing::error!(?key, error = %e, "spilled tile unreadable; it restarts blank");
+                        t.blank();
                     }
                 }
             }
-            if let Some(b) = b {
-                self.bounds = Some(self.bounds.map_or(b, |a| a.union(b)));
+            self.tiles.insert(key, Resident { tile: t, used: clock });
+        }
+        let r = self.tiles.get_mut(&key).expect("inserted above");
+        r.used = clock;
+        &mut r.tile
+    }
+
+    /// Spills least recently pasted tiles until the resident set fits the budget; tiles of the
+    /// paste in progress (stamped with the current clock) stay.
+    fn evict_over_budget(&mut self) {
+        while self.tiles.len() > self.budget && !self.store_failed {
+            let Some((&key, _)) = self
+                .tiles
+                .iter()
+                .filter(|(_, r)| r.used < self.clock)
+                .min_by_key(|(_, r)| r.used)
+            else {
+                return;
+            };
+            let r = self.tiles.remove(&key).expect("found above");
+            match self.store.put(key, &r.tile) {
+                Ok(()) => {
+                    self.spilled.insert(key);
+                    self.spare = Some(r.tile);
+                }
+                Err(e) => {
+                    tracing::error!(error = %e, "tile store failed; spilling stops and tiles stay in memory");
+                    self.store_failed = true;
+                    self.tiles.insert(key, r);
+                }
             }
         }
     }
 
     /// Pastes an RGB frame (`width` x `height`, packed) at `pose` with nearest-neighbour sampling.
+    /// A frame the canvas cannot take (see [`Canvas::try_paste`]) is logged and left out.
     pub fn paste(
         &mut self,
         rgb: &[u8],
@@ -206,9 +687,37 @@ impl Canvas {
         blend: BlendMode,
         feather: u32,
     ) {
+        if let Err(e) = self.try_paste(rgb, width, height, pose, blend, feather) {
+            tracing::warn!(error = %e, "frame not pasted");
+        }
+    }
+
+    /// [`Canvas::paste`], or an error naming why the frame cannot be pasted: a frame side over
+    /// [`MAX_FRAME_SIDE`], a short buffer, or a footprint beyond [`MAX_CANVAS_COORD`] (all checked
+    /// before anything is allocated).
+    pub fn try_paste(
+        &mut self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        pose: Pose,
+        blend: BlendMode,
+        feather: u32,
+    ) -> Result<(), CanvasError> {
+        let size_error = || CanvasError::FrameSize {
+            width,
+            height,
+            len: rgb.len(),
+            cap: MAX_FRAME_SIDE,
+        };
+        if width == 0 || height == 0 || width > MAX_FRAME_SIDE || height > MAX_FRAME_SIDE {
+            return Err(size_error());
+        }
         let (w, h) = (width as usize, height as usize);
-        if rgb.len() < 3 * w * h || w == 0 || h == 0 {
-            return;
+        // Sides are at most 2^14, so the product cannot overflow; still checked, for 32-bit targets.
+        let need = w.checked_mul(h).and_then(|n| n.checked_mul(3));
+        if !matches!(need, Some(n) if n <= rgb.len()) {
+            return Err(size_error());
         }
         let c = frame_centre(width, height);
         let (s, co) = pose.theta.sin_cos();
@@ -228,6 +737,16 @@ impl Canvas {
             y0 = y0.min(wy);
             x1 = x1.max(wx);
             y1 = y1.max(wy);
+        }
+        let lim = MAX_CANVAS_COORD as f64;
+        for coord in [x0, y0, x1, y1] {
+            if !(coord.abs() < lim) {
+                return Err(CanvasError::OutOfExtent {
+                    coord,
+                    cap: MAX_CANVAS_COORD,
+                    pose,
+                });
+            }
         }
         let (bx0, by0, bx1, by1) = (
             x0.floor() as i64,
@@ -261,6 +780,11 @@ impl Canvas {
             self.bounds = Some(self.bounds.map_or(p, |b| b.union(p)));
         }
         self.pasted += 1;
+        if self.tiles.len() > self.budget {
+            self.evict_over_budget();
+        }
+        self.clock += 1;
+        Ok(())
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -289,7 +813,6 @@ impl Canvas {
         // R^T (1, 0) = (cos, -sin) per pixel.
         let (stepx, stepy) = (co, -s);
         let tile_size = self.size;
-        let tiles = &mut self.tiles;
         let mut tile: Option<&mut Tile> = None;
         let mut painted: Option<Bounds> = None;
         let (wf, hf) = (w as f64, h as f64);
@@ -318,9 +841,7 @@ impl Canvas {
             }
             let (ka, kb) = (k0 as i64, k1 as i64);
             if tile.is_none() {
-                let t = tiles
-                    .entry((tx, ty))
-                    .or_insert_with(|| Tile::new(tile_size));
+                let t = self.resident_mut((tx, ty));
                 t.dirty = true;
                 tile = Some(t);
             }
@@ -379,14 +900,15 @@ impl Canvas {
     }
 
     /// The covered area as one image (uncovered pixels black) with its coverage mask and the world
-    /// coordinates of its top-left pixel.
+    /// coordinates of its top-left pixel. Assembles the whole mosaic in memory: for tests and
+    /// small mosaics; files are written band by band by `crate::output`.
     pub fn to_image(&self) -> Option<(image::RgbImage, image::GrayImage, (i64, i64))> {
         let b = self.bounds?;
         let (bw, bh) = (b.width() as u32, b.height() as u32);
         let mut img = image::RgbImage::new(bw, bh);
         let mut mask = image::GrayImage::new(bw, bh);
         let s = self.size as i64;
-        for (&(tx, ty), tile) in &self.tiles {
+        let done = self.for_each_tile(|(tx, ty), tile| {
             for ly in 0..self.size {
                 let y = ty * s + ly as i64 - b.min_y;
                 if y < 0 || y >= bh as i64 {
@@ -406,6 +928,9 @@ impl Canvas {
                     mask.put_pixel(x as u32, y as u32, image::Luma([255]));
                 }
             }
+        });
+        if let Err(e) = done {
+            tracing::error!(error = %e, "image misses unreadable spilled tiles");
         }
         Some((img, mask, (b.min_x, b.min_y)))
     }
@@ -423,7 +948,8 @@ impl Canvas {
     }
 
     /// Point-sampled view of any world region: `width` x `height` pixels from world `(x0, y0)`, each
-    /// covering `scale` mosaic pixels.
+    /// covering `scale` mosaic pixels. Sampled tile by tile, so that each tile (spilled ones
+    /// included) is looked up or read once.
     pub fn overview_region(
         &self,
         x0: f64,
@@ -435,26 +961,55 @@ impl Canvas {
         let (ow, oh) = (width as usize, height as usize);
         let mut rgb = vec![0u8; ow * oh * 3];
         let mut covered = vec![0u8; ow * oh];
-        let mut cached: Option<((i64, i64), Option<&Tile>)> = None;
-        for oy in 0..oh {
-            let my = (y0 + (oy as f64 + 0.5) * scale).floor() as i64;
-            for ox in 0..ow {
-                let mx = (x0 + (ox as f64 + 0.5) * scale).floor() as i64;
-                let (key, lx, ly) = self.locate(mx, my);
-                let tile = match cached {
-                    Some((k, t)) if k == key => t,
-                    _ => {
-                        let t = self.tiles.get(&key);
-                        cached = Some((key, t));
-                        t
+        // Mosaic column / row sampled by each overview column / row: monotonic, so each tile
+        // column / row is a contiguous run of overview columns / rows.
+        let xs: Vec<i64> = (0..ow)
+            .map(|ox| (x0 + (ox as f64 + 0.5) * scale).floor() as i64)
+            .collect();
+        let ys: Vec<i64> = (0..oh)
+            .map(|oy| (y0 + (oy as f64 + 0.5) * scale).floor() as i64)
+            .collect();
+        let runs = |v: &[i64]| -> Vec<(i64, usize, usize)> {
+            let mut out: Vec<(i64, usize, usize)> = Vec::new();
+            for (i, &m) in v.iter().enumerate() {
+                let t = m >> self.shift;
+                match out.last_mut() {
+                    Some(last) if last.0 == t => last.2 = i + 1,
+                    _ => out.push((t, i, i + 1)),
+                }
+            }
+            out
+        };
+        let (col_runs, row_runs) = (runs(&xs), runs(&ys));
+        let mask = (self.size - 1) as i64;
+        let mut buf: Option<Tile> = None;
+        for &(ty, r0, r1) in &row_runs {
+            for &(tx, c0, c1) in &col_runs {
+                let key = (tx, ty);
+                let tile = if let Some(r) = self.tiles.get(&key) {
+                    &r.tile
+                } else if self.spilled.contains(&key) {
+                    let b = buf.get_or_insert_with(|| Tile::new(self.size));
+                    match self.store.read(key, b) {
+                        Ok(true) => &*b,
+                        Ok(false) => continue,
+                        Err(e) => {
+                            tracing::error!(?key, error = %e, "spilled tile unreadable");
+                            continue;
+                        }
                     }
+                } else {
+                    continue;
                 };
-                if let Some(t) = tile {
-                    let i = ly * self.size + lx;
-                    if t.covered[i] != 0 {
-                        let o = oy * ow + ox;
-                        rgb[3 * o..3 * o + 3].copy_from_slice(&t.rgb[3 * i..3 * i + 3]);
-                        covered[o] = 255;
+                for oy in r0..r1 {
+                    let ly = (ys[oy] & mask) as usize;
+                    for ox in c0..c1 {
+                        let i = ly * self.size + (xs[ox] & mask) as usize;
+                        if tile.covered[i] != 0 {
+                            let o = oy * ow + ox;
+                            rgb[3 * o..3 * o + 3].copy_from_slice(&tile.rgb[3 * i..3 * i + 3]);
+                            covered[o] = 255;
+                        }
                     }
                 }
             }

@@ -612,6 +612,12 @@ impl Worker {
                             .to_string(),
                         source: journal.options.source.clone(),
                     };
+                    // Cold tiles go to the session folder, so memory stays bounded at any size.
+                    let canvas = self.engine.canvas_mut();
+                    let budget = crate::session::spill::DEFAULT_RESIDENT_BYTES;
+                    if let Err(e) = crate::session::spill::spill_to(canvas, &dir, budget) {
+                        tracing::warn!(error = %e, "no spill file: all tiles stay in memory");
+                    }
                     // A new session holds the whole mosaic, not only what changes from now on.
                     TileBatch::mark_all_dirty(self.engine.canvas_mut());
                     journal.open = Some(OpenSession::spawn(

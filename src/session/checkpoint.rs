@@ -208,14 +208,18 @@ impl TileBatch {
     /// up for microseconds, not for the disk.
     pub fn take_dirty(canvas: &mut Canvas) -> TileBatch {
         let tile_size = canvas.tile_size();
-        let mut keys = Vec::with_capacity(canvas.tile_count());
+        // Every key, spilled tiles' too (a key left out would drop its tile from the manifest).
+        let keys = canvas.tile_keys();
         let mut changed = BTreeMap::new();
-        for (&key, tile) in canvas.tiles_mut() {
-            keys.push(key);
+        let visited = canvas.for_each_tile_mut(|key, tile| {
             if tile.dirty {
                 tile.dirty = false;
                 changed.insert(key, tile.clone());
             }
+        });
+        if let Err(e) = visited {
+            // Such a tile keeps its previous checkpoint file, if any.
+            tracing::error!(error = %e, "checkpoint misses spilled tiles that cannot be read");
         }
         TileBatch {
             tile_size,
@@ -227,8 +231,8 @@ impl TileBatch {
     /// Marks every tile of `canvas` dirty, so that the next batch copies all of them (a new
     /// session, or a checkpoint that failed to be written).
     pub fn mark_all_dirty(canvas: &mut Canvas) {
-        for (_, tile) in canvas.tiles_mut() {
-            tile.dirty = true;
+        if let Err(e) = canvas.for_each_tile_mut(|_, tile| tile.dirty = true) {
+            tracing::error!(error = %e, "cannot mark spilled tiles dirty");
         }
     }
 }
@@ -241,6 +245,15 @@ pub(crate) fn write_checkpoint(
     frames: u64,
     last: Option<(u64, Pose)>,
 ) -> Result<CheckpointStats, SessionError> {
+    if canvas.spilled_count() > 0 {
+        // Spilled tiles have no reference to lend: copy the dirty ones off, as the live path does.
+        let batch = TileBatch::take_dirty(canvas);
+        let stats = write_batch(dir, &batch, checkpoint, frames, last);
+        if stats.is_err() {
+            TileBatch::mark_all_dirty(canvas);
+        }
+        return stats;
+    }
     let old: BTreeSet<(i64, i64)> = checkpoint.tiles.iter().map(|&[x, y, _]| (x, y)).collect();
     let tiles = canvas
         .tiles()

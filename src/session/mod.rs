@@ -11,6 +11,7 @@
 //! DIR/tiles/X_Y.G.tile    tile (X, Y) as of checkpoint generation G (binary, checksummed)
 //! DIR/checkpoint.toml     the last complete checkpoint: generation, frames, pose, tile list
 //! DIR/finished            present once the scan was stopped cleanly
+//! DIR/spill-P-N.tiles     canvas tiles spilled from memory while the scan runs (scratch, see [`spill`])
 //! DIR/recovered/          what `brushcam recover` writes: mosaic.png, poses.csv
 //! ```
 //! A checkpoint writes its new tiles first and the manifest last; the manifest names the exact
@@ -19,6 +20,7 @@
 pub mod checkpoint;
 pub mod journal;
 pub mod reacquire;
+pub mod spill;
 pub mod recover;
 
 use std::path::{Path, PathBuf};

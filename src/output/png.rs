@@ -1,0 +1,73 @@
+//! The streaming PNG writer: RGBA8 (alpha 0 where nothing was pasted) with pHYs in pixels per
+//! metre from px/mm, written one band of rows at a time through the `png` crate's `StreamWriter`,
+//! so that memory is one band (at most [`super::MAX_BAND_BYTES`]) whatever the mosaic's size.
+
+use std::io::Write;
+use std::path::Path;
+
+use super::{band_rows, checked_bounds, resolution, OutputError};
+use crate::fsio::AtomicFile;
+use crate::mosaic::Canvas;
+
+/// PNG's own limit on a side (2^31 - 1).
+pub const MAX_PNG_SIDE: u64 = (1 << 31) - 1;
+
+/// Writes the covered area of `canvas` to `path` as an RGBA PNG carrying `px_per_mm` (as pixels
+/// per metre; DPI = px/mm x 25.4). Returns the image size.
+pub fn save_png(
+    canvas: &Canvas,
+    path: &Path,
+    px_per_mm: Option<f64>,
+) -> Result<(u32, u32), OutputError> {
+    let b = checked_bounds(canvas, path, "PNG", MAX_PNG_SIDE)?;
+    let (w, h) = (b.width() as usize, b.height() as usize);
+    let encode = |e: ::png::EncodingError| OutputError::Encode {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    let mut file = AtomicFile::create(path)?;
+    {
+        let mut enc = ::png::Encoder::new(&mut file, w as u32, h as u32);
+        enc.set_color(::png::ColorType::Rgba);
+        enc.set_depth(::png::BitDepth::Eight);
+        if let Some(ppmm) = resolution(px_per_mm) {
+            let ppm = (ppmm * 1000.0).round() as u32;
+            enc.set_pixel_dims(Some(::png::PixelDimensions {
+                xppu: ppm,
+                yppu: ppm,
+                unit: ::png::Unit::Meter,
+            }));
+        }
+        let mut writer = enc.write_header().map_err(encode)?;
+        let rows = band_rows(w, canvas.tile_size());
+        let mut band = vec![0u8; rows * w * 4];
+        let mut scratch = None;
+        let mut stream = writer
+            .stream_writer_with_size(band.len().min(1 << 20))
+            .map_err(encode)?;
+        let mut y = 0usize;
+        while y < h {
+            // Bands follow the canvas' tile rows, so that each tile is read once.
+            let gy = b.min_y + y as i64;
+            let to_edge = (canvas.tile_size() as i64 - gy.rem_euclid(canvas.tile_size() as i64)) as usize;
+            let n = rows.min(h - y).min(to_edge);
+            canvas
+                .read_rgba((b.min_x, gy), w, n, &mut band, &mut scratch)
+                .map_err(|source| OutputError::Canvas {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+            stream
+                .write_all(&band[..n * w * 4])
+                .map_err(|e| OutputError::Encode {
+                    path: path.to_path_buf(),
+                    message: e.to_string(),
+                })?;
+            y += n;
+        }
+        stream.finish().map_err(encode)?;
+        writer.finish().map_err(encode)?;
+    }
+    file.commit()?;
+    Ok((w as u32, h as u32))
+}
