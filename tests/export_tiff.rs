@@ -91,7 +91,10 @@ fn bigtiff_pyramid_reads_back_with_the_tiff_crate() {
         assert_eq!(d.get_tag_u32(Tag::Compression).unwrap(), 8, "deflate");
         assert_eq!(d.get_tag_u32(Tag::NewSubfileType).unwrap(), (level > 0) as u32);
         assert_eq!(d.get_tag_u32(Tag::ResolutionUnit).unwrap(), 3, "centimetres");
-        let xres = d.get_tag(Tag::XResolution).unwrap().into_f64().unwrap();
+        let xres = match d.get_tag(Tag::XResolution).unwrap() {
+            tiff::decoder::ifd::Value::Rational(n, den) => n as f64 / den as f64,
+            other => panic!("XResolution is {other:?}, not a rational"),
+        };
         assert!((xres - 180.0 / (1 << level) as f64).abs() < 1e-3, "{xres}");
         let DecodingResult::U8(got) = d.read_image().unwrap() else {
             panic!("8-bit samples");
