@@ -61,6 +61,12 @@ fn assert_same(spilled: &Canvas, reference: &Canvas) {
     assert_eq!(spilled.covered_pixels(), reference.covered_pixels());
     assert!(spilled.to_image() == reference.to_image());
     assert_eq!(spilled.overview(300, 200), reference.overview(300, 200));
+    // Zoomed out, a spilled tile is read a row at a time.
+    assert_eq!(spilled.overview(40, 30), reference.overview(40, 30));
+    assert_eq!(
+        spilled.overview_region(-700.0, -500.0, 9.3, 160, 120),
+        reference.overview_region(-700.0, -500.0, 9.3, 160, 120)
+    );
     // A zoomed view crosses tile borders at a non-integer scale.
     assert_eq!(
         spilled.overview_region(-500.3, -300.7, 0.77, 333, 211),

@@ -192,3 +192,58 @@ fn format_follows_the_extension() {
     ));
     assert!(!dir.path().join("e.tif").exists());
 }
+
+/// Runs a tool if it is installed; `None` when it is not.
+fn tool(name: &str, args: &[&std::ffi::OsStr]) -> Option<std::process::Output> {
+    std::process::Command::new(name).args(args).output().ok()
+}
+
+#[test]
+fn libvips_and_openslide_open_the_pyramid() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = canvas(dir.path());
+    let path = dir.path().join("mosaic.tif");
+    let (w, h) = save_mosaic(&c, &path, Some(18.0)).unwrap();
+    let p = path.as_os_str();
+    let field = |f: &str| {
+        tool("vipsheader", &["-f".as_ref(), f.as_ref(), p]).map(|o| {
+            assert!(o.status.success(), "vipsheader: {}", String::from_utf8_lossy(&o.stderr));
+            String::from_utf8_lossy(&o.stdout).trim().to_string()
+        })
+    };
+    match field("width") {
+        None => eprintln!("vipsheader not found: skipping the libvips read-back"),
+        Some(width) => {
+            assert_eq!(width, w.to_string());
+            assert_eq!(field("height").unwrap(), h.to_string());
+            assert_eq!(field("bands").unwrap(), "4");
+            // libvips keeps resolution in px/mm.
+            let xres: f64 = field("xres").unwrap().parse().unwrap();
+            assert!((xres - 18.0).abs() < 1e-3, "{xres}");
+            let pages: usize = field("n-pages").unwrap().parse().unwrap();
+            assert!(pages >= 3, "{pages}");
+            // The mean over every pixel and band, against the mosaic's own.
+            let (_, _, want) = expected_rgba(&c);
+            let mean = want.iter().map(|&v| v as f64).sum::<f64>() / want.len() as f64;
+            let o = tool("vips", &["avg".as_ref(), p]).unwrap();
+            assert!(o.status.success(), "vips avg: {}", String::from_utf8_lossy(&o.stderr));
+            let avg: f64 = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
+            assert!((avg - mean).abs() < 1e-6, "vips {avg} vs {mean}");
+        }
+    }
+    match tool("openslide-show-properties", &[p]) {
+        None => eprintln!("openslide-show-properties not found: skipping the OpenSlide read-back"),
+        Some(o) => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            assert!(o.status.success(), "openslide: {}", String::from_utf8_lossy(&o.stderr));
+            assert!(text.contains("openslide.vendor: 'generic-tiff'"), "{text}");
+            let levels: usize = text
+                .lines()
+                .find_map(|l| l.strip_prefix("openslide.level-count: '"))
+                .and_then(|v| v.trim_end_matches('\'').parse().ok())
+                .unwrap_or(0);
+            assert!(levels >= 3, "{text}");
+            assert!(text.contains(&format!("openslide.level[0].width: '{w}'")), "{text}");
+        }
+    }
+}

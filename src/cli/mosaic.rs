@@ -98,6 +98,14 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         )
     })?;
     let truth = seq.truth()?;
+    // Cold tiles spill beside the output (a scratch file, removed at exit): bounded memory.
+    let spill_dir = match args.output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let budget = brushcam::session::spill::DEFAULT_RESIDENT_BYTES;
+    brushcam::session::spill::spill_to(engine.canvas_mut(), spill_dir, budget)
+        .with_context(|| format!("creating a tile spill file in {}", spill_dir.display()))?;
 
     let bar = indicatif::ProgressBar::new(seq.len() as u64);
     bar.set_style(

@@ -71,6 +71,25 @@ pub trait TileStore: Send + std::fmt::Debug {
     /// Copies the tile stored under `key` into `into` (buffers of the canvas' tile size); false
     /// when the store has no such tile.
     fn read(&self, key: TileKey, into: &mut Tile) -> Result<bool, TileStoreError>;
+    /// Copies row `ly` of the tile under `key` into `rgb` (`3 * size` bytes) and `covered`
+    /// (`size` bytes); false when the store has no such tile. For sparse reads (the preview's
+    /// overview); the default reads the whole tile.
+    fn read_row(
+        &self,
+        key: TileKey,
+        ly: usize,
+        rgb: &mut [u8],
+        covered: &mut [u8],
+    ) -> Result<bool, TileStoreError> {
+        let size = covered.len();
+        let mut t = Tile::new(size);
+        if ly >= size || rgb.len() != 3 * size || !self.read(key, &mut t)? {
+            return Ok(false);
+        }
+        rgb.copy_from_slice(&t.rgb[3 * ly * size..3 * (ly + 1) * size]);
+        covered.copy_from_slice(&t.covered[ly * size..(ly + 1) * size]);
+        Ok(true)
+    }
     /// Forgets `key` (its copy has been paged back in).
     fn remove(&mut self, key: TileKey);
     /// Forgets everything.
@@ -983,11 +1002,40 @@ impl Canvas {
         let (col_runs, row_runs) = (runs(&xs), runs(&ys));
         let mask = (self.size - 1) as i64;
         let mut buf: Option<Tile> = None;
+        let mut rows: Option<(Vec<u8>, Vec<u8>)> = None;
         for &(ty, r0, r1) in &row_runs {
             for &(tx, c0, c1) in &col_runs {
                 let key = (tx, ty);
                 let tile = if let Some(r) = self.tiles.get(&key) {
                     &r.tile
+                } else if self.spilled.contains(&key) && (r1 - r0) * 8 < self.size {
+                    // A few rows of a spilled tile (a zoomed-out view): read just those rows.
+                    let (row_rgb, row_cov) = rows.get_or_insert_with(|| {
+                        (vec![0u8; 3 * self.size], vec![0u8; self.size])
+                    });
+                    let mut loaded = None;
+                    for oy in r0..r1 {
+                        let ly = (ys[oy] & mask) as usize;
+                        if loaded != Some(ly) {
+                            match self.store.read_row(key, ly, row_rgb, row_cov) {
+                                Ok(true) => loaded = Some(ly),
+                                Ok(false) => break,
+                                Err(e) => {
+                                    tracing::error!(?key, error = %e, "spilled tile unreadable");
+                                    break;
+                                }
+                            }
+                        }
+                        for ox in c0..c1 {
+                            let i = (xs[ox] & mask) as usize;
+                            if row_cov[i] != 0 {
+                                let o = oy * ow + ox;
+                                rgb[3 * o..3 * o + 3].copy_from_slice(&row_rgb[3 * i..3 * i + 3]);
+                                covered[o] = 255;
+                            }
+                        }
+                    }
+                    continue;
                 } else if self.spilled.contains(&key) {
                     let b = buf.get_or_insert_with(|| Tile::new(self.size));
                     match self.store.read(key, b) {

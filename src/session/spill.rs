@@ -129,6 +129,29 @@ impl SpillFile {
     }
 }
 
+impl SpillFile {
+    /// Checks that the record in `slot` (at `off`) holds `key`; returns its dirty flag.
+    fn check_header(&self, key: TileKey, slot: u64, off: u64) -> Result<bool, TileStoreError> {
+        let mut header = [0u8; HEADER];
+        self.file
+            .read_exact_at(&mut header, off)
+            .map_err(|e| io(&self.path, "reading", e))?;
+        let x = i64::from_le_bytes(header[0..8].try_into().expect("8 bytes"));
+        let y = i64::from_le_bytes(header[8..16].try_into().expect("8 bytes"));
+        if (x, y) != key || header[17] != MAGIC || header[16] > 1 {
+            return Err(TileStoreError::Damaged {
+                x: key.0,
+                y: key.1,
+                message: format!(
+                    "spill record {slot} of {} holds ({x}, {y})",
+                    self.path.display()
+                ),
+            });
+        }
+        Ok(header[16] == 1)
+    }
+}
+
 fn io(path: &Path, doing: &str, source: std::io::Error) -> TileStoreError {
     TileStoreError::Io {
         what: format!("{doing} spill file {}", path.display()),
@@ -176,22 +199,7 @@ impl TileStore for SpillFile {
         self.check_tile(key, into)?;
         let off = self.offset(slot)?;
         let n = self.tile_size * self.tile_size;
-        let mut header = [0u8; HEADER];
-        self.file
-            .read_exact_at(&mut header, off)
-            .map_err(|e| io(&self.path, "reading", e))?;
-        let x = i64::from_le_bytes(header[0..8].try_into().expect("8 bytes"));
-        let y = i64::from_le_bytes(header[8..16].try_into().expect("8 bytes"));
-        if (x, y) != key || header[17] != MAGIC || header[16] > 1 {
-            return Err(TileStoreError::Damaged {
-                x: key.0,
-                y: key.1,
-                message: format!(
-                    "spill record {slot} of {} holds ({x}, {y})",
-                    self.path.display()
-                ),
-            });
-        }
+        let dirty = self.check_header(key, slot, off)?;
         let body = off + HEADER as u64;
         self.file
             .read_exact_at(&mut into.rgb, body)
@@ -200,7 +208,38 @@ impl TileStore for SpillFile {
                     .read_exact_at(&mut into.covered, body + 3 * n as u64)
             })
             .map_err(|e| io(&self.path, "reading", e))?;
-        into.dirty = header[16] == 1;
+        into.dirty = dirty;
+        Ok(true)
+    }
+
+    fn read_row(
+        &self,
+        key: TileKey,
+        ly: usize,
+        rgb: &mut [u8],
+        covered: &mut [u8],
+    ) -> Result<bool, TileStoreError> {
+        let size = self.tile_size;
+        let Some(&slot) = self.slots.get(&key) else {
+            return Ok(false);
+        };
+        if ly >= size || rgb.len() != 3 * size || covered.len() != size {
+            return Err(TileStoreError::Damaged {
+                x: key.0,
+                y: key.1,
+                message: format!("row {ly} into buffers of {} + {} bytes", rgb.len(), covered.len()),
+            });
+        }
+        let off = self.offset(slot)?;
+        self.check_header(key, slot, off)?;
+        let body = off + HEADER as u64;
+        self.file
+            .read_exact_at(rgb, body + (3 * ly * size) as u64)
+            .and_then(|()| {
+                self.file
+                    .read_exact_at(covered, body + (3 * size * size + ly * size) as u64)
+            })
+            .map_err(|e| io(&self.path, "reading", e))?;
         Ok(true)
     }
 
@@ -276,6 +315,11 @@ mod tests {
         assert_eq!(s.file_bytes(), span);
         assert!(s.read((9, 9), &mut got).unwrap());
         assert_eq!(got, b);
+        let (mut row_rgb, mut row_cov) = (vec![0u8; 48], vec![0u8; 16]);
+        assert!(s.read_row((4, -1), 5, &mut row_rgb, &mut row_cov).unwrap());
+        assert_eq!(row_rgb, b.rgb[5 * 48..6 * 48]);
+        assert_eq!(row_cov, b.covered[5 * 16..6 * 16]);
+        assert!(s.read_row((4, -1), 16, &mut row_rgb, &mut row_cov).is_err());
         let path = s.path().to_path_buf();
         let copy = s.duplicate().unwrap();
         drop(s);
