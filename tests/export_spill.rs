@@ -219,3 +219,71 @@ fn oversized_frames_and_far_poses_are_refused_by_name() {
     assert!(c.check_key((1 << 40, 0)).unwrap_err().to_string().contains("1099511627776"));
     assert!(c.insert_tile((3, -2), Tile::new(32)));
 }
+
+/// The in-memory store, counting the tiles read back.
+#[derive(Debug, Default)]
+struct Counting {
+    inner: MemoryStore,
+    reads: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl TileStore for Counting {
+    fn put(&mut self, key: TileKey, tile: &Tile) -> Result<(), TileStoreError> {
+        self.inner.put(key, tile)
+    }
+    fn read(&self, key: TileKey, into: &mut Tile) -> Result<bool, TileStoreError> {
+        self.reads.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.inner.read(key, into)
+    }
+    fn remove(&mut self, key: TileKey) {
+        self.inner.remove(key)
+    }
+    fn clear(&mut self) {
+        self.inner.clear()
+    }
+    fn duplicate(&self) -> Result<Box<dyn TileStore>, TileStoreError> {
+        Ok(Box::new(Counting {
+            inner: self.inner.clone(),
+            reads: self.reads.clone(),
+        }))
+    }
+}
+
+#[test]
+fn checkpoints_read_back_only_dirty_spilled_tiles_a_bounded_batch_at_a_time() {
+    let mut reference = reference(BlendMode::Overwrite);
+    let all = TileBatch::take_dirty(&mut reference);
+    let store = Counting::default();
+    let reads = store.reads.clone();
+    let mut c = Canvas::new(32);
+    c.set_store(Box::new(store), 10).unwrap();
+    scan(&mut c, BlendMode::Overwrite, Some(10));
+    // Batches of at most 7 tiles of 32 px until nothing is dirty: together, every tile once.
+    let cap = 7 * 4 * 32 * 32;
+    let mut taken = std::collections::BTreeMap::new();
+    let mut batches = 0;
+    loop {
+        let b = TileBatch::take_dirty_at_most(&mut c, cap);
+        assert!(b.changed.len() <= 7, "{}", b.changed.len());
+        assert_eq!(b.keys.len(), all.keys.len(), "every key is listed in every batch");
+        if b.changed.is_empty() {
+            break;
+        }
+        for (k, t) in b.changed {
+            assert!(taken.insert(k, t).is_none(), "tile {k:?} taken twice");
+        }
+        batches += 1;
+    }
+    assert_eq!(taken, all.changed);
+    assert!(batches >= all.changed.len() / 7, "{batches}");
+    // Clean now: a checkpoint reads no spilled tile back.
+    let before = reads.load(std::sync::atomic::Ordering::Relaxed);
+    assert!(TileBatch::take_dirty(&mut c).changed.is_empty());
+    assert_eq!(reads.load(std::sync::atomic::Ordering::Relaxed), before);
+    // One frame over old ground: only the tiles it touched are dirty and read back (it pages
+    // them in, so they are resident, not spilled).
+    let f = frame(96, 72, 500);
+    c.paste(&f, 96, 72, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+    let b = TileBatch::take_dirty(&mut c);
+    assert!((1..=16).contains(&b.changed.len()), "{}", b.changed.len());
+}

@@ -1,5 +1,5 @@
-//! The tiled pyramidal BigTIFF export, read back by an independent decoder (the `tiff` crate,
-//! always) and by tifffile (when python3 has it): BigTIFF, 256 x 256 deflate tiles, RGBA with the
+//! The tiled pyramidal BigTIFF export, read back by an independent decoder (the `tiff` crate;
+//! libtiff, OpenSlide and tifffile read it in tests/export_tiff_tools.rs): BigTIFF, 256 x 256 deflate tiles, RGBA with the
 //! coverage as alpha, resolution in px/cm, each pyramid level the 2 x 2 coverage-weighted mean of
 //! the one above, computed here a second, plain way (issue 13, point 2).
 
@@ -7,7 +7,7 @@ use std::fs::File;
 use std::path::Path;
 
 use brushcam::geometry::Pose;
-use brushcam::mosaic::canvas::Canvas;
+use brushcam::mosaic::canvas::{Canvas, Tile, TileKey, TileStore, TileStoreError};
 use brushcam::mosaic::config::BlendMode;
 use brushcam::output::{save_mosaic, OutputError};
 use brushcam::session::spill::SpillFile;
@@ -118,61 +118,6 @@ fn bigtiff_pyramid_reads_back_with_the_tiff_crate() {
 }
 
 #[test]
-fn tifffile_opens_the_pyramid() {
-    let probe = std::process::Command::new("python3")
-        .args(["-c", "import tifffile, numpy"])
-        .output();
-    if !probe.is_ok_and(|o| o.status.success()) {
-        eprintln!("python3 with tifffile and numpy not found: skipping the tifffile read-back");
-        return;
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let c = canvas(dir.path());
-    let path = dir.path().join("mosaic.tiff");
-    save_mosaic(&c, &path, Some(18.0)).unwrap();
-    let (w, h, want) = expected_rgba(&c);
-    let raw = dir.path().join("expected.rgba");
-    std::fs::write(&raw, &want).unwrap();
-    let script = r#"
-import sys, tifffile, numpy
-path, raw, w, h = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
-want = numpy.fromfile(raw, dtype=numpy.uint8).reshape(h, w, 4)
-with tifffile.TiffFile(path) as t:
-    assert t.is_bigtiff, "not BigTIFF"
-    p = t.pages[0]
-    assert p.is_tiled and p.tilewidth == 256 and p.tilelength == 256, "not tiled"
-    assert p.shape == (h, w, 4), p.shape
-    assert p.compression == 8, p.compression
-    assert int(p.tags["ResolutionUnit"].value) == 3
-    xr = p.tags["XResolution"].value
-    assert abs(xr[0] / xr[1] - 180.0) < 1e-3, xr
-    assert (p.asarray() == want).all(), "level 0 pixels differ"
-    shapes = [q.shape for q in t.pages]
-    assert len(shapes) >= 3, shapes
-    for a, b in zip(shapes, shapes[1:]):
-        assert b[0] == (a[0] + 1) // 2 and b[1] == (a[1] + 1) // 2, shapes
-    levels = len(t.series[0].levels)
-    print("pages", shapes, "series levels", levels)
-    assert levels == len(shapes), "tifffile sees %d levels of %d pages" % (levels, len(shapes))
-"#;
-    let out = std::process::Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .arg(&path)
-        .arg(&raw)
-        .arg(w.to_string())
-        .arg(h.to_string())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "tifffile: {}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-#[test]
 fn format_follows_the_extension() {
     let dir = tempfile::tempdir().unwrap();
     let c = canvas(dir.path());
@@ -193,57 +138,50 @@ fn format_follows_the_extension() {
     assert!(!dir.path().join("e.tif").exists());
 }
 
-/// Runs a tool if it is installed; `None` when it is not.
-fn tool(name: &str, args: &[&std::ffi::OsStr]) -> Option<std::process::Output> {
-    std::process::Command::new(name).args(args).output().ok()
+/// A store that takes tiles and then cannot read them back (a spill file on a failing disk).
+#[derive(Debug)]
+struct Unreadable;
+
+impl TileStore for Unreadable {
+    fn put(&mut self, _: TileKey, _: &Tile) -> Result<(), TileStoreError> {
+        Ok(())
+    }
+    fn read(&self, key: TileKey, _: &mut Tile) -> Result<bool, TileStoreError> {
+        Err(TileStoreError::Damaged {
+            x: key.0,
+            y: key.1,
+            message: "unreadable".into(),
+        })
+    }
+    fn remove(&mut self, _: TileKey) {}
+    fn clear(&mut self) {}
+    fn duplicate(&self) -> Result<Box<dyn TileStore>, TileStoreError> {
+        Ok(Box::new(Unreadable))
+    }
 }
 
 #[test]
-fn libvips_and_openslide_open_the_pyramid() {
+fn a_failed_export_keeps_the_old_file_and_leaves_no_temporary() {
     let dir = tempfile::tempdir().unwrap();
-    let c = canvas(dir.path());
-    let path = dir.path().join("mosaic.tif");
-    let (w, h) = save_mosaic(&c, &path, Some(18.0)).unwrap();
-    let p = path.as_os_str();
-    let field = |f: &str| {
-        tool("vipsheader", &["-f".as_ref(), f.as_ref(), p]).map(|o| {
-            assert!(o.status.success(), "vipsheader: {}", String::from_utf8_lossy(&o.stderr));
-            String::from_utf8_lossy(&o.stdout).trim().to_string()
-        })
-    };
-    match field("width") {
-        None => eprintln!("vipsheader not found: skipping the libvips read-back"),
-        Some(width) => {
-            assert_eq!(width, w.to_string());
-            assert_eq!(field("height").unwrap(), h.to_string());
-            assert_eq!(field("bands").unwrap(), "4");
-            // libvips keeps resolution in px/mm.
-            let xres: f64 = field("xres").unwrap().parse().unwrap();
-            assert!((xres - 18.0).abs() < 1e-3, "{xres}");
-            let pages: usize = field("n-pages").unwrap().parse().unwrap();
-            assert!(pages >= 3, "{pages}");
-            // The mean over every pixel and band, against the mosaic's own.
-            let (_, _, want) = expected_rgba(&c);
-            let mean = want.iter().map(|&v| v as f64).sum::<f64>() / want.len() as f64;
-            let o = tool("vips", &["avg".as_ref(), p]).unwrap();
-            assert!(o.status.success(), "vips avg: {}", String::from_utf8_lossy(&o.stderr));
-            let avg: f64 = String::from_utf8_lossy(&o.stdout).trim().parse().unwrap();
-            assert!((avg - mean).abs() < 1e-6, "vips {avg} vs {mean}");
-        }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut c = Canvas::new(64);
+    c.set_store(Box::new(Unreadable), 4).unwrap();
+    for (x, y) in [(0.0, 0.0), (400.0, 0.0)] {
+        let f: Vec<u8> = (0..300 * 220 * 3).map(|_| rng.gen()).collect();
+        c.paste(&f, 300, 220, Pose::new(x, y, 0.0), BlendMode::Overwrite, 0);
     }
-    match tool("openslide-show-properties", &[p]) {
-        None => eprintln!("openslide-show-properties not found: skipping the OpenSlide read-back"),
-        Some(o) => {
-            let text = String::from_utf8_lossy(&o.stdout);
-            assert!(o.status.success(), "openslide: {}", String::from_utf8_lossy(&o.stderr));
-            assert!(text.contains("openslide.vendor: 'generic-tiff'"), "{text}");
-            let levels: usize = text
-                .lines()
-                .find_map(|l| l.strip_prefix("openslide.level-count: '"))
-                .and_then(|v| v.trim_end_matches('\'').parse().ok())
-                .unwrap_or(0);
-            assert!(levels >= 3, "{text}");
-            assert!(text.contains(&format!("openslide.level[0].width: '{w}'")), "{text}");
-        }
+    assert!(c.spilled_count() > 0);
+    for name in ["old.tif", "old.png"] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, b"the previous mosaic").unwrap();
+        let e = save_mosaic(&c, &path, Some(18.0)).unwrap_err();
+        assert!(matches!(e, OutputError::Canvas { .. }), "{name}: {e}");
+        assert!(e.to_string().contains("unreadable"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"the previous mosaic");
     }
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".partial")), "{names:?}");
 }

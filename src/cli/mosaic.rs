@@ -185,7 +185,12 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         bail!("{}: the sequence has no frames", args.input.display());
     }
     let refined = match refiner.as_mut() {
-        Some(r) => Some(refine_run(r, &seq, &mut pipeline, &config, &track)?),
+        Some(r) => {
+            // Only the re-rendered mosaic is written: the run's tiles go first, so that the two
+            // canvases' resident budgets are never held together.
+            engine.canvas_mut().clear();
+            Some(refine_run(r, &seq, &mut pipeline, &config, &track, spill_dir)?)
+        }
         None => None,
     };
     if let Some((refined_track, _)) = &refined {
@@ -327,6 +332,7 @@ fn refine_run(
     pipeline: &mut FramePipeline,
     config: &EngineConfig,
     track: &[(Pose, TrackStatus)],
+    spill_dir: &Path,
 ) -> anyhow::Result<(Vec<(Pose, TrackStatus)>, brushcam::mosaic::Canvas)> {
     let t0 = Instant::now();
     let refinement = refiner
@@ -343,6 +349,10 @@ fn refine_run(
     let info = seq.info();
     let mosaic = &config.mosaic;
     let mut canvas = brushcam::mosaic::Canvas::new(mosaic.tile_size);
+    // The re-rendered mosaic is as large as the run's: its cold tiles spill too.
+    let budget = brushcam::session::spill::DEFAULT_RESIDENT_BYTES;
+    brushcam::session::spill::spill_to(&mut canvas, spill_dir, budget)
+        .with_context(|| format!("creating a tile spill file in {}", spill_dir.display()))?;
     let mut since_paste = 0u32;
     for (k, frame) in seq.frames().enumerate() {
         let Some(&(pose, status)) = refined.get(k) else {

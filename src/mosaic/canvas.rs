@@ -250,6 +250,9 @@ pub struct Canvas {
     tiles: HashMap<TileKey, Resident>,
     /// Keys whose only copy is in `store`.
     spilled: HashSet<TileKey>,
+    /// The spilled keys whose tile is dirty (changed since the last checkpoint took it), so that
+    /// a checkpoint reads back only those, not every spilled tile.
+    spilled_dirty: HashSet<TileKey>,
     store: Box<dyn TileStore>,
     /// Most tiles kept in memory; `usize::MAX` never spills.
     budget: usize,
@@ -272,6 +275,7 @@ impl Clone for Canvas {
             shift: self.shift,
             tiles: self.tiles.clone(),
             spilled: HashSet::new(),
+            spilled_dirty: HashSet::new(),
             store: Box::new(MemoryStore::default()),
             budget: self.budget,
             clock: self.clock,
@@ -287,6 +291,7 @@ impl Clone for Canvas {
             Ok(store) => {
                 copy.store = store;
                 copy.spilled = self.spilled.clone();
+                copy.spilled_dirty = self.spilled_dirty.clone();
             }
             Err(e) => {
                 tracing::warn!(error = %e, "cannot duplicate the tile store; the canvas copy keeps every tile in memory");
@@ -316,6 +321,7 @@ impl Canvas {
             shift: size.trailing_zeros(),
             tiles: HashMap::new(),
             spilled: HashSet::new(),
+            spilled_dirty: HashSet::new(),
             store: Box::new(MemoryStore::default()),
             budget: usize::MAX,
             clock: 0,
@@ -453,9 +459,64 @@ impl Canvas {
             if buf != before {
                 self.store.put(k, &buf)?;
             }
+            self.note_spilled_dirty(k, buf.dirty);
         }
         self.spare = Some(buf);
         Ok(())
+    }
+
+    /// Calls `f` on every dirty tile mutably (resident ones, and spilled ones read back one at a
+    /// time); a spilled tile `f` changes is written back. Reads only the dirty spilled tiles: what
+    /// a checkpoint needs, every few seconds, of a scan whose tiles are mostly on disk.
+    pub fn for_each_dirty_tile_mut(
+        &mut self,
+        mut f: impl FnMut(TileKey, &mut Tile),
+    ) -> Result<(), CanvasError> {
+        for (&k, r) in self.tiles.iter_mut() {
+            if r.tile.dirty {
+                f(k, &mut r.tile);
+            }
+        }
+        if self.spilled_dirty.is_empty() {
+            return Ok(());
+        }
+        let mut buf = self.spare.take().unwrap_or_else(|| Tile::new(self.size));
+        let mut before = Tile::new(self.size);
+        let mut keys: Vec<TileKey> = self.spilled_dirty.iter().copied().collect();
+        keys.sort_unstable();
+        let mut result = Ok(());
+        for k in keys {
+            match self.store.read(k, &mut buf) {
+                Ok(true) => {}
+                Ok(false) => {
+                    self.spilled_dirty.remove(&k);
+                    continue;
+                }
+                Err(e) => {
+                    result = Err(e.into());
+                    break;
+                }
+            }
+            before.clone_from(&buf);
+            f(k, &mut buf);
+            if buf != before {
+                if let Err(e) = self.store.put(k, &buf) {
+                    result = Err(e.into());
+                    break;
+                }
+            }
+            self.note_spilled_dirty(k, buf.dirty);
+        }
+        self.spare = Some(buf);
+        result
+    }
+
+    fn note_spilled_dirty(&mut self, key: TileKey, dirty: bool) {
+        if dirty {
+            self.spilled_dirty.insert(key);
+        } else {
+            self.spilled_dirty.remove(&key);
+        }
     }
 
     /// Puts a tile back (recovery from a checkpoint). The tile's buffers must match the tile size
@@ -466,6 +527,7 @@ impl Canvas {
             return false;
         }
         let replaced = self.tiles.contains_key(&key) || self.spilled.remove(&key);
+        self.spilled_dirty.remove(&key);
         if replaced {
             self.store.remove(key);
         }
@@ -505,6 +567,7 @@ impl Canvas {
     pub fn clear(&mut self) {
         self.tiles.clear();
         self.spilled.clear();
+        self.spilled_dirty.clear();
         self.store.clear();
         self.bounds = None;
         self.pasted = 0;
@@ -650,6 +713,8 @@ impl Canvas {
                 None => Tile::new(self.size),
             };
             if self.spilled.remove(&key) {
+                // The record's dirty flag comes back with the tile.
+                self.spilled_dirty.remove(&key);
                 match self.store.read(key, &mut t) {
                     Ok(true) => self.store.remove(key),
                     Ok(false) => tracing::error!(?key, "spilled tile missing from its store"),
@@ -684,6 +749,7 @@ impl Canvas {
             match self.store.put(key, &r.tile) {
                 Ok(()) => {
                     self.spilled.insert(key);
+                    self.note_spilled_dirty(key, r.tile.dirty);
                     self.spare = Some(r.tile);
                 }
                 Err(e) => {

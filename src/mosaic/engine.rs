@@ -157,6 +157,11 @@ impl Engine {
             origin: "engine config".into(),
             message,
         })?;
+        // Checked before any buffer is sized from the frame (a camera mode or a file's header).
+        let cap = crate::mosaic::canvas::MAX_FRAME_SIDE;
+        if width > cap || height > cap {
+            return Err(EngineError::FrameTooLarge { width, height, cap });
+        }
         let t = &config.tracker;
         let min_side = 2 * (t.template_size + t.search_radius) + 8;
         if width < min_side || height < min_side {

@@ -37,6 +37,8 @@ pub enum EngineError {
         height: u32,
         min_side: u32,
     },
+    #[error("frame of {width}x{height} is larger than the engine accepts ({cap} px a side)")]
+    FrameTooLarge { width: u32, height: u32, cap: u32 },
     #[error("frame buffers do not match the engine's frame size: gray {gray} bytes (expected {expected_gray}), rgb {rgb} bytes (expected {expected_rgb})")]
     BufferSize {
         expected_gray: usize,

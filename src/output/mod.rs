@@ -6,13 +6,15 @@
 //! - [`tiff`]: a tiled, pyramidal BigTIFF (alpha = coverage, resolution in px/cm).
 //!
 //! [`save_mosaic`] picks the format from the file's extension. Every file goes through
-//! [`crate::fsio::AtomicFile`] (temporary beside it, fsync, rename).
+//! [`crate::fsio::AtomicFile`] (temporary beside it, fsync, rename); [`encode_mosaic`] writes into
+//! one the caller commits together with other files (the poses beside the mosaic).
 
 pub mod png;
 pub mod tiff;
 
 use std::path::{Path, PathBuf};
 
+use crate::fsio::AtomicFile;
 use crate::mosaic::canvas::{Bounds, CanvasError};
 use crate::mosaic::Canvas;
 
@@ -80,9 +82,25 @@ pub fn save_mosaic(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), OutputError> {
-    match MosaicFormat::from_path(path)? {
-        MosaicFormat::Png => png::save_png(canvas, path, px_per_mm),
-        MosaicFormat::Tiff => tiff::save_tiff(canvas, path, px_per_mm),
+    // The format is checked before the temporary is created, so a wrong name leaves nothing.
+    MosaicFormat::from_path(path)?;
+    let mut file = AtomicFile::create(path)?;
+    let size = encode_mosaic(canvas, &mut file, px_per_mm)?;
+    file.commit()?;
+    Ok(size)
+}
+
+/// Encodes the covered area of `canvas` into `out` (not committed: the caller commits it, alone
+/// or with other files) in the format that `out`'s final path names. Returns the image size.
+pub fn encode_mosaic(
+    canvas: &Canvas,
+    out: &mut AtomicFile,
+    px_per_mm: Option<f64>,
+) -> Result<(u32, u32), OutputError> {
+    let path = out.path().to_path_buf();
+    match MosaicFormat::from_path(&path)? {
+        MosaicFormat::Png => png::encode_png(canvas, out, &path, px_per_mm),
+        MosaicFormat::Tiff => tiff::encode_tiff(canvas, out, &path, px_per_mm),
     }
 }
 

@@ -19,15 +19,28 @@ pub fn save_png(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), OutputError> {
+    let mut file = AtomicFile::create(path)?;
+    let size = encode_png(canvas, &mut file, path, px_per_mm)?;
+    file.commit()?;
+    Ok(size)
+}
+
+/// Streams the PNG of [`save_png`] into `out` (named `path` in errors); any `Write` will do, an
+/// [`AtomicFile`] for a file.
+pub fn encode_png<W: Write>(
+    canvas: &Canvas,
+    out: &mut W,
+    path: &Path,
+    px_per_mm: Option<f64>,
+) -> Result<(u32, u32), OutputError> {
     let b = checked_bounds(canvas, path, "PNG", MAX_PNG_SIDE)?;
     let (w, h) = (b.width() as usize, b.height() as usize);
     let encode = |e: ::png::EncodingError| OutputError::Encode {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let mut file = AtomicFile::create(path)?;
     {
-        let mut enc = ::png::Encoder::new(&mut file, w as u32, h as u32);
+        let mut enc = ::png::Encoder::new(out, w as u32, h as u32);
         enc.set_color(::png::ColorType::Rgba);
         enc.set_depth(::png::BitDepth::Eight);
         if let Some(ppmm) = resolution(px_per_mm) {
@@ -68,6 +81,5 @@ pub fn save_png(
         stream.finish().map_err(encode)?;
         writer.finish().map_err(encode)?;
     }
-    file.commit()?;
     Ok((w as u32, h as u32))
 }

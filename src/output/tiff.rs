@@ -38,15 +38,29 @@ pub fn save_tiff(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), OutputError> {
+    let mut file = AtomicFile::create(path)?;
+    let size = encode_tiff(canvas, &mut file, path, px_per_mm)?;
+    file.commit()?;
+    Ok(size)
+}
+
+/// Writes the BigTIFF of [`save_tiff`] into `out` (named `path` in errors), from its start.
+pub fn encode_tiff<W: Write + Seek>(
+    canvas: &Canvas,
+    out: &mut W,
+    path: &Path,
+    px_per_mm: Option<f64>,
+) -> Result<(u32, u32), OutputError> {
     let b = checked_bounds(canvas, path, "this BigTIFF writer", MAX_TIFF_SIDE)?;
     let (w, h) = (b.width() as usize, b.height() as usize);
-    let mut out = TiffWriter::create(path, w, h)?;
+    let mut writer = TiffWriter::new(out, path, w, h)?;
     let rows = band_rows(w, canvas.tile_size());
     let mut band = vec![0u8; rows * w * 4];
     let mut scratch = None;
     let mut y = 0usize;
     let ts = canvas.tile_size() as i64;
     while y < h {
+        // Bands follow the canvas' tile rows, so that each tile is read once.
         let gy = b.min_y + y as i64;
         let n = rows.min(h - y).min((ts - gy.rem_euclid(ts)) as usize);
         canvas
@@ -56,11 +70,11 @@ pub fn save_tiff(
                 source,
             })?;
         for row in band[..n * w * 4].chunks_exact(w * 4) {
-            out.push_row(0, row)?;
+            writer.push_row(0, row)?;
         }
         y += n;
     }
-    out.finish(resolution(px_per_mm))?;
+    writer.finish(resolution(px_per_mm))?;
     Ok((w as u32, h as u32))
 }
 
@@ -82,10 +96,10 @@ struct Level {
     down: Vec<u8>,
 }
 
-/// A BigTIFF file being written tile by tile.
-pub struct TiffWriter {
+/// A BigTIFF being written tile by tile into `W` (from its start; the caller commits the file).
+pub struct TiffWriter<'a, W: Write + Seek> {
     path: PathBuf,
-    file: AtomicFile,
+    file: &'a mut W,
     pos: u64,
     levels: Vec<Level>,
     tile: Vec<u8>,
@@ -104,10 +118,21 @@ fn level_sizes(width: usize, height: usize) -> Vec<(usize, usize)> {
     v
 }
 
-impl TiffWriter {
-    /// Starts `path` for a `width` x `height` image (sides checked by the caller).
-    pub fn create(path: &Path, width: usize, height: usize) -> Result<Self, OutputError> {
-        let mut file = AtomicFile::create(path)?;
+impl<'a, W: Write + Seek> TiffWriter<'a, W> {
+    /// Starts a `width` x `height` image in `file` (named `path` in errors; sides checked by the
+    /// caller).
+    pub fn new(
+        file: &'a mut W,
+        path: &Path,
+        width: usize,
+        height: usize,
+    ) -> Result<Self, OutputError> {
+        if width == 0 || height == 0 {
+            return Err(OutputError::Encode {
+                path: path.to_path_buf(),
+                message: format!("a {width}x{height} image"),
+            });
+        }
         // BigTIFF header: byte order, version 43, offset size 8, 0, first IFD (patched at the end).
         let mut header = [0u8; 16];
         header[0..2].copy_from_slice(b"II");
@@ -248,7 +273,7 @@ impl TiffWriter {
         Ok(())
     }
 
-    /// Writes the tile tables and IFDs, patches the header and commits the file.
+    /// Writes the tile tables and IFDs and patches the header (the caller commits the file).
     pub fn finish(mut self, px_per_mm: Option<f64>) -> Result<(), OutputError> {
         if let Some((k, lv)) = self
             .levels
@@ -334,7 +359,8 @@ impl TiffWriter {
         let io = |e| OutputError::Fs(FsError::new(&self.path, e));
         self.file.seek(SeekFrom::Start(8)).map_err(io)?;
         self.file.write_all(&first.to_le_bytes()).map_err(io)?;
-        self.file.commit()?;
+        // Back to the end, so that a writer after this one appends.
+        self.file.seek(SeekFrom::Start(self.pos)).map_err(io)?;
         Ok(())
     }
 }

@@ -187,6 +187,14 @@ impl SequenceInfo {
                 raw.width, raw.height
             )));
         }
+        // Bounded before anything is sized from it (frame buffers, the engine's pyramids).
+        let cap = crate::mosaic::canvas::MAX_FRAME_SIDE;
+        if raw.width > cap || raw.height > cap {
+            return Err(bad(format!(
+                "frame size {}x{} is larger than {cap} px a side",
+                raw.width, raw.height
+            )));
+        }
         if !(raw.fps.is_finite() && raw.fps > 0.0) {
             return Err(bad(format!("fps {} must be a positive number", raw.fps)));
         }

@@ -202,17 +202,35 @@ pub struct TileBatch {
     pub changed: BTreeMap<(i64, i64), Tile>,
 }
 
+/// Most bytes of tile copies in one [`TileBatch`] (256 tiles of 256 px): with one batch being
+/// written while the next is taken, checkpoints hold at most twice this.
+pub const MAX_BATCH_BYTES: usize = 64 << 20;
+
 impl TileBatch {
     /// Copies the dirty tiles of `canvas` and marks them clean: the copy is what the next
     /// checkpoint writes. A memory copy of the changed tiles only, so the engine thread is held
-    /// up for microseconds, not for the disk.
+    /// up for microseconds, not for the disk; at most [`MAX_BATCH_BYTES`] of them (see
+    /// [`TileBatch::take_dirty_at_most`]).
     pub fn take_dirty(canvas: &mut Canvas) -> TileBatch {
+        Self::take_dirty_at_most(canvas, MAX_BATCH_BYTES)
+    }
+
+    /// [`TileBatch::take_dirty`] with a cap of `max_bytes` of tile copies: the dirty tiles past
+    /// it stay dirty for the next batch, so that a canvas made dirty whole (a new session over a
+    /// restored mosaic of any size, a failed checkpoint) is copied a batch at a time, not into
+    /// memory at once. Until they are written such tiles keep their previous file (or, new, are
+    /// left out of the manifest for a checkpoint or two).
+    pub fn take_dirty_at_most(canvas: &mut Canvas, max_bytes: usize) -> TileBatch {
         let tile_size = canvas.tile_size();
+        let tile_bytes = 4 * tile_size * tile_size;
         // Every key, spilled tiles' too (a key left out would drop its tile from the manifest).
         let keys = canvas.tile_keys();
         let mut changed = BTreeMap::new();
-        let visited = canvas.for_each_tile_mut(|key, tile| {
-            if tile.dirty {
+        let mut bytes = 0usize;
+        // Only dirty tiles are visited: spilled clean ones stay on disk.
+        let visited = canvas.for_each_dirty_tile_mut(|key, tile| {
+            if bytes + tile_bytes <= max_bytes.max(tile_bytes) {
+                bytes += tile_bytes;
                 tile.dirty = false;
                 changed.insert(key, tile.clone());
             }

@@ -63,11 +63,13 @@ pub fn load_info(dir: &Path) -> Result<SessionInfo, SessionError> {
         path: path.clone(),
     })?;
     let valid_tile = info.tile_size.is_power_of_two() && (16..=4096).contains(&info.tile_size);
-    if !valid_tile || info.frame_width == 0 || info.frame_height == 0 {
+    let cap = crate::mosaic::canvas::MAX_FRAME_SIDE;
+    let valid_frame = (1..=cap).contains(&info.frame_width) && (1..=cap).contains(&info.frame_height);
+    if !valid_tile || !valid_frame {
         return Err(SessionError::BadManifest {
             path,
             message: format!(
-                "tile_size {} (a power of two in 16..=4096) or frame size {}x{} is invalid",
+                "tile_size {} (a power of two in 16..=4096) or frame size {}x{} (1 to {cap} px a side) is invalid",
                 info.tile_size, info.frame_width, info.frame_height
             ),
         });
