@@ -218,6 +218,12 @@ fn oversized_frames_and_far_poses_are_refused_by_name() {
     assert!(!c.insert_tile((1 << 40, 0), Tile::new(32)));
     assert!(c.check_key((1 << 40, 0)).unwrap_err().to_string().contains("1099511627776"));
     assert!(c.insert_tile((3, -2), Tile::new(32)));
+    // The engine refuses such a frame size before sizing any buffer from it.
+    let Err(e) = brushcam::mosaic::Engine::new(Default::default(), MAX_FRAME_SIDE + 1, 480) else {
+        panic!("a {}x480 engine was made", MAX_FRAME_SIDE + 1);
+    };
+    assert!(matches!(e, brushcam::mosaic::EngineError::FrameTooLarge { .. }), "{e}");
+    assert!(e.to_string().contains("16385x480"), "{e}");
 }
 
 /// The in-memory store, counting the tiles read back.

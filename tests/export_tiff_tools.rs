@@ -87,16 +87,18 @@ fn openslide_opens_the_pyramid_and_its_pixels_match() {
     assert_eq!(property(&text, "openslide.level[0].width"), w.to_string());
     assert_eq!(property(&text, "openslide.level[0].height"), h.to_string());
     assert_eq!(property(&text, "openslide.level[1].width"), w.div_ceil(2).to_string());
-    // 18 px/mm is 55.56 µm a pixel.
-    let mpp: f64 = property(&text, "openslide.mpp-x").parse().unwrap();
-    assert!((mpp - 1000.0 / 18.0).abs() < 1e-3, "{mpp}");
+    // 18 px/mm as OpenSlide reports it (3.4 gives the TIFF tags; 4.0 derives openslide.mpp-x,
+    // 55.56 µm a pixel, from them).
+    assert_eq!(property(&text, "tiff.ResolutionUnit"), "centimeter");
+    let xres: f64 = property(&text, "tiff.XResolution").parse().unwrap();
+    assert!((xres - 180.0).abs() < 1e-3, "{xres}");
 
     // A region of level 0 across tile borders and a gap, read by OpenSlide, against the canvas.
     let (x, y, rw, rh) = (200u32, 150u32, 300u32, 260u32);
     let png = dir.path().join("region.png");
     let args = [x, y, 0, rw, rh].map(|v| v.to_string());
     let mut argv: Vec<&std::ffi::OsStr> = vec![p];
-    argv.extend(args.iter().map(|a| a.as_ref()));
+    argv.extend(args.iter().map(|a| std::ffi::OsStr::new(a.as_str())));
     argv.push(png.as_os_str());
     run("openslide-write-png", &argv, "openslide-tools");
     let img = image::open(&png).unwrap().to_rgba8();

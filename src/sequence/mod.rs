@@ -694,6 +694,14 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("fps"), "{e}");
+        // A frame size nothing could allocate is refused from the header, by its numbers.
+        let e = SequenceInfo::parse(
+            "width = 100000\nheight = 4\nfps = 30.0\npixel_format = \"gray8\"\n",
+            p,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("100000x4") && e.contains("16384"), "{e}");
     }
 
     #[test]
