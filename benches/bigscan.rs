@@ -46,7 +46,10 @@ fn mib(b: u64) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     // `cargo bench` passes `--bench`; a filter that is not ours means another bench was asked for.
-    if std::env::args().skip(1).any(|a| !a.starts_with('-') && a != "bigscan") {
+    if std::env::args()
+        .skip(1)
+        .any(|a| !a.starts_with('-') && a != "bigscan")
+    {
         return Ok(());
     }
     let side = env_or("BIGSCAN_SIDE", 18_000) as u32;

@@ -57,13 +57,19 @@ fn scan_and_exports_stay_within_the_budget() {
     let budget = canvas.tiles_for_bytes(4 * MIB);
     assert_eq!(budget, 16);
     canvas
-        .set_store(Box::new(SpillFile::create(dir.path(), 256).unwrap()), budget)
+        .set_store(
+            Box::new(SpillFile::create(dir.path(), 256).unwrap()),
+            budget,
+        )
         .unwrap();
     let poses = bigscan::raster(side, fw, fh);
     let ((), scan_peak) = peak_during(|| bigscan::scan(&mut canvas, &poses, fw, fh));
     let b = canvas.bounds().unwrap();
     let whole = (b.width() * b.height() * 4) as usize;
-    assert!(b.width() >= side as u64 - 2 && b.height() >= side as u64 - 2, "{b:?}");
+    assert!(
+        b.width() >= side as u64 - 2 && b.height() >= side as u64 - 2,
+        "{b:?}"
+    );
     assert!(canvas.spilled_count() > canvas.resident_count());
     // Resident tiles (at most the budget, or the tiles one frame touches: 6 x 5 of 256 px)
     // plus one frame buffer and the spill file's record buffer.
@@ -84,7 +90,10 @@ fn scan_and_exports_stay_within_the_budget() {
     // One band of 256 rows (3 MiB at 3000 px) and the encoders' state; the TIFF adds one band per
     // pyramid level (under a band in all). The whole mosaic is 34 MiB.
     let band = 256 * b.width() as usize * 4;
-    for (name, peak, bound) in [("png", png_peak, 2 * band + 2 * MIB), ("tiff", tif_peak, 4 * band + 2 * MIB)] {
+    for (name, peak, bound) in [
+        ("png", png_peak, 2 * band + 2 * MIB),
+        ("tiff", tif_peak, 4 * band + 2 * MIB),
+    ] {
         assert!(
             peak <= bound && peak < whole / 3,
             "{name} export heap peak {:.1} MiB (bound {:.1} MiB, whole mosaic {:.1} MiB)",
@@ -95,10 +104,19 @@ fn scan_and_exports_stay_within_the_budget() {
     }
     // The files hold the mosaic: spot-check pixels against the canvas through the image crate.
     let img = image::open(&png).unwrap().to_rgba8();
-    for &(x, y) in &[(0u32, 0u32), (1499, 1499), (2999.min(size.0 - 1), 17), (777, 2222)] {
+    for &(x, y) in &[
+        (0u32, 0u32),
+        (1499, 1499),
+        (2999.min(size.0 - 1), 17),
+        (777, 2222),
+    ] {
         let p = img.get_pixel(x, y);
         let c = canvas.pixel(b.min_x + x as i64, b.min_y + y as i64);
-        assert_eq!(c.map_or([0; 4], |c| [c[0], c[1], c[2], 255]), p.0, "at {x},{y}");
+        assert_eq!(
+            c.map_or([0; 4], |c| [c[0], c[1], c[2], 255]),
+            p.0,
+            "at {x},{y}"
+        );
     }
     let bytes = std::fs::read(&tif).unwrap();
     assert_eq!(&bytes[0..4], b"II\x2b\x00");

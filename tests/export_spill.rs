@@ -41,7 +41,11 @@ fn scan(canvas: &mut Canvas, blend: BlendMode, max_resident: Option<usize>) -> u
         peak = peak.max(canvas.resident_count());
         if let Some(m) = max_resident {
             // A 96 x 72 frame at any angle touches at most 4 x 4 tiles of 32.
-            assert!(canvas.resident_count() <= m.max(16), "{}", canvas.resident_count());
+            assert!(
+                canvas.resident_count() <= m.max(16),
+                "{}",
+                canvas.resident_count()
+            );
         }
     }
     peak
@@ -54,7 +58,10 @@ fn reference(blend: BlendMode) -> Canvas {
 }
 
 fn assert_same(spilled: &Canvas, reference: &Canvas) {
-    assert!(spilled.spilled_count() > 0, "the test must make tiles spill");
+    assert!(
+        spilled.spilled_count() > 0,
+        "the test must make tiles spill"
+    );
     assert_eq!(spilled.bounds(), reference.bounds());
     assert_eq!(spilled.tile_keys(), reference.tile_keys());
     assert_eq!(spilled.tile_count(), reference.tile_count());
@@ -195,10 +202,20 @@ fn oversized_frames_and_far_poses_are_refused_by_name() {
     let mut c = Canvas::new(32);
     let small = frame(8, 8, 1);
     let e = c
-        .try_paste(&small, MAX_FRAME_SIDE + 1, 8, Pose::ORIGIN, BlendMode::Overwrite, 0)
+        .try_paste(
+            &small,
+            MAX_FRAME_SIDE + 1,
+            8,
+            Pose::ORIGIN,
+            BlendMode::Overwrite,
+            0,
+        )
         .unwrap_err();
     assert!(matches!(e, CanvasError::FrameSize { .. }), "{e}");
-    assert!(e.to_string().contains("16385x8") && e.to_string().contains("16384"), "{e}");
+    assert!(
+        e.to_string().contains("16385x8") && e.to_string().contains("16384"),
+        "{e}"
+    );
     // A buffer shorter than its stated size.
     let e = c
         .try_paste(&small, 9, 8, Pose::ORIGIN, BlendMode::Overwrite, 0)
@@ -216,13 +233,20 @@ fn oversized_frames_and_far_poses_are_refused_by_name() {
     assert_eq!(c.tile_count(), 0, "nothing allocated for refused frames");
     // Tile keys from a damaged checkpoint: refused, not allocated.
     assert!(!c.insert_tile((1 << 40, 0), Tile::new(32)));
-    assert!(c.check_key((1 << 40, 0)).unwrap_err().to_string().contains("1099511627776"));
+    assert!(c
+        .check_key((1 << 40, 0))
+        .unwrap_err()
+        .to_string()
+        .contains("1099511627776"));
     assert!(c.insert_tile((3, -2), Tile::new(32)));
     // The engine refuses such a frame size before sizing any buffer from it.
     let Err(e) = brushcam::mosaic::Engine::new(Default::default(), MAX_FRAME_SIDE + 1, 480) else {
         panic!("a {}x480 engine was made", MAX_FRAME_SIDE + 1);
     };
-    assert!(matches!(e, brushcam::mosaic::EngineError::FrameTooLarge { .. }), "{e}");
+    assert!(
+        matches!(e, brushcam::mosaic::EngineError::FrameTooLarge { .. }),
+        "{e}"
+    );
     assert!(e.to_string().contains("16385x480"), "{e}");
 }
 
@@ -238,7 +262,8 @@ impl TileStore for Counting {
         self.inner.put(key, tile)
     }
     fn read(&self, key: TileKey, into: &mut Tile) -> Result<bool, TileStoreError> {
-        self.reads.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.reads
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         self.inner.read(key, into)
     }
     fn remove(&mut self, key: TileKey) {
@@ -271,7 +296,11 @@ fn checkpoints_read_back_only_dirty_spilled_tiles_a_bounded_batch_at_a_time() {
     loop {
         let b = TileBatch::take_dirty_at_most(&mut c, cap);
         assert!(b.changed.len() <= 7, "{}", b.changed.len());
-        assert_eq!(b.keys.len(), all.keys.len(), "every key is listed in every batch");
+        assert_eq!(
+            b.keys.len(),
+            all.keys.len(),
+            "every key is listed in every batch"
+        );
         if b.changed.is_empty() {
             break;
         }
@@ -289,7 +318,14 @@ fn checkpoints_read_back_only_dirty_spilled_tiles_a_bounded_batch_at_a_time() {
     // One frame over old ground: only the tiles it touched are dirty and read back (it pages
     // them in, so they are resident, not spilled).
     let f = frame(96, 72, 500);
-    c.paste(&f, 96, 72, Pose::new(0.0, 0.0, 0.0), BlendMode::Overwrite, 0);
+    c.paste(
+        &f,
+        96,
+        72,
+        Pose::new(0.0, 0.0, 0.0),
+        BlendMode::Overwrite,
+        0,
+    );
     let b = TileBatch::take_dirty(&mut c);
     assert!((1..=16).contains(&b.changed.len()), "{}", b.changed.len());
 }

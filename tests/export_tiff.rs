@@ -47,7 +47,12 @@ fn halve(w: u32, h: u32, v: &[u8]) -> (u32, u32, Vec<u8>) {
     for y in 0..nh {
         for x in 0..nw {
             let (mut rgb, mut a) = ([0f64; 3], 0f64);
-            for (sx, sy) in [(2 * x, 2 * y), (2 * x + 1, 2 * y), (2 * x, 2 * y + 1), (2 * x + 1, 2 * y + 1)] {
+            for (sx, sy) in [
+                (2 * x, 2 * y),
+                (2 * x + 1, 2 * y),
+                (2 * x, 2 * y + 1),
+                (2 * x + 1, 2 * y + 1),
+            ] {
                 if sx < w && sy < h {
                     let i = ((sy * w + sx) * 4) as usize;
                     let al = v[i + 3] as f64;
@@ -89,8 +94,15 @@ fn bigtiff_pyramid_reads_back_with_the_tiff_crate() {
         assert_eq!(d.colortype().unwrap(), tiff::ColorType::RGBA(8));
         assert_eq!(d.chunk_dimensions(), (256, 256), "tiled");
         assert_eq!(d.get_tag_u32(Tag::Compression).unwrap(), 8, "deflate");
-        assert_eq!(d.get_tag_u32(Tag::NewSubfileType).unwrap(), (level > 0) as u32);
-        assert_eq!(d.get_tag_u32(Tag::ResolutionUnit).unwrap(), 3, "centimetres");
+        assert_eq!(
+            d.get_tag_u32(Tag::NewSubfileType).unwrap(),
+            (level > 0) as u32
+        );
+        assert_eq!(
+            d.get_tag_u32(Tag::ResolutionUnit).unwrap(),
+            3,
+            "centimetres"
+        );
         let xres = match d.get_tag(Tag::XResolution).unwrap() {
             tiff::decoder::ifd::Value::Rational(n, den) => n as f64 / den as f64,
             other => panic!("XResolution is {other:?}, not a rational"),
@@ -112,7 +124,13 @@ fn bigtiff_pyramid_reads_back_with_the_tiff_crate() {
     assert!(level >= 2, "{level}");
     let leftovers = std::fs::read_dir(dir.path())
         .unwrap()
-        .filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().ends_with(".partial"))
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .ends_with(".partial")
+        })
         .count();
     assert_eq!(leftovers, 0);
 }

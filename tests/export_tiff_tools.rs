@@ -31,15 +31,21 @@ fn export(dir: &Path, name: &str) -> (Canvas, std::path::PathBuf, u32, u32) {
     }
     let path = dir.join(name);
     let (w, h) = save_mosaic(&c, &path, Some(18.0)).unwrap();
-    assert!(w > 512 && h > 512, "{w}x{h}: the test needs three pyramid levels");
+    assert!(
+        w > 512 && h > 512,
+        "{w}x{h}: the test needs three pyramid levels"
+    );
     (c, path, w, h)
 }
 
 /// Runs `program`, failing the test (with how to install it) when it is missing or fails.
 fn run(program: &str, args: &[&std::ffi::OsStr], package: &str) -> String {
-    let out = Command::new(program).args(args).output().unwrap_or_else(|e| {
-        panic!("{program} ({package}, installed by scripts/test.sh) cannot run: {e}")
-    });
+    let out = Command::new(program)
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("{program} ({package}, installed by scripts/test.sh) cannot run: {e}")
+        });
     let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
@@ -63,12 +69,24 @@ fn libtiff_reads_every_level_and_tile() {
     let dir = tempfile::tempdir().unwrap();
     let (_, path, w, _) = export(dir.path(), "mosaic.tif");
     // -D reads and decodes every tile of every directory; errors go to the output.
-    let text = run("tiffinfo", &["-D".as_ref(), path.as_os_str()], "libtiff-tools");
+    let text = run(
+        "tiffinfo",
+        &["-D".as_ref(), path.as_os_str()],
+        "libtiff-tools",
+    );
     assert!(!text.to_lowercase().contains("error"), "{text}");
     let dirs = text.matches("TIFF Directory at offset").count();
     assert!(dirs >= 3, "{dirs} directories: {text}");
-    assert_eq!(text.matches("Tile Width: 256 Tile Length: 256").count(), dirs, "{text}");
-    assert_eq!(text.matches("reduced-resolution image").count(), dirs - 1, "{text}");
+    assert_eq!(
+        text.matches("Tile Width: 256 Tile Length: 256").count(),
+        dirs,
+        "{text}"
+    );
+    assert_eq!(
+        text.matches("reduced-resolution image").count(),
+        dirs - 1,
+        "{text}"
+    );
     assert_eq!(text.matches("AdobeDeflate").count(), dirs, "{text}");
     assert!(text.contains(&format!("Image Width: {w} ")), "{text}");
     assert!(text.contains("Resolution: 180, 180 pixels/cm"), "{text}");
@@ -86,7 +104,10 @@ fn openslide_opens_the_pyramid_and_its_pixels_match() {
     assert!(levels >= 3, "{text}");
     assert_eq!(property(&text, "openslide.level[0].width"), w.to_string());
     assert_eq!(property(&text, "openslide.level[0].height"), h.to_string());
-    assert_eq!(property(&text, "openslide.level[1].width"), w.div_ceil(2).to_string());
+    assert_eq!(
+        property(&text, "openslide.level[1].width"),
+        w.div_ceil(2).to_string()
+    );
     // 18 px/mm as OpenSlide reports it (3.4 gives the TIFF tags; 4.0 derives openslide.mpp-x,
     // 55.56 µm a pixel, from them).
     assert_eq!(property(&text, "tiff.ResolutionUnit"), "centimeter");
@@ -110,15 +131,30 @@ fn openslide_opens_the_pyramid_and_its_pixels_match() {
         match want {
             Some(rgb) => {
                 covered += 1;
-                assert_eq!(got.0, [rgb[0], rgb[1], rgb[2], 255], "at {},{}", x + px, y + py);
+                assert_eq!(
+                    got.0,
+                    [rgb[0], rgb[1], rgb[2], 255],
+                    "at {},{}",
+                    x + px,
+                    y + py
+                );
             }
             None => {
                 gaps += 1;
-                assert_eq!(got.0[3], 0, "uncovered {},{} is transparent", x + px, y + py);
+                assert_eq!(
+                    got.0[3],
+                    0,
+                    "uncovered {},{} is transparent",
+                    x + px,
+                    y + py
+                );
             }
         }
     }
-    assert!(covered > 1000 && gaps > 1000, "{covered} covered, {gaps} gaps");
+    assert!(
+        covered > 1000 && gaps > 1000,
+        "{covered} covered, {gaps} gaps"
+    );
 }
 
 #[test]

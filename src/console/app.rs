@@ -73,6 +73,10 @@ pub struct App {
     nominal_fps: f64,
     /// Time between checkpoints of a scan's crash-safe session.
     checkpoint_every: Duration,
+    /// The device-store revision the panels show.
+    synced_revision: Option<u64>,
+    /// The lights were set to their safe levels on shutdown.
+    lights_safe: bool,
 }
 
 impl App {
@@ -112,6 +116,8 @@ impl App {
             requested_preview: None,
             nominal_fps: 30.0,
             checkpoint_every: crate::session::SessionOptions::default().checkpoint_every,
+            synced_revision: None,
+            lights_safe: false,
         };
         app.refresh_camera();
         app.refresh_light(true);
@@ -141,8 +147,9 @@ impl App {
         Ok(())
     }
 
-    /// Hands the active calibration profile's gain map to the engine, if there is one and it was
-    /// taken with this camera model in this video mode; otherwise says why it is not applied.
+    /// Applies the active calibration profile in full (camera settings, lights, gain map), if
+    /// there is one and it was taken with this camera model in this video mode; otherwise says
+    /// why it is not applied.
     fn apply_active_calibration(&mut self, link: &EngineLink) {
         let Some(dir) = self.calibration.clone() else {
             return;
@@ -150,36 +157,13 @@ impl App {
         let Some(path) = crate::calibration::profile::active(&dir) else {
             return;
         };
-        let profile = match crate::calibration::CalibrationProfile::load(&path) {
-            Ok(p) => p,
-            Err(e) => {
-                self.state
-                    .error(format!("active calibration not applied: {e}"));
-                return;
-            }
+        let mut host = OverlayHost {
+            rig: &mut self.rig,
+            state: &mut self.state,
+            engine: Some(link),
         };
-        let ident = self.rig.camera.identity().clone();
-        let mode = self.rig.camera.current_mode().ok();
-        let flat = profile.flat_field();
-        let fits = mode.as_ref().is_some_and(|m| {
-            m.format == profile.flat.pixel_format
-                && (m.width, m.height) == (flat.width(), flat.height())
-        });
-        if profile.camera.vendor != ident.vendor || profile.camera.model != ident.model || !fits {
-            self.state.info(format!(
-                "active calibration {} is for {} {} ({}x{} {}), not this camera: not applied",
-                path.display(),
-                profile.camera.vendor,
-                profile.camera.model,
-                flat.width(),
-                flat.height(),
-                profile.flat.pixel_format
-            ));
-            return;
-        }
-        link.set_flat_field(Some(flat.clone()));
-        self.state
-            .info(format!("calibration {} applied", path.display()));
+        super::panels::settings::apply_profile(&mut host, &path, true);
+        self.sync_from_store();
     }
 
     /// Recovers every scan session under the sessions folder that was killed mid-way
@@ -275,6 +259,7 @@ impl App {
                 };
                 overlay.key(key, &mut host)
             };
+            self.sync_from_store();
             match outcome {
                 OverlayOutcome::Keep => self.overlay = Some(overlay),
                 OverlayOutcome::Close => {}
@@ -417,6 +402,21 @@ impl App {
                 let overlay = super::panels::calibration::CalibrationOverlay::new(&self.state);
                 self.open_overlay(Box::new(overlay));
             }
+            Action::PickSettings => {
+                let items = super::panels::settings::list_items(
+                    self.calibration.as_deref(),
+                    &self.sessions,
+                );
+                self.open_overlay(Box::new(super::panels::settings::SettingsPicker::new(items)));
+            }
+            Action::SavePreset => {
+                let mut host = OverlayHost {
+                    rig: &mut self.rig,
+                    state: &mut self.state,
+                    engine: self.engine.as_ref(),
+                };
+                super::panels::settings::save_preset(&mut host, &self.sessions);
+            }
             Action::Reconnect => match self.rig.camera.reconnect() {
                 Ok(()) => {
                     self.state.info("camera reconnected");
@@ -468,52 +468,60 @@ impl App {
 
     // ---- camera -----------------------------------------------------------------------------
 
-    /// Reads every present feature back from the camera.
+    /// Reads every present feature back from the camera (one device-thread round trip) into
+    /// the store, and the panels from it.
     pub fn refresh_camera(&mut self) {
-        match self.rig.camera.features() {
-            Ok(reports) => {
-                let mut rows = Vec::new();
-                for r in reports.into_iter().filter(|r| r.effective.present) {
-                    let mode = self.rig.camera.get_mode(r.feature).ok();
-                    rows.push(CameraRow {
-                        feature: r.feature,
-                        info: r.effective,
-                        claimed: r.claimed,
-                        raw: r.raw,
-                        absolute: r.absolute,
-                        mode,
-                        quirk: r.quirk,
-                        error: None,
-                    });
-                }
-                self.state.camera_rows = rows;
-                self.state.camera_selected = self
-                    .state
-                    .camera_selected
-                    .min(self.state.camera_rows.len().saturating_sub(1));
-            }
-            Err(e) => self.state.error(format!("camera features: {e}")),
+        if let Err(e) = self.rig.camera.read_back_all() {
+            self.state.error(format!("camera features: {e}"));
         }
-        self.update_exposure();
+        self.sync_from_store();
     }
 
-    /// Reads one feature back into its row.
-    fn refresh_row(&mut self, index: usize) {
-        let Some(feature) = self.state.camera_rows.get(index).map(|r| r.feature) else {
+    /// Redraws the panels' device values from the device-state store when it changed: the
+    /// panels never keep a setting of their own, whoever changed it (a key, the wizard, a
+    /// profile, a reconnect).
+    pub fn sync_from_store(&mut self) {
+        let revision = self.rig.store.revision();
+        if self.synced_revision == Some(revision) {
             return;
-        };
-        let raw = self.rig.camera.get_raw(feature).ok();
-        let has_abs = self.state.camera_rows[index].info.absolute.is_some();
-        let absolute = if has_abs {
-            self.rig.camera.get_absolute(feature).ok()
-        } else {
-            None
-        };
-        let mode = self.rig.camera.get_mode(feature).ok();
-        let row = &mut self.state.camera_rows[index];
-        row.raw = raw;
-        row.absolute = absolute;
-        row.mode = mode;
+        }
+        self.synced_revision = Some(revision);
+        let snap = self.rig.store.snapshot();
+        let errors: std::collections::HashMap<Feature, String> = self
+            .state
+            .camera_rows
+            .iter()
+            .filter_map(|r| r.error.clone().map(|e| (r.feature, e)))
+            .collect();
+        self.state.camera_rows = snap
+            .features
+            .iter()
+            .map(|f| CameraRow {
+                feature: f.feature,
+                info: f.info,
+                claimed: f.claimed,
+                raw: f.raw,
+                absolute: f.absolute,
+                mode: f.mode,
+                quirk: f.quirk.clone(),
+                error: errors.get(&f.feature).cloned(),
+            })
+            .collect();
+        self.state.camera_selected = self
+            .state
+            .camera_selected
+            .min(self.state.camera_rows.len().saturating_sub(1));
+        match snap.light.levels {
+            Some(l) => self.state.light.levels = l,
+            None => {
+                self.state.light.error =
+                    Some("levels unknown until the controller reports".into())
+            }
+        }
+        if snap.light.status.is_some() {
+            self.state.light.status = snap.light.status;
+        }
+        self.state.settings_profile = snap.profile.clone();
         self.update_exposure();
     }
 
@@ -540,6 +548,8 @@ impl App {
     }
 
     fn step_selected(&mut self, direction: i64, coarse: bool) {
+        // A step goes from what the device has now, whoever set it last.
+        self.sync_from_store();
         match self.state.focus {
             Focus::Camera => {
                 let i = self.state.camera_selected;
@@ -584,8 +594,11 @@ impl App {
     }
 
     fn feature_result(&mut self, index: usize, result: Result<(), String>, what: &str) {
-        self.refresh_row(index);
-        let row = &mut self.state.camera_rows[index];
+        // The handle read the feature back after the call; the row shows that.
+        self.sync_from_store();
+        let Some(row) = self.state.camera_rows.get_mut(index) else {
+            return;
+        };
         match result {
             Ok(()) => {
                 row.error = None;
@@ -628,36 +641,24 @@ impl App {
                 let Some(row) = self.state.camera_rows.get(i).cloned() else {
                     return;
                 };
-                let Ok(v) = typed.trim().parse::<f64>() else {
-                    self.state.error(format!("`{typed}` is not a number"));
-                    return;
+                // One meaning for a typed value everywhere (`5` is 5 ms, `raw:5`, `6dB`), and
+                // range errors in the unit typed: `device::camera::units`.
+                let setting = crate::device::camera::TypedValue::parse(typed)
+                    .and_then(|v| v.resolve(row.feature, &row.info));
+                let result = match setting {
+                    Ok(crate::device::camera::Setting::Absolute(abs)) => self
+                        .rig
+                        .camera
+                        .set_absolute(row.feature, abs)
+                        .map_err(|e| e.to_string()),
+                    Ok(crate::device::camera::Setting::Raw(raw)) => self
+                        .rig
+                        .camera
+                        .set_raw(row.feature, raw)
+                        .map_err(|e| e.to_string()),
+                    Err(e) => Err(e.to_string()),
                 };
-                let result = match row.info.absolute {
-                    Some(r) => {
-                        // Typed in the unit shown: shutter in milliseconds.
-                        let abs = if r.unit == crate::device::camera::Unit::Seconds {
-                            v / 1e3
-                        } else {
-                            v
-                        };
-                        self.rig.camera.set_absolute(row.feature, abs)
-                    }
-                    None if v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64 => {
-                        self.rig.camera.set_raw(row.feature, v as u32)
-                    }
-                    None => {
-                        self.state.error(format!(
-                            "{}: raw values are whole numbers, got {typed}",
-                            row.feature
-                        ));
-                        return;
-                    }
-                };
-                self.feature_result(
-                    i,
-                    result.map_err(|e| e.to_string()),
-                    &format!("{} = {typed}", row.feature),
-                );
+                self.feature_result(i, result, &format!("{} = {typed}", row.feature));
             }
             Focus::Light => {
                 let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
@@ -718,14 +719,14 @@ impl App {
                 Err(e) => self.state.light.error = Some(e.to_string()),
             }
         }
-        match self.rig.light.get() {
-            Ok(l) => self.state.light.levels = l,
-            Err(e) => self.state.light.error = Some(e.to_string()),
+        // The tracked controller publishes both replies to the store.
+        if let Err(e) = self.rig.light.get() {
+            self.state.light.error = Some(e.to_string());
         }
-        match self.rig.light.status() {
-            Ok(s) => self.state.light.status = Some(s),
-            Err(e) => self.state.light.error = Some(e.to_string()),
+        if let Err(e) = self.rig.light.status() {
+            self.state.light.error = Some(e.to_string());
         }
+        self.sync_from_store();
     }
 
     // ---- engine -----------------------------------------------------------------------------
@@ -742,6 +743,7 @@ impl App {
             overlay.tick(&mut host);
             self.overlay = Some(overlay);
         }
+        self.sync_from_store();
         while let Ok(ev) = self.rig.camera.events().try_recv() {
             use crate::device::camera::CameraEvent;
             match ev {
@@ -825,10 +827,12 @@ impl App {
             .is_none_or(|t| now.duration_since(t) >= LIGHT_POLL)
         {
             self.last_light_poll = Some(now);
-            if let Ok(s) = self.rig.light.status() {
-                self.state.light.status = Some(s);
+            // Also what feeds the controller's watchdog while the console runs.
+            if let Err(e) = self.rig.light.status() {
+                self.state.light.error = Some(e.to_string());
             }
         }
+        self.sync_from_store();
     }
 
     /// Tells the engine the preview panel's size (in cells) when it or the zoom changed.
@@ -854,12 +858,13 @@ impl App {
 
     // ---- saving -----------------------------------------------------------------------------
 
-    /// The settings in force, for `settings.toml`.
+    /// The settings in force, for `settings.toml`: what the device-state store holds (the
+    /// devices' read-backs), never a panel's copy.
     pub fn settings(&self) -> SessionSettings {
         let id = self.rig.camera.identity();
-        let features = self
-            .state
-            .camera_rows
+        let snap = self.rig.store.snapshot();
+        let features = snap
+            .features
             .iter()
             .map(|r| {
                 (
@@ -877,17 +882,16 @@ impl App {
                 )
             })
             .collect();
-        let levels = self
-            .state
+        let levels = snap
             .light
             .levels
-            .iter()
-            .map(|(s, l)| (s.name().to_string(), l))
-            .collect();
+            .map(|l| l.iter().map(|(s, l)| (s.name().to_string(), l)).collect())
+            .unwrap_or_default();
         let exposure = self.state.exposure_s;
         SessionSettings {
             saved: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
             devices: self.state.devices.clone(),
+            profile: snap.profile.clone(),
             scanner: ScannerSettings {
                 px_per_mm: self.rig.px_per_mm,
                 dpi: self.rig.px_per_mm * 25.4,
@@ -949,16 +953,47 @@ impl App {
                 })?;
         match &export.session {
             Some(dir) => {
-                super::session::save_session_into(dir, &export.canvas, &export.poses, &settings)
+                let saved = super::session::save_session_into(
+                    dir,
+                    &export.canvas,
+                    &export.poses,
+                    &settings,
+                )?;
+                // Finished only now that its files are written: a failed save leaves the scan
+                // session unfinished, and the next start offers to restore it.
+                crate::session::mark_finished(dir).map_err(|e| ConsoleError::Io {
+                    path: dir.clone(),
+                    message: e.to_string(),
+                })?;
+                Ok(saved)
             }
             None => save_session(&self.sessions, &export.canvas, &export.poses, &settings),
         }
     }
 
-    /// Stops the engine and capture.
+    /// After SIGINT / SIGTERM / SIGHUP: saves an unsaved mosaic (there is no one to ask).
+    pub fn save_on_signal(&mut self, signal: i32) {
+        if self.state.unsaved {
+            tracing::info!(signal, "saving the unsaved mosaic before exiting");
+            let _ = self.save();
+        }
+    }
+
+    /// Stops the engine and capture (the engine writes the final checkpoint and finishes the
+    /// open session) and sets the lights to their safe levels. Safe to call twice.
     pub fn shutdown(&mut self) {
         if let Some(engine) = self.engine.take() {
             engine.stop(&mut self.rig);
+        }
+        if !self.lights_safe {
+            match self.rig.make_lights_safe() {
+                Ok(()) => {
+                    self.lights_safe = true;
+                    tracing::info!("lights set to their safe levels");
+                }
+                // The watchdog still takes them there once the host stops talking.
+                Err(e) => tracing::error!("setting the lights safe: {e}"),
+            }
         }
     }
 }

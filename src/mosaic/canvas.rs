@@ -42,7 +42,12 @@ pub enum CanvasError {
     #[error("frame footprint reaches mosaic coordinate {coord}, beyond the canvas extent of +-{cap} px (pose {pose:?})")]
     OutOfExtent { coord: f64, cap: i64, pose: Pose },
     #[error("tile key ({x}, {y}) is outside the canvas extent of +-{cap} px for {size}-px tiles")]
-    TileKey { x: i64, y: i64, size: usize, cap: i64 },
+    TileKey {
+        x: i64,
+        y: i64,
+        size: usize,
+        cap: i64,
+    },
     #[error("tile store: {0}")]
     Store(#[from] TileStoreError),
 }
@@ -402,7 +407,12 @@ impl Canvas {
 
     /// Every tile key, resident or spilled, sorted (row by row).
     pub fn tile_keys(&self) -> Vec<TileKey> {
-        let mut keys: Vec<TileKey> = self.tiles.keys().chain(self.spilled.iter()).copied().collect();
+        let mut keys: Vec<TileKey> = self
+            .tiles
+            .keys()
+            .chain(self.spilled.iter())
+            .copied()
+            .collect();
         keys.sort_unstable_by_key(|&(x, y)| (y, x));
         keys
     }
@@ -589,7 +599,9 @@ impl Canvas {
     pub fn pixel(&self, x: i64, y: i64) -> Option<[u8; 3]> {
         let (key, lx, ly) = self.locate(x, y);
         let i = ly * self.size + lx;
-        let at = |t: &Tile| (t.covered[i] != 0).then(|| [t.rgb[3 * i], t.rgb[3 * i + 1], t.rgb[3 * i + 2]]);
+        let at = |t: &Tile| {
+            (t.covered[i] != 0).then(|| [t.rgb[3 * i], t.rgb[3 * i + 1], t.rgb[3 * i + 2]])
+        };
         if let Some(r) = self.tiles.get(&key) {
             return at(&r.tile);
         }
@@ -726,7 +738,13 @@ impl Canvas {
                     }
                 }
             }
-            self.tiles.insert(key, Resident { tile: t, used: clock });
+            self.tiles.insert(
+                key,
+                Resident {
+                    tile: t,
+                    used: clock,
+                },
+            );
         }
         let r = self.tiles.get_mut(&key).expect("inserted above");
         r.used = clock;
@@ -1076,9 +1094,8 @@ impl Canvas {
                     &r.tile
                 } else if self.spilled.contains(&key) && (r1 - r0) * 8 < self.size {
                     // A few rows of a spilled tile (a zoomed-out view): read just those rows.
-                    let (row_rgb, row_cov) = rows.get_or_insert_with(|| {
-                        (vec![0u8; 3 * self.size], vec![0u8; self.size])
-                    });
+                    let (row_rgb, row_cov) = rows
+                        .get_or_insert_with(|| (vec![0u8; 3 * self.size], vec![0u8; self.size]));
                     let mut loaded = None;
                     for oy in r0..r1 {
                         let ly = (ys[oy] & mask) as usize;

@@ -5,7 +5,8 @@
 //! With journalling on ([`EngineCommand::Journal`]), every scan is a crash-safe
 //! [`crate::session::ScanSession`]: opened in a new folder when the first frame is mosaicked,
 //! each processed frame's pose journalled, the changed tiles checkpointed every few seconds,
-//! finished on [`EngineCommand::ExportFinishing`], [`EngineCommand::Reset`] and stop. The engine
+//! closed on [`EngineCommand::ExportFinishing`] (the save marks it finished once its files are
+//! written), finished on [`EngineCommand::Reset`] and stop. The engine
 //! thread only copies the changed tiles ([`TileBatch::take_dirty`]); a writer thread per session
 //! does the file work (journal appends, fsyncs, tile files, the manifest's rename), so neither the
 //! console nor the engine waits for the disk.
@@ -275,7 +276,7 @@ impl Worker {
             EngineCommand::Resume => self.paused = false,
             EngineCommand::Reset => {
                 // The session keeps what was scanned before the reset, finished.
-                self.finish_session();
+                self.finish_session(true);
                 self.engine.reset();
                 self.poses.clear();
                 self.last_sequence = None;
@@ -294,7 +295,8 @@ impl Worker {
             }
             EngineCommand::ExportFinishing(reply) => {
                 let session = self.session_dir();
-                self.finish_session();
+                // The save marks it finished once the saved files are on disk.
+                self.finish_session(false);
                 let _ = reply.send(MosaicExport {
                     canvas: self.engine.canvas().clone(),
                     poses: self.poses.clone(),
@@ -467,7 +469,9 @@ enum SessionStart {
 enum WriterMsg {
     Row(JournalRow),
     Checkpoint(TileBatch),
-    Finish(TileBatch),
+    /// The last checkpoint; `true`: also the `finished` marker (false for a save, which marks
+    /// the session itself once its files are written).
+    Finish(TileBatch, bool),
 }
 
 /// The engine's side of an open session: the writer thread and when to checkpoint next.
@@ -559,9 +563,14 @@ fn session_writer(
                 }
                 Err(e) => fail("checkpoint", &e),
             },
-            WriterMsg::Finish(batch) => {
+            WriterMsg::Finish(batch, mark) => {
                 let dir = session.dir().to_path_buf();
-                match session.finish_batch(&batch) {
+                let done = if mark {
+                    session.finish_batch(&batch)
+                } else {
+                    session.close_batch(&batch)
+                };
+                match done {
                     Ok(_) => {
                         stats.checkpoints.fetch_add(1, Ordering::Relaxed);
                         tracing::info!(dir = %dir.display(), "scan session finished");
@@ -679,8 +688,9 @@ impl Worker {
         let _ = open.tx.send(WriterMsg::Checkpoint(batch));
     }
 
-    /// Finishes the open session (last checkpoint, `finished` marker) on its writer thread.
-    fn finish_session(&mut self) {
+    /// Finishes the open session (last checkpoint, and the `finished` marker if `mark`) on its
+    /// writer thread.
+    fn finish_session(&mut self, mark: bool) {
         let Some(journal) = self.journal.as_mut() else {
             return;
         };
@@ -691,7 +701,7 @@ impl Worker {
             TileBatch::mark_all_dirty(self.engine.canvas_mut());
         }
         let batch = TileBatch::take_dirty(self.engine.canvas_mut());
-        let _ = open.tx.send(WriterMsg::Finish(batch));
+        let _ = open.tx.send(WriterMsg::Finish(batch, mark));
         if let Some(t) = open.thread.take() {
             journal.finishing.push(t);
         }
@@ -701,7 +711,7 @@ impl Worker {
     /// Finishes the open session and waits for every writer: on stop and when journalling is
     /// turned off, so that the last checkpoint is on disk when the engine is gone.
     fn close_journal(&mut self) {
-        self.finish_session();
+        self.finish_session(true);
         if let Some(journal) = self.journal.take() {
             for t in journal.finishing {
                 if t.join().is_err() {
@@ -917,8 +927,13 @@ mod tests {
         drop(tx);
         h.stop();
         let first = crate::session::recover(&dir).unwrap();
-        assert!(first.finished);
+        assert!(
+            !first.finished,
+            "closed by the export, finished only by a save that succeeded"
+        );
         assert_eq!(first.poses.len(), 18);
+        crate::session::mark_finished(&dir).unwrap();
+        assert!(crate::session::recover(&dir).unwrap().finished);
         let second = crate::session::recover(&second).unwrap();
         assert!(
             second.finished,
@@ -965,19 +980,36 @@ mod tests {
 
     #[test]
     fn slow_engine_drops_and_counts_frames() {
-        let (tx, h) = handle(2);
-        h.send(EngineCommand::Pause);
-        let sent = frames(40, 1);
-        for f in sent {
+        // An engine that has fallen behind: 40 frames reach a queue of 2 before the engine takes
+        // any (it starts after them). Capture never waits: the 38 oldest are dropped, and counted.
+        let (tx, rx) = drop_oldest(2);
+        let sent = frames(46, 1);
+        for f in sent[..40].iter().cloned() {
             tx.send(f);
         }
-        let dropped = tx.dropped();
-        drop(tx);
-        // At most the queue's capacity waits; everything else was dropped or consumed, never queued.
-        assert!(dropped <= 40);
-        h.send(EngineCommand::Resume);
+        assert_eq!(tx.dropped(), 38);
+        let engine = Engine::new(EngineConfig::default(), 160, 120).unwrap();
+        let pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
+        let h = EngineHandle::spawn(engine, pipeline, rx);
+        wait_reports(&h, 2);
+        // Capture skips frames 40-44 (lost before the queue, say on the bus): the engine counts
+        // the gap in the sequence numbers as missing.
+        tx.send(sent[45].clone());
+        wait_reports(&h, 1);
         let export = h.export(Duration::from_secs(30)).expect("export");
-        assert!(export.poses.len() as u64 <= 40 - dropped);
+        let sequences: Vec<u64> = export.poses.iter().map(|p| p.0).collect();
+        assert_eq!(
+            sequences,
+            [38, 39, 45],
+            "the newest frames are the ones mosaicked"
+        );
+        let processed = h.stats.frames_processed.load(Ordering::Relaxed);
+        let missing = h.stats.frames_missing.load(Ordering::Relaxed);
+        assert_eq!((processed, missing), (3, 5));
+        // Every frame capture numbered is accounted for: dropped, missing or mosaicked.
+        assert_eq!(tx.dropped() + missing + processed, 46);
+        assert_eq!(h.stats.frames_lost.load(Ordering::Relaxed), 0);
+        drop(tx);
         h.stop();
     }
 

@@ -30,7 +30,9 @@ pub enum OutputError {
     Empty,
     #[error("{path}: unknown mosaic format {extension:?} (use .png, .tif or .tiff)")]
     Format { path: PathBuf, extension: String },
-    #[error("{path}: a {width}x{height} mosaic is larger than {format} allows here ({cap} px a side)")]
+    #[error(
+        "{path}: a {width}x{height} mosaic is larger than {format} allows here ({cap} px a side)"
+    )]
     TooLarge {
         path: PathBuf,
         format: &'static str,

@@ -62,7 +62,8 @@ pub fn encode_png<W: Write>(
         while y < h {
             // Bands follow the canvas' tile rows, so that each tile is read once.
             let gy = b.min_y + y as i64;
-            let to_edge = (canvas.tile_size() as i64 - gy.rem_euclid(canvas.tile_size() as i64)) as usize;
+            let to_edge =
+                (canvas.tile_size() as i64 - gy.rem_euclid(canvas.tile_size() as i64)) as usize;
             let n = rows.min(h - y).min(to_edge);
             canvas
                 .read_rgba((b.min_x, gy), w, n, &mut band, &mut scratch)
@@ -82,4 +83,55 @@ pub fn encode_png<W: Write>(
         writer.finish().map_err(encode)?;
     }
     Ok((w as u32, h as u32))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::Pose;
+    use crate::mosaic::config::BlendMode;
+    use crate::output::OutputError;
+
+    #[test]
+    fn png_carries_dpi_and_coverage() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("m.png");
+        let mut c = Canvas::new(16);
+        assert!(matches!(
+            save_png(&c, &path, Some(18.0)),
+            Err(OutputError::Empty)
+        ));
+        let frame = vec![100u8; 20 * 10 * 3];
+        c.paste(&frame, 20, 10, Pose::ORIGIN, BlendMode::Overwrite, 0);
+        c.paste(
+            &frame,
+            20,
+            10,
+            Pose::new(30.0, 0.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
+        let (w, h) = save_png(&c, &path, Some(18.0)).unwrap();
+        assert_eq!((w, h), (50, 10));
+        let decoder = png::Decoder::new(std::fs::File::open(&path).unwrap());
+        let reader = decoder.read_info().unwrap();
+        let dims = reader.info().pixel_dims.unwrap();
+        assert_eq!(dims.xppu, 18000);
+        assert!(matches!(dims.unit, png::Unit::Meter));
+        // 18 px/mm is 457.2 DPI.
+        assert!((dims.xppu as f64 * 0.0254 - 457.2).abs() < 0.01);
+        let img = image::open(&path).unwrap().to_rgba8();
+        assert_eq!(img.get_pixel(0, 0)[3], 255);
+        assert_eq!(
+            img.get_pixel(25, 5)[3],
+            0,
+            "gap between frames is transparent"
+        );
+        let left: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+    }
 }

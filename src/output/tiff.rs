@@ -283,7 +283,10 @@ impl<'a, W: Write + Seek> TiffWriter<'a, W> {
         {
             return Err(OutputError::Encode {
                 path: self.path.clone(),
-                message: format!("pyramid level {k} got {} of {} rows", lv.rows_done, lv.height),
+                message: format!(
+                    "pyramid level {k} got {} of {} rows",
+                    lv.rows_done, lv.height
+                ),
             });
         }
         // Out-of-line values first: per level, its tile tables; once, the software name.
@@ -292,9 +295,17 @@ impl<'a, W: Write + Seek> TiffWriter<'a, W> {
         let mut tables = Vec::with_capacity(self.levels.len());
         for k in 0..self.levels.len() {
             self.align()?;
-            let bytes: Vec<u8> = self.levels[k].offsets.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let bytes: Vec<u8> = self.levels[k]
+                .offsets
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
             let offs = self.write(&bytes)?;
-            let bytes: Vec<u8> = self.levels[k].counts.iter().flat_map(|v| v.to_le_bytes()).collect();
+            let bytes: Vec<u8> = self.levels[k]
+                .counts
+                .iter()
+                .flat_map(|v| v.to_le_bytes())
+                .collect();
             let counts = self.write(&bytes)?;
             tables.push((offs, counts));
         }
@@ -383,7 +394,11 @@ fn inline_u32(v: &[u32]) -> [u8; 8] {
 
 /// `v` as a TIFF rational: numerator and denominator.
 fn rational(v: f64) -> [u32; 2] {
-    let den = if v * 10_000.0 < u32::MAX as f64 { 10_000 } else { 1 };
+    let den = if v * 10_000.0 < u32::MAX as f64 {
+        10_000
+    } else {
+        1
+    };
     [(v * den as f64).round().min(u32::MAX as f64) as u32, den]
 }
 

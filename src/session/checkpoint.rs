@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::fsio::AtomicFile;
 use crate::geometry::Pose;
 use crate::mosaic::canvas::Tile;
 use crate::mosaic::Canvas;
@@ -53,7 +54,7 @@ impl Checkpoint {
     /// Reads `checkpoint.toml`; `None` when the session has none yet.
     pub fn load(dir: &Path) -> Result<Option<Self>, SessionError> {
         let path = dir.join(CHECKPOINT_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        let text = match super::recover::read_bounded(&path, super::recover::MAX_MANIFEST_BYTES) {
             Ok(t) => t,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(SessionError::io(&path, e)),
@@ -119,6 +120,11 @@ pub fn encode_tile(key: (i64, i64), generation: u64, size: usize, tile: &Tile) -
     out
 }
 
+/// Bytes of the file of a tile of side `size`.
+pub fn tile_file_len(size: usize) -> usize {
+    HEADER_LEN + 4 * size * size
+}
+
 /// Decodes a tile file written for tile `key` of side `size`.
 pub fn decode_tile(
     bytes: &[u8],
@@ -166,22 +172,6 @@ pub fn decode_tile(
         covered: covered.to_vec(),
         dirty: false,
     })
-}
-
-/// Writes `bytes` to `path` through `path.partial`, fsyncs it, renames it into place and fsyncs
-/// the folder so the rename itself survives a power cut.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
-        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))?;
-    sync_dir(path.parent().unwrap_or(Path::new(".")));
-    Ok(())
 }
 
 fn sync_dir(dir: &Path) {
@@ -351,7 +341,7 @@ fn write_tiles<'a>(
     };
     let path = dir.join(CHECKPOINT_FILE);
     let text = toml::to_string(&manifest).map_err(|e| SessionError::io(&path, e))?;
-    write_atomic(&path, text.as_bytes())?;
+    crate::fsio::write_atomic(&path, text.as_bytes())?;
     // Committed: the files the manifest no longer names are garbage.
     for (key, g) in &old {
         if files.get(key) != Some(g) {
@@ -370,17 +360,13 @@ fn write_tiles<'a>(
     ))
 }
 
-/// As [`write_atomic`], leaving the folder fsync to the caller (once for many tiles).
+/// A tile file through [`crate::fsio`], leaving the folder fsync to the caller (once for many
+/// tiles).
 fn write_atomic_nosync_dir(path: &Path, bytes: &[u8]) -> Result<(), SessionError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = PathBuf::from(tmp);
-    {
-        let mut f = std::fs::File::create(&tmp).map_err(|e| SessionError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| SessionError::io(&tmp, e))?;
-        f.sync_data().map_err(|e| SessionError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| SessionError::io(path, e))
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes).map_err(|e| SessionError::io(path, e))?;
+    f.commit_no_dir_sync()?;
+    Ok(())
 }
 
 #[cfg(test)]
@@ -412,5 +398,52 @@ mod tests {
         let e = decode_tile(&bytes, key, 32, p).unwrap_err();
         assert!(e.to_string().contains("tile side"), "{e}");
         assert!(decode_tile(b"garbage", key, 16, p).is_err());
+    }
+
+    fn sample_tile() -> ((i64, i64), Vec<u8>, Tile) {
+        let mut c = Canvas::new(16);
+        let frame: Vec<u8> = (0..20 * 10 * 3).map(|i| (i * 7 % 253) as u8).collect();
+        c.paste(
+            &frame,
+            20,
+            10,
+            Pose::new(3.0, 2.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
+        let (&key, tile) = c.tiles().next().unwrap();
+        (key, encode_tile(key, 3, 16, tile), tile.clone())
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig {
+            cases: 256,
+            rng_algorithm: proptest::test_runner::RngAlgorithm::ChaCha,
+            ..Default::default()
+        })]
+
+        /// Any bytes: an error or a tile of the right size, never a panic.
+        #[test]
+        fn any_bytes_decode_or_are_refused(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..2000)) {
+            if let Ok(t) = decode_tile(&bytes, (0, 0), 16, Path::new("t")) {
+                proptest::prop_assert_eq!((t.rgb.len(), t.covered.len()), (768, 256));
+            }
+        }
+
+        /// A valid tile file with one flipped bit is refused, or (a bit of the generation
+        /// field, which names the file and is not checked) decodes to the same pixels.
+        #[test]
+        fn a_flipped_bit_is_caught(at in 0usize..(HEADER_LEN + 4 * 256), bit in 0u8..8) {
+            let (key, mut bytes, tile) = sample_tile();
+            bytes[at] ^= 1 << bit;
+            match decode_tile(&bytes, key, 16, Path::new("t")) {
+                Err(_) => {}
+                Ok(t) => {
+                    proptest::prop_assert!((28..36).contains(&at), "flip at {} accepted", at);
+                    proptest::prop_assert_eq!(t.rgb, tile.rgb);
+                    proptest::prop_assert_eq!(t.covered, tile.covered);
+                }
+            }
+        }
     }
 }

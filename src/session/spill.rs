@@ -5,7 +5,8 @@
 //! byte, padding) followed by the tile's RGB and coverage planes. Slots are reused after a tile is
 //! paged back in. The file is scratch, not an output: it is only ever read by the process that
 //! wrote it (checkpoints are what survives a crash), so it is written in place rather than through
-//! a temporary, and removed when the store is dropped. Its size is bounded before it grows: slot
+//! a temporary, and removed when the store is dropped or, through [`crate::fsio`]'s list of
+//! temporaries, by the SIGINT/SIGTERM handler. Its size is bounded before it grows: slot
 //! numbers and byte offsets are checked arithmetic against [`MAX_SPILL_BYTES`].
 
 use std::collections::HashMap;
@@ -68,6 +69,8 @@ impl SpillFile {
             .create_new(true)
             .open(&path)
             .map_err(|e| io(&path, "creating", e))?;
+        // Removed on drop; listed so that a SIGINT/SIGTERM handler removes it as well.
+        crate::fsio::register_scratch(&path);
         let record = (HEADER + 4 * tile_size * tile_size) as u64;
         Ok(SpillFile {
             path,
@@ -227,7 +230,11 @@ impl TileStore for SpillFile {
             return Err(TileStoreError::Damaged {
                 x: key.0,
                 y: key.1,
-                message: format!("row {ly} into buffers of {} + {} bytes", rgb.len(), covered.len()),
+                message: format!(
+                    "row {ly} into buffers of {} + {} bytes",
+                    rgb.len(),
+                    covered.len()
+                ),
             });
         }
         let off = self.offset(slot)?;
@@ -274,6 +281,7 @@ impl TileStore for SpillFile {
 impl Drop for SpillFile {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.path);
+        crate::fsio::forget_scratch(&self.path);
     }
 }
 

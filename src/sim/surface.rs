@@ -6,6 +6,7 @@
 //! per texel), so texel centres sit at `(i + 0.5) s`. At scale 1 and an integer pose the camera's pixel
 //! centres land exactly on texel centres.
 
+use crate::imaging::interp::catmull_rom;
 use std::path::Path;
 
 use rand::{Rng, SeedableRng};
@@ -135,13 +136,22 @@ impl Surface {
     /// 18 px/mm): paper fibre noise at several scales, lines of text-like glyphs, a colour halftone
     /// picture and coloured headings. Deterministic from `seed`.
     pub fn builtin(seed: u64) -> Self {
-        Self::generate(seed, 4096, 3072, true)
+        Self::generate(seed, 4096, 3072, Print::Full)
+    }
+
+    /// A generated printed text page of 3000x4000 texels at scale 1 (about 166x222 mm at
+    /// 18 px/mm, the scanner's own resolution): paper fibre noise and two columns of text-like
+    /// glyph rows, with the odd coloured heading, and no pictures. It stands in for a scanned
+    /// page of a real document, whose licence would have to ship with the tests. Deterministic
+    /// from `seed`.
+    pub fn printed_page(seed: u64) -> Self {
+        Self::generate(seed, 3000, 4000, Print::Text)
     }
 
     /// A plain white target (a stack of paper): nearly uniform, with faint fibre texture, for
     /// calibration. 2048x2048 texels at scale 1; mirrored beyond.
     pub fn white_paper(seed: u64) -> Self {
-        Self::generate(seed, 2048, 2048, false)
+        Self::generate(seed, 2048, 2048, Print::Blank)
     }
 
     /// Width and height in texels.
@@ -457,7 +467,8 @@ impl Surface {
         (k0, k1)
     }
 
-    fn generate(seed: u64, width: u32, height: u32, printed: bool) -> Self {
+    fn generate(seed: u64, width: u32, height: u32, print: Print) -> Self {
+        let printed = print != Print::Blank;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0b5e_55ed_5eed_cafe);
         let (w, h) = (width as usize, height as usize);
         let n = w * h;
@@ -480,14 +491,27 @@ impl Surface {
             planes[1][i] = base[1] * l;
             planes[2][i] = base[2] * l * (1.0 - tint[i]);
         }
-        if printed {
+        if print == Print::Full {
             print_halftone(&mut planes, w, h, &mut rng);
+        }
+        if printed {
             print_text(&mut planes, w, h, &mut rng);
         }
         // Values are in 0..1 by construction; the clamp in the conversion guards the noise tails.
         Surface::from_linear_planes(width, height, planes, 1.0)
             .unwrap_or_else(|_| unreachable!("generated planes have the declared size"))
     }
+}
+
+/// What a generated surface has printed on its paper.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Print {
+    /// Nothing: a white target.
+    Blank,
+    /// Text only: a printed page.
+    Text,
+    /// Halftone pictures and text.
+    Full,
 }
 
 fn check_scale(scale: f64) -> Result<(), SimError> {
@@ -876,19 +900,6 @@ unsafe fn sample_interior_avx2(plane: &[u16], stride: usize, u: f64, v: f64) -> 
     let d = _mm_mul_ps(col, wx);
     let pairs = _mm_add_ps(d, _mm_movehdup_ps(d));
     _mm_cvtss_f32(_mm_add_ss(pairs, _mm_movehl_ps(pairs, pairs)))
-}
-
-/// Catmull-Rom (Keys a = -0.5) weights of the four taps at -1, 0, 1, 2 for fraction `t`.
-#[inline]
-pub(crate) fn catmull_rom(t: f32) -> [f32; 4] {
-    let t2 = t * t;
-    let t3 = t2 * t;
-    [
-        -0.5 * t3 + t2 - 0.5 * t,
-        1.5 * t3 - 2.5 * t2 + 1.0,
-        -1.5 * t3 + 2.0 * t2 + 0.5 * t,
-        0.5 * t3 - 0.5 * t2,
-    ]
 }
 
 fn srgb_to_linear(v: f32) -> f32 {
@@ -1372,23 +1383,6 @@ mod tests {
     }
 
     #[test]
-    fn catmull_rom_weights_partition_unity_and_interpolate() {
-        for i in 0..=10 {
-            let t = i as f32 / 10.0;
-            let w = catmull_rom(t);
-            assert!((w.iter().sum::<f32>() - 1.0).abs() < 1e-6);
-            // Reproduces a linear ramp exactly: sum w_k (k - 1) = t.
-            let lin: f32 = w
-                .iter()
-                .enumerate()
-                .map(|(k, wk)| wk * (k as f32 - 1.0))
-                .sum();
-            assert!((lin - t).abs() < 1e-6);
-        }
-        assert_eq!(catmull_rom(0.0), [0.0, 1.0, 0.0, 0.0]);
-    }
-
-    #[test]
     fn mirror_reflects_with_edge_repeat() {
         let got: Vec<usize> = (-3..7).map(|i| mirror(i, 3)).collect();
         assert_eq!(got, vec![2, 1, 0, 0, 1, 2, 2, 1, 0, 0]);
@@ -1410,9 +1404,9 @@ mod tests {
 
     #[test]
     fn builtin_is_deterministic_textured_and_in_range() {
-        let a = Surface::generate(7, 512, 384, true);
-        let b = Surface::generate(7, 512, 384, true);
-        let c = Surface::generate(8, 512, 384, true);
+        let a = Surface::generate(7, 512, 384, Print::Full);
+        let b = Surface::generate(7, 512, 384, Print::Full);
+        let c = Surface::generate(8, 512, 384, Print::Full);
         assert_eq!(a.values(1), b.values(1));
         assert_ne!(a.values(1), c.values(1));
         let g = a.values(1);
@@ -1424,7 +1418,7 @@ mod tests {
             "printed surface must have contrast, sd {}",
             var.sqrt()
         );
-        let white = Surface::generate(7, 256, 256, false);
+        let white = Surface::generate(7, 256, 256, Print::Blank);
         let g = white.values(1);
         let mean = g.iter().sum::<f32>() / g.len() as f32;
         let sd = (g.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / g.len() as f32).sqrt();
