@@ -13,17 +13,24 @@ cd "$(dirname "$0")/.."
 #   libdc1394-dev    the iidc backend (--features iidc)
 #   libclang-dev     bindgen, for the v4l backend's bindings (--features v4l)
 #   pkg-config       finds the libraries above
-PACKAGES=(tmux aravis-tools libaravis-dev libusb-1.0-0-dev libdc1394-dev libclang-dev pkg-config)
+#   libtiff-tools    tiffinfo: libtiff decodes every tile of the BigTIFF export (export_tiff_tools)
+#   openslide-tools  OpenSlide opens the export as a generic-tiff pyramid and reads a region back
+#   python3-tifffile tifffile (for /usr/bin/python3) sees one series with every pyramid level;
+#                    without its recommends (matplotlib): numpy is all it needs
+PACKAGES=(tmux aravis-tools libaravis-dev libusb-1.0-0-dev libdc1394-dev libclang-dev pkg-config
+  libtiff-tools openslide-tools)
+NO_RECOMMENDS=(python3-tifffile)
 
 if [ "${BRUSHCAM_NO_APT:-0}" = 1 ]; then
-  echo "test.sh: BRUSHCAM_NO_APT=1: installing nothing; the tests need: ${PACKAGES[*]}"
+  echo "test.sh: BRUSHCAM_NO_APT=1: installing nothing; the tests need: ${PACKAGES[*]} ${NO_RECOMMENDS[*]}"
 elif [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
-  echo "test.sh: apt-get install ${PACKAGES[*]} (on Debian 12 about 50 packages with dependencies, 74 MB download, 431 MB on disk); set BRUSHCAM_NO_APT=1 to install nothing"
+  echo "test.sh: apt-get install ${PACKAGES[*]} ${NO_RECOMMENDS[*]} (on Debian 12 about 50 packages with dependencies, 74 MB download, 431 MB on disk, measured before the TIFF readers were added: libtiff-tools and openslide-tools bring 5 packages, python3-tifffile numpy); set BRUSHCAM_NO_APT=1 to install nothing"
   export DEBIAN_FRONTEND=noninteractive
   apt-get update -qq
   apt-get install -y -qq "${PACKAGES[@]}" >/dev/null
+  apt-get install -y -qq --no-install-recommends "${NO_RECOMMENDS[@]}" >/dev/null
 else
-  echo "test.sh: not root or no apt-get: installing nothing; the tests need: ${PACKAGES[*]}"
+  echo "test.sh: not root or no apt-get: installing nothing; the tests need: ${PACKAGES[*]} ${NO_RECOMMENDS[*]}"
 fi
 
 # Default features: the Rust toolchain only. One build in the test profile (every target,

@@ -37,6 +37,17 @@ fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
     PENDING.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Lists `path`, a scratch file this process made and removes itself when done with it (the
+/// canvas' tile spill file), with the temporaries, so that a signal handler removes it too.
+pub fn register_scratch(path: &Path) {
+    pending().push(path.to_path_buf());
+}
+
+/// Takes `path` off the list of [`register_scratch`] (it has been removed).
+pub fn forget_scratch(path: &Path) {
+    pending().retain(|p| p != path);
+}
+
 /// Removes every temporary still being written (for a signal handler before exit). Returns how
 /// many were removed.
 pub fn remove_pending_temporaries() -> usize {

@@ -1,5 +1,6 @@
-//! `brushcam mosaic`: the engine over a recorded sequence folder, writing the mosaic PNG and the
-//! pose CSV, with a progress bar and a summary (and accuracy figures when the folder has truth).
+//! `brushcam mosaic`: the engine over a recorded sequence folder, writing the mosaic (streamed
+//! tile by tile: PNG, or tiled pyramidal BigTIFF for .tif/.tiff) and the pose CSV, with a progress
+//! bar and a summary (and accuracy figures when the folder has truth).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -10,7 +11,7 @@ use brushcam::fsio;
 use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
 use brushcam::mosaic::refine::{RefineConfig, Refiner};
-use brushcam::mosaic::{export, metrics, Engine, EngineConfig, TrackStatus};
+use brushcam::mosaic::{metrics, Engine, EngineConfig, TrackStatus};
 use brushcam::scanner::scan::FnSink;
 use brushcam::scanner::{ScanStep, Scanned, ScannerError, StepOutcome};
 use brushcam::sequence::pose_csv::{self, PoseStatus};
@@ -24,7 +25,7 @@ pub struct MosaicArgs {
     /// Pose CSV to write (frame,x,y,theta,status).
     #[arg(long)]
     poses: PathBuf,
-    /// Mosaic PNG to write.
+    /// Mosaic file to write: `.png` (streaming PNG) or `.tif`/`.tiff` (tiled pyramidal BigTIFF).
     #[arg(long)]
     output: PathBuf,
     /// Engine config (TOML); defaults to the built-in values of configs/engine.toml.
@@ -87,8 +88,10 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             e => e.into(),
         },
     )?;
+    // The mosaic's format comes from its extension (.png, .tif, .tiff): a wrong one fails now.
+    brushcam::output::MosaicFormat::from_path(&args.output)?;
     let mut poses_file = fsio::AtomicFile::create(&args.poses)?;
-    let mut png_file = fsio::AtomicFile::create(&args.output)?;
+    let mut mosaic_file = fsio::AtomicFile::create(&args.output)?;
     let config = match (&args.config, &args.preset) {
         (Some(_), Some(_)) => bail!("give either --config or --preset, not both"),
         (Some(p), None) => EngineConfig::load(p)?,
@@ -128,6 +131,14 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     let truth = seq.truth()?;
     // The one scan step every front-end uses: gaps, pipeline, engine, counters.
     let mut step = ScanStep::new(engine, pipeline);
+    // Cold tiles spill beside the output (a scratch file, removed at exit): bounded memory.
+    let spill_dir = match args.output.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let budget = brushcam::session::spill::DEFAULT_RESIDENT_BYTES;
+    brushcam::session::spill::spill_to(step.engine_mut().canvas_mut(), spill_dir, budget)
+        .with_context(|| format!("creating a tile spill file in {}", spill_dir.display()))?;
 
     println!(
         "mosaicking {} frames of {}",
@@ -225,7 +236,19 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         bail!("{}: the sequence has no frames", args.input.display());
     }
     let refined = match refiner.as_mut() {
-        Some(r) => Some(refine_run(r, &seq, step.pipeline_mut(), &config, &track)?),
+        Some(r) => {
+            // Only the re-rendered mosaic is written: the run's tiles go first, so that the two
+            // canvases' resident budgets are never held together.
+            step.engine_mut().canvas_mut().clear();
+            Some(refine_run(
+                r,
+                &seq,
+                step.pipeline_mut(),
+                &config,
+                &track,
+                spill_dir,
+            )?)
+        }
         None => None,
     };
     if let Some((refined_track, _)) = &refined {
@@ -237,9 +260,9 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     // Both files are written and fsynced before either is put in place.
     std::io::Write::write_all(&mut poses_file, pose_csv::format(&rows).as_bytes())
         .with_context(|| format!("writing {}", args.poses.display()))?;
-    let (mw, mh) = export::encode_png(canvas, &mut png_file, info.px_per_mm)
+    let (mw, mh) = brushcam::output::encode_mosaic(canvas, &mut mosaic_file, info.px_per_mm)
         .with_context(|| format!("writing {}", args.output.display()))?;
-    fsio::commit_all(vec![png_file, poses_file])?;
+    fsio::commit_all(vec![mosaic_file, poses_file])?;
     let frames = rows.len();
     println!(
         "{frames} frames ({corrupt} corrupt, skipped), {lost} lost, {doubtful} pasted at a doubtful pose; engine {:.1} frames/s ({:.2} ms/frame), wall {:.1} s",
@@ -419,6 +442,7 @@ fn refine_run(
     pipeline: &mut FramePipeline,
     config: &EngineConfig,
     track: &[(Pose, TrackStatus)],
+    spill_dir: &Path,
 ) -> anyhow::Result<(Vec<(Pose, TrackStatus)>, brushcam::mosaic::Canvas)> {
     let t0 = Instant::now();
     let refinement = refiner
@@ -435,6 +459,10 @@ fn refine_run(
     let info = seq.info();
     let mosaic = &config.mosaic;
     let mut canvas = brushcam::mosaic::Canvas::new(mosaic.tile_size);
+    // The re-rendered mosaic is as large as the run's: its cold tiles spill too.
+    let budget = brushcam::session::spill::DEFAULT_RESIDENT_BYTES;
+    brushcam::session::spill::spill_to(&mut canvas, spill_dir, budget)
+        .with_context(|| format!("creating a tile spill file in {}", spill_dir.display()))?;
     let mut since_paste = 0u32;
     for (k, frame) in seq.frames().enumerate() {
         let Some(&(pose, status)) = refined.get(k) else {

@@ -231,6 +231,11 @@ impl Journal {
                             .to_string(),
                         source: self.options.source.clone(),
                     };
+                    // Cold tiles go to the session folder, so memory stays bounded at any size.
+                    let budget = crate::session::spill::DEFAULT_RESIDENT_BYTES;
+                    if let Err(e) = crate::session::spill::spill_to(canvas, &dir, budget) {
+                        tracing::warn!(error = %e, "no spill file: all tiles stay in memory");
+                    }
                     // A new session holds the whole mosaic, not only what changes from now on.
                     TileBatch::mark_all_dirty(canvas);
                     self.open = Some(OpenSession::spawn(

@@ -917,7 +917,7 @@ impl Runner {
                     message: e.to_string(),
                 })?;
                 let px = self.rig.as_ref().map(|r| r.px_per_mm);
-                let (w, h) = crate::mosaic::export::save_png(canvas, &dir.join("mosaic.png"), px)
+                let (w, h) = crate::output::save_mosaic(canvas, &dir.join("mosaic.png"), px)
                     .map_err(|e| ScriptError::Io {
                     path: dir.join("mosaic.png"),
                     message: e.to_string(),

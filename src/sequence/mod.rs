@@ -173,6 +173,14 @@ impl SequenceInfo {
                 raw.width, raw.height
             )));
         }
+        // Bounded before anything is sized from it (frame buffers, the engine's pyramids).
+        let cap = crate::mosaic::canvas::MAX_FRAME_SIDE;
+        if raw.width > cap || raw.height > cap {
+            return Err(bad(format!(
+                "frame size {}x{} is larger than {cap} px a side",
+                raw.width, raw.height
+            )));
+        }
         if !(raw.fps.is_finite() && raw.fps > 0.0) {
             return Err(bad(format!("fps {} must be a positive number", raw.fps)));
         }
@@ -680,6 +688,14 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("fps"), "{e}");
+        // A frame size nothing could allocate is refused from the header, by its numbers.
+        let e = SequenceInfo::parse(
+            "width = 100000\nheight = 4\nfps = 30.0\npixel_format = \"gray8\"\n",
+            p,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("100000x4") && e.contains("16384"), "{e}");
     }
 
     #[test]

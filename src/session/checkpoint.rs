@@ -192,20 +192,42 @@ pub struct TileBatch {
     pub changed: BTreeMap<(i64, i64), Tile>,
 }
 
+/// Most bytes of tile copies in one [`TileBatch`] (256 tiles of 256 px): with one batch being
+/// written while the next is taken, checkpoints hold at most twice this.
+pub const MAX_BATCH_BYTES: usize = 64 << 20;
+
 impl TileBatch {
     /// Copies the dirty tiles of `canvas` and marks them clean: the copy is what the next
     /// checkpoint writes. A memory copy of the changed tiles only, so the engine thread is held
-    /// up for microseconds, not for the disk.
+    /// up for microseconds, not for the disk; at most [`MAX_BATCH_BYTES`] of them (see
+    /// [`TileBatch::take_dirty_at_most`]).
     pub fn take_dirty(canvas: &mut Canvas) -> TileBatch {
+        Self::take_dirty_at_most(canvas, MAX_BATCH_BYTES)
+    }
+
+    /// [`TileBatch::take_dirty`] with a cap of `max_bytes` of tile copies: the dirty tiles past
+    /// it stay dirty for the next batch, so that a canvas made dirty whole (a new session over a
+    /// restored mosaic of any size, a failed checkpoint) is copied a batch at a time, not into
+    /// memory at once. Until they are written such tiles keep their previous file (or, new, are
+    /// left out of the manifest for a checkpoint or two).
+    pub fn take_dirty_at_most(canvas: &mut Canvas, max_bytes: usize) -> TileBatch {
         let tile_size = canvas.tile_size();
-        let mut keys = Vec::with_capacity(canvas.tile_count());
+        let tile_bytes = 4 * tile_size * tile_size;
+        // Every key, spilled tiles' too (a key left out would drop its tile from the manifest).
+        let keys = canvas.tile_keys();
         let mut changed = BTreeMap::new();
-        for (&key, tile) in canvas.tiles_mut() {
-            keys.push(key);
-            if tile.dirty {
+        let mut bytes = 0usize;
+        // Only dirty tiles are visited: spilled clean ones stay on disk.
+        let visited = canvas.for_each_dirty_tile_mut(|key, tile| {
+            if bytes + tile_bytes <= max_bytes.max(tile_bytes) {
+                bytes += tile_bytes;
                 tile.dirty = false;
                 changed.insert(key, tile.clone());
             }
+        });
+        if let Err(e) = visited {
+            // Such a tile keeps its previous checkpoint file, if any.
+            tracing::error!(error = %e, "checkpoint misses spilled tiles that cannot be read");
         }
         TileBatch {
             tile_size,
@@ -217,8 +239,8 @@ impl TileBatch {
     /// Marks every tile of `canvas` dirty, so that the next batch copies all of them (a new
     /// session, or a checkpoint that failed to be written).
     pub fn mark_all_dirty(canvas: &mut Canvas) {
-        for (_, tile) in canvas.tiles_mut() {
-            tile.dirty = true;
+        if let Err(e) = canvas.for_each_tile_mut(|_, tile| tile.dirty = true) {
+            tracing::error!(error = %e, "cannot mark spilled tiles dirty");
         }
     }
 }
@@ -231,6 +253,15 @@ pub(crate) fn write_checkpoint(
     frames: u64,
     last: Option<(u64, Pose)>,
 ) -> Result<CheckpointStats, SessionError> {
+    if canvas.spilled_count() > 0 {
+        // Spilled tiles have no reference to lend: copy the dirty ones off, as the live path does.
+        let batch = TileBatch::take_dirty(canvas);
+        let stats = write_batch(dir, &batch, checkpoint, frames, last);
+        if stats.is_err() {
+            TileBatch::mark_all_dirty(canvas);
+        }
+        return stats;
+    }
     let old: BTreeSet<(i64, i64)> = checkpoint.tiles.iter().map(|&[x, y, _]| (x, y)).collect();
     let tiles = canvas
         .tiles()

@@ -21,10 +21,12 @@ use super::{
     RECOVERED_DIR, TILES_DIR,
 };
 
-/// Farthest a recovered tile may reach from the scan's origin, pixels, on each axis (0.9 m at
-/// the scanner's 18 px/mm): the mosaic image of the tiles' bounding box is then at most
-/// 32768 x 32768 pixels, whatever a damaged manifest names.
-pub const MAX_EXTENT_PX: i64 = 1 << 14;
+/// Farthest a recovered tile may reach from the scan's origin, pixels, on each axis (7.3 m at
+/// the scanner's 18 px/mm; a 1 m scan started in a corner reaches 18,000): the mosaic image of
+/// the tiles' bounding box is then at most the BigTIFF writer's 262,144 px a side, whatever a
+/// damaged manifest names. Memory does not follow the extent: the recovered canvas spills to the
+/// session folder and the mosaic is written tile by tile.
+pub const MAX_EXTENT_PX: i64 = 1 << 17;
 
 /// Largest `session.toml` or `checkpoint.toml` read (a manifest lists about 20 bytes a tile).
 pub(crate) const MAX_MANIFEST_BYTES: u64 = 64 << 20;
@@ -118,11 +120,14 @@ pub fn load_info(dir: &Path) -> Result<SessionInfo, SessionError> {
         path: path.clone(),
     })?;
     let valid_tile = info.tile_size.is_power_of_two() && (16..=4096).contains(&info.tile_size);
-    if !valid_tile || info.frame_width == 0 || info.frame_height == 0 {
+    let cap = crate::mosaic::canvas::MAX_FRAME_SIDE;
+    let valid_frame =
+        (1..=cap).contains(&info.frame_width) && (1..=cap).contains(&info.frame_height);
+    if !valid_tile || !valid_frame {
         return Err(SessionError::BadManifest {
             path,
             message: format!(
-                "tile_size {} (a power of two in 16..=4096) or frame size {}x{} is invalid",
+                "tile_size {} (a power of two in 16..=4096) or frame size {}x{} (1 to {cap} px a side) is invalid",
                 info.tile_size, info.frame_width, info.frame_height
             ),
         });
@@ -210,6 +215,14 @@ pub fn recover(dir: &Path) -> Result<Recovered, SessionError> {
     };
     let size = info.tile_size as usize;
     let mut canvas = Canvas::new(info.tile_size);
+    if tiles.len() > canvas.tiles_for_bytes(super::spill::DEFAULT_RESIDENT_BYTES) {
+        // More tiles than a scan keeps in memory: the cold ones go to a scratch spill file in
+        // the session folder (removed with the canvas), as during the scan.
+        let budget = super::spill::DEFAULT_RESIDENT_BYTES;
+        if let Err(e) = super::spill::spill_to(&mut canvas, dir, budget) {
+            tracing::warn!(dir = %dir.display(), error = %e, "no spill file: every recovered tile stays in memory");
+        }
+    }
     for &[x, y, g] in &tiles {
         let path = tile_path(dir, (x, y), g.max(0) as u64);
         match read_tile(&path, (x, y), size) {
@@ -276,7 +289,8 @@ pub fn write_recovered(r: &Recovered) -> Result<RecoveredFiles, SessionError> {
     let mosaic = out.join("mosaic.png");
     let size = if r.canvas.bounds().is_some() {
         Some(
-            crate::mosaic::export::save_png(&r.canvas, &mosaic, r.info.px_per_mm)
+            // Streamed tile by tile: a recovered mosaic of any size is never assembled whole.
+            crate::output::save_mosaic(&r.canvas, &mosaic, r.info.px_per_mm)
                 .map_err(|e| SessionError::io(&mosaic, e))?,
         )
     } else {
