@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use brushcam::calibration::workflow::{max_exposure_s, Phase};
 use brushcam::calibration::{
-    CalibrationCamera, CalibrationProfile, DirectCamera, Step, Workflow, WorkflowOptions,
+    CalibrationProfile, DirectCamera, Step, Workflow, WorkflowOptions,
 };
 use brushcam::device::camera::mock::controller_lights;
 use brushcam::device::camera::{CameraProfile, Feature, MockCamera, MockControl, MockSpec};
