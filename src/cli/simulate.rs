@@ -26,6 +26,12 @@ pub enum PathKind {
     Rotate,
     /// Figure-eight, for the webcam (600 frames).
     Figure8,
+    /// Held still for 10 frames, then straight on at --max-speed px/frame from one frame to the
+    /// next: a start from standstill (60 frames).
+    Start,
+    /// 8 px/frame, a burst to --max-speed px/frame within 3 frames, held 6 frames, and back
+    /// (52 frames).
+    Burst,
 }
 
 #[derive(clap::Args)]
@@ -223,6 +229,19 @@ fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> V
                 ..d
             })
         }
+        PathKind::Start => {
+            let frames = args.frames.unwrap_or(60).max(11);
+            path::straight_run(&path::StraightRun {
+                centre,
+                seed,
+                ..path::StraightRun::from_standstill(10, args.max_speed, frames - 10)
+            })
+        }
+        PathKind::Burst => path::straight_run(&path::StraightRun {
+            centre,
+            seed,
+            ..path::StraightRun::burst(8.0, args.max_speed, 3, 6, 15, 25)
+        }),
         PathKind::Figure8 => {
             let d = path::FigureEight::default();
             let k = camera.width as f64 / 320.0;

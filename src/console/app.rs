@@ -768,6 +768,9 @@ impl App {
                 if report.pasted {
                     self.state.unsaved = true;
                 }
+                if report.relocalised {
+                    self.state.telemetry.relocalised_at = Some(report.index);
+                }
                 self.state.telemetry.report = Some(report);
             }
             if let Some(snap) = engine.take_snapshot() {

@@ -75,11 +75,27 @@ pub struct Telemetry {
     pub speed: Option<SpeedReading>,
     /// Engine time of the last frame, microseconds.
     pub last_frame_us: u64,
+    /// Index of the last frame that found the map again after the track was lost.
+    pub relocalised_at: Option<u64>,
 }
 
 impl Telemetry {
     pub fn status(&self) -> Option<TrackStatus> {
         self.report.as_ref().map(|r| r.status)
+    }
+
+    /// Frames the status line says RELOCALISED after the map was found again (1 s at 30 fr/s).
+    pub const RELOCALISED_SHOWN: u64 = 30;
+
+    /// Whether the track was found again within the last [`Self::RELOCALISED_SHOWN`] frames
+    /// and is still held.
+    pub fn recently_relocalised(&self) -> bool {
+        match (&self.report, self.relocalised_at) {
+            (Some(r), Some(at)) => {
+                r.status.is_tracked() && r.index >= at && r.index - at < Self::RELOCALISED_SHOWN
+            }
+            _ => false,
+        }
     }
 
     pub fn times(&self) -> StageTimes {

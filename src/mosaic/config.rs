@@ -15,6 +15,7 @@ pub struct EngineConfig {
     /// `thesis` (the thesis' point trackers and RANSAC, frame to frame).
     pub method: Method,
     pub keyframes: KeyframeConfig,
+    pub relocalise: RelocaliseConfig,
     pub direct: super::direct::DirectConfig,
     pub corners: CornerConfig,
     pub tracker: TrackerConfig,
@@ -58,6 +59,12 @@ pub struct KeyframeConfig {
     /// holding accumulates nothing: a slow creep shows up once it passes the threshold, and the
     /// mosaic stays still while the hand does.
     pub still_threshold: f64,
+    /// A new keyframe is also registered against up to this many older keyframes (at least
+    /// `loop_min_age` frames old) that it overlaps, and its pose is the point-weighted mean of
+    /// all its registrations (0: only the current keyframe's).
+    pub cross_links: u32,
+    /// Least overlap of such an older keyframe with the new one.
+    pub cross_overlap: f32,
 }
 
 impl Default for KeyframeConfig {
@@ -71,6 +78,53 @@ impl Default for KeyframeConfig {
             loop_overlap: 0.6,
             max_stored: 400,
             still_threshold: 0.02,
+            cross_links: 0,
+            cross_overlap: 0.15,
+        }
+    }
+}
+
+/// Acquisition and relocalisation of the `keyframe` method (see [`super::relocalise`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RelocaliseConfig {
+    /// When the motion prediction is unknown (start from standstill, after a loss) or the
+    /// registration from it fails, retry from the phase-correlation peaks of the keyframe's and
+    /// the frame's thumbnails before declaring the track lost.
+    pub acquire: bool,
+    /// While lost, search stored keyframes for the frame (false: stay lost until a reset).
+    pub enabled: bool,
+    /// Keyframes nearest the last good pose tried on every lost frame.
+    pub near: u32,
+    /// Further keyframes tried per lost frame, in turn over all stored ones: a full search of
+    /// `n` keyframes spans `ceil(n / per_frame)` frames.
+    pub per_frame: u32,
+    /// Fine registrations per lost frame at most (the strongest phase-correlation peaks).
+    pub confirm: u32,
+    /// A phase-correlation peak weaker than this is no candidate (1 = identical thumbnails).
+    pub min_peak: f32,
+    /// A relocalisation is accepted only when the fine registration's RMS residual is at most
+    /// this (gray levels; stricter than `keyframes.max_rms`, so a wrong match is not accepted)...
+    pub max_rms: f32,
+    /// ...and at least this fraction of the keyframe's points lands in the frame.
+    pub min_inside: f32,
+    /// A tracked frame whose registration residual exceeds this (gray levels) is doubtful: not
+    /// pasted, no keyframe taken from it, and looked for in the map as a lost frame is.
+    pub doubtful_rms: f32,
+}
+
+impl Default for RelocaliseConfig {
+    fn default() -> Self {
+        RelocaliseConfig {
+            acquire: true,
+            enabled: true,
+            near: 4,
+            per_frame: 12,
+            confirm: 2,
+            min_peak: 0.03,
+            max_rms: 14.0,
+            min_inside: 0.3,
+            doubtful_rms: 16.0,
         }
     }
 }
@@ -216,6 +270,7 @@ impl Default for EngineConfig {
         EngineConfig {
             method: Method::Keyframe,
             keyframes: KeyframeConfig::default(),
+            relocalise: RelocaliseConfig::default(),
             direct: super::direct::DirectConfig::default(),
             corners: CornerConfig::default(),
             tracker: TrackerConfig::default(),
@@ -383,10 +438,43 @@ impl EngineConfig {
             ),
         )?;
         check(
+            k.cross_links <= 64 && (0.05..=1.0).contains(&k.cross_overlap),
+            format!(
+                "keyframes.cross_links = {} must be at most 64 and keyframes.cross_overlap = {} within 0.05..=1",
+                k.cross_links, k.cross_overlap
+            ),
+        )?;
+        check(
             k.still_threshold.is_finite() && (0.0..=1.0).contains(&k.still_threshold),
             format!(
                 "keyframes.still_threshold = {} must be within 0..=1 pixel",
                 k.still_threshold
+            ),
+        )?;
+        let rl = &self.relocalise;
+        check(
+            rl.per_frame <= 1000 && rl.near <= 100 && (1..=16).contains(&rl.confirm),
+            format!(
+                "relocalise.near = {}, per_frame = {} and confirm = {} must be within 0..=100, 0..=1000 and 1..=16",
+                rl.near, rl.per_frame, rl.confirm
+            ),
+        )?;
+        check(
+            rl.min_peak.is_finite() && (0.0..1.0).contains(&rl.min_peak),
+            format!("relocalise.min_peak = {} must be within 0..1", rl.min_peak),
+        )?;
+        check(
+            rl.max_rms.is_finite() && rl.max_rms > 0.0 && rl.doubtful_rms.is_finite() && rl.doubtful_rms > 0.0,
+            format!(
+                "relocalise.max_rms = {} and relocalise.doubtful_rms = {} must be positive",
+                rl.max_rms, rl.doubtful_rms
+            ),
+        )?;
+        check(
+            (0.01..=1.0).contains(&rl.min_inside),
+            format!(
+                "relocalise.min_inside = {} must be within 0.01..=1",
+                rl.min_inside
             ),
         )?;
         check(

@@ -95,6 +95,10 @@ pub struct Alignment {
     pub motion: Rigid2,
     /// RMS photometric residual at level 0 over the points inside, gray levels.
     pub rms: f32,
+    /// Fraction of those points whose residual is within three Huber thresholds (the ones that
+    /// agree: a frame half on blank paper has half its points outside), and their RMS residual.
+    pub agreeing: f32,
+    pub agreeing_rms: f32,
     /// Fraction of the level-0 points that landed inside the frame.
     pub inside: f32,
     /// Level-0 points used.
@@ -300,6 +304,8 @@ impl Aligner {
                 result = Some(Alignment {
                     motion: m,
                     rms: stats.rms,
+                    agreeing: stats.agreeing as f32 / stats.used.max(1) as f32,
+                    agreeing_rms: stats.agreeing_rms,
                     inside: stats.used as f32 / kl.points.len().max(1) as f32,
                     points: stats.used,
                     iterations: total_iter,
@@ -371,6 +377,8 @@ impl Aligner {
         let mut h = Matrix3::<f64>::zeros();
         let mut b = Vector3::<f64>::zeros();
         let mut sum_r2 = 0f64;
+        let (mut agree_r2, mut agreeing) = (0f64, 0u32);
+        let agree = 3.0 * huber;
         // Accumulate in f32 blocks for speed, flushed to f64 to keep precision.
         let mut hf = [0f32; 6];
         let mut bf = [0f32; 3];
@@ -378,6 +386,10 @@ impl Aligner {
             let p = &kl.points[k as usize];
             let r = (v - offset) * inv_gain - p.value;
             sum_r2 += (r * r) as f64;
+            if r.abs() <= agree {
+                agree_r2 += (r * r) as f64;
+                agreeing += 1;
+            }
             let w = if r.abs() <= huber {
                 1.0
             } else {
@@ -407,6 +419,8 @@ impl Aligner {
             Rigid2::new(dp[0], dp[1], dp[2]),
             StepStats {
                 rms: (sum_r2 / nf).sqrt() as f32,
+                agreeing,
+                agreeing_rms: (agree_r2 / agreeing.max(1) as f64).sqrt() as f32,
                 used: n as u32,
                 gain,
                 offset,
@@ -435,6 +449,8 @@ fn flush(h: &mut Matrix3<f64>, b: &mut Vector3<f64>, hf: &mut [f32; 6], bf: &mut
 #[derive(Debug, Clone, Copy)]
 struct StepStats {
     rms: f32,
+    agreeing: u32,
+    agreeing_rms: f32,
     used: u32,
     gain: f32,
     offset: f32,

@@ -94,6 +94,14 @@ pub struct FrameReport {
     pub keyframe: Option<u32>,
     pub new_keyframe: bool,
     pub loop_correction: Option<f64>,
+    /// Keyframe method: this frame found the map again after the track was lost (or doubtful);
+    /// its pose comes from the relocalisation search.
+    pub relocalised: bool,
+    /// The registration's quality made the pose doubtful (see `relocalise.doubtful_rms`): the
+    /// pose is reported, the frame is not pasted.
+    pub doubtful: bool,
+    /// Keyframes phase-correlated with this frame by the acquisition and relocalisation search.
+    pub correlated: u32,
     pub times: StageTimes,
 }
 
@@ -119,6 +127,9 @@ impl FrameReport {
             keyframe: None,
             new_keyframe: false,
             loop_correction: None,
+            relocalised: false,
+            doubtful: false,
+            correlated: 0,
             times: StageTimes::default(),
         }
     }
@@ -278,11 +289,15 @@ impl Engine {
                 frame_gap,
                 &self.config.direct,
                 &self.config.keyframes,
+                &self.config.relocalise,
             );
             report.times.track = t0.elapsed();
             report.keyframe = Some(step.keyframe);
             report.new_keyframe = step.new_keyframe;
             report.loop_correction = step.loop_correction;
+            report.relocalised = step.relocalised;
+            report.doubtful = step.doubtful;
+            report.correlated = step.correlated;
             report.motion = step.motion;
             if let Some(a) = step.alignment {
                 report.inliers = a.points;
@@ -293,6 +308,7 @@ impl Engine {
                 Some(p) => {
                     self.pose = p;
                     report.status = match step.alignment {
+                        _ if step.doubtful => TrackStatus::Weak,
                         Some(a) if a.inside < 2.0 * self.config.keyframes.min_inside => {
                             TrackStatus::Weak
                         }
@@ -418,7 +434,8 @@ impl Engine {
     }
 
     fn paste_if_tracked(&mut self, rgb: &[u8], first: bool, report: &mut FrameReport) {
-        if report.status.is_tracked() {
+        // A doubtful pose is reported but pasted nowhere: a misplaced frame would mark the mosaic.
+        if report.status.is_tracked() && !report.doubtful {
             self.tracked_since_paste += 1;
             if self.tracked_since_paste >= self.config.mosaic.paste_every || first {
                 let t3 = Instant::now();

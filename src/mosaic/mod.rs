@@ -15,6 +15,7 @@ pub mod metrics;
 pub mod pyramid;
 pub mod ransac;
 pub mod refine;
+pub mod relocalise;
 pub mod rigid;
 pub mod runner;
 pub mod sse;

@@ -17,7 +17,7 @@ pub mod surface;
 
 pub use camera::{CameraModel, LensDistortion};
 pub use render::{LinearRgb, Renderer};
-pub use scan::Scan;
+pub use scan::{Scan, SceneEvent};
 pub use sensor::{IlluminationField, LightLevels, SensorModel, SensorSettings};
 pub use surface::Surface;
 

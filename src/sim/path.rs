@@ -420,6 +420,82 @@ pub fn speed_ramp(p: &SpeedRamp) -> Vec<Pose> {
         .collect()
 }
 
+/// A straight run at a given speed for every frame: `speeds[k]` px/frame from frame `k` to `k + 1`
+/// (so `speeds` has one entry fewer than the poses). Starts from standstill (`0, 0, ..., 28`) and
+/// bursts of fast motion are built from it. The run is centred on `centre`; `wobble_px` of smooth
+/// sideways hand wobble.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StraightRun {
+    pub speeds: Vec<f64>,
+    /// Direction of motion in degrees (0 = +x).
+    pub direction_deg: f64,
+    pub wobble_px: f64,
+    pub centre: (f64, f64),
+    pub seed: u64,
+}
+
+impl StraightRun {
+    /// `still` frames at rest, then `moving` frames at `speed` px/frame from one frame to the next:
+    /// motion that starts at full speed, with no prediction to go by.
+    pub fn from_standstill(still: usize, speed: f64, moving: usize) -> Self {
+        let mut speeds = vec![0.0; still.saturating_sub(1)];
+        speeds.extend(std::iter::repeat_n(speed, moving));
+        StraightRun {
+            speeds,
+            direction_deg: 0.0,
+            wobble_px: 0.0,
+            centre: (2048.0, 1536.0),
+            seed: 5,
+        }
+    }
+
+    /// `cruise` px/frame, then a burst: up to `burst` px/frame within `ramp` frames, held for
+    /// `held` frames, and back down to `cruise`; `before` and `after` frames of cruising around it.
+    pub fn burst(cruise: f64, burst: f64, ramp: usize, held: usize, before: usize, after: usize) -> Self {
+        let ramp = ramp.max(1);
+        let mut speeds = vec![cruise; before];
+        let step = |i: usize| cruise + (burst - cruise) * (i + 1) as f64 / ramp as f64;
+        speeds.extend((0..ramp).map(step));
+        speeds.extend(std::iter::repeat_n(burst, held));
+        speeds.extend((0..ramp).rev().map(step));
+        speeds.extend(std::iter::repeat_n(cruise, after));
+        StraightRun {
+            speeds,
+            direction_deg: 0.0,
+            wobble_px: 2.0,
+            centre: (2048.0, 1536.0),
+            seed: 6,
+        }
+    }
+}
+
+pub fn straight_run(p: &StraightRun) -> Vec<Pose> {
+    let mut rng = ChaCha8Rng::seed_from_u64(p.seed);
+    let side = Wobble::new(&mut rng, 3, 40.0, 200.0);
+    let (s, c) = p.direction_deg.to_radians().sin_cos();
+    let mut along = Vec::with_capacity(p.speeds.len() + 1);
+    let mut pos = 0.0;
+    along.push(pos);
+    for v in &p.speeds {
+        pos += v;
+        along.push(pos);
+    }
+    let half = pos / 2.0;
+    along
+        .iter()
+        .enumerate()
+        .map(|(k, &a)| {
+            let a = a - half;
+            let off = p.wobble_px * side.at(k as f64);
+            Pose::new(
+                p.centre.0 + a * c - off * s,
+                p.centre.1 + a * s + off * c,
+                0.0,
+            )
+        })
+        .collect()
+}
+
 /// Rotation whose rate grows linearly from 0 to `max_rate_deg` per frame while the camera moves at
 /// `speed` px/frame along x.
 #[derive(Debug, Clone, PartialEq)]
@@ -574,6 +650,24 @@ mod tests {
         assert!((r[1].x - r[0].x - 2.0).abs() < 1e-12);
         let s = stationary(300, (10.0, 20.0));
         assert!(s.iter().all(|p| *p == Pose::new(10.0, 20.0, 0.0)));
+    }
+
+    #[test]
+    fn straight_runs_keep_their_speeds() {
+        let p = StraightRun::from_standstill(5, 28.0, 10);
+        let poses = straight_run(&p);
+        assert_eq!(poses.len(), 15);
+        let st = steps(&poses);
+        assert!(st[..4].iter().all(|&v| v == 0.0), "{st:?}");
+        assert!(st[4..].iter().all(|&v| (v - 28.0).abs() < 1e-9), "{st:?}");
+        let b = straight_run(&StraightRun {
+            wobble_px: 0.0,
+            ..StraightRun::burst(10.0, 150.0, 5, 4, 20, 20)
+        });
+        let st = steps(&b);
+        let max = st.iter().cloned().fold(0.0, f64::max);
+        assert!((max - 150.0).abs() < 1e-9 && (st[0] - 10.0).abs() < 1e-9);
+        assert_eq!(st.iter().filter(|&&v| v == 150.0).count(), 6);
     }
 
     #[test]

@@ -53,6 +53,8 @@ pub struct Renderer {
     /// One row of standard-normal noise samples and one row of 8-bit output (colour formats).
     noise_row: Vec<f32>,
     row8: Vec<u8>,
+    /// Defocus blur radius in camera pixels (0: in focus): a scanner lifted off the surface.
+    defocus_px: f64,
 }
 
 impl Renderer {
@@ -85,7 +87,18 @@ impl Renderer {
             rgb8: Vec::new(),
             noise_row: Vec::new(),
             row8: Vec::new(),
+            defocus_px: 0.0,
         }
+    }
+
+    /// Sets the defocus blur radius (camera pixels) of the following renders: a uniform disk, as
+    /// a lens sees the surface when the scanner is lifted off it. 0 (the default) is in focus.
+    pub fn set_defocus(&mut self, radius_px: f64) {
+        self.defocus_px = if radius_px.is_finite() {
+            radius_px.max(0.0)
+        } else {
+            0.0
+        };
     }
 
     pub fn camera(&self) -> &CameraModel {
@@ -338,6 +351,9 @@ impl Renderer {
     /// frame-to-frame motion times `exposure * fps`. One pose when the blur is under 0.25 px (a box
     /// that short changes nothing the 8-bit output can show), otherwise one every half pixel.
     fn blur_poses(&self, pose: Pose, previous: Option<Pose>, exposure_s: f64) -> Vec<Pose> {
+        if self.defocus_px >= 0.25 {
+            return defocus_poses(pose, self.defocus_px);
+        }
         let Some(prev) = previous else {
             return vec![pose];
         };
@@ -756,6 +772,20 @@ pub(crate) fn inverse_normal_cdf(p: f64) -> f64 {
         (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
             / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     }
+}
+
+/// Poses spread evenly over a disk of `radius` around `pose` (a golden-angle spiral): averaging
+/// the renders at them is a defocus blur. 32 samples at most, as for motion blur.
+fn defocus_poses(pose: Pose, radius: f64) -> Vec<Pose> {
+    let k = ((radius * radius).ceil() as usize).clamp(8, 32);
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..k)
+        .map(|i| {
+            let r = radius * ((i as f64 + 0.5) / k as f64).sqrt();
+            let (s, c) = (golden * i as f64).sin_cos();
+            Pose::new(pose.x + r * c, pose.y + r * s, pose.theta)
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -1,9 +1,25 @@
-//! A whole simulated scan: a renderer walked along a path, frame by frame, with the truth.
+//! A whole simulated scan: a renderer walked along a path, frame by frame, with the truth, and
+//! the scene events of a hand-held scan (the scanner lifted off the sheet and put down again).
+
+use std::ops::Range;
 
 use super::render::Renderer;
 use super::sensor::{LightLevels, SensorSettings};
 use crate::geometry::Pose;
 use crate::imaging::Frame;
+
+/// Something that happens to the scene over a range of frames of a scan.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SceneEvent {
+    /// The scanner is lifted off the surface: its own light falls to `light` times its level
+    /// (it spreads over a larger, farther area) and the surface is out of focus, a disk blur of
+    /// `defocus_px` camera pixels. The path's poses still say where it hovers.
+    Lift {
+        frames: Range<usize>,
+        light: f64,
+        defocus_px: f64,
+    },
+}
 
 /// Renders a path lazily: each item is a frame and its relative true pose (frame 0 = (0, 0, 0)).
 pub struct Scan {
@@ -14,6 +30,7 @@ pub struct Scan {
     lights: LightLevels,
     next: usize,
     motion_blur: bool,
+    events: Vec<SceneEvent>,
 }
 
 impl Scan {
@@ -33,7 +50,26 @@ impl Scan {
             lights,
             next: 0,
             motion_blur: true,
+            events: Vec::new(),
         }
+    }
+
+    /// Builder: adds a scene event.
+    pub fn with_event(mut self, event: SceneEvent) -> Self {
+        self.events.push(event);
+        self
+    }
+
+    /// The lift in force at frame `k`, as (light factor, defocus radius).
+    fn lift_at(&self, k: usize) -> Option<(f64, f64)> {
+        self.events.iter().find_map(|e| match e {
+            SceneEvent::Lift {
+                frames,
+                light,
+                defocus_px,
+            } if frames.contains(&k) => Some((*light, *defocus_px)),
+            _ => None,
+        })
     }
 
     /// Builder: turns motion blur off (on by default).
@@ -69,15 +105,25 @@ impl Iterator for Scan {
     fn next(&mut self) -> Option<Self::Item> {
         let k = self.next;
         let pose = *self.poses.get(k)?;
-        let previous = if self.motion_blur && k > 0 {
+        let lift = self.lift_at(k);
+        let previous = if self.motion_blur && k > 0 && lift.is_none() {
             Some(self.poses[k - 1])
         } else {
             None
         };
         self.next += 1;
-        let frame = self
-            .renderer
-            .render(pose, previous, &self.settings, &self.lights);
+        let (light, defocus) = lift.unwrap_or((1.0, 0.0));
+        let l = &self.lights;
+        let lights = LightLevels {
+            north: l.north * light,
+            east: l.east * light,
+            south: l.south * light,
+            west: l.west * light,
+            ring: l.ring * light,
+        };
+        self.renderer.set_defocus(defocus);
+        let frame = self.renderer.render(pose, previous, &self.settings, &lights);
+        self.renderer.set_defocus(0.0);
         Some((frame, self.truth[k]))
     }
 

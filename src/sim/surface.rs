@@ -144,6 +144,24 @@ impl Surface {
         Self::generate(seed, 2048, 2048, false)
     }
 
+    /// The surface with a blank vertical band from world x `x0` to `x1` (camera pixels): plain
+    /// paper of `reflectance` (0..=1), as the unprinted margin between two printed areas.
+    pub fn with_blank_band(mut self, x0: f64, x1: f64, reflectance: f32) -> Self {
+        let v = (reflectance.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16;
+        let i0 = (x0 / self.scale.0).floor().max(0.0) as usize;
+        let i1 = ((x1 / self.scale.0).ceil().max(0.0) as usize).min(self.width as usize);
+        for c in 0..3 {
+            let off = self.offsets[c];
+            for y in 0..self.height as usize {
+                let row = off + y * self.stride;
+                if i0 < i1 {
+                    self.data[row + i0..row + i1].fill(v);
+                }
+            }
+        }
+        self
+    }
+
     /// Width and height in texels.
     pub fn texels(&self) -> (u32, u32) {
         (self.width, self.height)

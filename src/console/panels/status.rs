@@ -54,11 +54,29 @@ pub fn status_lines(state: &ConsoleState) -> Vec<Line<'static>> {
     } else {
         Span::raw("")
     };
+    // Lost: the engine looks for the view in what is mapped; the operator helps by going back.
+    let hint = if t.status() == Some(TrackStatus::Lost) {
+        Span::styled(
+            " return to a scanned area",
+            Style::default().fg(Color::Red).add_modifier(Modifier::BOLD),
+        )
+    } else if t.recently_relocalised() {
+        Span::styled(
+            " RELOCALISED ",
+            Style::default()
+                .fg(Color::Black)
+                .bg(Color::Cyan)
+                .add_modifier(Modifier::BOLD),
+        )
+    } else {
+        Span::raw("")
+    };
     let mut lines = vec![
         Line::from(vec![
             run,
             Span::raw(" track "),
             track_span(t.status()),
+            hint,
             unsaved,
         ]),
         Line::raw(format!(
