@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::device::camera::Feature;
 use crate::device::light::{LightController, Segment, SegmentLevels};
+use crate::device::preset::{ApplyReport, DevicePreset, PresetCamera, PresetFeature};
 use crate::imaging::{FlatField, FlatFieldProfile};
 
 use super::device::CalibrationCamera;
@@ -254,19 +255,44 @@ impl CalibrationProfile {
         }
     }
 
-    /// Writes the profile to `path` (a `.toml` file, images beside it, or a folder that gets
-    /// [`PROFILE_FILE`]). Refuses to overwrite any existing profile or image.
-    pub fn save(&self, path: &Path) -> Result<PathBuf, CalibrationError> {
+    /// The files a profile saved to `path` consists of: its TOML file, its gain map and (with a
+    /// dark frame) its dark frame. A profile saved as `NAME.toml` names its images after it
+    /// (`NAME.gains.png`, `NAME.dark.png`), so several profiles can share a folder; one saved
+    /// into a folder has [`PROFILE_FILE`], `gains.png` and `dark.png`.
+    pub fn files(path: &Path, dark: bool) -> Vec<PathBuf> {
         let toml_path = Self::toml_path(path);
         let dir = toml_path.parent().unwrap_or(Path::new(".")).to_path_buf();
-        let mut taken = vec![toml_path.clone(), dir.join(&self.flat.gain_map)];
-        if self.flat.flat_field.dark().is_some() {
-            taken.push(dir.join(&self.flat.dark_frame));
+        let (gains, dark_name) = Self::image_names(&toml_path);
+        let mut files = vec![toml_path, dir.join(gains)];
+        if dark {
+            files.push(dir.join(dark_name));
         }
+        files
+    }
+
+    fn image_names(toml_path: &Path) -> (String, String) {
+        match toml_path.file_stem().and_then(|s| s.to_str()) {
+            Some(stem) if toml_path.file_name() != Some(std::ffi::OsStr::new(PROFILE_FILE)) => {
+                (format!("{stem}.gains.png"), format!("{stem}.dark.png"))
+            }
+            _ => (
+                crate::imaging::profile::DEFAULT_GAIN_MAP.to_string(),
+                crate::imaging::profile::DEFAULT_DARK_FRAME.to_string(),
+            ),
+        }
+    }
+
+    /// Writes the profile to `path` (a `.toml` file, images beside it, or a folder that gets
+    /// [`PROFILE_FILE`]); see [`CalibrationProfile::files`]. Refuses to overwrite any existing
+    /// profile or image.
+    pub fn save(&self, path: &Path) -> Result<PathBuf, CalibrationError> {
+        let toml_path = Self::toml_path(path);
+        let taken = Self::files(path, self.flat.flat_field.dark().is_some());
         if let Some(p) = taken.iter().find(|p| p.exists()) {
             return Err(CalibrationError::Exists { path: p.clone() });
         }
         let mut flat = self.flat.clone();
+        (flat.gain_map, flat.dark_frame) = Self::image_names(&toml_path);
         let table = |v: &dyn erased::Ser| -> Result<toml::Value, CalibrationError> {
             v.to_value()
                 .map_err(|e| profile_error(&toml_path, format!("cannot encode: {e}")))
@@ -399,39 +425,46 @@ impl CalibrationProfile {
         Ok(out)
     }
 
-    /// Puts the camera and lights back as they were calibrated (every settable feature's raw
-    /// value, every segment's level). Returns one line per change; a feature that refuses is
-    /// reported, not fatal. The caller hands [`CalibrationProfile::flat_field`] to the engine.
-    pub fn apply(
-        &self,
-        cam: &mut dyn CalibrationCamera,
-        light: &mut dyn LightController,
-    ) -> Result<Vec<String>, CalibrationError> {
-        let mut lines = Vec::new();
-        for (name, v) in &self.settings {
-            let (Some(feature), Some(raw), true) = (Feature::from_name(name), v.raw, v.settable)
-            else {
-                continue;
-            };
-            match cam.set_raw(feature, raw) {
-                Ok(()) => lines.push(format!("{name} = raw {raw}")),
-                Err(e) => lines.push(format!("{name}: {e}")),
-            }
-        }
+    /// The profile's camera settings (every settable feature's raw value, in manual mode) and
+    /// light levels as a settings preset named `name`.
+    pub fn preset(&self, name: impl Into<String>) -> DevicePreset {
+        let features = self
+            .settings
+            .iter()
+            .filter(|(n, v)| v.settable && v.raw.is_some() && Feature::from_name(n).is_some())
+            .map(|(n, v)| {
+                (
+                    n.clone(),
+                    PresetFeature {
+                        raw: v.raw,
+                        absolute: v.absolute,
+                        mode: "manual".into(),
+                    },
+                )
+            })
+            .collect();
         let mut levels = SegmentLevels::OFF;
         for s in Segment::ALL {
             levels[s] = self.lights.levels.get(s.name()).copied().unwrap_or(0);
         }
-        light.set_all(levels)?;
-        lines.push(format!(
-            "lights N{} E{} S{} W{} R{}",
-            levels[Segment::North],
-            levels[Segment::East],
-            levels[Segment::South],
-            levels[Segment::West],
-            levels[Segment::Ring]
-        ));
-        Ok(lines)
+        DevicePreset {
+            name: name.into(),
+            features,
+            light: Some(levels),
+        }
+    }
+
+    /// Puts the camera and lights back as they were calibrated: shutter, gain, white balance,
+    /// gamma and every other settable feature the profile recorded, and every segment's level,
+    /// each judged by the devices' read-back. Returns what was applied and what the camera or
+    /// controller refused; nothing is fatal. The caller hands [`CalibrationProfile::flat_field`]
+    /// to the engine.
+    pub fn apply(
+        &self,
+        cam: &mut dyn PresetCamera,
+        light: &mut dyn LightController,
+    ) -> ApplyReport {
+        self.preset("calibration profile").apply(cam, Some(light))
     }
 }
 

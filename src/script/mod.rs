@@ -17,7 +17,7 @@ pub mod run;
 use std::path::PathBuf;
 
 pub use parse::{load, parse, Command, ParseError, Script, Step};
-pub use run::{RunOptions, Runner, ScriptReport, StepOutcome, StepStatus};
+pub use run::{fresh_run_dir, RunOptions, Runner, ScriptReport, StepOutcome, StepStatus};
 
 /// Errors of running a script step; each names the device, file or value involved.
 #[derive(Debug, thiserror::Error)]
@@ -51,6 +51,12 @@ pub enum ScriptError {
     /// The camera produced no frame in time.
     #[error("no frame from the camera within {seconds} s")]
     NoFrame { seconds: f64 },
+    /// A typed feature value does not fit the feature (unit, range), in the unit typed.
+    #[error(transparent)]
+    Value(crate::device::camera::ValueError),
+    /// The run was told to stop (SIGINT, SIGTERM) during the step.
+    #[error("interrupted by signal {signal}")]
+    Interrupted { signal: usize },
 }
 
 impl ScriptError {
@@ -62,6 +68,9 @@ impl ScriptError {
             ScriptError::Camera(e) | ScriptError::Calibration(Cal::Camera(e)) => camera_kind(e),
             ScriptError::Light(e) | ScriptError::Calibration(Cal::Light(e)) => light_kind(e),
             ScriptError::Config { .. } => F::Config,
+            ScriptError::Value(e) if e.is_out_of_range() => F::OutOfRange,
+            ScriptError::Value(e) if e.is_not_supported() => F::NotSupported,
+            ScriptError::Value(_) => F::Config,
             ScriptError::NotConnected => F::NotConnected,
             ScriptError::NoFrame { .. } => F::Timeout,
             ScriptError::Unsupported { .. } => F::NotSupported,

@@ -4,7 +4,8 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::device::camera::Feature;
+use crate::device::camera::units::is_unit_word;
+use crate::device::camera::{Feature, TypedValue};
 use crate::device::light::Segment;
 
 /// A script file that failed to parse.
@@ -175,7 +176,8 @@ pub enum TrackingWord {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Expectation {
     Histogram(Channel, HistStat, Compare),
-    /// A camera feature read back (absolute value unless `raw`).
+    /// A camera feature read back: raw with `raw`, else in its display unit (ms for the
+    /// shutter, as `set camera` takes it).
     Feature {
         feature: Feature,
         raw: bool,
@@ -385,10 +387,10 @@ impl FrameMeasure {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
     Connect(ConnectTarget),
+    /// A feature to a typed value (`5ms`, `raw:5`, a bare number in the display unit).
     SetCamera {
         feature: Feature,
-        value: f64,
-        raw: bool,
+        value: TypedValue,
     },
     SetLight(LightSet),
     WaitFrames(u64),
@@ -457,11 +459,17 @@ fn split_words(line: &str) -> Result<Vec<Word>, (usize, String)> {
     Ok(words)
 }
 
+/// How deeply `expect fail` may nest: `expect fail expect fail STEP` reads sensibly, a longer
+/// chain is a mistake, and an unbounded one would overflow the parser's (and the runner's) stack.
+pub const MAX_NESTING: usize = 4;
+
 /// Cursor over the words of one line.
 struct Line<'a> {
     words: &'a [Word],
     pos: usize,
     end_column: usize,
+    /// `expect fail` steps entered so far on this line.
+    depth: usize,
 }
 
 type PResult<T> = Result<T, (usize, String)>;
@@ -662,19 +670,15 @@ fn command(l: &mut Line) -> PResult<Command> {
         "set" => match l.keyword(&["camera", "light"])? {
             "camera" => {
                 let feature = l.feature()?;
-                let value = l.number("a value")?;
-                let raw = l.accept("raw");
-                if raw && (value < 0.0 || value.fract() != 0.0 || value > u32::MAX as f64) {
-                    return Err((
-                        l.column(),
-                        format!("raw value {value} is not a whole number in 0..=4294967295"),
-                    ));
+                let w = l.next("a value (5ms, 0.005s, 6dB, raw:5, ...)")?;
+                // `5 ms` and `1000 raw` (two words) read as `5ms` and `raw:1000`.
+                let mut text = w.text.clone();
+                if let Some(unit) = l.peek().filter(|u| is_unit_word(u)) {
+                    text = format!("{text} {unit}");
+                    l.pos += 1;
                 }
-                Command::SetCamera {
-                    feature,
-                    value,
-                    raw,
-                }
+                let value = TypedValue::parse(&text).map_err(|e| (w.column, e.to_string()))?;
+                Command::SetCamera { feature, value }
             }
             _ => {
                 if l.accept("off") {
@@ -952,6 +956,15 @@ fn expectation(l: &mut Line) -> PResult<Command> {
     ])?;
     let e = match what {
         "fail" => {
+            l.depth += 1;
+            if l.depth > MAX_NESTING {
+                return Err((
+                    l.column(),
+                    format!(
+                        "`expect fail` nested more than {MAX_NESTING} deep (one `expect fail` per step is enough)"
+                    ),
+                ));
+            }
             let kind = match l.peek() {
                 Some("timeout") => FailKind::Timeout,
                 Some("not_connected") => FailKind::NotConnected,
@@ -1105,6 +1118,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Script, ParseError> {
             words: &words,
             pos: 0,
             end_column: raw.chars().count() + 1,
+            depth: 0,
         };
         let command = command(&mut line).map_err(err)?;
         line.done().map_err(err)?;
