@@ -1,7 +1,8 @@
 //! The console while the track is lost and after it is found again (issue 14): the status line
 //! says LOST with "return to a scanned area", the preview keeps the last good footprint (in the
 //! lost colour), and the frame that finds the map again shows RELOCALISED for a second.
-//! Rendered on ratatui's TestBackend buffers.
+//! Rendered on ratatui's buffers: the panels from a given state, and the whole console (the App on
+//! the simulated devices) while its simulated scanner is lifted, moved and put down again.
 
 use brushcam::console::color::ColorMode;
 use brushcam::console::component::Component;
@@ -14,6 +15,17 @@ use brushcam::mosaic::{FrameReport, Overview, TrackStatus};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 use ratatui::style::Color;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use brushcam::console::app::{App, AppOptions};
+use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::ui::Ui;
+use brushcam::device::camera::mock::RenderFn;
+use brushcam::mosaic::EngineConfig;
+use brushcam::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
 fn status_text(st: &ConsoleState) -> (String, Buffer) {
     let area = Rect::new(0, 0, 80, 9);
@@ -117,4 +129,152 @@ fn preview_keeps_the_last_good_footprint_in_red_while_lost() {
 fn panel_height(_: &PreviewPanel) -> usize {
     // 10 rows of cells inside the border: 20 sub-pixel rows.
     20
+}
+
+/// Renders like the simulated webcam, but while `lifted` the scanner is off the sheet: a tenth of
+/// the light and a 10 px defocus blur (no motion blur: the lens sees no sharp edge to smear).
+fn lifting_renderer(lifted: Arc<AtomicBool>) -> RenderFn {
+    let mut renderer = Renderer::new(
+        Arc::new(Surface::builtin(SEED)),
+        CameraModel::webcam(),
+        SensorModel::default(),
+        SEED,
+    );
+    let on = LightLevels::default();
+    let dim = LightLevels {
+        north: 0.1 * on.north,
+        east: 0.1 * on.east,
+        south: 0.1 * on.south,
+        west: 0.1 * on.west,
+        ring: 0.1 * on.ring,
+    };
+    Box::new(move |pose, previous, state, n| {
+        renderer.set_frame_index(n);
+        let up = lifted.load(Ordering::SeqCst);
+        renderer.set_defocus(if up { 10.0 } else { 0.0 });
+        let (previous, lights) = if up { (None, &dim) } else { (previous, &on) };
+        renderer.render(pose, previous, &state.settings(), lights)
+    })
+}
+
+const SEED: u64 = 3;
+
+fn screen(app: &mut App) -> String {
+    let area = Rect::new(0, 0, 120, 40);
+    let mut buf = Buffer::empty(area);
+    Ui::new().draw(app, area, &mut buf);
+    let a = *buf.area();
+    (a.y..a.bottom())
+        .map(|y| {
+            (a.x..a.right())
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
+        .collect()
+}
+
+/// Ticks the app until `done` holds, at most `tries` times (bounded polling, no timing asserts).
+fn tick_until(app: &mut App, tries: usize, done: impl Fn(&App) -> bool) -> bool {
+    for _ in 0..tries {
+        app.tick(Instant::now());
+        if done(app) {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    false
+}
+
+fn processed(app: &App) -> u64 {
+    app.state.telemetry.frames_processed
+}
+
+/// Steers the simulated scanner by (dx, dy) and waits until the engine has processed two frames
+/// from the new place (the first may have been rendered before the move).
+fn steer_and_settle(app: &mut App, dx: f64, dy: f64) {
+    assert!(app.rig.steer(dx, dy, 0.0));
+    let n = processed(app);
+    assert!(
+        tick_until(app, 3000, |a| processed(a) >= n + 2),
+        "the engine stopped processing frames"
+    );
+}
+
+/// The whole console on the simulated webcam: mosaicking along a short row, then the scanner is
+/// lifted (dark, defocused frames: LOST and "return to a scanned area", the footprint held where
+/// the last good frame was), carried back through the air and put down on the row it scanned:
+/// RELOCALISED, and the pose is the true one again.
+#[test]
+fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
+    let dir = tempfile::tempdir().unwrap();
+    let rig = Rig::simulated(&RigOptions {
+        model: MockModel::Webcam,
+        seed: SEED,
+        paced: false,
+        profiles: None,
+        scripted: false,
+    })
+    .expect("simulated rig");
+    let mut app = App::new(
+        rig,
+        AppOptions {
+            sessions: dir.path().to_path_buf(),
+            engine: EngineConfig::default(),
+            color_mode: ColorMode::TrueColor,
+            calibration: None,
+        },
+        LogBuffer::new(),
+    );
+    let mock = app.rig.mock.clone().expect("simulated scanner");
+    let home = app.rig.home;
+    let lifted = Arc::new(AtomicBool::new(false));
+    mock.set_renderer(lifting_renderer(lifted.clone()));
+    app.start_engine().unwrap();
+    app.handle_key(KeyEvent::new(KeyCode::Char(' '), KeyModifiers::NONE));
+    assert!(app.state.mosaicking);
+    assert!(tick_until(&mut app, 3000, |a| processed(a) >= 3), "no frames");
+    // A row of 12 steps of 8 px to the right.
+    for _ in 0..12 {
+        steer_and_settle(&mut app, 8.0, 0.0);
+    }
+    let status = |a: &App| a.state.telemetry.status();
+    assert!(status(&app).is_some_and(|s| s.is_tracked()), "{:?}", status(&app));
+    let last_good = app.state.telemetry.report.as_ref().unwrap().pose;
+    assert!(!screen(&mut app).contains("return to a scanned area"));
+    // Lifted: the frames go dark and blurred.
+    lifted.store(true, Ordering::SeqCst);
+    assert!(
+        tick_until(&mut app, 3000, |a| status(a) == Some(TrackStatus::Lost)),
+        "never lost while lifted: {:?}",
+        app.state.telemetry.report
+    );
+    let text = screen(&mut app);
+    assert!(text.contains("LOST") && text.contains("return to a scanned area"), "{text}");
+    // Carried 60 px back through the air (still lost), the footprint stays the last good one.
+    for _ in 0..3 {
+        steer_and_settle(&mut app, -20.0, 0.0);
+        assert_eq!(status(&app), Some(TrackStatus::Lost));
+    }
+    let held = app.state.telemetry.report.as_ref().unwrap().pose;
+    assert_eq!((held.x, held.y), (last_good.x, last_good.y), "a lost frame moved the pose");
+    let text = screen(&mut app);
+    assert!(text.contains("return to a scanned area"), "{text}");
+    // Put down on the row scanned before: found again.
+    lifted.store(false, Ordering::SeqCst);
+    assert!(
+        tick_until(&mut app, 3000, |a| a.state.telemetry.recently_relocalised()),
+        "never relocalised: {:?}",
+        app.state.telemetry.report
+    );
+    let text = screen(&mut app);
+    assert!(text.contains("RELOCALISED") && !text.contains("return to a scanned area"), "{text}");
+    // The engine's poses are relative to its first frame, taken at `home`; the scanner is now
+    // 12 * 8 - 60 = 36 px right of it.
+    steer_and_settle(&mut app, 0.0, 0.0);
+    let pose = app.state.telemetry.report.as_ref().unwrap().pose;
+    let truth = (36.0, 0.0);
+    let err = (pose.x - truth.0).hypot(pose.y - truth.1);
+    // Measured: see the report; the webcam tracks to about 0.2 px.
+    assert!(err < 1.0, "pose {pose:?} after relocalisation, truth {truth:?} (home {home:?})");
 }

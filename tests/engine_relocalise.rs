@@ -5,7 +5,7 @@
 //! Each asserts the pose error against the simulator's truth after the event, that frames while
 //! lost are neither placed nor pasted, and that the frame that finds the map again is marked.
 //!
-//! Simulated 1024x768 Bayer frames over the shared real surfaces (skipped when absent).
+//! Simulated 1024x768 Bayer frames over the generated printed page and the photograph fixture.
 
 mod common;
 
@@ -99,7 +99,7 @@ fn summary(name: &str, reports: &[FrameReport], truth: &[Pose]) -> Vec<f64> {
 /// prediction (issue 14: at 28 px/frame frame 1 was lost and every later pose kept its offset).
 #[test]
 fn start_from_standstill_at_28_and_60_px_per_frame() {
-    let Some(surface) = printed_page() else { return };
+    let surface = printed_page();
     for (v, seed) in [(28.0, 31), (60.0, 32)] {
         let poses = centred(path::straight_run(&StraightRun::from_standstill(6, v, 30)), &surface);
         let (s, flat) = blurred_scan(surface.clone(), poses, seed);
@@ -115,7 +115,7 @@ fn start_from_standstill_at_28_and_60_px_per_frame() {
 /// Cruising, then a burst to 150 px/frame within 3 frames, held, and back.
 #[test]
 fn burst_of_fast_motion() {
-    let Some(surface) = printed_page() else { return };
+    let surface = printed_page();
     let poses = centred(
         path::straight_run(&StraightRun::burst(8.0, 150.0, 3, 6, 15, 25)),
         &surface,
@@ -133,7 +133,7 @@ fn burst_of_fast_motion() {
 /// under 2 px up to 150 px/frame; beyond, no lost frame leaves an offset on the frames after it.
 #[test]
 fn speed_ramp_to_200_with_exposure_blur() {
-    let Some(surface) = printed_page() else { return };
+    let surface = printed_page();
     let p = path::SpeedRamp {
         end_speed: 200.0,
         ..path::SpeedRamp::default()
@@ -213,7 +213,7 @@ fn assert_found_again(
 /// every later frame was pasted about 1,000 px from where it belongs).
 #[test]
 fn lift_and_land_on_scanned_ground() {
-    let Some(surface) = printed_page() else { return };
+    let surface = printed_page();
     // 130 frames right at 9 px/frame (1,170 px), 10 lifted frames flying back 1,000 px, then 40
     // frames on at 6 px/frame from the landing point.
     let mut speeds = vec![9.0; 130];
@@ -258,8 +258,7 @@ fn lift_and_land_on_scanned_ground() {
 /// near the predicted pose.
 #[test]
 fn blank_margin_crossing() {
-    let Some(path_png) = shared_surface("printed_page_457dpi.png") else { return };
-    let plain = Surface::from_image_file(&path_png, 1.0).expect("printed page loads");
+    let plain = Surface::printed_page(PRINTED_PAGE_SEED);
     let (cx, _) = plain.world_centre();
     // A blank band of 1,400 px starting 700 px right of the centre.
     let surface = std::sync::Arc::new(plain.with_blank_band(cx + 700.0, cx + 2100.0, 0.85));
@@ -311,7 +310,7 @@ fn blank_margin_crossing() {
 /// earlier rows as well as the one before them.
 #[test]
 fn raster_keyframes_tied_to_earlier_rows() {
-    let Some(surface) = photograph(1.5) else { return };
+    let surface = photograph(1.5);
     let poses = centred(path::raster(&path::Raster::default()), &surface);
     let mut s = scan(surface, poses, 11);
     let flat = true_flat_field(s.renderer_mut(), &LightLevels::square(0.6));
