@@ -57,7 +57,10 @@ fn a_bad_output_is_refused_before_the_calibration() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("no/such") && err.contains("does not exist"), "{err}");
+    assert!(
+        err.contains("no/such") && err.contains("does not exist"),
+        "{err}"
+    );
     assert!(!stdout.contains("1. "), "no step ran: {stdout}");
 
     let taken = dir.path().join("p.toml");
@@ -65,7 +68,10 @@ fn a_bad_output_is_refused_before_the_calibration() {
     let out = calibrate(&taken);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("exists") && err.contains("never overwritten"), "{err}");
+    assert!(
+        err.contains("exists") && err.contains("never overwritten"),
+        "{err}"
+    );
     assert!(!String::from_utf8_lossy(&out.stdout).contains("1. "));
     assert_eq!(std::fs::read(&taken).unwrap(), b"operator's profile");
 }

@@ -63,7 +63,15 @@ fn sequence_to_mosaic_and_poses() {
         // The loop's 400 frames squeezed into 60 move fast: frames are lost, which is not what
         // this test is about (the exit status for it is tested below).
         let out = brushcam()
-            .args(["mosaic", "--force", "--max-lost", "60", "--preset", preset, "--input"])
+            .args([
+                "mosaic",
+                "--force",
+                "--max-lost",
+                "60",
+                "--preset",
+                preset,
+                "--input",
+            ])
             .arg(&seq)
             .arg("--poses")
             .arg(&poses)
@@ -353,7 +361,12 @@ fn no_output_is_an_input_or_the_other_output_even_with_force() {
     // The engine config named with --config is an input too.
     let cfg = tmp.path().join("engine.toml");
     std::fs::write(&cfg, "").unwrap();
-    let out = mosaic(&seq, &good_csv, &cfg, &["--force", "--config", cfg.to_str().unwrap()]);
+    let out = mosaic(
+        &seq,
+        &good_csv,
+        &cfg,
+        &["--force", "--config", cfg.to_str().unwrap()],
+    );
     assert!(!out.status.success());
     assert_eq!(std::fs::read(&cfg).unwrap(), b"");
     assert_eq!(snapshot(&seq), before, "the sequence is as it was");
@@ -361,7 +374,11 @@ fn no_output_is_an_input_or_the_other_output_even_with_force() {
     assert!(partials(tmp.path()).is_empty());
     // A new file inside the sequence folder is fine.
     let out = mosaic(&seq, &seq.join("poses.csv"), &seq.join("mosaic.png"), &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -377,7 +394,10 @@ fn a_missing_output_folder_is_named_before_the_run() {
     );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
-    assert!(err.contains("no/such") && err.contains("does not exist"), "{err}");
+    assert!(
+        err.contains("no/such") && err.contains("does not exist"),
+        "{err}"
+    );
     assert!(
         !String::from_utf8_lossy(&out.stdout).contains("mosaicking"),
         "noticed before the engine ran"
@@ -411,7 +431,10 @@ fn sigint_mid_run_removes_the_temporaries_and_keeps_the_old_outputs() {
     let mut line = String::new();
     loop {
         line.clear();
-        assert!(stdout.read_line(&mut line).unwrap() > 0, "ended before the run");
+        assert!(
+            stdout.read_line(&mut line).unwrap() > 0,
+            "ended before the run"
+        );
         if line.starts_with("mosaicking") {
             break;
         }
@@ -426,7 +449,11 @@ fn sigint_mid_run_removes_the_temporaries_and_keeps_the_old_outputs() {
     assert!(!status.success(), "interrupted: {status}");
     assert_eq!(status.code(), Some(130), "{err}");
     assert!(err.contains("interrupted"), "{err}");
-    assert!(partials(tmp.path()).is_empty(), "{:?}", partials(tmp.path()));
+    assert!(
+        partials(tmp.path()).is_empty(),
+        "{:?}",
+        partials(tmp.path())
+    );
     assert_eq!(std::fs::read(&poses).unwrap(), b"old poses");
     assert_eq!(std::fs::read(&png).unwrap(), b"old mosaic");
 }
@@ -437,7 +464,11 @@ fn too_many_lost_frames_is_a_failure_status_with_the_outputs_written() {
     let seq = tmp.path().join("seq");
     simulate(&seq, "stationary", 6);
     for k in [1, 3] {
-        std::fs::write(seq.join(format!("frames/00000{k}.pgm")), b"P5\n1024 768\n255\n").unwrap();
+        std::fs::write(
+            seq.join(format!("frames/00000{k}.pgm")),
+            b"P5\n1024 768\n255\n",
+        )
+        .unwrap();
     }
     let (poses, png) = (tmp.path().join("p.csv"), tmp.path().join("m.png"));
     let out = mosaic(&seq, &poses, &png, &["--max-lost", "1"]);
@@ -449,7 +480,11 @@ fn too_many_lost_frames_is_a_failure_status_with_the_outputs_written() {
     assert!(poses.is_file() && png.is_file(), "nothing made is lost");
     // Within the bound the same run succeeds.
     let out = mosaic(&seq, &poses, &png, &["--max-lost", "2", "--force"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 #[test]
@@ -464,12 +499,19 @@ fn a_loop_closing_figure_only_for_a_path_that_closes() {
             &tmp.path().join(format!("{path}.png")),
             &["--max-lost", "1000"],
         );
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         String::from_utf8_lossy(&out.stdout).into_owned()
     };
     // A camera held still ends where it began; a straight run does not.
     let still = run("stationary", 5);
-    assert!(still.contains("position RMSE") && still.contains("loop-closing error"), "{still}");
+    assert!(
+        still.contains("position RMSE") && still.contains("loop-closing error"),
+        "{still}"
+    );
     let line = run("speedramp", 20);
     assert!(line.contains("position RMSE"), "{line}");
     assert!(!line.contains("loop-closing error"), "{line}");
@@ -481,13 +523,25 @@ fn white_target_sequence(tmp: &Path) -> std::path::PathBuf {
     let src = tmp.join("src");
     let out = brushcam()
         .args([
-            "simulate", "--path", "stationary", "--frames", "1", "--white", "12", "--seed", "2",
+            "simulate",
+            "--path",
+            "stationary",
+            "--frames",
+            "1",
+            "--white",
+            "12",
+            "--seed",
+            "2",
             "--output",
         ])
         .arg(&src)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let seq = tmp.join("white_seq");
     std::fs::create_dir_all(seq.join("frames")).unwrap();
     std::fs::copy(src.join("sequence.toml"), seq.join("sequence.toml")).unwrap();
@@ -498,7 +552,11 @@ fn white_target_sequence(tmp: &Path) -> std::path::PathBuf {
     }
     for k in 0..2 {
         let name = format!("{:06}.pgm", k + 10);
-        std::fs::copy(src.join("white").join(&name), seq.join(format!("frames/{k:06}.pgm"))).unwrap();
+        std::fs::copy(
+            src.join("white").join(&name),
+            seq.join(format!("frames/{k:06}.pgm")),
+        )
+        .unwrap();
     }
     seq
 }
@@ -510,8 +568,15 @@ fn the_white_target_renders_neutral_through_its_own_flat_field() {
     let png = tmp.path().join("white.png");
     let out = mosaic(&seq, &tmp.path().join("p.csv"), &png, &["--max-lost", "10"]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("white balance against the white target: R x"), "{stdout}");
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("white balance against the white target: R x"),
+        "{stdout}"
+    );
     let img = image::open(&png).unwrap().to_rgba8();
     let (mut sum, mut n) = ([0f64; 3], 0f64);
     for p in img.pixels().filter(|p| p[3] == 255) {
@@ -540,7 +605,8 @@ fn the_white_target_renders_neutral_through_its_own_flat_field() {
         .take(3)
         .collect();
     assert_eq!(raw.len(), 3, "{stdout}");
-    let spread = raw.iter().cloned().fold(f64::MIN, f64::max) / raw.iter().cloned().fold(f64::MAX, f64::min);
+    let spread =
+        raw.iter().cloned().fold(f64::MIN, f64::max) / raw.iter().cloned().fold(f64::MAX, f64::min);
     assert!(spread > 1.1, "raw white {raw:?}");
 }
 
@@ -550,17 +616,35 @@ fn lens_none_means_no_correction_and_an_unmodelled_term_is_refused() {
     let seq = tmp.path().join("seq");
     simulate(&seq, "stationary", 3);
     let toml = std::fs::read_to_string(seq.join("sequence.toml")).unwrap();
-    std::fs::write(seq.join("sequence.toml"), format!("{toml}\n[lens]\nmodel = \"none\"\n")).unwrap();
-    let out = mosaic(&seq, &tmp.path().join("p.csv"), &tmp.path().join("m.png"), &[]);
+    std::fs::write(
+        seq.join("sequence.toml"),
+        format!("{toml}\n[lens]\nmodel = \"none\"\n"),
+    )
+    .unwrap();
+    let out = mosaic(
+        &seq,
+        &tmp.path().join("p.csv"),
+        &tmp.path().join("m.png"),
+        &[],
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(!stdout.contains("lens correction from"), "{stdout}");
     std::fs::write(
         seq.join("sequence.toml"),
         format!("{toml}\n[lens]\nmodel = \"opencv_radial\"\nfx = 900.0\nfy = 900.0\ncx = 511.5\ncy = 383.5\nk1 = -0.01\nk4 = 0.003\n"),
     )
     .unwrap();
-    let out = mosaic(&seq, &tmp.path().join("p2.csv"), &tmp.path().join("m2.png"), &[]);
+    let out = mosaic(
+        &seq,
+        &tmp.path().join("p2.csv"),
+        &tmp.path().join("m2.png"),
+        &[],
+    );
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(err.contains("sequence.toml") && err.contains("k4"), "{err}");
@@ -570,8 +654,17 @@ fn lens_none_means_no_correction_and_an_unmodelled_term_is_refused() {
         format!("{toml}\n[lens]\nmodel = \"opencv_radial\"\nfx = 900.0\nfy = 900.0\ncx = 511.5\ncy = 383.5\nk3 = -0.02\n"),
     )
     .unwrap();
-    let out = mosaic(&seq, &tmp.path().join("p3.csv"), &tmp.path().join("m3.png"), &[]);
+    let out = mosaic(
+        &seq,
+        &tmp.path().join("p3.csv"),
+        &tmp.path().join("m3.png"),
+        &[],
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(stdout.contains("k3 -0.02"), "{stdout}");
 }

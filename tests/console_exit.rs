@@ -40,7 +40,18 @@ fn start_console(name: &str, config: &Path, sessions: &Path, log: &Path) -> Tmux
         sessions.display(),
         log.display()
     );
-    tmux(&["new-session", "-d", "-s", name, "-x", "120", "-y", "40", &cmd]).expect("tmux session");
+    tmux(&[
+        "new-session",
+        "-d",
+        "-s",
+        name,
+        "-x",
+        "120",
+        "-y",
+        "40",
+        &cmd,
+    ])
+    .expect("tmux session");
     // Keep the pane after the console exits, to read what it left on the terminal.
     tmux(&["set-option", "-t", name, "remain-on-exit", "on"]);
     TmuxSession(name.to_string())
@@ -121,19 +132,41 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
             .status()
             .unwrap()
             .success());
-        poll(60, || (pane(&run.name, "#{pane_dead}") == "1").then_some(()))
-            .unwrap_or_else(|| panic!("SIG{sig}: the console did not exit:\n{}", capture(&run.name)));
+        poll(60, || {
+            (pane(&run.name, "#{pane_dead}") == "1").then_some(())
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "SIG{sig}: the console did not exit:\n{}",
+                capture(&run.name)
+            )
+        });
         let text = capture(&run.name);
-        assert_eq!(pane(&run.name, "#{pane_dead_status}"), (128 + num).to_string(), "{text}");
+        assert_eq!(
+            pane(&run.name, "#{pane_dead_status}"),
+            (128 + num).to_string(),
+            "{text}"
+        );
         // Off the alternate screen, raw mode off: the shell's screen with the console's last words.
-        assert_eq!(pane(&run.name, "#{alternate_on}"), "0", "SIG{sig}: terminal left on the alternate screen");
+        assert_eq!(
+            pane(&run.name, "#{alternate_on}"),
+            "0",
+            "SIG{sig}: terminal left on the alternate screen"
+        );
         assert!(
-            text.contains(&format!("stopped by signal {num}; lights at their safe levels")),
+            text.contains(&format!(
+                "stopped by signal {num}; lights at their safe levels"
+            )),
             "SIG{sig}:\n{text}"
         );
-        assert_eq!(run.mock.device().levels().as_slice(), &[0; 5], "SIG{sig}: lights safe");
+        assert_eq!(
+            run.mock.device().levels().as_slice(),
+            &[0; 5],
+            "SIG{sig}: lights safe"
+        );
         assert!(
-            run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED == 0,
+            run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED
+                == 0,
             "SIG{sig}: set safe by the console, not left to the watchdog"
         );
         // The unsaved mosaic was saved into its session, which is finished (final checkpoint).
@@ -145,7 +178,11 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
             .collect();
         assert_eq!(dirs.len(), 1, "SIG{sig}: {dirs:?}");
         for f in ["mosaic.png", "poses.csv", "settings.toml", "finished"] {
-            assert!(dirs[0].join(f).exists(), "SIG{sig}: {f} in {}", dirs[0].display());
+            assert!(
+                dirs[0].join(f).exists(),
+                "SIG{sig}: {f} in {}",
+                dirs[0].display()
+            );
         }
         drop(run.guard.take());
     }
@@ -158,12 +195,27 @@ fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
     }
     let mut run = console_up("kill");
     let pid = pane(&run.name, "#{pane_pid}");
-    assert!(Command::new("kill").args(["-KILL", &pid]).status().unwrap().success());
-    poll(30, || (pane(&run.name, "#{pane_dead}") == "1").then_some(()))
-        .expect("the killed console's pane is dead");
+    assert!(Command::new("kill")
+        .args(["-KILL", &pid])
+        .status()
+        .unwrap()
+        .success());
+    poll(30, || {
+        (pane(&run.name, "#{pane_dead}") == "1").then_some(())
+    })
+    .expect("the killed console's pane is dead");
     // Nothing on the host side set them: the controller's watchdog must (its timeout is 3 s).
-    poll(30, || (run.mock.device().levels().as_slice() == [0; 5]).then_some(()))
-        .unwrap_or_else(|| panic!("lights still {:?} after SIGKILL", run.mock.device().levels()));
-    assert!(run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED != 0);
+    poll(30, || {
+        (run.mock.device().levels().as_slice() == [0; 5]).then_some(())
+    })
+    .unwrap_or_else(|| {
+        panic!(
+            "lights still {:?} after SIGKILL",
+            run.mock.device().levels()
+        )
+    });
+    assert!(
+        run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED != 0
+    );
     drop(run.guard.take());
 }

@@ -50,7 +50,9 @@ fn report(index: u64, status: TrackStatus, relocalised: bool) -> FrameReport {
 }
 
 fn cell_of(text: &str, word: &str) -> (u16, u16) {
-    let at = text.find(word).unwrap_or_else(|| panic!("{word} missing: {text}"));
+    let at = text
+        .find(word)
+        .unwrap_or_else(|| panic!("{word} missing: {text}"));
     let row = text[..at].matches('\n').count() as u16;
     let col = text[..at].rsplit('\n').next().unwrap_or("").chars().count() as u16;
     (col, row)
@@ -72,20 +74,37 @@ fn status_line_says_lost_then_relocalised() {
     st.telemetry.relocalised_at = Some(52);
     st.telemetry.report = Some(report(52, TrackStatus::Ok, true));
     let (text, buf) = status_text(&st);
-    assert!(text.contains(" OK ") && text.contains("RELOCALISED"), "{text}");
+    assert!(
+        text.contains(" OK ") && text.contains("RELOCALISED"),
+        "{text}"
+    );
     assert!(!text.contains("return to a scanned area"), "{text}");
     let (col, row) = cell_of(&text, "RELOCALISED");
     assert_eq!(buf[(col, row)].bg, Color::Cyan);
-    st.telemetry.report = Some(report(52 + Telemetry::RELOCALISED_SHOWN - 1, TrackStatus::Ok, false));
+    st.telemetry.report = Some(report(
+        52 + Telemetry::RELOCALISED_SHOWN - 1,
+        TrackStatus::Ok,
+        false,
+    ));
     assert!(status_text(&st).0.contains("RELOCALISED"));
     // A second later it is an ordinary OK again.
-    st.telemetry.report = Some(report(52 + Telemetry::RELOCALISED_SHOWN, TrackStatus::Ok, false));
+    st.telemetry.report = Some(report(
+        52 + Telemetry::RELOCALISED_SHOWN,
+        TrackStatus::Ok,
+        false,
+    ));
     let (text, _) = status_text(&st);
-    assert!(!text.contains("RELOCALISED") && text.contains(" OK "), "{text}");
+    assert!(
+        !text.contains("RELOCALISED") && text.contains(" OK "),
+        "{text}"
+    );
     // Lost again: LOST wins over a recent relocalisation.
     st.telemetry.report = Some(report(60, TrackStatus::Lost, false));
     let (text, _) = status_text(&st);
-    assert!(!text.contains("RELOCALISED") && text.contains("return to a scanned area"), "{text}");
+    assert!(
+        !text.contains("RELOCALISED") && text.contains("return to a scanned area"),
+        "{text}"
+    );
 }
 
 /// While lost the engine holds the last good pose, so the footprint the preview draws is the last
@@ -117,7 +136,10 @@ fn preview_keeps_the_last_good_footprint_in_red_while_lost() {
         .flat_map(|j| (0..40usize).map(move |i| (i, j)))
         .filter(|&(i, j)| panel.renderer.rgb_at(i, j) == Some([255, 0, 0]))
         .count();
-    assert!(red >= 20, "footprint outline in red: {red} sub-pixels (viewport {vp:?})");
+    assert!(
+        red >= 20,
+        "footprint outline in red: {red} sub-pixels (viewport {vp:?})"
+    );
     // Nowhere green: the footprint is not shown as tracking.
     let green = (0..panel_height(&panel))
         .flat_map(|j| (0..40usize).map(move |i| (i, j)))
@@ -233,13 +255,20 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
     app.start_engine().unwrap();
     app.handle_key(KeyEvent::new(KeyCode::Char(' '), KeyModifiers::NONE));
     assert!(app.state.mosaicking);
-    assert!(tick_until(&mut app, 3000, |a| processed(a) >= 3), "no frames");
+    assert!(
+        tick_until(&mut app, 3000, |a| processed(a) >= 3),
+        "no frames"
+    );
     // A row of 12 steps of 8 px to the right.
     for _ in 0..12 {
         steer_and_settle(&mut app, 8.0, 0.0);
     }
     let status = |a: &App| a.state.telemetry.status();
-    assert!(status(&app).is_some_and(|s| s.is_tracked()), "{:?}", status(&app));
+    assert!(
+        status(&app).is_some_and(|s| s.is_tracked()),
+        "{:?}",
+        status(&app)
+    );
     let last_good = app.state.telemetry.report.as_ref().unwrap().pose;
     assert!(!screen(&mut app).contains("return to a scanned area"));
     // Lifted: the frames go dark and blurred.
@@ -250,14 +279,21 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
         app.state.telemetry.report
     );
     let text = screen(&mut app);
-    assert!(text.contains("LOST") && text.contains("return to a scanned area"), "{text}");
+    assert!(
+        text.contains("LOST") && text.contains("return to a scanned area"),
+        "{text}"
+    );
     // Carried 60 px back through the air (still lost), the footprint stays the last good one.
     for _ in 0..3 {
         steer_and_settle(&mut app, -20.0, 0.0);
         assert_eq!(status(&app), Some(TrackStatus::Lost));
     }
     let held = app.state.telemetry.report.as_ref().unwrap().pose;
-    assert_eq!((held.x, held.y), (last_good.x, last_good.y), "a lost frame moved the pose");
+    assert_eq!(
+        (held.x, held.y),
+        (last_good.x, last_good.y),
+        "a lost frame moved the pose"
+    );
     let text = screen(&mut app);
     assert!(text.contains("return to a scanned area"), "{text}");
     // Put down on the row scanned before: found again.
@@ -268,7 +304,10 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
         app.state.telemetry.report
     );
     let text = screen(&mut app);
-    assert!(text.contains("RELOCALISED") && !text.contains("return to a scanned area"), "{text}");
+    assert!(
+        text.contains("RELOCALISED") && !text.contains("return to a scanned area"),
+        "{text}"
+    );
     // The engine's poses are relative to its first frame, taken at `home`; the scanner is now
     // 12 * 8 - 60 = 36 px right of it.
     steer_and_settle(&mut app, 0.0, 0.0);
@@ -276,5 +315,8 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
     let truth = (36.0, 0.0);
     let err = (pose.x - truth.0).hypot(pose.y - truth.1);
     // Measured: see the report; the webcam tracks to about 0.2 px.
-    assert!(err < 1.0, "pose {pose:?} after relocalisation, truth {truth:?} (home {home:?})");
+    assert!(
+        err < 1.0,
+        "pose {pose:?} after relocalisation, truth {truth:?} (home {home:?})"
+    );
 }

@@ -59,7 +59,11 @@ fn overlay_text(app: &mut App) -> String {
 fn buf_text(buf: &Buffer) -> String {
     let a = buf.area;
     (0..a.height)
-        .map(|y| (0..a.width).map(|x| buf[(x, y)].symbol()).collect::<String>())
+        .map(|y| {
+            (0..a.width)
+                .map(|x| buf[(x, y)].symbol())
+                .collect::<String>()
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -85,7 +89,12 @@ fn read_devices(app: &mut App) -> DeviceReadBack {
             continue;
         }
         let raw = app.rig.camera.get_raw(f).ok();
-        let mode = app.rig.camera.get_mode(f).ok().map(|m| m.name().to_string());
+        let mode = app
+            .rig
+            .camera
+            .get_mode(f)
+            .ok()
+            .map(|m| m.name().to_string());
         features.push((f, raw, mode));
     }
     DeviceReadBack {
@@ -104,8 +113,14 @@ fn assert_views_match_devices(app: &mut App) {
         .iter()
         .map(|r| (r.feature, r.raw, r.mode.map(|m| m.name().to_string())))
         .collect();
-    assert_eq!(rows, dev.features, "camera panel rows vs the camera's read-back");
-    assert_eq!(app.state.light.levels, dev.light, "light panel vs the controller");
+    assert_eq!(
+        rows, dev.features,
+        "camera panel rows vs the camera's read-back"
+    );
+    assert_eq!(
+        app.state.light.levels, dev.light,
+        "light panel vs the controller"
+    );
     let settings = app.settings();
     for (f, raw, mode) in &dev.features {
         let saved = &settings.camera.features[f.name()];
@@ -127,7 +142,8 @@ fn assert_views_match_devices(app: &mut App) {
         let text = screen(app);
         let shown = brushcam::console::panels::camera::value_text(&gain);
         assert!(
-            text.lines().any(|l| l.contains("gain") && l.contains(&shown)),
+            text.lines()
+                .any(|l| l.contains("gain") && l.contains(&shown)),
             "the drawn camera panel should show gain {shown}:\n{text}"
         );
     }
@@ -148,7 +164,11 @@ fn assert_right_steps_from_the_real_gain(app: &mut App) {
     let step = ((info.raw_max - info.raw_min) / 1000).max(1);
     app.handle_key(key(KeyCode::Right));
     let after = app.rig.camera.get_raw(Feature::Gain).unwrap();
-    assert_eq!(after, (before + step).min(info.raw_max), "Right from raw {before}");
+    assert_eq!(
+        after,
+        (before + step).min(info.raw_max),
+        "Right from raw {before}"
+    );
     assert_eq!(app.state.camera_rows[i].raw, Some(after));
 }
 
@@ -214,7 +234,10 @@ fn leaving_the_wizard_with_esc_after_three_steps_restores_the_settings_from_befo
     let dir = tempfile::tempdir().unwrap();
     let mut app = console(dir.path(), None);
     // The operator's own settings, distinct from anything the wizard sets.
-    app.rig.light.set_all(SegmentLevels::new(5, 6, 7, 9, 2)).unwrap();
+    app.rig
+        .light
+        .set_all(SegmentLevels::new(5, 6, 7, 9, 2))
+        .unwrap();
     app.rig.camera.set_raw(Feature::Gain, 1234).unwrap();
     app.tick(Instant::now());
     let before = read_devices(&mut app);
@@ -256,13 +279,21 @@ fn a_new_console_applies_the_whole_active_profile_and_names_it() {
         let (Some(f), Some(raw), true) = (Feature::from_name(name), v.raw, v.settable) else {
             continue;
         };
-        assert_eq!(again.rig.camera.get_raw(f).unwrap(), raw, "{name} from the profile");
+        assert_eq!(
+            again.rig.camera.get_raw(f).unwrap(),
+            raw,
+            "{name} from the profile"
+        );
         checked += 1;
     }
     assert!(checked >= 3, "gain, white balance ... were in the profile");
     let levels = again.rig.light.get().unwrap();
     for (s, level) in levels.iter() {
-        assert_eq!(profile.lights.levels[s.name()], level, "{s} from the profile");
+        assert_eq!(
+            profile.lights.levels[s.name()],
+            level,
+            "{s} from the profile"
+        );
     }
     assert_views_match_devices(&mut again);
     assert_eq!(
@@ -276,7 +307,10 @@ fn a_new_console_applies_the_whole_active_profile_and_names_it() {
 fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = console(dir.path(), None);
-    app.rig.light.set_all(SegmentLevels::new(3, 4, 5, 6, 1)).unwrap();
+    app.rig
+        .light
+        .set_all(SegmentLevels::new(3, 4, 5, 6, 1))
+        .unwrap();
     app.rig.camera.set_raw(Feature::Gain, 4321).unwrap();
     app.tick(Instant::now());
     let wanted = read_devices(&mut app);
@@ -290,18 +324,28 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     }
     let saved = app.save().unwrap();
     // Change everything, then load the preset back through the picker.
-    app.rig.light.set_all(SegmentLevels::new(9, 9, 9, 9, 9)).unwrap();
+    app.rig
+        .light
+        .set_all(SegmentLevels::new(9, 9, 9, 9, 9))
+        .unwrap();
     app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
     for target in [dir.path().join("sessions/presets"), saved.dir.clone()] {
-        app.rig.light.set_all(SegmentLevels::new(9, 9, 9, 9, 9)).unwrap();
+        app.rig
+            .light
+            .set_all(SegmentLevels::new(9, 9, 9, 9, 9))
+            .unwrap();
         app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
         app.handle_key(key(KeyCode::Char('P')));
         assert!(app.overlay_open());
         let text = overlay_text(&mut app);
         assert!(text.contains("preset"), "{text}");
         // Select the entry under `target`.
-        let items = brushcam::console::panels::settings::list_items(None, &dir.path().join("sessions"));
-        let i = items.iter().position(|it| it.path.starts_with(&target)).unwrap();
+        let items =
+            brushcam::console::panels::settings::list_items(None, &dir.path().join("sessions"));
+        let i = items
+            .iter()
+            .position(|it| it.path.starts_with(&target))
+            .unwrap();
         for _ in 0..i {
             app.handle_key(key(KeyCode::Down));
         }
@@ -309,9 +353,17 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
         assert!(!app.overlay_open());
         let notice = app.state.notice.clone().unwrap();
         assert!(notice.text.contains("applied"), "{notice:?}");
-        assert_eq!(read_devices(&mut app), wanted, "loaded from {}", target.display());
+        assert_eq!(
+            read_devices(&mut app),
+            wanted,
+            "loaded from {}",
+            target.display()
+        );
         assert_views_match_devices(&mut app);
-        assert!(app.settings().profile.is_some(), "settings.toml names the preset");
+        assert!(
+            app.settings().profile.is_some(),
+            "settings.toml names the preset"
+        );
     }
     app.shutdown();
 }

@@ -203,7 +203,10 @@ fn a_save_that_fails_leaves_the_session_unfinished_for_the_next_start() {
     std::fs::create_dir(dir.join("mosaic.png")).unwrap();
     assert!(app.save().is_err(), "the save fails");
     app.shutdown();
-    assert!(!dir.join("finished").exists(), "a failed save finishes nothing");
+    assert!(
+        !dir.join("finished").exists(),
+        "a failed save finishes nothing"
+    );
     assert!(
         brushcam::session::unfinished_sessions(root.path()).contains(&dir),
         "the next start restores it"

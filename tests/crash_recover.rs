@@ -284,7 +284,11 @@ fn one_flipped_byte_in_one_tile_costs_that_tile_only_and_is_named() {
     assert_eq!(r.poses.len(), 6, "every pose recovered");
     assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
     assert_eq!(r.damaged[0].path, tile);
-    assert!(r.damaged[0].message.contains("checksum"), "{}", r.damaged[0]);
+    assert!(
+        r.damaged[0].message.contains("checksum"),
+        "{}",
+        r.damaged[0]
+    );
     assert!(!r.is_complete());
     // Every intact tile is the checkpointed one.
     for (key, t) in r.canvas.tiles() {
@@ -295,7 +299,10 @@ fn one_flipped_byte_in_one_tile_costs_that_tile_only_and_is_named() {
     let out = brushcam_recover(&dir);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(err.contains(&tile.display().to_string()) && err.contains("checksum"), "{err}");
+    assert!(
+        err.contains(&tile.display().to_string()) && err.contains("checksum"),
+        "{err}"
+    );
     assert!(dir.join("recovered/mosaic.png").is_file());
     let csv = std::fs::read_to_string(dir.join("recovered/poses.csv")).unwrap();
     assert_eq!(csv.lines().count(), 7);
@@ -336,7 +343,10 @@ fn an_unreadable_manifest_falls_back_to_the_newest_tile_files() {
     let r = recover(&dir).unwrap();
     assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
     assert!(r.damaged[0].message.contains("line 3"), "{}", r.damaged[0]);
-    assert!(r.canvas.to_image() == canvas.to_image(), "tiles from tiles/");
+    assert!(
+        r.canvas.to_image() == canvas.to_image(),
+        "tiles from tiles/"
+    );
     assert_eq!(r.poses.len(), 6);
 }
 
@@ -347,13 +357,19 @@ fn a_missing_journal_is_a_loss_not_zero_poses() {
     let canvas = several_tiles(&dir);
     std::fs::remove_file(dir.join("poses.journal")).unwrap();
     let r = recover(&dir).unwrap();
-    assert!(r.canvas.to_image() == canvas.to_image(), "the mosaic is intact");
+    assert!(
+        r.canvas.to_image() == canvas.to_image(),
+        "the mosaic is intact"
+    );
     assert_eq!(r.damaged.len(), 1, "{:?}", r.damaged);
     assert!(r.damaged[0].path.ends_with("poses.journal"));
     let out = brushcam_recover(&dir);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("poses.journal") && err.contains("no poses"), "{err}");
+    assert!(
+        err.contains("poses.journal") && err.contains("no poses"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -378,7 +394,11 @@ fn a_damaged_journal_row_costs_that_pose_only() {
     assert_eq!(out.status.code(), Some(2));
     let csv = std::fs::read_to_string(dir.join("recovered/poses.csv")).unwrap();
     let frames: Vec<&str> = csv.lines().skip(1).map(|l| &l[..1]).collect();
-    assert_eq!(frames, ["0", "1", "3", "4", "5"], "frame numbers keep the gap");
+    assert_eq!(
+        frames,
+        ["0", "1", "3", "4", "5"],
+        "frame numbers keep the gap"
+    );
 }
 
 #[test]
@@ -389,5 +409,9 @@ fn an_intact_session_recovers_with_success() {
     let r = recover(&dir).unwrap();
     assert!(r.is_complete(), "{:?}", r.damaged);
     let out = brushcam_recover(&dir);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }

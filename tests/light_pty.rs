@@ -700,9 +700,14 @@ fn the_console_rig_arms_the_watchdog_and_a_silent_host_leaves_the_lights_safe() 
     }
     // The console is killed: nothing talks to the controller any more.
     std::mem::forget(app);
-    mock.device().advance_ms(WATCHDOG_TIMEOUT.as_millis() as u32 - 10);
+    mock.device()
+        .advance_ms(WATCHDOG_TIMEOUT.as_millis() as u32 - 10);
     assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 0]);
     mock.device().advance_ms(20);
-    assert_eq!(mock.device().levels().as_slice(), &[0; 5], "the watchdog set the safe levels");
+    assert_eq!(
+        mock.device().levels().as_slice(),
+        &[0; 5],
+        "the watchdog set the safe levels"
+    );
     assert!(mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED != 0);
 }

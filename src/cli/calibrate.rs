@@ -9,7 +9,6 @@ use anyhow::Context;
 use rand::{Rng, SeedableRng};
 
 use brushcam::calibration::profile::{default_dir, set_active};
-use brushcam::fsio;
 use brushcam::calibration::{
     CalibrationCamera, CalibrationProfile, DirectCamera, Workflow, WorkflowOptions,
 };
@@ -20,6 +19,7 @@ use brushcam::device::camera::{CameraProfile, MockControl, MockSpec, ProfileLibr
 use brushcam::device::light::{
     LightConfig, LightController, MockLightController, SerialLightController,
 };
+use brushcam::fsio;
 use brushcam::geometry::Pose;
 use brushcam::sim::{LightLevels, SensorModel, Surface};
 
@@ -191,12 +191,18 @@ fn check_output(out: &Path, args: &CalibrateArgs) -> anyhow::Result<()> {
                 parent.display()
             );
         }
-        drop(fsio::AtomicFile::create(&parent.join(".brushcam-write-probe"))?);
+        drop(fsio::AtomicFile::create(
+            &parent.join(".brushcam-write-probe"),
+        )?);
         return Ok(());
     }
     let refs: Vec<&Path> = files.iter().map(PathBuf::as_path).collect();
-    fsio::check_distinct_outputs(&refs, &inputs, false)
-        .map_err(|e| anyhow::anyhow!("--output {}: {e}; a profile is never overwritten", out.display()))?;
+    fsio::check_distinct_outputs(&refs, &inputs, false).map_err(|e| {
+        anyhow::anyhow!(
+            "--output {}: {e}; a profile is never overwritten",
+            out.display()
+        )
+    })?;
     drop(fsio::AtomicFile::create(&files[0])?);
     Ok(())
 }

@@ -253,7 +253,7 @@ fn make_path(args: &SimulateArgs, camera: &CameraModel, centre: (f64, f64)) -> V
             })
         }
         PathKind::Start => {
-            let frames = args.frames.unwrap_or(60).max(11);
+            let frames = frames.unwrap_or(60).max(11);
             path::straight_run(&path::StraightRun {
                 centre,
                 seed,

@@ -407,7 +407,9 @@ impl App {
                     self.calibration.as_deref(),
                     &self.sessions,
                 );
-                self.open_overlay(Box::new(super::panels::settings::SettingsPicker::new(items)));
+                self.open_overlay(Box::new(super::panels::settings::SettingsPicker::new(
+                    items,
+                )));
             }
             Action::SavePreset => {
                 let mut host = OverlayHost {
@@ -514,8 +516,7 @@ impl App {
         match snap.light.levels {
             Some(l) => self.state.light.levels = l,
             None => {
-                self.state.light.error =
-                    Some("levels unknown until the controller reports".into())
+                self.state.light.error = Some("levels unknown until the controller reports".into())
             }
         }
         if snap.light.status.is_some() {

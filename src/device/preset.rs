@@ -109,8 +109,7 @@ pub trait PresetCamera {
     fn get_raw(&mut self, feature: Feature) -> Result<u32, CameraError>;
     fn set_raw(&mut self, feature: Feature, raw: u32) -> Result<(), CameraError>;
     fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError>;
-    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode)
-        -> Result<(), CameraError>;
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError>;
 }
 
 impl PresetCamera for CameraHandle {
@@ -126,11 +125,7 @@ impl PresetCamera for CameraHandle {
     fn get_mode(&mut self, feature: Feature) -> Result<FeatureMode, CameraError> {
         CameraHandle::get_mode(self, feature)
     }
-    fn set_feature_mode(
-        &mut self,
-        feature: Feature,
-        mode: FeatureMode,
-    ) -> Result<(), CameraError> {
+    fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
         CameraHandle::set_feature_mode(self, feature, mode)
     }
 }
@@ -299,7 +294,9 @@ fn apply_feature(
         }
     };
     if !info.present {
-        report.refused.push(format!("{feature}: the camera has none"));
+        report
+            .refused
+            .push(format!("{feature}: the camera has none"));
         return;
     }
     if !info.modes.manual {
@@ -336,9 +333,7 @@ fn apply_feature(
         Some(FeatureMode::Manual) | None => {}
         Some(m) => match cam.set_feature_mode(feature, m) {
             Ok(()) => report.applied.push(format!("{feature} {}", m.name())),
-            Err(e) => report
-                .refused
-                .push(format!("{feature} {}: {e}", m.name())),
+            Err(e) => report.refused.push(format!("{feature} {}: {e}", m.name())),
         },
     }
 }

@@ -172,7 +172,8 @@ impl DeviceStore {
     /// A status the light controller reported.
     pub fn publish_light_status(&self, status: Status, levels: SegmentLevels) {
         self.update(|s| {
-            let changed = s.light.status.as_ref() != Some(&status) || s.light.levels != Some(levels);
+            let changed =
+                s.light.status.as_ref() != Some(&status) || s.light.levels != Some(levels);
             s.light.status = Some(status);
             s.light.levels = Some(levels);
             changed

@@ -235,7 +235,10 @@ impl FlatFieldProfile {
         // Every file through a temporary beside it; all are put in place together at the end.
         let mut files = Vec::with_capacity(3);
         let encode = |path: &Path,
-                      write: &dyn Fn(&mut crate::fsio::AtomicFile, image::ImageFormat) -> image::ImageResult<()>|
+                      write: &dyn Fn(
+            &mut crate::fsio::AtomicFile,
+            image::ImageFormat,
+        ) -> image::ImageResult<()>|
          -> Result<crate::fsio::AtomicFile, String> {
             let format = image::ImageFormat::from_path(path).map_err(|e| e.to_string())?;
             let mut f = crate::fsio::AtomicFile::create(path).map_err(|e| e.to_string())?;

@@ -185,7 +185,10 @@ impl LensModel {
     /// `p2` zero when absent. A model this module cannot apply, or a non-zero value of a term it
     /// does not model, is an error naming it: correcting with part of the model would bend the
     /// mosaic silently. Other unknown keys are logged (tables from newer tools still load).
-    pub fn from_toml_table(table: &toml::Table, origin: &str) -> Result<Option<Self>, UndistortError> {
+    pub fn from_toml_table(
+        table: &toml::Table,
+        origin: &str,
+    ) -> Result<Option<Self>, UndistortError> {
         let table_error = |message: String| UndistortError::Table {
             origin: origin.to_string(),
             message,
@@ -222,7 +225,9 @@ impl LensModel {
                 None => Ok(0.0),
             }
         };
-        let known = ["model", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2"];
+        let known = [
+            "model", "fx", "fy", "cx", "cy", "k1", "k2", "k3", "p1", "p2",
+        ];
         for key in table.keys().filter(|k| !known.contains(&k.as_str())) {
             if UNMODELLED_TERMS.contains(&key.as_str()) {
                 if number(key, false).ok() != Some(0.0) {
@@ -894,8 +899,15 @@ mod tests {
         let without = UndistortMap::new(&general(), 320, 240).unwrap();
         let (su, sv) = map.source(319, 239);
         let (du, dv) = lens.distort_pixel(319.0, 239.0);
-        assert!((su - du).abs() <= 0.5 / ONE as f64 + 1e-9 && (sv - dv).abs() <= 0.5 / ONE as f64 + 1e-9);
-        assert_ne!(map.source(319, 239), without.source(319, 239), "k3 moves the corner");
+        assert!(
+            (su - du).abs() <= 0.5 / ONE as f64 + 1e-9
+                && (sv - dv).abs() <= 0.5 / ONE as f64 + 1e-9
+        );
+        assert_ne!(
+            map.source(319, 239),
+            without.source(319, 239),
+            "k3 moves the corner"
+        );
     }
 
     #[test]
@@ -923,12 +935,19 @@ mod tests {
     fn table_round_trip_and_errors() {
         let lens = general();
         let t = lens.to_toml_table();
-        assert_eq!(LensModel::from_toml_table(&t, "x.toml").unwrap(), Some(lens));
+        assert_eq!(
+            LensModel::from_toml_table(&t, "x.toml").unwrap(),
+            Some(lens)
+        );
 
         let text = "model = \"opencv_radial\"\nfx = 300\nfy = 300.0\ncx = 159.5\ncy = 119.5\nk1 = -0.06\nrational = 1\n";
         let t: toml::Table = text.parse().unwrap();
         let l = LensModel::from_toml_table(&t, "x.toml").unwrap();
-        assert_eq!(l, Some(barrel()), "an unknown key that is no distortion term is logged");
+        assert_eq!(
+            l,
+            Some(barrel()),
+            "an unknown key that is no distortion term is logged"
+        );
 
         let bad = |text: &str| {
             let t: toml::Table = text.parse().unwrap();

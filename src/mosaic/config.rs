@@ -111,6 +111,9 @@ pub struct RelocaliseConfig {
     /// A tracked frame whose registration residual exceeds this (gray levels) is doubtful: not
     /// pasted, no keyframe taken from it, and looked for in the map as a lost frame is.
     pub doubtful_rms: f32,
+    /// A registration whose photometric gain is below this, or above its inverse, does not hold
+    /// (0: any gain): the view is far darker than the keyframe, as when the scanner is lifted.
+    pub min_gain: f32,
 }
 
 impl Default for RelocaliseConfig {
@@ -125,6 +128,7 @@ impl Default for RelocaliseConfig {
             max_rms: 14.0,
             min_inside: 0.3,
             doubtful_rms: 16.0,
+            min_gain: 0.3,
         }
     }
 }
@@ -464,11 +468,18 @@ impl EngineConfig {
             format!("relocalise.min_peak = {} must be within 0..1", rl.min_peak),
         )?;
         check(
-            rl.max_rms.is_finite() && rl.max_rms > 0.0 && rl.doubtful_rms.is_finite() && rl.doubtful_rms > 0.0,
+            rl.max_rms.is_finite()
+                && rl.max_rms > 0.0
+                && rl.doubtful_rms.is_finite()
+                && rl.doubtful_rms > 0.0,
             format!(
                 "relocalise.max_rms = {} and relocalise.doubtful_rms = {} must be positive",
                 rl.max_rms, rl.doubtful_rms
             ),
+        )?;
+        check(
+            (0.0..1.0).contains(&rl.min_gain),
+            format!("relocalise.min_gain = {} must be within 0..1", rl.min_gain),
         )?;
         check(
             (0.01..=1.0).contains(&rl.min_inside),

@@ -43,6 +43,14 @@ pub fn holds(a: &Alignment, max_rms: f32, min_inside: f32) -> bool {
                 && a.inside * a.agreeing >= min_inside))
 }
 
+/// Whether the photometric gain of a registration is one the scene can have: within
+/// `min_gain..=1/min_gain` of the keyframe's. A scanner lifted off the sheet sees it far darker
+/// (its own light spreads) and defocused; such a view still registers with a small residual once
+/// the gain is divided out, but wherever the blur lets it slide.
+pub fn plausible_gain(a: &Alignment, min_gain: f32) -> bool {
+    min_gain <= 0.0 || (a.gain >= min_gain && a.gain <= 1.0 / min_gain)
+}
+
 /// A stored keyframe: its registration template and its pose.
 #[derive(Debug, Clone)]
 pub struct Keyframe {
@@ -204,7 +212,9 @@ impl KeyframeTracker {
                 predicted = v.compose(&predicted);
             }
         }
-        let passes = |a: &Alignment| holds(a, config.max_rms, config.min_inside);
+        let passes = |a: &Alignment| {
+            holds(a, config.max_rms, config.min_inside) && plausible_gain(a, reloc.min_gain)
+        };
         let doubtful = |a: &Alignment| !holds(a, reloc.doubtful_rms, config.min_inside);
         let mut result = self.aligner.align(
             &self.keyframes[cur].template,
@@ -261,12 +271,21 @@ impl KeyframeTracker {
                 return step;
             }
             // Nothing better: keep tracking from the doubtful registration, but paste nothing.
+            // The motion it measured still predicts the next frame (a burst of speed blurs the
+            // frame, so its residual is high, but its motion is about right; no prediction at
+            // all would start the next frame a whole frame's motion off).
             self.lost = None;
             let key = &self.keyframes[cur];
             let new_pose = key.pose.compose_motion(&a.motion);
+            let motion = a.motion.compose(&self.to_prev.inverse());
+            let k = gap.max(1) as f64;
             self.current = Some(cur);
             self.to_prev = a.motion;
-            self.velocity = None;
+            self.velocity = Some(Rigid2::new(
+                motion.theta / k,
+                motion.t.x / k,
+                motion.t.y / k,
+            ));
             self.held = Some(new_pose);
             let mut step = KeyframeStep::new(Some(new_pose), key.id);
             step.alignment = Some(a);
@@ -323,7 +342,8 @@ impl KeyframeTracker {
         if overlap < config.min_overlap {
             // A new keyframe's pose is all later frames stand on: tie it to every older keyframe
             // it overlaps (the earlier rows of a raster), not only to the one before it.
-            let fused = self.fuse_with_old_keyframes(new_pose, &a, cur, frame_index, direct, config);
+            let fused =
+                self.fuse_with_old_keyframes(new_pose, &a, cur, frame_index, direct, config);
             if fused != new_pose {
                 new_pose = fused;
                 self.held = Some(new_pose);
@@ -437,7 +457,8 @@ impl KeyframeTracker {
             let idx = self.nearest[j].1;
             self.correlate_candidate(idx, reloc, &mut step);
         }
-        let near_set = |i: usize, nearest: &[(f64, usize)]| nearest[..near].iter().any(|e| e.1 == i);
+        let near_set =
+            |i: usize, nearest: &[(f64, usize)]| nearest[..near].iter().any(|e| e.1 == i);
         let mut tried = 0;
         let mut visited = 0;
         while tried < reloc.per_frame as usize && visited < n {
@@ -472,8 +493,9 @@ impl KeyframeTracker {
             // the correlation's estimate looking for one.
             let scale = (1u64 << key.spectrum.level) as f64;
             let agrees = (a.motion.t.x - peak.tx).hypot(a.motion.t.y - peak.ty) <= 4.0 * scale;
-            let confirmed =
-                holds(&a, reloc.max_rms, reloc.min_inside.max(config.min_inside)) && agrees;
+            let confirmed = holds(&a, reloc.max_rms, reloc.min_inside.max(config.min_inside))
+                && plausible_gain(&a, reloc.min_gain)
+                && agrees;
             tracing::debug!(
                 keyframe = key.id,
                 strength = peak.strength,
@@ -521,7 +543,12 @@ impl KeyframeTracker {
         step
     }
 
-    fn correlate_candidate(&mut self, idx: usize, reloc: &RelocaliseConfig, step: &mut KeyframeStep) {
+    fn correlate_candidate(
+        &mut self,
+        idx: usize,
+        reloc: &RelocaliseConfig,
+        step: &mut KeyframeStep,
+    ) {
         self.correlator.correlate(
             &self.keyframes[idx].spectrum,
             &self.pyramid,

@@ -105,7 +105,9 @@ impl PhaseCorrelator {
             let hann = |i: usize, n: usize| {
                 0.5 - 0.5 * (std::f32::consts::TAU * (i as f32 + 0.5) / n as f32).cos()
             };
-            self.window = (0..w * h).map(|i| hann(i % w, w) * hann(i / w, h)).collect();
+            self.window = (0..w * h)
+                .map(|i| hann(i % w, w) * hann(i / w, h))
+                .collect();
             let n = w * h;
             self.buf = vec![Complex32::default(); n];
             self.tmp = vec![Complex32::default(); n];
@@ -187,7 +189,11 @@ impl PhaseCorrelator {
         for ((t, f), k) in self.tmp.iter_mut().zip(&self.frame).zip(&key.data) {
             let c = f * k.conj();
             let m = c.norm();
-            *t = if m > 1e-12 { c / m } else { Complex32::default() };
+            *t = if m > 1e-12 {
+                c / m
+            } else {
+                Complex32::default()
+            };
         }
         if let Some(f) = &self.col_inv {
             f.process_with_scratch(&mut self.tmp, &mut self.scratch);
@@ -225,7 +231,13 @@ impl PhaseCorrelator {
             };
             let fx = sub(v(px + w - 1, py), best, v(px + 1, py));
             let fy = sub(v(px, py + h - 1), best, v(px, py + 1));
-            let signed = |p: usize, n: usize| if p > n / 2 { p as f64 - n as f64 } else { p as f64 };
+            let signed = |p: usize, n: usize| {
+                if p > n / 2 {
+                    p as f64 - n as f64
+                } else {
+                    p as f64
+                }
+            };
             // The peak's energy spreads over its neighbours at a subpixel shift: sum the 3x3.
             let mut strength = 0.0;
             for dy in [h - 1, 0, 1] {
@@ -308,7 +320,10 @@ mod tests {
         kp.build(&key, w, h, 4);
         let mut pc = PhaseCorrelator::default();
         let spectrum = pc.spectrum(&kp);
-        assert_eq!((spectrum.width, spectrum.height, spectrum.level), (128, 96, 3));
+        assert_eq!(
+            (spectrum.width, spectrum.height, spectrum.level),
+            (128, 96, 3)
+        );
         let mut peaks = Vec::new();
         for (tx, ty) in [(28.0, 0.0), (-150.0, 37.0), (301.0, -203.0)] {
             let frame = texture(w, h, tx, ty);
@@ -324,7 +339,9 @@ mod tests {
             assert!(p.strength > 0.1, "{p:?}");
         }
         // Unrelated content: no strong peak.
-        let other: Vec<u8> = (0..w * h).map(|i| ((i * 7919 + (i / w) * 104_729) % 251) as u8).collect();
+        let other: Vec<u8> = (0..w * h)
+            .map(|i| ((i * 7919 + (i / w) * 104_729) % 251) as u8)
+            .collect();
         let mut fp = Pyramid::default();
         fp.build(&other, w, h, 4);
         pc.new_frame();

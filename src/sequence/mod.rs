@@ -22,8 +22,8 @@ use std::time::Duration;
 pub use pose_csv::PoseStatus;
 
 use crate::geometry::Pose;
-use crate::imaging::{Frame, PixelFormat};
 use crate::imaging::LensModel;
+use crate::imaging::{Frame, PixelFormat};
 
 pub const INFO_FILE: &str = "sequence.toml";
 pub const FRAMES_DIR: &str = "frames";

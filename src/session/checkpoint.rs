@@ -372,7 +372,14 @@ mod tests {
     fn sample_tile() -> ((i64, i64), Vec<u8>, Tile) {
         let mut c = Canvas::new(16);
         let frame: Vec<u8> = (0..20 * 10 * 3).map(|i| (i * 7 % 253) as u8).collect();
-        c.paste(&frame, 20, 10, Pose::new(3.0, 2.0, 0.0), BlendMode::Overwrite, 0);
+        c.paste(
+            &frame,
+            20,
+            10,
+            Pose::new(3.0, 2.0, 0.0),
+            BlendMode::Overwrite,
+            0,
+        );
         let (&key, tile) = c.tiles().next().unwrap();
         (key, encode_tile(key, 3, 16, tile), tile.clone())
     }

@@ -168,8 +168,10 @@ pub fn parse(bytes: &[u8], path: &Path) -> Result<JournalContents, SessionError>
             break;
         }
         if line_no > MAX_ROWS {
-            out.damaged
-                .push((line_no, format!("more than {MAX_ROWS} rows: the rest is not read")));
+            out.damaged.push((
+                line_no,
+                format!("more than {MAX_ROWS} rows: the rest is not read"),
+            ));
             break;
         }
         let parsed = std::str::from_utf8(&bytes[start..end])

@@ -154,9 +154,17 @@ fn tiles_on_disk(dir: &Path) -> Vec<[i64; 3]> {
 }
 
 /// Reads one tile file, its size checked against the session's before it is read.
-fn read_tile(path: &Path, key: (i64, i64), size: usize) -> Result<crate::mosaic::canvas::Tile, String> {
+fn read_tile(
+    path: &Path,
+    key: (i64, i64),
+    size: usize,
+) -> Result<crate::mosaic::canvas::Tile, String> {
     let s = size as i64;
-    let reach = |k: i64| k.saturating_mul(s).abs().max(k.saturating_add(1).saturating_mul(s).abs());
+    let reach = |k: i64| {
+        k.saturating_mul(s)
+            .abs()
+            .max(k.saturating_add(1).saturating_mul(s).abs())
+    };
     if reach(key.0) > MAX_EXTENT_PX || reach(key.1) > MAX_EXTENT_PX {
         return Err(format!(
             "tile ({}, {}) lies beyond the {MAX_EXTENT_PX} px from the origin a scan can reach: the manifest is damaged",
@@ -166,7 +174,9 @@ fn read_tile(path: &Path, key: (i64, i64), size: usize) -> Result<crate::mosaic:
     let expected = super::checkpoint::tile_file_len(size) as u64;
     let len = std::fs::metadata(path).map_err(|e| e.to_string())?.len();
     if len != expected {
-        return Err(format!("{len} bytes, a {size}x{size} tile file has {expected}"));
+        return Err(format!(
+            "{len} bytes, a {size}x{size} tile file has {expected}"
+        ));
     }
     let bytes = std::fs::read(path).map_err(|e| e.to_string())?;
     decode_tile(&bytes, key, size, path).map_err(|e| match e {
@@ -227,7 +237,10 @@ pub fn recover(dir: &Path) -> Result<Recovered, SessionError> {
     for (line, message) in &contents.damaged {
         damaged.push(Damage {
             path: journal_path.clone(),
-            message: format!("line {line}: damaged row, pose of frame {} lost: {message}", line - 1),
+            message: format!(
+                "line {line}: damaged row, pose of frame {} lost: {message}",
+                line - 1
+            ),
         });
     }
     Ok(Recovered {

@@ -451,7 +451,14 @@ impl StraightRun {
 
     /// `cruise` px/frame, then a burst: up to `burst` px/frame within `ramp` frames, held for
     /// `held` frames, and back down to `cruise`; `before` and `after` frames of cruising around it.
-    pub fn burst(cruise: f64, burst: f64, ramp: usize, held: usize, before: usize, after: usize) -> Self {
+    pub fn burst(
+        cruise: f64,
+        burst: f64,
+        ramp: usize,
+        held: usize,
+        before: usize,
+        after: usize,
+    ) -> Self {
         let ramp = ramp.max(1);
         let mut speeds = vec![cruise; before];
         let step = |i: usize| cruise + (burst - cruise) * (i + 1) as f64 / ramp as f64;

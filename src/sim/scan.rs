@@ -122,7 +122,9 @@ impl Iterator for Scan {
             ring: l.ring * light,
         };
         self.renderer.set_defocus(defocus);
-        let frame = self.renderer.render(pose, previous, &self.settings, &lights);
+        let frame = self
+            .renderer
+            .render(pose, previous, &self.settings, &lights);
         self.renderer.set_defocus(0.0);
         Some((frame, self.truth[k]))
     }

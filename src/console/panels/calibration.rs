@@ -160,7 +160,8 @@ impl CalibrationOverlay {
     /// Puts back the camera and light settings from before the wizard (Esc) and says so.
     fn restore(&mut self, host: &mut OverlayHost<'_>) {
         let Some((before, profile)) = self.before.take() else {
-            host.state.info("calibration wizard closed (nothing was changed)");
+            host.state
+                .info("calibration wizard closed (nothing was changed)");
             return;
         };
         let report = before.apply(&mut host.rig.camera, Some(&mut *host.rig.light));
@@ -195,7 +196,9 @@ impl CalibrationOverlay {
                 None => crate::calibration::profile::default_dir(),
             };
             // The settings the wizard found stay on the devices; they are this profile's.
-            host.rig.store.set_profile(Some(saved.display().to_string()));
+            host.rig
+                .store
+                .set_profile(Some(saved.display().to_string()));
             match dir.and_then(|d| crate::calibration::profile::set_active(&d, &saved)) {
                 Ok(()) => tracing::info!(profile = %saved.display(), "active calibration profile"),
                 Err(e) => host.state.error(format!("marking the profile active: {e}")),

@@ -610,7 +610,11 @@ impl CameraHandle {
         result
     }
 
-    fn set_absolute_unpublished(&mut self, feature: Feature, value: f64) -> Result<(), CameraError> {
+    fn set_absolute_unpublished(
+        &mut self,
+        feature: Feature,
+        value: f64,
+    ) -> Result<(), CameraError> {
         let info = self.feature_info(feature)?;
         info.check_absolute(self.device(), feature, value)?;
         let t = self.profile.feature_timeout(feature);

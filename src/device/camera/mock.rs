@@ -926,7 +926,8 @@ mod pacing_tests {
     fn timestamps_stay_one_period_apart_across_rate_changes() {
         let mut t = Timeline::default();
         let mut prev = t.timestamp(0, 30.0);
-        for (tick, fps) in (1..200u64).map(|k| (k, if (50..120).contains(&k) { 7.5 } else { 30.0 })) {
+        for (tick, fps) in (1..200u64).map(|k| (k, if (50..120).contains(&k) { 7.5 } else { 30.0 }))
+        {
             let ts = t.timestamp(tick, fps);
             let gap = (ts - prev).as_secs_f64();
             let fps_before = if (51..121).contains(&tick) { 7.5 } else { 30.0 };

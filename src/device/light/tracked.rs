@@ -126,9 +126,12 @@ mod tests {
     #[test]
     fn every_change_is_read_back_into_the_store() {
         let store = DeviceStore::new();
-        let mut light =
-            TrackedLight::connect(MockLightController::default(), store.clone(), WATCHDOG_TIMEOUT)
-                .unwrap();
+        let mut light = TrackedLight::connect(
+            MockLightController::default(),
+            store.clone(),
+            WATCHDOG_TIMEOUT,
+        )
+        .unwrap();
         light.set(Segment::North, 9).unwrap();
         assert_eq!(store.snapshot().light_levels().unwrap()[Segment::North], 9);
         light.set_all(SegmentLevels::new(1, 2, 3, 4, 5)).unwrap();
