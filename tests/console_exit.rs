@@ -3,7 +3,7 @@
 //! the console saves the unsaved mosaic, writes the final checkpoint, sets the lights to their
 //! safe levels and restores the terminal; after SIGKILL the controller's watchdog (armed by the
 //! console on connect) does it. Every wait is a poll of the state with a deadline; no sleep
-//! decides pass or fail. Skipped, with a message, without tmux.
+//! decides pass or fail. Without tmux the tests fail: they cannot run.
 
 #![cfg(unix)]
 
@@ -111,19 +111,17 @@ fn console_up(tag: &str) -> Run {
     }
 }
 
-fn tmux_or_skip() -> bool {
-    if tmux(&["-V"]).is_none() {
-        eprintln!("tmux not installed: skipping the console exit tests");
-        return false;
-    }
-    true
+/// A test that cannot run must not pass: scripts/test.sh installs tmux.
+fn require_tmux() {
+    assert!(
+        tmux(&["-V"]).is_some(),
+        "tmux is not installed: the console exit tests need it (apt-get install tmux)"
+    );
 }
 
 #[test]
 fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_terminal() {
-    if !tmux_or_skip() {
-        return;
-    }
+    require_tmux();
     for (sig, num) in [("TERM", 15), ("INT", 2), ("HUP", 1)] {
         let mut run = console_up(&sig.to_lowercase());
         let pid = pane(&run.name, "#{pane_pid}");
@@ -190,9 +188,7 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
 
 #[test]
 fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
-    if !tmux_or_skip() {
-        return;
-    }
+    require_tmux();
     let mut run = console_up("kill");
     let pid = pane(&run.name, "#{pane_pid}");
     assert!(Command::new("kill")

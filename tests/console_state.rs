@@ -193,7 +193,10 @@ fn run_wizard(app: &mut App, accepted: usize) -> usize {
         assert!(ticks < 200_000, "the wizard did not finish");
         app.tick(Instant::now());
         let text = overlay_text(app);
-        if text.contains("result (Enter accept") {
+        if text.contains("Enter when done") {
+            // The manual set-up before step 1: the operator did it.
+            app.handle_key(key(KeyCode::Enter));
+        } else if text.contains("result (Enter accept") {
             app.handle_key(key(KeyCode::Enter));
             n += 1;
         } else if text.contains("calibrated: Enter applies") {
@@ -319,9 +322,17 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     assert!(notice.text.contains("saved as preset"), "{notice:?}");
     // A session's settings.toml is a preset too.
     app.handle_key(key(KeyCode::Char(' ')));
-    for _ in 0..20 {
+    // Bounded polling until the engine has pasted frames (a save of nothing is refused).
+    let mut pasted = false;
+    for _ in 0..1500 {
         app.tick(Instant::now());
+        if app.state.telemetry.frames_processed >= 5 {
+            pasted = true;
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    assert!(pasted, "the engine mosaicked nothing");
     let saved = app.save().unwrap();
     // Change everything, then load the preset back through the picker.
     app.rig
