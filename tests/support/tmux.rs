@@ -10,9 +10,15 @@ pub struct TmuxSession(pub String);
 
 impl Drop for TmuxSession {
     fn drop(&mut self) {
+        // The pane's process is killed outright as well: a console that outlived its session's
+        // hang-up (seen: spinning at half a core after the test) must not load the rest of the run.
+        let pid = tmux(&["display-message", "-p", "-t", &self.0, "#{pane_pid}"]);
         let _ = Command::new("tmux")
             .args(["kill-session", "-t", &self.0])
             .output();
+        if let Some(pid) = pid.map(|p| p.trim().to_string()).filter(|p| !p.is_empty()) {
+            let _ = Command::new("kill").args(["-KILL", &pid]).output();
+        }
     }
 }
 
