@@ -129,9 +129,12 @@ fn interrupted_by(signal: i32) {
         xml.contains(&format!("interrupted by signal {signal}")),
         "{xml}"
     );
-    // The long step is the error; the step after it is reported as not run.
+    // The long step is the error and the step after it is reported as not run; or, when the
+    // signal lands between the two steps (the handshake only says the echo was printed), both
+    // are reported as not run.
     assert!(
-        xml.contains("errors=\"1\"") && xml.contains("skipped=\"1\""),
+        (xml.contains("errors=\"1\"") && xml.contains("skipped=\"1\""))
+            || (xml.contains("errors=\"0\"") && xml.contains("skipped=\"2\"")),
         "{xml}"
     );
     assert!(rest.iter().any(|l| l.starts_with("FAILED")), "{rest:#?}");
