@@ -97,7 +97,8 @@ fn refine_closes_the_loop() {
     assert!(info.width > 1024 && info.height > 768);
 
     // The keyframe method without live loop closure: its drift is small already, refinement
-    // still lowers it (measured: RMSE 0.105 -> 0.027 px, loop-closing error 0.173 -> 0.021 px).
+    // still lowers it (measured before relocalisation: RMSE 0.105 -> 0.027 px, loop-closing error
+    // 0.173 -> 0.021 px; now the run itself is at 0.017 / 0.017 px).
     let cfg = tmp.path().join("open.toml");
     std::fs::write(&cfg, "[keyframes]\nloop_every = 0\n").unwrap();
     let open = mosaic(
@@ -111,7 +112,8 @@ fn refine_closes_the_loop() {
     // With relocalisation's keyframe links the run itself is at 0.017 px and the refinement
     // holds it there (measured 0.0172 -> 0.0186 px): bounded absolutely, not by the run.
     assert!(ra <= rb.max(0.03), "keyframe RMSE {rb} -> {ra}");
-    assert!(fa < 0.5 * fb, "keyframe loop-closing error {fb} -> {fa}");
+    // Measured 0.0166 -> 0.0107 px: the run already closes the loop; the refinement keeps it.
+    assert!(fa <= fb.max(0.03), "keyframe loop-closing error {fb} -> {fa}");
 }
 
 #[test]
