@@ -213,10 +213,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
     let text = screen_text(&mut app);
     assert!(text.contains("✓ a. open the aperture"), "{text}");
     assert!(text.contains("– b. focus on texture"), "{text}");
-    assert!(
-        text.contains("✓ c. polariser to its dimmest"),
-        "{text}"
-    );
+    assert!(text.contains("✓ c. polariser to its dimmest"), "{text}");
     assert!(text.contains("step 1 of 8: neutral camera"), "{text}");
     // Then the measured steps run as before: step 1 comes to its review.
     let mut ticks = 0;

@@ -8,9 +8,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use brushcam::calibration::workflow::{max_exposure_s, Phase};
-use brushcam::calibration::{
-    CalibrationProfile, DirectCamera, Step, Workflow, WorkflowOptions,
-};
+use brushcam::calibration::{CalibrationProfile, DirectCamera, Step, Workflow, WorkflowOptions};
 use brushcam::device::camera::mock::controller_lights;
 use brushcam::device::camera::{CameraProfile, Feature, MockCamera, MockControl, MockSpec};
 use brushcam::device::light::{LightController, LightState, MockLightController, Segment};

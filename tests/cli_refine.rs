@@ -113,7 +113,10 @@ fn refine_closes_the_loop() {
     // holds it there (measured 0.0172 -> 0.0186 px): bounded absolutely, not by the run.
     assert!(ra <= rb.max(0.03), "keyframe RMSE {rb} -> {ra}");
     // Measured 0.0166 -> 0.0107 px: the run already closes the loop; the refinement keeps it.
-    assert!(fa <= fb.max(0.03), "keyframe loop-closing error {fb} -> {fa}");
+    assert!(
+        fa <= fb.max(0.03),
+        "keyframe loop-closing error {fb} -> {fa}"
+    );
 }
 
 #[test]

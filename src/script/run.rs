@@ -919,9 +919,9 @@ impl Runner {
                 let px = self.rig.as_ref().map(|r| r.px_per_mm);
                 let (w, h) = crate::output::save_mosaic(canvas, &dir.join("mosaic.png"), px)
                     .map_err(|e| ScriptError::Io {
-                    path: dir.join("mosaic.png"),
-                    message: e.to_string(),
-                })?;
+                        path: dir.join("mosaic.png"),
+                        message: e.to_string(),
+                    })?;
                 let rows = self
                     .scan_poses()
                     .iter()

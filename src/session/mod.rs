@@ -20,8 +20,8 @@
 pub mod checkpoint;
 pub mod journal;
 pub mod reacquire;
-pub mod spill;
 pub mod recover;
+pub mod spill;
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
