@@ -843,7 +843,7 @@ impl Canvas {
         }
         let lim = MAX_CANVAS_COORD as f64;
         for coord in [x0, y0, x1, y1] {
-            if !(coord.abs() < lim) {
+            if coord.is_nan() || coord.abs() >= lim {
                 return Err(CanvasError::OutOfExtent {
                     coord,
                     cap: MAX_CANVAS_COORD,
@@ -1097,8 +1097,8 @@ impl Canvas {
                     let (row_rgb, row_cov) = rows
                         .get_or_insert_with(|| (vec![0u8; 3 * self.size], vec![0u8; self.size]));
                     let mut loaded = None;
-                    for oy in r0..r1 {
-                        let ly = (ys[oy] & mask) as usize;
+                    for (oy, &sy) in ys.iter().enumerate().take(r1).skip(r0) {
+                        let ly = (sy & mask) as usize;
                         if loaded != Some(ly) {
                             match self.store.read_row(key, ly, row_rgb, row_cov) {
                                 Ok(true) => loaded = Some(ly),
@@ -1109,8 +1109,8 @@ impl Canvas {
                                 }
                             }
                         }
-                        for ox in c0..c1 {
-                            let i = (xs[ox] & mask) as usize;
+                        for (ox, &sx) in xs.iter().enumerate().take(c1).skip(c0) {
+                            let i = (sx & mask) as usize;
                             if row_cov[i] != 0 {
                                 let o = oy * ow + ox;
                                 rgb[3 * o..3 * o + 3].copy_from_slice(&row_rgb[3 * i..3 * i + 3]);
@@ -1132,10 +1132,10 @@ impl Canvas {
                 } else {
                     continue;
                 };
-                for oy in r0..r1 {
-                    let ly = (ys[oy] & mask) as usize;
-                    for ox in c0..c1 {
-                        let i = ly * self.size + (xs[ox] & mask) as usize;
+                for (oy, &sy) in ys.iter().enumerate().take(r1).skip(r0) {
+                    let ly = (sy & mask) as usize;
+                    for (ox, &sx) in xs.iter().enumerate().take(c1).skip(c0) {
+                        let i = ly * self.size + (sx & mask) as usize;
                         if tile.covered[i] != 0 {
                             let o = oy * ow + ox;
                             rgb[3 * o..3 * o + 3].copy_from_slice(&tile.rgb[3 * i..3 * i + 3]);

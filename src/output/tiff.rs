@@ -311,10 +311,9 @@ impl<'a, W: Write + Seek> TiffWriter<'a, W> {
         }
         self.align()?;
         let mut first = 0u64;
-        for k in 0..self.levels.len() {
+        for (k, &(offs, counts)) in tables.iter().enumerate() {
             let lv = &self.levels[k];
             let n = lv.offsets.len() as u64;
-            let (offs, counts) = tables[k];
             // A table of one entry sits in the entry itself.
             let (offs, counts) = if n == 1 {
                 (lv.offsets[0], lv.counts[0])
@@ -433,13 +432,14 @@ fn downsample(a: &[u8], b: Option<&[u8]>, out: &mut [u8]) {
                 }
             }
         }
-        if alpha == 0 {
-            o.fill(0);
-        } else {
-            for c in 0..3 {
-                o[c] = ((sum[c] + alpha / 2) / alpha) as u8;
+        match alpha {
+            0 => o.fill(0),
+            _ => {
+                for c in 0..3 {
+                    o[c] = ((sum[c] + alpha / 2) / alpha) as u8;
+                }
+                o[3] = ((alpha + 2) / 4) as u8;
             }
-            o[3] = ((alpha + 2) / 4) as u8;
         }
     }
 }

@@ -376,7 +376,7 @@ struct PreviewSink {
 impl ScanSink for PreviewSink {
     fn scanned(&mut self, frame: &Scanned<'_>, engine: &mut Engine) -> Result<(), ScannerError> {
         // Live view and histogram only when a snapshot is due: they cost a pass over the frame.
-        if !self.last.is_none_or(|t| t.elapsed() >= SNAPSHOT_PERIOD) {
+        if self.last.is_some_and(|t| t.elapsed() < SNAPSHOT_PERIOD) {
             return Ok(());
         }
         self.last = Some(Instant::now());

@@ -295,7 +295,11 @@ mod tests {
             *v = (i as u8).wrapping_mul(31).wrapping_add(seed);
         }
         for (i, v) in t.covered.iter_mut().enumerate() {
-            *v = if (i + seed as usize) % 3 == 0 { 255 } else { 0 };
+            *v = if (i + seed as usize).is_multiple_of(3) {
+                255
+            } else {
+                0
+            };
         }
         t.dirty = seed % 2 == 1;
         t

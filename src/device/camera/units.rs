@@ -51,8 +51,8 @@ impl TypedUnit {
         match self {
             TypedUnit::Bare => "",
             TypedUnit::Raw => "raw",
-            TypedUnit::Time(f) if f == 1.0 => "s",
-            TypedUnit::Time(f) if f == 1e-3 => "ms",
+            TypedUnit::Time(1.0) => "s",
+            TypedUnit::Time(1e-3) => "ms",
             TypedUnit::Time(_) => "us",
             TypedUnit::Absolute(u) => u.symbol(),
         }
