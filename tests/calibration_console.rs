@@ -52,6 +52,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
         LogBuffer::new(),
     );
     app.start_engine().unwrap();
+    app.settle();
     let out = dir.path().join("profiles").join("webcam");
     let overlay = CalibrationOverlay::with_options(WorkflowOptions {
         snapshots: 4,
@@ -70,10 +71,12 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
         ticks += 1;
         assert!(ticks < 200_000, "the wizard did not finish");
         app.tick(Instant::now());
+        app.settle();
         let text = screen_text(&mut app);
         if text.contains("Enter when done") {
             // The manual set-up before step 1 (its own test below): done.
             app.handle_key(enter);
+            app.settle();
         } else if text.contains("result (Enter accept") {
             // A step's measurement is on screen: note it and accept.
             let title = Step::ALL
@@ -84,8 +87,10 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             seen_steps.push(title);
             histogram_drawn |= text.contains("p") && text.contains("R:");
             app.handle_key(enter);
+            app.settle();
         } else if text.contains("calibrated: Enter applies") {
             app.handle_key(enter);
+            app.settle();
         } else if text.contains("failed:") {
             panic!("{text}");
         }
@@ -128,6 +133,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             LogBuffer::new(),
         );
         again.start_engine().unwrap();
+        again.settle();
         let notice = again
             .state
             .notice
@@ -169,6 +175,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
         LogBuffer::new(),
     );
     app.start_engine().unwrap();
+    app.settle();
     let overlay = CalibrationOverlay::with_options(WorkflowOptions {
         snapshots: 4,
         px_per_mm: app.state.px_per_mm,
@@ -185,6 +192,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
         // Ticks do not move past a prompt: it waits for the operator.
         for _ in 0..5 {
             app.tick(Instant::now());
+            app.settle();
         }
         let text = screen_text(&mut app);
         let title = format!(
@@ -209,6 +217,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
             );
         }
         app.handle_key(key(answer));
+        app.settle();
     }
     let text = screen_text(&mut app);
     assert!(text.contains("✓ a. open the aperture"), "{text}");
@@ -221,8 +230,10 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
         ticks += 1;
         assert!(ticks < 20_000, "step 1 did not finish");
         app.tick(Instant::now());
+        app.settle();
     }
     app.handle_key(key(KeyCode::Esc));
+    app.settle();
     assert!(!app.overlay_open());
     app.shutdown();
 }

@@ -42,6 +42,7 @@ fn app(model: MockModel, sessions: &std::path::Path) -> App {
 
 fn key(app: &mut App, code: KeyCode) {
     app.handle_key(KeyEvent::new(code, KeyModifiers::NONE));
+    app.settle();
 }
 
 fn chars(app: &mut App, s: &str) {
@@ -76,7 +77,7 @@ fn screen_text(buf: &Buffer) -> String {
 fn camera_keys_set_features_through_the_mock_and_show_read_back() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = app(MockModel::Fo323c, dir.path());
-    let mock = app.rig.mock.clone().unwrap();
+    let mock = app.rig().mock.clone().unwrap();
     assert_eq!(app.state.focus, Focus::Camera);
     select(&mut app, Feature::Gain);
     let before = mock.true_value(Feature::Gain).unwrap();
@@ -135,7 +136,7 @@ fn camera_keys_set_features_through_the_mock_and_show_read_back() {
 fn light_keys_change_the_mock_controller_and_show_read_back() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = app(MockModel::Webcam, dir.path());
-    let emitted = app.rig.light_state.clone().unwrap();
+    let emitted = app.rig().light_state.clone().unwrap();
     key(&mut app, KeyCode::Tab);
     assert_eq!(app.state.focus, Focus::Light);
     assert_eq!(emitted.levels()[Segment::North], 8);
@@ -177,8 +178,8 @@ fn light_keys_change_the_mock_controller_and_show_read_back() {
 fn steering_moves_the_simulated_scanner() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = app(MockModel::Webcam, dir.path());
-    let mock = app.rig.mock.clone().unwrap();
-    let home = app.rig.home;
+    let mock = app.rig().mock.clone().unwrap();
+    let home = app.rig().home;
     let mut cam = mock.camera();
     use brushcam::device::camera::Camera;
     cam.start().unwrap();
@@ -196,6 +197,7 @@ fn steering_moves_the_simulated_scanner() {
 fn tick_until(app: &mut App, tries: usize, done: impl Fn(&App) -> bool) -> bool {
     for _ in 0..tries {
         app.tick(Instant::now());
+        app.settle();
         if done(app) {
             return true;
         }
@@ -208,8 +210,9 @@ fn tick_until(app: &mut App, tries: usize, done: impl Fn(&App) -> bool) -> bool 
 fn mosaicking_saving_and_unsaved_questions() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = app(MockModel::Webcam, dir.path());
-    app.rig.set_scripted(true);
+    app.rig().set_scripted(true);
     app.start_engine().unwrap();
+    app.settle();
     // Paused engine: live view and histogram, no mosaic.
     assert!(
         tick_until(&mut app, 500, |a| a.state.histogram.is_some()),
@@ -220,8 +223,9 @@ fn mosaicking_saving_and_unsaved_questions() {
     assert!(app.should_quit(), "nothing to lose: quits at once");
 
     let mut app = self::app(MockModel::Webcam, dir.path());
-    app.rig.set_scripted(true);
+    app.rig().set_scripted(true);
     app.start_engine().unwrap();
+    app.settle();
     key(&mut app, KeyCode::Char(' '));
     assert!(app.state.mosaicking);
     assert!(

@@ -47,6 +47,7 @@ fn app(rig: Rig, sessions: &Path) -> App {
 
 fn press(app: &mut App, c: char) {
     app.handle_key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
+    app.settle();
 }
 
 fn err_text(r: Result<Rig, brushcam::scanner::ScannerError>) -> String {
@@ -185,6 +186,7 @@ fn mock_camera_with_the_light_controller_behind_a_pty() {
     // The rig started the square light at half power, over the wire.
     assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 0]);
     app.set_light(Segment::Ring, 11);
+    app.settle();
     assert_eq!(app.state.light.levels[Segment::Ring], 11, "read back");
     assert_eq!(mock.device().levels().as_slice(), &[8, 8, 8, 8, 11]);
     press(&mut app, '0');
@@ -267,9 +269,11 @@ mod aravis {
         }
         // Frames flow into the engine from the real backend.
         app.start_engine().expect("engine on the fake camera");
+        app.settle();
         let mut frames = 0;
         for _ in 0..200 {
             app.tick(std::time::Instant::now());
+            app.settle();
             frames = app.state.snapshots;
             if frames >= 3 {
                 break;

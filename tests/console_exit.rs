@@ -16,7 +16,7 @@ use brushcam::device::light::{FaultPlan, PtyMock};
 
 #[path = "support/tmux.rs"]
 mod tmux_support;
-use tmux_support::{capture, tmux, TmuxSession};
+use tmux_support::{capture, console_pid, mosaic_size, start_brushcam, tmux, Pane, TmuxSession};
 
 /// Polls `f` every 20 ms until it gives a value, for at most `seconds`.
 fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
@@ -33,28 +33,14 @@ fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
 }
 
 fn start_console(name: &str, config: &Path, sessions: &Path, log: &Path) -> TmuxSession {
-    let cmd = format!(
-        "exec {} console --config {} --colors 256 --sessions {} --log-file {} --checkpoint-every 0.2 --scripted",
-        env!("CARGO_BIN_EXE_brushcam"),
+    let args = format!(
+        "console --config {} --colors 256 --sessions {} --log-file {} --checkpoint-every 0.2 --scripted",
         config.display(),
         sessions.display(),
         log.display()
     );
-    tmux(&[
-        "new-session",
-        "-d",
-        "-s",
-        name,
-        "-x",
-        "120",
-        "-y",
-        "40",
-        &cmd,
-    ])
-    .expect("tmux session");
-    // Keep the pane after the console exits, to read what it left on the terminal.
-    tmux(&["set-option", "-t", name, "remain-on-exit", "on"]);
-    TmuxSession(name.to_string())
+    // A shell around the console: its last words and its exit status stay on a live pane.
+    start_brushcam(name, &args, Pane::Shell)
 }
 
 fn pane(name: &str, format: &str) -> String {
@@ -97,9 +83,12 @@ fn console_up(tag: &str) -> Run {
     let st = mock.device().status();
     assert!(st.flags & brushcam::device::light::Status::WATCHDOG_ENABLED != 0);
     tmux(&["send-keys", "-t", &name, "Space"]).unwrap();
+    // Mosaicking, with more than one frame pasted: the mosaic is wider than the 320 px frame
+    // (a capture taken mid-redraw can miss the "mosaic empty" of an empty one).
     poll(60, || {
-        let t = capture(&name);
-        (t.contains("Mosaic ") && !t.contains("mosaic empty")).then_some(())
+        mosaic_size(&capture(&name))
+            .filter(|&(w, _)| w > 330)
+            .map(|_| ())
     })
     .unwrap_or_else(|| panic!("no mosaic:\n{}", capture(&name)));
     Run {
@@ -120,19 +109,19 @@ fn require_tmux() {
 }
 
 #[test]
-#[ignore = "SIGTERM passes; the SIGINT case exits with a status other than 130 in tmux (issue 12 note); run with --ignored"]
 fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_terminal() {
     require_tmux();
     for (sig, num) in [("TERM", 15), ("INT", 2), ("HUP", 1)] {
         let mut run = console_up(&sig.to_lowercase());
-        let pid = pane(&run.name, "#{pane_pid}");
+        let pid = console_pid(&run.name).expect("the console runs under the pane's shell");
         assert!(Command::new("kill")
             .args([&format!("-{sig}"), &pid])
             .status()
             .unwrap()
             .success());
+        let status = format!("exit status {}", 128 + num);
         poll(60, || {
-            (pane(&run.name, "#{pane_dead}") == "1").then_some(())
+            capture(&run.name).contains("exit status ").then_some(())
         })
         .unwrap_or_else(|| {
             panic!(
@@ -141,10 +130,9 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
             )
         });
         let text = capture(&run.name);
-        assert_eq!(
-            pane(&run.name, "#{pane_dead_status}"),
-            (128 + num).to_string(),
-            "{text}"
+        assert!(
+            text.contains(&status),
+            "SIG{sig}: {status} expected:\n{text}"
         );
         // Off the alternate screen, raw mode off: the shell's screen with the console's last words.
         assert_eq!(
@@ -179,8 +167,9 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
         for f in ["mosaic.png", "poses.csv", "settings.toml", "finished"] {
             assert!(
                 dirs[0].join(f).exists(),
-                "SIG{sig}: {f} in {}",
-                dirs[0].display()
+                "SIG{sig}: {f} in {}:\n{text}\n{}",
+                dirs[0].display(),
+                std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default()
             );
         }
         drop(run.guard.take());
@@ -191,16 +180,16 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
 fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
     require_tmux();
     let mut run = console_up("kill");
-    let pid = pane(&run.name, "#{pane_pid}");
+    let pid = console_pid(&run.name).expect("the console runs under the pane's shell");
     assert!(Command::new("kill")
         .args(["-KILL", &pid])
         .status()
         .unwrap()
         .success());
     poll(30, || {
-        (pane(&run.name, "#{pane_dead}") == "1").then_some(())
+        capture(&run.name).contains("exit status 137").then_some(())
     })
-    .expect("the killed console's pane is dead");
+    .unwrap_or_else(|| panic!("the killed console is gone:\n{}", capture(&run.name)));
     // Nothing on the host side set them: the controller's watchdog must (its timeout is 3 s).
     poll(30, || {
         (run.mock.device().levels().as_slice() == [0; 5]).then_some(())

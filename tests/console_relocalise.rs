@@ -200,6 +200,7 @@ fn screen(app: &mut App) -> String {
 fn tick_until(app: &mut App, tries: usize, done: impl Fn(&App) -> bool) -> bool {
     for _ in 0..tries {
         app.tick(Instant::now());
+        app.settle();
         if done(app) {
             return true;
         }
@@ -215,7 +216,7 @@ fn processed(app: &App) -> u64 {
 /// Steers the simulated scanner by (dx, dy) and waits until the engine has processed two frames
 /// from the new place (the first may have been rendered before the move).
 fn steer_and_settle(app: &mut App, dx: f64, dy: f64) {
-    assert!(app.rig.steer(dx, dy, 0.0));
+    assert!(app.rig().steer(dx, dy, 0.0));
     let n = processed(app);
     assert!(
         tick_until(app, 3000, |a| processed(a) >= n + 2),
@@ -249,12 +250,14 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
         },
         LogBuffer::new(),
     );
-    let mock = app.rig.mock.clone().expect("simulated scanner");
-    let home = app.rig.home;
+    let mock = app.rig().mock.clone().expect("simulated scanner");
+    let home = app.rig().home;
     let lifted = Arc::new(AtomicBool::new(false));
     mock.set_renderer(lifting_renderer(lifted.clone()));
     app.start_engine().unwrap();
+    app.settle();
     app.handle_key(KeyEvent::new(KeyCode::Char(' '), KeyModifiers::NONE));
+    app.settle();
     assert!(app.state.mosaicking);
     assert!(
         tick_until(&mut app, 3000, |a| processed(a) >= 3),

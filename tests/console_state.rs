@@ -46,6 +46,7 @@ fn console(dir: &std::path::Path, calibration: Option<std::path::PathBuf>) -> Ap
         LogBuffer::new(),
     );
     app.start_engine().unwrap();
+    app.settle();
     app
 }
 
@@ -83,29 +84,31 @@ struct DeviceReadBack {
 }
 
 fn read_devices(app: &mut App) -> DeviceReadBack {
+    // The lights first: the camera read-back below is some 30 slow calls, and under load they can
+    // outlast the controller's 3 s watchdog, which would then (rightly) put the lights at their
+    // safe levels before this reads them.
+    let light = app.rig().light.get().unwrap();
     let mut features = Vec::new();
     for f in Feature::ALL {
-        if !app.rig.camera.feature_info(f).is_ok_and(|i| i.present) {
+        if !app.rig().camera.feature_info(f).is_ok_and(|i| i.present) {
             continue;
         }
-        let raw = app.rig.camera.get_raw(f).ok();
+        let raw = app.rig().camera.get_raw(f).ok();
         let mode = app
-            .rig
+            .rig()
             .camera
             .get_mode(f)
             .ok()
             .map(|m| m.name().to_string());
         features.push((f, raw, mode));
     }
-    DeviceReadBack {
-        features,
-        light: app.rig.light.get().unwrap(),
-    }
+    DeviceReadBack { features, light }
 }
 
 /// Every panel value, the drawn screen and `settings()` equal the devices' own read-back.
 fn assert_views_match_devices(app: &mut App) {
     app.tick(Instant::now());
+    app.settle();
     let dev = read_devices(app);
     let rows: Vec<_> = app
         .state
@@ -159,11 +162,12 @@ fn assert_right_steps_from_the_real_gain(app: &mut App) {
         .position(|r| r.feature == Feature::Gain)
         .unwrap();
     app.state.camera_selected = i;
-    let info = app.rig.camera.feature_info(Feature::Gain).unwrap();
-    let before = app.rig.camera.get_raw(Feature::Gain).unwrap();
+    let info = app.rig().camera.feature_info(Feature::Gain).unwrap();
+    let before = app.rig().camera.get_raw(Feature::Gain).unwrap();
     let step = ((info.raw_max - info.raw_min) / 1000).max(1);
     app.handle_key(key(KeyCode::Right));
-    let after = app.rig.camera.get_raw(Feature::Gain).unwrap();
+    app.settle();
+    let after = app.rig().camera.get_raw(Feature::Gain).unwrap();
     assert_eq!(
         after,
         (before + step).min(info.raw_max),
@@ -192,15 +196,19 @@ fn run_wizard(app: &mut App, accepted: usize) -> usize {
         ticks += 1;
         assert!(ticks < 200_000, "the wizard did not finish");
         app.tick(Instant::now());
+        app.settle();
         let text = overlay_text(app);
         if text.contains("Enter when done") {
             // The manual set-up before step 1: the operator did it.
             app.handle_key(key(KeyCode::Enter));
+            app.settle();
         } else if text.contains("result (Enter accept") {
             app.handle_key(key(KeyCode::Enter));
+            app.settle();
             n += 1;
         } else if text.contains("calibrated: Enter applies") {
             app.handle_key(key(KeyCode::Enter));
+            app.settle();
         } else if text.contains("failed:") {
             panic!("{text}");
         }
@@ -233,17 +241,17 @@ fn after_the_finished_wizard_every_view_shows_what_the_devices_have() {
 }
 
 #[test]
-#[ignore = "regressed in the merge of the scanner layer: after Esc the light panel shows the levels from before while the controller reads all 0 (issue 12 note)"]
 fn leaving_the_wizard_with_esc_after_three_steps_restores_the_settings_from_before() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = console(dir.path(), None);
     // The operator's own settings, distinct from anything the wizard sets.
-    app.rig
+    app.rig()
         .light
         .set_all(SegmentLevels::new(5, 6, 7, 9, 2))
         .unwrap();
-    app.rig.camera.set_raw(Feature::Gain, 1234).unwrap();
+    app.rig().camera.set_raw(Feature::Gain, 1234).unwrap();
     app.tick(Instant::now());
+    app.settle();
     let before = read_devices(&mut app);
     app.open_overlay(Box::new(wizard(&app, dir.path())));
     assert_eq!(run_wizard(&mut app, 3), 3);
@@ -252,6 +260,7 @@ fn leaving_the_wizard_with_esc_after_three_steps_restores_the_settings_from_befo
     assert_ne!(during, before, "the wizard changed nothing to restore");
     assert_views_match_devices(&mut app);
     app.handle_key(key(KeyCode::Esc));
+    app.settle();
     assert!(!app.overlay_open());
     assert_eq!(read_devices(&mut app), before, "Esc restores the devices");
     let notice = app.state.notice.clone().unwrap();
@@ -284,14 +293,14 @@ fn a_new_console_applies_the_whole_active_profile_and_names_it() {
             continue;
         };
         assert_eq!(
-            again.rig.camera.get_raw(f).unwrap(),
+            again.rig().camera.get_raw(f).unwrap(),
             raw,
             "{name} from the profile"
         );
         checked += 1;
     }
     assert!(checked >= 3, "gain, white balance ... were in the profile");
-    let levels = again.rig.light.get().unwrap();
+    let levels = again.rig().light.get().unwrap();
     for (s, level) in levels.iter() {
         assert_eq!(
             profile.lights.levels[s.name()],
@@ -311,22 +320,26 @@ fn a_new_console_applies_the_whole_active_profile_and_names_it() {
 fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     let dir = tempfile::tempdir().unwrap();
     let mut app = console(dir.path(), None);
-    app.rig
+    app.rig()
         .light
         .set_all(SegmentLevels::new(3, 4, 5, 6, 1))
         .unwrap();
-    app.rig.camera.set_raw(Feature::Gain, 4321).unwrap();
+    app.rig().camera.set_raw(Feature::Gain, 4321).unwrap();
     app.tick(Instant::now());
+    app.settle();
     let wanted = read_devices(&mut app);
     app.handle_key(key(KeyCode::Char('w')));
+    app.settle();
     let notice = app.state.notice.clone().unwrap();
     assert!(notice.text.contains("saved as preset"), "{notice:?}");
     // A session's settings.toml is a preset too.
     app.handle_key(key(KeyCode::Char(' ')));
+    app.settle();
     // Bounded polling until the engine has pasted frames (a save of nothing is refused).
     let mut pasted = false;
     for _ in 0..1500 {
         app.tick(Instant::now());
+        app.settle();
         if app.state.telemetry.frames_processed >= 5 {
             pasted = true;
             break;
@@ -336,18 +349,19 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
     assert!(pasted, "the engine mosaicked nothing");
     let saved = app.save().unwrap();
     // Change everything, then load the preset back through the picker.
-    app.rig
+    app.rig()
         .light
         .set_all(SegmentLevels::new(9, 9, 9, 9, 9))
         .unwrap();
-    app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
+    app.rig().camera.set_raw(Feature::Gain, 10).unwrap();
     for target in [dir.path().join("sessions/presets"), saved.dir.clone()] {
-        app.rig
+        app.rig()
             .light
             .set_all(SegmentLevels::new(9, 9, 9, 9, 9))
             .unwrap();
-        app.rig.camera.set_raw(Feature::Gain, 10).unwrap();
+        app.rig().camera.set_raw(Feature::Gain, 10).unwrap();
         app.handle_key(key(KeyCode::Char('P')));
+        app.settle();
         assert!(app.overlay_open());
         let text = overlay_text(&mut app);
         assert!(text.contains("preset"), "{text}");
@@ -360,8 +374,10 @@ fn a_saved_preset_and_a_sessions_settings_file_load_back_onto_the_devices() {
             .unwrap();
         for _ in 0..i {
             app.handle_key(key(KeyCode::Down));
+            app.settle();
         }
         app.handle_key(key(KeyCode::Enter));
+        app.settle();
         assert!(!app.overlay_open());
         let notice = app.state.notice.clone().unwrap();
         assert!(notice.text.contains("applied"), "{notice:?}");

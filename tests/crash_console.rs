@@ -20,7 +20,7 @@ use brushcam::session::{recover, Checkpoint, ScanSession, SessionInfo, SessionOp
 
 #[path = "support/tmux.rs"]
 mod tmux_support;
-use tmux_support::{capture, mosaic_size, tmux, TmuxSession};
+use tmux_support::{capture, mosaic_size, start_brushcam, tmux, Pane, TmuxSession};
 
 #[test]
 fn the_console_restores_a_killed_scan_on_start() {
@@ -71,6 +71,7 @@ fn the_console_restores_a_killed_scan_on_start() {
         LogBuffer::new(),
     );
     app.start_engine().unwrap();
+    app.settle();
     let notice = app.state.notice.clone().expect("the operator is told");
     assert!(notice.text.contains("restored killed scan"), "{notice:?}");
     assert!(app.state.unsaved, "the restored mosaic is unsaved work");
@@ -124,6 +125,7 @@ fn console(root: &Path, every: Duration) -> App {
     );
     app.set_checkpoint_every(every);
     app.start_engine().unwrap();
+    app.settle();
     app
 }
 
@@ -217,27 +219,14 @@ fn a_save_that_fails_leaves_the_session_unfinished_for_the_next_start() {
 
 // ---- the real console in tmux, killed mid-scan ----------------------------------------------
 
-/// Starts the console in a detached tmux session; `exec` so the pane's process is the console.
+/// Starts the console in a detached tmux session; the pane's process is the console.
 fn start_console(name: &str, sessions: &Path, log: &Path) -> TmuxSession {
-    let cmd = format!(
-        "exec {} console --mock-camera webcam --scripted --colors 256 --sessions {} --log-file {} --checkpoint-every 0.2",
-        env!("CARGO_BIN_EXE_brushcam"),
+    let args = format!(
+        "console --mock-camera webcam --scripted --colors 256 --sessions {} --log-file {} --checkpoint-every 0.2",
         sessions.display(),
         log.display()
     );
-    tmux(&[
-        "new-session",
-        "-d",
-        "-s",
-        name,
-        "-x",
-        "120",
-        "-y",
-        "40",
-        &cmd,
-    ])
-    .expect("tmux session");
-    TmuxSession(name.to_string())
+    start_brushcam(name, &args, Pane::Exec)
 }
 
 fn session_dirs(root: &Path) -> Vec<PathBuf> {

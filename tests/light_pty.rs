@@ -692,6 +692,7 @@ fn the_console_rig_arms_the_watchdog_and_a_silent_host_leaves_the_lights_safe() 
     for k in 1..=10u32 {
         mock.device().advance_ms(ms);
         app.tick(t0 + step * k);
+        app.settle();
         assert_eq!(
             mock.device().levels().as_slice(),
             &[8, 8, 8, 8, 0],

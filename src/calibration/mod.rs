@@ -22,7 +22,9 @@ pub use flatfield::{
     Rejection, Smoothing, SnapshotChecker,
 };
 pub use profile::{CalibrationProfile, ProfileSummary};
-pub use workflow::{ManualRecord, ManualStep, Phase, Step, StepOutcome, Workflow, WorkflowOptions};
+pub use workflow::{
+    ManualRecord, ManualStep, Phase, Step, StepOutcome, Workflow, WorkflowOptions, WorkflowView,
+};
 
 use std::path::PathBuf;
 

@@ -32,6 +32,16 @@ pub struct OverlayHost<'a> {
     pub state: &'a mut ConsoleState,
     /// The running engine, when there is one (the wizard taps raw frames and applies its map).
     pub engine: Option<&'a super::engine_link::EngineLink>,
+    /// Device jobs the overlay asks for: they run with the devices on the worker thread once
+    /// the overlay's call returns (nothing slow runs on the UI thread).
+    pub jobs: &'a mut std::collections::VecDeque<(String, super::app::DeviceJob)>,
+}
+
+impl OverlayHost<'_> {
+    /// Asks for a device job (see [`super::app::App::device`]).
+    pub fn device(&mut self, name: impl Into<String>, job: super::app::DeviceJob) {
+        self.jobs.push_back((name.into(), job));
+    }
 }
 
 /// A modal component over the panels.

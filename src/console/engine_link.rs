@@ -236,6 +236,12 @@ impl EngineLink {
         }
     }
 
+    /// The tap itself, for a reader on another thread (the wizard's device jobs): `take()` is
+    /// [`EngineLink::tapped_frame`].
+    pub fn tap(&self) -> Arc<Latest<Frame>> {
+        self.tap.clone()
+    }
+
     /// The newest raw frame copied since the last call (see [`EngineLink::set_frame_tap`]).
     pub fn tapped_frame(&self) -> Option<Frame> {
         self.tap.take()

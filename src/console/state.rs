@@ -114,6 +114,9 @@ pub struct Notice {
 #[derive(Debug, Clone)]
 pub struct ConsoleState {
     pub focus: Focus,
+    /// A device job that has been running a while (its name): the bar says the devices are
+    /// busy, and keys wait for them.
+    pub devices_busy: Option<String>,
     pub devices: String,
     pub camera_identity: String,
     pub camera_profile: String,
@@ -157,6 +160,7 @@ impl ConsoleState {
     pub fn new(log: LogBuffer, color_mode: ColorMode) -> Self {
         ConsoleState {
             focus: Focus::Camera,
+            devices_busy: None,
             devices: String::new(),
             camera_identity: String::new(),
             camera_profile: String::new(),

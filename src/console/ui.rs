@@ -78,6 +78,12 @@ pub fn layout(area: Rect) -> Areas {
 
 /// The bottom bar: the last notice, else the main keys.
 pub fn bar_line(state: &ConsoleState) -> Line<'static> {
+    if let Some(job) = &state.devices_busy {
+        return Line::styled(
+            format!(" devices busy: {job}… (keys wait) "),
+            Style::default().fg(Color::Black).bg(Color::Yellow),
+        );
+    }
     match &state.notice {
         Some(n) => Line::styled(
             n.text.clone(),

@@ -4,8 +4,10 @@
 //! the map laid down earlier instead of carrying the drift.
 //!
 //! When the registration from the motion prediction fails (or there is no prediction) the motion
-//! is acquired from phase-correlation candidates ([`super::relocalise`]) before the track is
-//! declared lost. Once lost, no keyframe is taken at the held, wrong pose: every frame is looked
+//! is acquired from phase-correlation candidates ([`super::relocalise`]); if the keyframe still
+//! does not hold (a burst of speed blurs the frame far from the sharp keyframe), the frame is
+//! registered against the previous frame, blurred alike, which becomes a keyframe, before the
+//! track is declared lost. Once lost, no keyframe is taken at the held, wrong pose: every frame is looked
 //! for in the stored keyframes, nearest the last good pose first and then in turn over all of
 //! them, a bounded number a frame, and the track resumes where a confirmed registration puts it.
 
@@ -129,6 +131,11 @@ pub struct KeyframeTracker {
     /// Frame-to-frame motion of the last tracked frame.
     velocity: Option<Rigid2>,
     pyramid: Pyramid,
+    /// The previous frame's pyramid (swapped, never copied) and its pose when it was tracked:
+    /// a frame the keyframe no longer registers (a burst of speed blurs it far from the sharp
+    /// keyframe) is tried against the frame before it, blurred alike, before it is lost.
+    prev_pyramid: Pyramid,
+    prev_pose: Option<Pose>,
     aligner: Aligner,
     next_id: u32,
     since_loop_check: u32,
@@ -165,6 +172,7 @@ impl KeyframeTracker {
         self.since_loop_check = 0;
         self.held = None;
         self.lost = None;
+        self.prev_pose = None;
     }
 
     /// Continues after an interruption: the next frame becomes a keyframe at `pose` (stored
@@ -174,6 +182,7 @@ impl KeyframeTracker {
         self.velocity = None;
         self.held = None;
         self.lost = None;
+        self.prev_pose = None;
     }
 
     /// Registers one gray frame. `pose` is the engine's pose after the previous frame (used for a
@@ -192,9 +201,41 @@ impl KeyframeTracker {
         config: &KeyframeConfig,
         reloc: &RelocaliseConfig,
     ) -> KeyframeStep {
+        std::mem::swap(&mut self.pyramid, &mut self.prev_pyramid);
+        let prev = self.prev_pose.take().filter(|_| gap <= 1);
         self.pyramid
             .build(gray, width, height, direct.levels as usize);
         self.correlator.new_frame();
+        let step = self.register(
+            pose,
+            prev,
+            width,
+            height,
+            frame_index,
+            gap,
+            direct,
+            config,
+            reloc,
+        );
+        self.prev_pose = step.pose.filter(|_| !step.doubtful && self.lost.is_none());
+        step
+    }
+
+    /// [`Self::step`] on the frame's pyramid; `prev`: the previous frame's pose when it was
+    /// tracked (its pyramid is `prev_pyramid`).
+    #[allow(clippy::too_many_arguments)]
+    fn register(
+        &mut self,
+        pose: Pose,
+        prev: Option<Pose>,
+        width: usize,
+        height: usize,
+        frame_index: u64,
+        gap: u32,
+        direct: &DirectConfig,
+        config: &KeyframeConfig,
+        reloc: &RelocaliseConfig,
+    ) -> KeyframeStep {
         let Some(cur) = self.current else {
             self.held = Some(pose);
             let id = self.take_keyframe(pose, frame_index, direct, config);
@@ -249,6 +290,12 @@ impl KeyframeTracker {
                         result = Some(c);
                     }
                 }
+            }
+        }
+        let holds_up = result.is_some_and(|a| passes(&a) && !doubtful(&a));
+        if !holds_up {
+            if let Some(step) = self.bridge(prev, frame_index, direct, config, reloc) {
+                return step;
             }
         }
         let Some(a) = result.filter(|a| passes(a)) else {
@@ -408,6 +455,85 @@ impl KeyframeTracker {
             sw += w;
         }
         Pose::new(sx / sw, sy / sw, pose.theta + st / sw)
+    }
+
+    /// The frame the keyframe did not register, tried against the previous frame (tracked, at
+    /// `prev`), which becomes a keyframe for it: at speed both are blurred alike where the
+    /// keyframe is sharp. From the motion prediction, then from the phase-correlation peaks.
+    /// `None`: it does not register there either (the keyframe taken stays: it is good ground).
+    fn bridge(
+        &mut self,
+        prev: Option<Pose>,
+        frame_index: u64,
+        direct: &DirectConfig,
+        config: &KeyframeConfig,
+        reloc: &RelocaliseConfig,
+    ) -> Option<KeyframeStep> {
+        let prev = prev?;
+        let velocity = self.velocity?;
+        let template = KeyTemplate::build(&self.prev_pyramid, direct);
+        let spectrum = self.correlator.spectrum(&self.prev_pyramid);
+        // The correlator's frame spectrum was overwritten by the previous frame's.
+        self.correlator.new_frame();
+        let passes = |a: &Alignment| {
+            holds(a, config.max_rms, config.min_inside)
+                && holds(a, reloc.doubtful_rms, config.min_inside)
+                && plausible_gain(a, reloc.min_gain)
+        };
+        let mut best = self
+            .aligner
+            .align(&template, &self.pyramid, velocity, direct)
+            .filter(passes);
+        if best.is_none() && reloc.acquire {
+            self.correlator
+                .correlate(&spectrum, &self.pyramid, &mut self.peaks);
+            for i in 0..self.peaks.len() {
+                let peak = self.peaks[i];
+                if peak.strength < reloc.min_peak {
+                    continue;
+                }
+                let initial = Rigid2::new(velocity.theta, peak.tx, peak.ty);
+                let c = self
+                    .aligner
+                    .align(&template, &self.pyramid, initial, direct)
+                    .filter(passes);
+                if let Some(c) = c {
+                    if best.is_none_or(|b| c.rms < b.rms) {
+                        best = Some(c);
+                    }
+                }
+            }
+        }
+        let id = self.push_keyframe(
+            template,
+            spectrum,
+            prev,
+            frame_index.saturating_sub(1),
+            config,
+        );
+        let a = best?;
+        let new_pose = prev.compose_motion(&a.motion);
+        tracing::debug!(
+            frame = frame_index,
+            rms = a.rms,
+            "registered against the previous frame (the keyframe did not hold)"
+        );
+        self.velocity = Some(a.motion);
+        self.to_prev = a.motion;
+        self.held = Some(new_pose);
+        let mut step = KeyframeStep::new(Some(new_pose), id);
+        step.alignment = Some(a);
+        step.motion = Some(a.motion);
+        step.new_keyframe = true;
+        step.correlated = 1;
+        if self.keyframes[self.keyframes.len() - 1]
+            .template
+            .overlap(&a.motion)
+            < config.min_overlap
+        {
+            step.keyframe = self.take_keyframe(new_pose, frame_index, direct, config);
+        }
+        Some(step)
     }
 
     fn enter_lost(&mut self, last_pose: Pose) {
@@ -602,10 +728,22 @@ impl KeyframeTracker {
         direct: &DirectConfig,
         config: &KeyframeConfig,
     ) -> u32 {
-        let id = self.next_id;
-        self.next_id += 1;
         let template = KeyTemplate::build(&self.pyramid, direct);
         let spectrum = self.correlator.spectrum(&self.pyramid);
+        self.push_keyframe(template, spectrum, pose, frame_index, config)
+    }
+
+    /// Stores a keyframe and makes it the current one.
+    fn push_keyframe(
+        &mut self,
+        template: KeyTemplate,
+        spectrum: Spectrum,
+        pose: Pose,
+        frame_index: u64,
+        config: &KeyframeConfig,
+    ) -> u32 {
+        let id = self.next_id;
+        self.next_id += 1;
         self.keyframes.push(Keyframe {
             id,
             pose,

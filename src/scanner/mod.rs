@@ -6,11 +6,13 @@
 //! - [`live`]: the engine on its own thread (the console's), around the scan step;
 //! - [`journal`]: the crash-safe session sink of that thread;
 //! - [`calibration`]: the calibration's view of the rig (feature control and frame source).
+//! - [`lend`]: lending the devices to a worker thread for one job (the console never waits).
 //!
 //! Layering: front-ends -> `scanner` -> `device`, `mosaic`, `imaging`, `session`, `sequence`.
 
 pub mod calibration;
 pub mod journal;
+pub mod lend;
 pub mod live;
 pub mod rig;
 pub mod scan;

@@ -10,16 +10,64 @@ pub struct TmuxSession(pub String);
 
 impl Drop for TmuxSession {
     fn drop(&mut self) {
-        // The pane's process is killed outright as well: a console that outlived its session's
+        // The pane's processes are killed outright as well: a console that outlived its session's
         // hang-up (seen: spinning at half a core after the test) must not load the rest of the run.
-        let pid = tmux(&["display-message", "-p", "-t", &self.0, "#{pane_pid}"]);
+        let pid = pane_pid(&self.0);
+        let child = console_pid(&self.0);
         let _ = Command::new("tmux")
             .args(["kill-session", "-t", &self.0])
             .output();
-        if let Some(pid) = pid.map(|p| p.trim().to_string()).filter(|p| !p.is_empty()) {
+        for pid in [child, pid].into_iter().flatten() {
             let _ = Command::new("kill").args(["-KILL", &pid]).output();
         }
     }
+}
+
+/// How `brushcam` runs in its pane.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pane {
+    /// `exec`: the pane's process is brushcam; the pane dies with it.
+    Exec,
+    /// A shell runs brushcam, then prints `exit status N` and stays. A process's last words are
+    /// read from a live pane: tmux may not have read the output of a pane process that already
+    /// exited, and then shows a blank screen.
+    Shell,
+}
+
+/// Starts `brushcam ARGS` in a detached 120x40 tmux session `name`.
+pub fn start_brushcam(name: &str, args: &str, pane: Pane) -> TmuxSession {
+    let bin = env!("CARGO_BIN_EXE_brushcam");
+    let cmd = match pane {
+        Pane::Exec => format!("exec {bin} {args}"),
+        Pane::Shell => format!("{bin} {args}; echo \"exit status $?\"; exec sleep 3600"),
+    };
+    tmux(&[
+        "new-session",
+        "-d",
+        "-s",
+        name,
+        "-x",
+        "120",
+        "-y",
+        "40",
+        &cmd,
+    ])
+    .expect("tmux session");
+    TmuxSession(name.to_string())
+}
+
+/// The pane's process id.
+pub fn pane_pid(name: &str) -> Option<String> {
+    tmux(&["display-message", "-p", "-t", name, "#{pane_pid}"])
+        .map(|p| p.trim().to_string())
+        .filter(|p| !p.is_empty())
+}
+
+/// Under [`Pane::Shell`]: brushcam's process id (the shell's child), while it runs.
+pub fn console_pid(name: &str) -> Option<String> {
+    let shell = pane_pid(name)?;
+    let children = std::fs::read_to_string(format!("/proc/{shell}/task/{shell}/children")).ok()?;
+    children.split_whitespace().next().map(str::to_string)
 }
 
 /// Runs `tmux ARGS`; its stdout when it succeeded.

@@ -224,6 +224,54 @@ pub struct Workflow {
     pub hint: Option<String>,
 }
 
+/// What a screen shows of a workflow, copied out after each poll: a front-end draws from it while
+/// the workflow itself is out measuring with the devices (a few kilobytes: no frames).
+#[derive(Debug, Clone)]
+pub struct WorkflowView {
+    step: Step,
+    phase: Phase,
+    manual: Vec<ManualRecord>,
+    outcomes: Vec<StepOutcome>,
+    histogram: Option<RgbHistogram>,
+    pub hint: Option<String>,
+}
+
+impl WorkflowView {
+    pub fn step(&self) -> Step {
+        self.step
+    }
+
+    pub fn phase(&self) -> &Phase {
+        &self.phase
+    }
+
+    /// The manual set-up step the operator is at, if any.
+    pub fn manual_step(&self) -> Option<ManualStep> {
+        match self.phase {
+            Phase::Manual(m) => Some(m),
+            _ => None,
+        }
+    }
+
+    pub fn manual_records(&self) -> &[ManualRecord] {
+        &self.manual
+    }
+
+    pub fn outcomes(&self) -> &[StepOutcome] {
+        &self.outcomes
+    }
+
+    /// The result of the current step, once it has one.
+    pub fn current_outcome(&self) -> Option<&StepOutcome> {
+        self.outcomes.iter().rev().find(|o| o.step == self.step)
+    }
+
+    /// Histogram of the last frame measured.
+    pub fn histogram(&self) -> Option<&RgbHistogram> {
+        self.histogram.as_ref()
+    }
+}
+
 impl Workflow {
     pub fn new(options: WorkflowOptions) -> Self {
         Workflow {
@@ -254,6 +302,18 @@ impl Workflow {
         match self.phase {
             Phase::Manual(m) => Some(m),
             _ => None,
+        }
+    }
+
+    /// What a screen shows of it (see [`WorkflowView`]).
+    pub fn view(&self) -> WorkflowView {
+        WorkflowView {
+            step: self.step,
+            phase: self.phase.clone(),
+            manual: self.data.manual.clone(),
+            outcomes: self.outcomes.clone(),
+            histogram: self.histogram().cloned(),
+            hint: self.hint.clone(),
         }
     }
 

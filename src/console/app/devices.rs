@@ -4,10 +4,12 @@
 use crate::device::camera::{Feature, FeatureMode};
 use crate::device::light::{LightController, Segment};
 
-use super::App;
+use super::{App, Done};
 use crate::console::action::Focus;
+use crate::console::devices::Rig;
 use crate::console::panels::light::SELECTION;
 use crate::console::state::CameraRow;
+use crate::device::camera::{CameraError, CameraHandle};
 
 impl App {
     // ---- camera -----------------------------------------------------------------------------
@@ -15,7 +17,7 @@ impl App {
     /// Reads every present feature back from the camera (one device-thread round trip) into
     /// the store, and the panels from it.
     pub fn refresh_camera(&mut self) {
-        if let Err(e) = self.rig.camera.read_back_all() {
+        if let Err(e) = self.home().camera.read_back_all() {
             self.state.error(format!("camera features: {e}"));
         }
         self.sync_from_store();
@@ -25,12 +27,12 @@ impl App {
     /// panels never keep a setting of their own, whoever changed it (a key, the wizard, a
     /// profile, a reconnect).
     pub fn sync_from_store(&mut self) {
-        let revision = self.rig.store.revision();
+        let revision = self.store.revision();
         if self.synced_revision == Some(revision) {
             return;
         }
         self.synced_revision = Some(revision);
-        let snap = self.rig.store.snapshot();
+        let snap = self.store.snapshot();
         let errors: std::collections::HashMap<Feature, String> = self
             .state
             .camera_rows
@@ -78,7 +80,7 @@ impl App {
             .find(|r| r.feature == Feature::Shutter)
             .and_then(|r| r.absolute);
         self.state.exposure_s =
-            shutter.or_else(|| self.rig.mock.as_ref().map(|m| m.sensor_state().exposure_s));
+            shutter.or_else(|| self.mock.as_ref().map(|m| m.sensor_state().exposure_s));
         if let Some(fps) = self
             .state
             .camera_rows
@@ -128,11 +130,24 @@ impl App {
         let Some(feature) = self.state.camera_rows.get(index).map(|r| r.feature) else {
             return;
         };
-        let result = self.rig.camera.set_raw(feature, raw);
-        self.feature_result(
-            index,
-            result.map_err(|e| e.to_string()),
-            &format!("{feature} = {raw}"),
+        let what = format!("{feature} = {raw}");
+        self.feature_job(index, what, move |camera| camera.set_raw(feature, raw));
+    }
+
+    /// A camera feature call as a device job; the row then shows what the camera read back.
+    fn feature_job(
+        &mut self,
+        index: usize,
+        what: String,
+        call: impl FnOnce(&mut CameraHandle) -> Result<(), CameraError> + Send + 'static,
+    ) {
+        let name = what.clone();
+        self.device(
+            &name,
+            Box::new(move |rig: &mut Rig| -> Done {
+                let result = call(&mut rig.camera).map_err(|e| e.to_string());
+                Box::new(move |app: &mut App| app.feature_result(index, result, &what))
+            }),
         );
     }
 
@@ -169,12 +184,10 @@ impl App {
         } else {
             mode
         };
-        let result = self.rig.camera.set_feature_mode(feature, target);
-        self.feature_result(
-            i,
-            result.map_err(|e| e.to_string()),
-            &format!("{feature} {}", target.name()),
-        );
+        let what = format!("{feature} {}", target.name());
+        self.feature_job(i, what, move |camera| {
+            camera.set_feature_mode(feature, target)
+        });
     }
 
     pub(super) fn apply_typed(&mut self, typed: &str) {
@@ -188,20 +201,17 @@ impl App {
                 // range errors in the unit typed: `device::camera::units`.
                 let setting = crate::device::camera::TypedValue::parse(typed)
                     .and_then(|v| v.resolve(row.feature, &row.info));
-                let result = match setting {
-                    Ok(crate::device::camera::Setting::Absolute(abs)) => self
-                        .rig
-                        .camera
-                        .set_absolute(row.feature, abs)
-                        .map_err(|e| e.to_string()),
-                    Ok(crate::device::camera::Setting::Raw(raw)) => self
-                        .rig
-                        .camera
-                        .set_raw(row.feature, raw)
-                        .map_err(|e| e.to_string()),
-                    Err(e) => Err(e.to_string()),
-                };
-                self.feature_result(i, result, &format!("{} = {typed}", row.feature));
+                let what = format!("{} = {typed}", row.feature);
+                let feature = row.feature;
+                match setting {
+                    Ok(crate::device::camera::Setting::Absolute(abs)) => {
+                        self.feature_job(i, what, move |c| c.set_absolute(feature, abs))
+                    }
+                    Ok(crate::device::camera::Setting::Raw(raw)) => {
+                        self.feature_job(i, what, move |c| c.set_raw(feature, raw))
+                    }
+                    Err(e) => self.feature_result(i, Err(e.to_string()), &what),
+                }
             }
             Focus::Light => {
                 let s = SELECTION[self.state.light_selected.min(SELECTION.len() - 1)];
@@ -218,19 +228,23 @@ impl App {
 
     /// Sets one segment and shows what the controller reports back.
     pub fn set_light(&mut self, segment: Segment, level: u8) {
-        let r = self.rig.light.set(segment, level);
-        self.light_result(r, &format!("{segment} = {level}"));
+        self.light_job(format!("{segment} = {level}"), move |light| {
+            light.set(segment, level)
+        });
     }
 
-    pub(super) fn light_result(
+    /// A light call's outcome (`read`: why the levels could not be read back after it), shown
+    /// with what the controller reports.
+    pub(super) fn light_done(
         &mut self,
         r: Result<(), crate::device::light::LightError>,
+        read: Option<String>,
         what: &str,
     ) {
+        self.sync_from_store();
         match r {
             Ok(()) => {
-                self.state.light.error = None;
-                self.refresh_light(false);
+                self.state.light.error = read;
                 let back = self.state.light.levels;
                 self.state.info(format!(
                     "{what}: read back N{} E{} S{} W{} R{}",
@@ -244,7 +258,6 @@ impl App {
             Err(e) => {
                 self.state.light.error = Some(e.to_string());
                 self.state.error(format!("light: {e}"));
-                self.refresh_light(false);
             }
         }
     }
@@ -252,7 +265,7 @@ impl App {
     /// Reads levels (and, with `identify`, the controller's identity) back.
     pub fn refresh_light(&mut self, identify: bool) {
         if identify {
-            match self.rig.light.identify() {
+            match self.home().light.identify() {
                 Ok(id) => {
                     self.state.light.steps = id.steps;
                     self.state.light.controller = format!(
@@ -267,10 +280,10 @@ impl App {
             }
         }
         // The tracked controller publishes both replies to the store.
-        if let Err(e) = self.rig.light.get() {
+        if let Err(e) = self.home().light.get() {
             self.state.light.error = Some(e.to_string());
         }
-        if let Err(e) = self.rig.light.status() {
+        if let Err(e) = self.home().light.status() {
             self.state.light.error = Some(e.to_string());
         }
         self.sync_from_store();

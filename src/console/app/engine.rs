@@ -3,9 +3,10 @@
 
 use std::time::Instant;
 
-use crate::device::light::LightController;
-
 use super::{App, RateMark, LIGHT_POLL, RATE_WINDOW};
+
+/// A device job out longer than this is named on the bar (shorter ones would only flicker).
+const BUSY_SHOWN: std::time::Duration = std::time::Duration::from_millis(300);
 use crate::console::component::OverlayHost;
 use crate::console::engine_link::EngineLink;
 use crate::console::state::LiveImage;
@@ -20,15 +21,15 @@ impl App {
         // its own); the engine thread journals and checkpoints it.
         let journal = crate::console::engine_link::JournalSetup {
             root: self.sessions.clone(),
-            px_per_mm: Some(self.rig.px_per_mm),
-            source: format!("brushcam console: {}", self.rig.description),
+            px_per_mm: Some(self.state.px_per_mm),
+            source: format!("brushcam console: {}", self.state.devices),
             session: crate::session::SessionOptions {
                 checkpoint_every: self.checkpoint_every,
                 ..crate::session::SessionOptions::default()
             },
         };
-        let link =
-            EngineLink::start_journalled(&mut self.rig, self.config.clone(), restored, journal)?;
+        let config = self.config.clone();
+        let link = EngineLink::start_journalled(self.home(), config, restored, journal)?;
         self.state.frame_size = link.frame_size();
         self.apply_active_calibration(&link);
         self.engine = Some(link);
@@ -45,13 +46,19 @@ impl App {
         let Some(path) = crate::calibration::profile::active(&dir) else {
             return;
         };
+        self.home();
+        let Some(rig) = self.rig.home_mut() else {
+            return;
+        };
         let mut host = OverlayHost {
-            rig: &mut self.rig,
+            rig,
             state: &mut self.state,
             engine: Some(link),
+            jobs: &mut self.jobs,
         };
+        // A device job: the first screen is drawn while the profile goes onto the devices.
         crate::console::panels::settings::apply_profile(&mut host, &path, true);
-        self.sync_from_store();
+        self.start_jobs();
     }
 
     /// Recovers every scan session under the sessions folder that was killed mid-way
@@ -62,7 +69,7 @@ impl App {
     ) -> Option<(crate::session::Recovered, crate::geometry::Pose)> {
         let mut restored = None;
         let frame = self
-            .rig
+            .home()
             .camera
             .current_mode()
             .ok()
@@ -100,17 +107,29 @@ impl App {
     /// Folds in what arrived since the last tick: reports, the newest snapshot, camera events,
     /// rates and the light status. Never blocks.
     pub fn tick(&mut self, now: Instant) {
+        // A finished device job's outcome, then the keys that waited for it.
+        self.poll_jobs();
+        self.state.devices_busy = self
+            .rig
+            .busy_for()
+            .filter(|(_, d)| *d >= BUSY_SHOWN)
+            .map(|(name, _)| name.to_string());
         if let Some(mut overlay) = self.overlay.take() {
-            let mut host = OverlayHost {
-                rig: &mut self.rig,
-                state: &mut self.state,
-                engine: self.engine.as_ref(),
-            };
-            overlay.tick(&mut host);
+            // The overlay runs with the devices home (a wizard lends them out for its steps).
+            if let Some(rig) = self.rig.home_mut() {
+                let mut host = OverlayHost {
+                    rig,
+                    state: &mut self.state,
+                    engine: self.engine.as_ref(),
+                    jobs: &mut self.jobs,
+                };
+                overlay.tick(&mut host);
+            }
             self.overlay = Some(overlay);
+            self.start_jobs();
         }
         self.sync_from_store();
-        while let Ok(ev) = self.rig.camera.events().try_recv() {
+        while let Ok(ev) = self.events.try_recv() {
             use crate::device::camera::CameraEvent;
             match ev {
                 CameraEvent::Lost(e) | CameraEvent::Hung(e) => {
@@ -199,9 +218,21 @@ impl App {
             .is_none_or(|t| now.duration_since(t) >= LIGHT_POLL)
         {
             self.last_light_poll = Some(now);
-            // Also what feeds the controller's watchdog while the console runs.
-            if let Err(e) = self.rig.light.status() {
-                self.state.light.error = Some(e.to_string());
+            // Also what feeds the controller's watchdog while the console runs (a device job
+            // feeds it as it starts, so a busy worker keeps it fed too).
+            if self.rig.busy().is_none() && self.jobs.is_empty() {
+                self.device(
+                    "light status",
+                    Box::new(|rig: &mut crate::console::devices::Rig| -> super::Done {
+                        use crate::device::light::LightController;
+                        let error = rig.light.status().err().map(|e| e.to_string());
+                        Box::new(move |app: &mut App| {
+                            if let Some(e) = error {
+                                app.state.light.error = Some(e);
+                            }
+                        })
+                    }),
+                );
             }
         }
         self.sync_from_store();

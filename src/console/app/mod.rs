@@ -4,12 +4,19 @@
 //!
 //! One `App`, its methods split by section: keys and actions here, the camera and light
 //! panels' device calls in `devices`, the engine thread and the per-tick fold in `engine`,
-//! `settings.toml` and saving in `saving`.
+//! `settings.toml` and saving in `saving`, and the device jobs in `jobs`: every device call runs
+//! on a worker thread with the rig lent to it ([`crate::scanner::lend`]), so the screen keeps
+//! drawing while a profile applies or a wizard step measures; keys wait, in order, until the
+//! devices are home again.
 
 mod devices;
 mod engine;
+mod jobs;
 mod saving;
 
+pub use jobs::{DeviceJob, Done};
+
+use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -18,6 +25,7 @@ use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use crate::device::camera::FeatureMode;
 use crate::device::light::LightController;
 use crate::mosaic::EngineConfig;
+use crate::scanner::lend::Lender;
 
 use super::action::{default_binding, Action, Focus};
 use super::color::ColorMode;
@@ -37,6 +45,9 @@ pub const EXPORT_TIMEOUT: Duration = Duration::from_secs(10);
 pub const LIGHT_POLL: Duration = Duration::from_secs(1);
 /// Rates are averaged over windows of this length.
 pub const RATE_WINDOW: Duration = Duration::from_millis(1000);
+/// Keys held while the devices are out on a job; an operator hammering a key past this many
+/// is told that the devices are busy.
+pub const KEY_QUEUE: usize = 64;
 
 /// Console options from the command line.
 #[derive(Debug, Clone)]
@@ -60,7 +71,21 @@ struct RateMark {
 /// The console.
 pub struct App {
     pub state: ConsoleState,
-    pub rig: Rig,
+    /// The devices: home, or lent to the one device job out ([`App::rig`] waits for them).
+    rig: Lender<Rig, Done>,
+    /// Device jobs waiting for the devices to come home (run in order, as one job).
+    jobs: VecDeque<(String, DeviceJob)>,
+    /// Keys waiting for the devices (in order: each acts on the devices as they then are).
+    keys: VecDeque<KeyEvent>,
+    /// What the devices reported (shared with the rig): the panels render from it even while
+    /// the devices are lent out.
+    store: crate::device::state::DeviceStore,
+    /// The simulated scanner's controls, when it is one (its sensor's exposure, while lent out).
+    mock: Option<crate::device::camera::mock::MockControl>,
+    /// The camera's events (lost, hung, reconnected), read while the devices are lent out too.
+    events: crossbeam_channel::Receiver<crate::device::camera::CameraEvent>,
+    /// `vendor model (id)` of the camera, for `settings.toml`.
+    identity: String,
     engine: Option<EngineLink>,
     overlay: Option<Box<dyn Overlay>>,
     quit: bool,
@@ -103,9 +128,19 @@ impl App {
         state.format = format;
         let t = &options.engine.tracker;
         let speed = SpeedGuard::new(format, t.search_radius as f64, t.predict_motion);
+        let store = rig.store.clone();
+        let mock = rig.mock.clone();
+        let events = rig.camera.events().clone();
+        let identity = rig.camera.identity().to_string();
         let mut app = App {
             state,
-            rig,
+            rig: Lender::new(rig),
+            jobs: VecDeque::new(),
+            keys: VecDeque::new(),
+            store,
+            mock,
+            events,
+            identity,
             engine: None,
             overlay: None,
             quit: false,
@@ -168,17 +203,39 @@ impl App {
 
     // ---- keys -------------------------------------------------------------------------------
 
-    /// A key from the terminal: to the overlay, to the text being typed, or through the key map.
+    /// A key from the terminal: queued while the devices are out on a job (bounded: beyond
+    /// [`KEY_QUEUE`] keys are dropped, and said so), else to the overlay, to the text being
+    /// typed, or through the key map.
     pub fn handle_key(&mut self, key: KeyEvent) {
+        if self.keys.len() >= KEY_QUEUE {
+            self.state.error(format!(
+                "devices busy ({}): key dropped",
+                self.rig.busy().unwrap_or("a device job")
+            ));
+            return;
+        }
+        self.keys.push_back(key);
+        self.replay_keys();
+    }
+
+    /// A key, with the devices home.
+    fn key_now(&mut self, key: KeyEvent) {
         if let Some(mut overlay) = self.overlay.take() {
             let outcome = {
+                let Some(rig) = self.rig.home_mut() else {
+                    // Cannot happen: keys run only with the devices home.
+                    self.overlay = Some(overlay);
+                    return;
+                };
                 let mut host = OverlayHost {
-                    rig: &mut self.rig,
+                    rig,
                     state: &mut self.state,
                     engine: self.engine.as_ref(),
+                    jobs: &mut self.jobs,
                 };
                 overlay.key(key, &mut host)
             };
+            self.start_jobs();
             self.sync_from_store();
             match outcome {
                 OverlayOutcome::Keep => self.overlay = Some(overlay),
@@ -267,18 +324,18 @@ impl App {
                 Err(why) => self.state.error(why),
             },
             Action::Steer(dx, dy, dt) => {
-                if !self.rig.steer(dx, dy, dt) {
+                if !self.home().steer(dx, dy, dt) {
                     self.state.error("no simulated scanner to steer");
                 }
-                self.state.scripted = self.rig.is_scripted();
+                self.state.scripted = self.home().is_scripted();
             }
-            Action::ToggleScriptedPath if !self.rig.is_simulated() => self
+            Action::ToggleScriptedPath if !self.home().is_simulated() => self
                 .state
                 .error("no simulated scanner: the camera is a real one"),
             Action::ToggleScriptedPath => {
-                let on = !self.rig.is_scripted();
-                self.rig.set_scripted(on);
-                self.state.scripted = self.rig.is_scripted();
+                let on = !self.home().is_scripted();
+                self.home().set_scripted(on);
+                self.state.scripted = self.home().is_scripted();
                 self.state.info(if on {
                     "simulated scanner follows its scripted raster path"
                 } else {
@@ -311,8 +368,7 @@ impl App {
             Action::ToggleAuto => self.toggle_mode(FeatureMode::Auto),
             Action::OnePush => self.toggle_mode(FeatureMode::OnePush),
             Action::LightsOff => {
-                let r = self.rig.light.all_off();
-                self.light_result(r.map(|_| ()), "all lights off");
+                self.light_job("all lights off".into(), |light| light.all_off().map(|_| ()))
             }
             Action::Calibrate => {
                 if let Some(engine) = &self.engine {
@@ -332,20 +388,29 @@ impl App {
                 )));
             }
             Action::SavePreset => {
-                let mut host = OverlayHost {
-                    rig: &mut self.rig,
-                    state: &mut self.state,
-                    engine: self.engine.as_ref(),
-                };
-                super::panels::settings::save_preset(&mut host, &self.sessions);
+                // From the device store alone: no device call.
+                super::panels::settings::save_preset(&self.store, &mut self.state, &self.sessions);
             }
-            Action::Reconnect => match self.rig.camera.reconnect() {
-                Ok(()) => {
-                    self.state.info("camera reconnected");
-                    self.refresh_camera();
-                }
-                Err(e) => self.state.error(format!("reconnect failed: {e}")),
-            },
+            Action::Reconnect => self.device(
+                "reconnecting the camera",
+                Box::new(|rig: &mut Rig| -> Done {
+                    let result = rig.camera.reconnect().map_err(|e| e.to_string());
+                    let read = match &result {
+                        Ok(()) => rig.camera.read_back_all().err().map(|e| e.to_string()),
+                        Err(_) => None,
+                    };
+                    Box::new(move |app: &mut App| {
+                        match result {
+                            Ok(()) => app.state.info("camera reconnected"),
+                            Err(e) => app.state.error(format!("reconnect failed: {e}")),
+                        }
+                        if let Some(e) = read {
+                            app.state.error(format!("camera features: {e}"));
+                        }
+                        app.sync_from_store();
+                    })
+                }),
+            ),
         }
     }
 

@@ -15,8 +15,7 @@ impl App {
     /// The settings in force, for `settings.toml`: what the device-state store holds (the
     /// devices' read-backs), never a panel's copy.
     pub fn settings(&self) -> SessionSettings {
-        let id = self.rig.camera.identity();
-        let snap = self.rig.store.snapshot();
+        let snap = self.store.snapshot();
         let features = snap
             .features
             .iter()
@@ -47,16 +46,16 @@ impl App {
             devices: self.state.devices.clone(),
             profile: snap.profile.clone(),
             scanner: ScannerSettings {
-                px_per_mm: self.rig.px_per_mm,
-                dpi: self.rig.px_per_mm * 25.4,
+                px_per_mm: self.state.px_per_mm,
+                dpi: self.state.px_per_mm * 25.4,
                 exposure_s: exposure,
                 max_speed_mm_s: exposure
                     .filter(|e| *e > 0.0)
-                    .map(|e| blur_delta_px(self.state.format) / e / self.rig.px_per_mm),
+                    .map(|e| blur_delta_px(self.state.format) / e / self.state.px_per_mm),
             },
             camera: CameraSettings {
-                identity: id.to_string(),
-                profile: self.rig.camera.profile().name(),
+                identity: self.identity.clone(),
+                profile: self.state.camera_profile.clone(),
                 mode: self.state.frame_size.0.to_string()
                     + "x"
                     + &self.state.frame_size.1.to_string()
@@ -141,11 +140,14 @@ impl App {
     /// Stops the engine and capture (the engine writes the final checkpoint and finishes the
     /// open session) and sets the lights to their safe levels. Safe to call twice.
     pub fn shutdown(&mut self) {
+        // Keys after a quit are moot; device jobs already asked for (a restore) still run.
+        self.keys.clear();
+        self.settle();
         if let Some(engine) = self.engine.take() {
-            engine.stop(&mut self.rig);
+            engine.stop(self.home());
         }
         if !self.lights_safe {
-            match self.rig.make_lights_safe() {
+            match self.home().make_lights_safe() {
                 Ok(()) => {
                     self.lights_safe = true;
                     tracing::info!("lights set to their safe levels");

@@ -14,7 +14,7 @@
 //! the wizard is open), or straight from the camera when no engine runs. On the simulated scanner
 //! the wizard puts a paper stack under the camera and moves it between snapshots itself.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use crossterm::event::{KeyCode, KeyEvent};
@@ -27,32 +27,56 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 
 use crate::calibration::workflow::Phase;
-use crate::calibration::{ManualStep, Step, Workflow, WorkflowOptions};
-use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer};
+use crate::calibration::{ManualStep, Step, Workflow, WorkflowOptions, WorkflowView};
+use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer, RenderFn};
 use crate::device::preset::DevicePreset;
 use crate::geometry::Pose;
 use crate::imaging::PixelFormat;
 use crate::scanner::calibration::RigCamera;
 use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
 
+use super::super::app::{App, Done};
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
+use super::super::devices::Rig;
 use super::super::state::ConsoleState;
 use super::histogram::{draw_chart, saturation_line};
 
-/// The wizard.
-pub struct CalibrationOverlay {
+/// What a wizard step's device job needs: the workflow (it measures with the devices on the
+/// worker thread), the simulated mover's random stream, the settings from before the wizard and
+/// the last error.
+struct Measure {
     workflow: Workflow,
     rng: ChaCha8Rng,
-    /// The simulated scanner was switched to a paper stack (and must be switched back).
-    on_paper: bool,
-    was_scripted: bool,
-    started: bool,
-    message: Option<String>,
-    /// Where the active-profile mark goes; `None`: the user's profile directory.
-    profiles_dir: Option<std::path::PathBuf>,
     /// The devices' settings when the wizard began (Esc puts them back), and the profile then
     /// in force.
     before: Option<(DevicePreset, Option<String>)>,
+    message: Option<String>,
+}
+
+/// The wizard.
+pub struct CalibrationOverlay {
+    /// Locked by the UI thread only while the devices are home (keys and ticks run then), by a
+    /// step's device job while it measures.
+    measure: Arc<Mutex<Measure>>,
+    /// What the screen shows, copied after every step's poll.
+    view: WorkflowView,
+    message: Option<String>,
+    /// The simulated scanner was switched to a paper stack (and must be switched back).
+    on_paper: bool,
+    /// The paper stack's renderer, built on a thread (a 2048x2048 texture and the camera's lens
+    /// map take over a second: never on the UI thread); measuring waits for it.
+    paper: Option<crossbeam_channel::Receiver<RenderFn>>,
+    /// The document's renderer while the paper stack is under the camera: put back as it was.
+    document: Option<RenderFn>,
+    was_scripted: bool,
+    started: bool,
+    /// Where the active-profile mark goes; `None`: the user's profile directory.
+    profiles_dir: Option<std::path::PathBuf>,
+}
+
+fn lock(m: &Mutex<Measure>) -> MutexGuard<'_, Measure> {
+    // A job that panicked mid-step leaves the workflow as it was then; still the best there is.
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 impl CalibrationOverlay {
@@ -60,22 +84,30 @@ impl CalibrationOverlay {
     pub fn new(state: &ConsoleState) -> Self {
         Self::with_options(WorkflowOptions {
             px_per_mm: state.px_per_mm,
-            // A frame a UI tick at most, never blocking the screen.
-            frame_timeout: Duration::from_millis(5),
+            // A frame a step job at most (the job runs on the device worker, not the UI thread).
+            frame_timeout: Duration::from_millis(40),
             ..WorkflowOptions::default()
         })
     }
 
     pub fn with_options(options: WorkflowOptions) -> Self {
+        let workflow = Workflow::new(options);
+        let view = workflow.view();
         CalibrationOverlay {
-            workflow: Workflow::new(options),
-            rng: ChaCha8Rng::seed_from_u64(0x000c_a11b),
+            measure: Arc::new(Mutex::new(Measure {
+                workflow,
+                rng: ChaCha8Rng::seed_from_u64(0x000c_a11b),
+                before: None,
+                message: None,
+            })),
+            view,
+            message: None,
             on_paper: false,
+            paper: None,
+            document: None,
             was_scripted: false,
             started: false,
-            message: None,
             profiles_dir: None,
-            before: None,
         }
     }
 
@@ -85,28 +117,44 @@ impl CalibrationOverlay {
         self
     }
 
-    pub fn workflow(&self) -> &Workflow {
-        &self.workflow
+    /// What the wizard shows now.
+    pub fn view(&self) -> &WorkflowView {
+        &self.view
     }
 
-    /// First tick: the simulated scanner goes onto a paper stack; the engine starts tapping.
+    /// Copies what the screen shows out of the workflow (the devices are home: it is free).
+    fn refresh_view(&mut self) {
+        let m = lock(&self.measure);
+        self.view = m.workflow.view();
+        self.message = m.message.clone();
+    }
+
+    /// First tick: the settings to restore are read back (a device job), the simulated scanner
+    /// goes onto a paper stack; the engine starts tapping.
     fn begin(&mut self, host: &mut OverlayHost<'_>) {
         self.started = true;
-        // What Esc restores: the devices' read-back, not what the panels last drew.
-        if let Err(e) = host.rig.read_back_all() {
-            tracing::warn!("reading the settings before the wizard: {e}");
-        }
-        let snap = host.rig.store.snapshot();
-        self.before = Some((
-            DevicePreset::from_state(&snap, "settings from before the wizard"),
-            snap.profile,
-        ));
+        let measure = self.measure.clone();
+        host.device(
+            "reading the settings before the wizard",
+            Box::new(move |rig: &mut Rig| -> Done {
+                // What Esc restores: the devices' read-back, not what the panels last drew.
+                if let Err(e) = rig.read_back_all() {
+                    tracing::warn!("reading the settings before the wizard: {e}");
+                }
+                let snap = rig.store.snapshot();
+                lock(&measure).before = Some((
+                    DevicePreset::from_state(&snap, "settings from before the wizard"),
+                    snap.profile,
+                ));
+                Box::new(|_: &mut App| {})
+            }),
+        );
         if let Some(e) = host.engine {
             e.set_frame_tap(true);
         }
-        let Some(control) = host.rig.mock.clone() else {
+        if host.rig.mock.is_none() {
             return;
-        };
+        }
         self.was_scripted = host.rig.is_scripted();
         let model = match host.state.format {
             PixelFormat::Yuv420p => CameraModel::webcam(),
@@ -116,13 +164,42 @@ impl CalibrationOverlay {
             Some(s) => controller_lights(s.clone()),
             None => fixed_lights(LightLevels::default()),
         };
-        let paper = Arc::new(Surface::white_paper(7));
-        control.set_renderer(sim_renderer(
-            Renderer::new(paper, model, SensorModel::default(), 7),
-            lights,
-        ));
-        control.set_pose(Pose::new(1024.0, 1024.0, 0.0));
-        self.on_paper = true;
+        let (tx, rx) = crossbeam_channel::bounded(1);
+        let built = std::thread::Builder::new()
+            .name("wizard-paper".into())
+            .spawn(move || {
+                let paper = Arc::new(Surface::white_paper(7));
+                let render = sim_renderer(
+                    Renderer::new(paper, model, SensorModel::default(), 7),
+                    lights,
+                );
+                // The wizard may have been left meanwhile: then nobody waits for it.
+                let _ = tx.send(render);
+            });
+        match built {
+            Ok(_) => self.paper = Some(rx),
+            Err(e) => {
+                lock(&self.measure).message = Some(format!("cannot prepare the paper stack: {e}"))
+            }
+        }
+    }
+
+    /// Puts the paper stack under the simulated camera once its renderer is built; `false`
+    /// while it is still being built (measuring waits).
+    fn paper_ready(&mut self, host: &mut OverlayHost<'_>) -> bool {
+        let Some(rx) = &self.paper else {
+            return true;
+        };
+        let Ok(render) = rx.try_recv() else {
+            return false;
+        };
+        self.paper = None;
+        if let Some(control) = host.rig.mock.clone() {
+            self.document = control.replace_renderer(render);
+            control.set_pose(Pose::new(1024.0, 1024.0, 0.0));
+            self.on_paper = true;
+        }
+        true
     }
 
     /// Puts the simulated scanner back on its document and stops the tap.
@@ -130,55 +207,57 @@ impl CalibrationOverlay {
         if let Some(e) = host.engine {
             e.set_frame_tap(false);
         }
+        // A paper stack still being built is dropped when its thread finishes.
+        self.paper = None;
         if !self.on_paper {
             return;
         }
         self.on_paper = false;
-        let (Some(control), Some(surface)) = (host.rig.mock.clone(), host.rig.surface.clone())
-        else {
+        let Some(control) = host.rig.mock.clone() else {
             return;
         };
-        let model = match host.state.format {
-            PixelFormat::Yuv420p => CameraModel::webcam(),
-            f => CameraModel::fo323c().with_format(f),
-        };
-        let lights = match &host.rig.light_state {
-            Some(s) => controller_lights(s.clone()),
-            None => fixed_lights(LightLevels::default()),
-        };
-        control.set_renderer(sim_renderer(
-            Renderer::new(surface, model, SensorModel::default(), 1),
-            lights,
-        ));
+        // The document's own renderer, as it was: nothing to rebuild on the UI thread.
+        if let Some(document) = self.document.take() {
+            control.set_renderer(document);
+        }
         control.set_pose(host.rig.home);
         if self.was_scripted {
             host.rig.set_scripted(true);
         }
     }
 
-    /// Puts back the camera and light settings from before the wizard (Esc) and says so.
+    /// Puts back the camera and light settings from before the wizard (Esc), as a device job,
+    /// and says so.
     fn restore(&mut self, host: &mut OverlayHost<'_>) {
-        let Some((before, profile)) = self.before.take() else {
+        let Some((before, profile)) = lock(&self.measure).before.take() else {
             host.state
                 .info("calibration wizard closed (nothing was changed)");
             return;
         };
-        let report = before.apply(&mut host.rig.camera, Some(&mut host.rig.light));
-        host.rig.store.set_profile(profile);
-        let text = format!(
-            "calibration wizard left: settings from before it restored ({})",
-            report.summary()
+        host.device(
+            "restoring the settings from before the wizard",
+            Box::new(move |rig: &mut Rig| -> Done {
+                let report = before.apply(&mut rig.camera, Some(&mut rig.light));
+                rig.store.set_profile(profile);
+                Box::new(move |app: &mut App| {
+                    let text = format!(
+                        "calibration wizard left: settings from before it restored ({})",
+                        report.summary()
+                    );
+                    if report.refused.is_empty() {
+                        app.state.info(text);
+                    } else {
+                        app.state.error(text);
+                    }
+                })
+            }),
         );
-        if report.refused.is_empty() {
-            host.state.info(text);
-        } else {
-            host.state.error(text);
-        }
     }
 
     /// Applies the finished calibration: the gain map to the engine, the profile marked active.
     fn apply(&mut self, host: &mut OverlayHost<'_>) {
-        match (self.workflow.applied_flat_field(), host.engine) {
+        let m = lock(&self.measure);
+        match (m.workflow.applied_flat_field(), host.engine) {
             (Some(ff), Some(e)) => {
                 e.set_flat_field(Some(ff));
                 host.state
@@ -189,7 +268,7 @@ impl CalibrationOverlay {
                 .info("calibration saved (no engine running to apply it)"),
             (None, _) => host.state.error("no flat field to apply"),
         }
-        if let Some(saved) = self.workflow.data().saved.clone() {
+        if let Some(saved) = m.workflow.data().saved.clone() {
             let dir = match &self.profiles_dir {
                 Some(d) => Ok(d.clone()),
                 None => crate::calibration::profile::default_dir(),
@@ -204,11 +283,50 @@ impl CalibrationOverlay {
             }
         }
     }
+
+    /// One poll of the measuring step, as a device job.
+    fn measure_job(&mut self, host: &mut OverlayHost<'_>) {
+        let measure = self.measure.clone();
+        // Frames from the engine's tap while the engine owns the stream, else from the camera.
+        let tap = host.engine.map(|e| e.tap());
+        let name = format!("calibration: {}", self.view.step().title());
+        host.device(
+            name,
+            Box::new(move |rig: &mut Rig| -> Done {
+                let mut guard = lock(&measure);
+                let Measure {
+                    workflow,
+                    rng,
+                    message,
+                    ..
+                } = &mut *guard;
+                let mock = rig.mock.clone();
+                let mut mover = |_i: usize| {
+                    if let Some(c) = &mock {
+                        c.set_pose(Pose::new(
+                            rng.gen_range(0.0..4096.0),
+                            rng.gen_range(0.0..4096.0),
+                            rng.gen_range(-3.1..3.1),
+                        ));
+                    }
+                };
+                let credits = RigCamera::credits_of(rig);
+                let mut cam = match tap {
+                    Some(t) => RigCamera::with_tap(&mut rig.camera, move || t.take()),
+                    None => RigCamera::new(&mut rig.camera, credits),
+                };
+                if let Err(e) = workflow.poll(&mut cam, &mut rig.light, &mut mover) {
+                    *message = Some(e.to_string());
+                }
+                Box::new(|_: &mut App| {})
+            }),
+        );
+    }
 }
 
 impl Overlay for CalibrationOverlay {
     fn key(&mut self, key: KeyEvent, host: &mut OverlayHost<'_>) -> OverlayOutcome {
-        let phase = self.workflow.phase().clone();
+        let phase = lock(&self.measure).workflow.phase().clone();
         match key.code {
             KeyCode::Esc => {
                 self.end(host);
@@ -216,8 +334,8 @@ impl Overlay for CalibrationOverlay {
                 return OverlayOutcome::Close;
             }
             KeyCode::Enter | KeyCode::Char('a') => match phase {
-                Phase::Manual(_) => self.workflow.confirm(),
-                Phase::Review => self.workflow.accept(),
+                Phase::Manual(_) => lock(&self.measure).workflow.confirm(),
+                Phase::Review => lock(&self.measure).workflow.accept(),
                 Phase::Done => {
                     self.end(host);
                     self.apply(host);
@@ -226,13 +344,14 @@ impl Overlay for CalibrationOverlay {
                 _ => {}
             },
             KeyCode::Char('s') if matches!(phase, Phase::Manual(_)) => {
-                self.workflow.skip("skipped in the wizard")
+                lock(&self.measure).workflow.skip("skipped in the wizard")
             }
-            KeyCode::Char('r') => self.workflow.redo(),
-            KeyCode::Char('+') | KeyCode::Right => self.workflow.adjust(1),
-            KeyCode::Char('-') | KeyCode::Left => self.workflow.adjust(-1),
+            KeyCode::Char('r') => lock(&self.measure).workflow.redo(),
+            KeyCode::Char('+') | KeyCode::Right => lock(&self.measure).workflow.adjust(1),
+            KeyCode::Char('-') | KeyCode::Left => lock(&self.measure).workflow.adjust(-1),
             _ => {}
         }
+        self.refresh_view();
         OverlayOutcome::Keep
     }
 
@@ -240,34 +359,12 @@ impl Overlay for CalibrationOverlay {
         if !self.started {
             self.begin(host);
         }
-        if *self.workflow.phase() != Phase::Measuring {
+        // The step job before this one is done (ticks run with the devices home).
+        self.refresh_view();
+        if !self.paper_ready(host) || *self.view.phase() != Phase::Measuring {
             return;
         }
-        let mock = host.rig.mock.clone();
-        let rng = &mut self.rng;
-        let mut mover = |_i: usize| {
-            if let Some(c) = &mock {
-                c.set_pose(Pose::new(
-                    rng.gen_range(0.0..4096.0),
-                    rng.gen_range(0.0..4096.0),
-                    rng.gen_range(-3.1..3.1),
-                ));
-            }
-        };
-        // Frames from the engine's tap while the engine owns the stream, else from the camera.
-        let mut cam = match host.engine {
-            Some(e) => RigCamera::with_tap(&mut host.rig.camera, move || e.tapped_frame()),
-            None => {
-                let credits = RigCamera::credits_of(host.rig);
-                RigCamera::new(&mut host.rig.camera, credits)
-            }
-        };
-        if let Err(e) = self
-            .workflow
-            .poll(&mut cam, &mut host.rig.light, &mut mover)
-        {
-            self.message = Some(e.to_string());
-        }
+        self.measure_job(host);
     }
 
     fn area(&self, screen: Rect) -> Rect {
@@ -278,7 +375,7 @@ impl Overlay for CalibrationOverlay {
 impl Component for CalibrationOverlay {
     fn draw(&mut self, state: &ConsoleState, area: Rect, buf: &mut Buffer) {
         Clear.render(area, buf);
-        let wf = &self.workflow;
+        let wf = &self.view;
         let step = wf.step();
         let block = Block::default()
             .borders(Borders::ALL)
@@ -374,6 +471,12 @@ impl Component for CalibrationOverlay {
                 text.push(Line::styled(
                     "Enter when done, s to skip (noted as not confirmed)",
                     Style::default().fg(Color::Green),
+                ));
+            }
+            Phase::Measuring if self.paper.is_some() => {
+                text.push(Line::styled(
+                    "putting the simulated scanner on a stack of white paper…",
+                    Style::default().fg(Color::Cyan),
                 ));
             }
             Phase::Measuring => {

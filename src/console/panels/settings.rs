@@ -16,8 +16,11 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget};
 
 use crate::calibration::CalibrationProfile;
 use crate::device::preset::DevicePreset;
+use crate::device::state::DeviceStore;
 
+use super::super::app::{App, Done};
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
+use super::super::devices::Rig;
 use super::super::state::ConsoleState;
 
 /// What an entry of the picker is.
@@ -83,91 +86,109 @@ pub fn list_items(profiles: Option<&Path>, sessions: &Path) -> Vec<PickItem> {
     items
 }
 
-/// Applies a calibration profile in full: camera settings and lights (judged by read-back),
-/// the gain map to the engine; the store names the profile in force. With `only_if_fits`, a
-/// profile of another camera model or video mode is not applied (said why). Returns whether it
-/// was applied.
-pub fn apply_profile(host: &mut OverlayHost<'_>, path: &Path, only_if_fits: bool) -> bool {
+/// Applies a calibration profile in full, as a device job: camera settings and lights (judged
+/// by read-back), the gain map to the engine; the store names the profile in force. With
+/// `only_if_fits`, a profile of another camera model or video mode is not applied (said why).
+pub fn apply_profile(host: &mut OverlayHost<'_>, path: &Path, only_if_fits: bool) {
     let profile = match CalibrationProfile::load(path) {
         Ok(p) => p,
         Err(e) => {
             host.state.error(format!("calibration not applied: {e}"));
-            return false;
+            return;
         }
     };
-    let ident = host.rig.camera.identity().clone();
-    let mode = host.rig.camera.current_mode().ok();
-    let flat = profile.flat_field();
-    let fits = mode.as_ref().is_some_and(|m| {
-        m.format == profile.flat.pixel_format
-            && (m.width, m.height) == (flat.width(), flat.height())
-    }) && profile.camera.vendor == ident.vendor
-        && profile.camera.model == ident.model;
-    if !fits && only_if_fits {
-        host.state.info(format!(
-            "active calibration {} is for {} {} ({}x{} {}), not this camera: not applied",
-            path.display(),
-            profile.camera.vendor,
-            profile.camera.model,
-            flat.width(),
-            flat.height(),
-            profile.flat.pixel_format
-        ));
-        return false;
-    }
-    let report = profile.apply(&mut host.rig.camera, &mut host.rig.light);
-    let gain_map = match (fits, host.engine) {
-        (true, Some(e)) => {
-            e.set_flat_field(Some(flat.clone()));
-            "gain map"
-        }
-        (true, None) => "no engine for the gain map",
-        (false, _) => "gain map not applied (another camera or video mode)",
-    };
-    host.rig.store.set_profile(Some(path.display().to_string()));
-    let text = format!(
-        "calibration {} applied: {gain_map}, {}",
-        path.display(),
-        report.summary()
+    let path = path.to_path_buf();
+    let name = format!("applying calibration {}", path.display());
+    host.device(
+        name,
+        Box::new(move |rig: &mut Rig| -> Done {
+            let ident = rig.camera.identity().clone();
+            let mode = rig.camera.current_mode().ok();
+            let flat = profile.flat_field().clone();
+            let fits = mode.as_ref().is_some_and(|m| {
+                m.format == profile.flat.pixel_format
+                    && (m.width, m.height) == (flat.width(), flat.height())
+            }) && profile.camera.vendor == ident.vendor
+                && profile.camera.model == ident.model;
+            if !fits && only_if_fits {
+                let text = format!(
+                    "active calibration {} is for {} {} ({}x{} {}), not this camera: not applied",
+                    path.display(),
+                    profile.camera.vendor,
+                    profile.camera.model,
+                    flat.width(),
+                    flat.height(),
+                    profile.flat.pixel_format
+                );
+                return Box::new(move |app: &mut App| app.state.info(text));
+            }
+            let report = profile.apply(&mut rig.camera, &mut rig.light);
+            rig.store.set_profile(Some(path.display().to_string()));
+            Box::new(move |app: &mut App| {
+                let gain_map = match (fits, app.engine()) {
+                    (true, Some(e)) => {
+                        e.set_flat_field(Some(flat));
+                        "gain map"
+                    }
+                    (true, None) => "no engine for the gain map",
+                    (false, _) => "gain map not applied (another camera or video mode)",
+                };
+                let text = format!(
+                    "calibration {} applied: {gain_map}, {}",
+                    path.display(),
+                    report.summary()
+                );
+                for line in report.applied.iter() {
+                    tracing::info!("profile: {line}");
+                }
+                if report.refused.is_empty() && fits {
+                    app.state.info(text);
+                } else {
+                    app.state.error(text);
+                }
+            })
+        }),
     );
-    for line in report.applied.iter() {
-        tracing::info!("profile: {line}");
-    }
-    if report.refused.is_empty() && fits {
-        host.state.info(text);
-    } else {
-        host.state.error(text);
-    }
-    true
 }
 
-/// Applies a preset file (or a session's `settings.toml`); the store names it.
-pub fn apply_preset(host: &mut OverlayHost<'_>, path: &Path) -> bool {
+/// Applies a preset file (or a session's `settings.toml`) as a device job; the store names it.
+pub fn apply_preset(host: &mut OverlayHost<'_>, path: &Path) {
     let preset = match DevicePreset::load(path) {
         Ok(p) => p,
         Err(e) => {
             host.state.error(format!("preset not applied: {e}"));
-            return false;
+            return;
         }
     };
-    let report = preset.apply(&mut host.rig.camera, Some(&mut host.rig.light));
-    host.rig.store.set_profile(Some(path.display().to_string()));
-    let text = format!("preset {} applied: {}", path.display(), report.summary());
-    if report.refused.is_empty() {
-        host.state.info(text);
-    } else {
-        host.state.error(text);
-    }
-    true
+    let path = path.to_path_buf();
+    let name = format!("applying preset {}", path.display());
+    host.device(
+        name,
+        Box::new(move |rig: &mut Rig| -> Done {
+            let report = preset.apply(&mut rig.camera, Some(&mut rig.light));
+            rig.store.set_profile(Some(path.display().to_string()));
+            Box::new(move |app: &mut App| {
+                let text = format!("preset {} applied: {}", path.display(), report.summary());
+                if report.refused.is_empty() {
+                    app.state.info(text);
+                } else {
+                    app.state.error(text);
+                }
+            })
+        }),
+    );
 }
 
 /// Saves the settings in force (the device store's read-back) as a new preset under
 /// `presets_dir(sessions)`; never overwrites one.
-pub fn save_preset(host: &mut OverlayHost<'_>, sessions: &Path) -> Option<PathBuf> {
+pub fn save_preset(
+    store: &DeviceStore,
+    state: &mut ConsoleState,
+    sessions: &Path,
+) -> Option<PathBuf> {
     let dir = presets_dir(sessions);
     if let Err(e) = std::fs::create_dir_all(&dir) {
-        host.state
-            .error(format!("cannot create {}: {e}", dir.display()));
+        state.error(format!("cannot create {}: {e}", dir.display()));
         return None;
     }
     let stamp = humantime::format_rfc3339_seconds(std::time::SystemTime::now())
@@ -179,7 +200,7 @@ pub fn save_preset(host: &mut OverlayHost<'_>, sessions: &Path) -> Option<PathBu
         n += 1;
         path = dir.join(format!("{stamp}-{n}.toml"));
     }
-    let snap = host.rig.store.snapshot();
+    let snap = store.snapshot();
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -187,12 +208,11 @@ pub fn save_preset(host: &mut OverlayHost<'_>, sessions: &Path) -> Option<PathBu
     let preset = DevicePreset::from_state(&snap, name);
     match preset.save(&path) {
         Ok(()) => {
-            host.state
-                .info(format!("settings saved as preset {}", path.display()));
+            state.info(format!("settings saved as preset {}", path.display()));
             Some(path)
         }
         Err(e) => {
-            host.state.error(format!("saving the preset: {e}"));
+            state.error(format!("saving the preset: {e}"));
             None
         }
     }

@@ -468,6 +468,12 @@ impl MockControl {
         self.lock().render = Some(render);
     }
 
+    /// Sets the renderer and hands back the one it replaces, so that a caller that swaps the
+    /// scene for a while (the wizard's paper stack) puts the old one back without rebuilding it.
+    pub fn replace_renderer(&self, render: RenderFn) -> Option<RenderFn> {
+        self.lock().render.replace(render)
+    }
+
     /// Moves along a scripted path (pose per frame number).
     pub fn set_path(&self, path: PathFn) {
         self.lock().motion = Motion::Scripted(path);

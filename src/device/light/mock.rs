@@ -550,8 +550,13 @@ fn run_line(
                 0
             }
             Err(e) => {
-                tracing::debug!(error = %e, "mock controller line closed");
-                break;
+                // No host holds the port (it exited or was killed): the firmware runs on, its
+                // watchdog included, and a host may open the port again. The pause is the
+                // firmware's evaluation period (PROTOCOL.md: at least every 10 ms), not timing.
+                tracing::trace!(error = %e, "no host on the mock controller's line");
+                device.poll();
+                std::thread::sleep(std::time::Duration::from_millis(10));
+                continue;
             }
         };
         device.poll();
