@@ -12,7 +12,7 @@ use brushcam::geometry::Pose;
 use brushcam::imaging::{DemosaicMethod, FlatFieldProfile, FramePipeline, LensModel, UndistortMap};
 use brushcam::mosaic::refine::{RefineConfig, Refiner};
 use brushcam::mosaic::{metrics, Engine, EngineConfig, TrackStatus};
-use brushcam::scanner::scan::FnSink;
+use brushcam::scanner::batch::{run_sequence, RunMode, RunObserver};
 use brushcam::scanner::{ScanStep, Scanned, ScannerError, StepOutcome};
 use brushcam::sequence::pose_csv::{self, PoseStatus};
 use brushcam::sequence::Sequence;
@@ -60,6 +60,106 @@ pub struct MosaicArgs {
     /// solve the pose graph, re-render the mosaic; --poses and --output get the refined result.
     #[arg(long)]
     refine: bool,
+    /// Read, convert and mosaic each frame in turn on one thread (by default the stages run
+    /// on threads of their own, with the same result).
+    #[arg(long)]
+    sequential: bool,
+}
+
+/// What `brushcam mosaic` keeps of each frame of the run: pose rows, the track for the accuracy
+/// figures, the refiner's input, the progress bar.
+struct MosaicRun<'a> {
+    seq: &'a Sequence,
+    bar: &'a indicatif::ProgressBar,
+    rows: Vec<(Pose, PoseStatus)>,
+    track: Vec<(Pose, TrackStatus)>,
+    corrupt: usize,
+    refiner: Option<Refiner>,
+}
+
+impl RunObserver for MosaicRun<'_> {
+    fn unreadable(
+        &mut self,
+        k: usize,
+        e: &brushcam::sequence::SequenceError,
+        step: &ScanStep,
+    ) -> Result<(), ScannerError> {
+        // A corrupt frame is reported and skipped; the next frame's motion spans the gap (the
+        // step sees the jump in sequence numbers).
+        self.bar.inc(1);
+        self.bar
+            .suspend(|| tracing::warn!("frame {k} skipped: {e}"));
+        self.corrupt += 1;
+        let pose = step.engine().pose();
+        self.rows.push((pose, PoseStatus::Lost));
+        self.track.push((pose, TrackStatus::Lost));
+        if let Some(r) = self.refiner.as_mut() {
+            r.push(None, pose, false, None).map_err(sink_error)?;
+        }
+        Ok(())
+    }
+
+    fn scanned(&mut self, s: &Scanned<'_>, _: &mut Engine) -> Result<(), ScannerError> {
+        // The refiner takes every mosaicked frame's gray plane and pose.
+        let (Some(r), Some(report)) = (self.refiner.as_mut(), s.report) else {
+            return Ok(());
+        };
+        let keyframe = report.keyframe.map(|id| (id, report.new_keyframe));
+        r.push(
+            Some(s.gray),
+            report.pose,
+            report.status.is_tracked(),
+            keyframe,
+        )
+        .map_err(sink_error)
+    }
+
+    fn outcome(
+        &mut self,
+        k: usize,
+        outcome: StepOutcome,
+        _: &ScanStep,
+    ) -> Result<(), ScannerError> {
+        self.bar.inc(1);
+        let report = match outcome {
+            StepOutcome::Processed(r) => r,
+            StepOutcome::Rejected(why) => {
+                return Err(sink_error(format!(
+                    "frame {k} ({}): {why}",
+                    self.seq.frame_path(k).display()
+                )))
+            }
+            // Every frame is handed to the engine here.
+            StepOutcome::Converted => {
+                return Err(sink_error(format!(
+                    "frame {k} ({}): not mosaicked",
+                    self.seq.frame_path(k).display()
+                )))
+            }
+        };
+        self.rows.push((
+            report.pose,
+            if report.status.is_tracked() {
+                PoseStatus::Ok
+            } else {
+                PoseStatus::Lost
+            },
+        ));
+        self.track.push((report.pose, report.status));
+        if k % 16 == 0 {
+            self.bar.set_message(format!(
+                "{:?} inliers {} alive {}",
+                report.status, report.inliers, report.alive
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn sink_error(e: impl std::fmt::Display) -> ScannerError {
+    ScannerError::Sink {
+        message: e.to_string(),
+    }
 }
 
 /// Exit status of a run that wrote its outputs but lost more frames than `--max-lost`.
@@ -154,80 +254,35 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let started = Instant::now();
-    let mut rows: Vec<(Pose, PoseStatus)> = Vec::with_capacity(seq.len());
-    let mut track: Vec<(Pose, TrackStatus)> = Vec::with_capacity(seq.len());
-    let mut corrupt = 0usize;
-    let mut engine_time = std::time::Duration::ZERO;
-    let mut refiner = args.refine.then(|| {
+    let refiner = args.refine.then(|| {
         let rc = RefineConfig {
             direct: config.direct.clone(),
             ..RefineConfig::default()
         };
         Refiner::new(info.width, info.height, rc)
     });
-    for (k, frame) in seq.frames().enumerate() {
-        bar.inc(1);
-        let frame = match frame {
-            Ok(f) => f,
-            Err(e) => {
-                // A corrupt frame is reported and skipped; the next frame's motion spans the gap
-                // (the step sees the jump in sequence numbers).
-                bar.suspend(|| tracing::warn!("frame {k} skipped: {e}"));
-                corrupt += 1;
-                let pose = step.engine().pose();
-                rows.push((pose, PoseStatus::Lost));
-                track.push((pose, TrackStatus::Lost));
-                if let Some(r) = refiner.as_mut() {
-                    r.push(None, pose, false, None)?;
-                }
-                continue;
-            }
-        };
-        let t0 = Instant::now();
-        // The refiner takes every mosaicked frame's gray plane and pose.
-        let mut refine = FnSink(|s: &Scanned<'_>, _: &mut Engine| {
-            let (Some(r), Some(report)) = (refiner.as_mut(), s.report) else {
-                return Ok(());
-            };
-            let keyframe = report.keyframe.map(|id| (id, report.new_keyframe));
-            r.push(
-                Some(s.gray),
-                report.pose,
-                report.status.is_tracked(),
-                keyframe,
-            )
-            .map_err(|e| ScannerError::Sink {
-                message: e.to_string(),
-            })
-        });
-        let outcome = step.process(&frame, true, &mut [&mut refine])?;
-        engine_time += t0.elapsed();
-        let report = match outcome {
-            StepOutcome::Processed(r) => r,
-            StepOutcome::Rejected(why) => {
-                bail!("frame {k} ({}): {why}", seq.frame_path(k).display())
-            }
-            // Every frame is handed to the engine here.
-            StepOutcome::Converted => {
-                bail!("frame {k} ({}): not mosaicked", seq.frame_path(k).display())
-            }
-        };
-        rows.push((
-            report.pose,
-            if report.status.is_tracked() {
-                PoseStatus::Ok
-            } else {
-                PoseStatus::Lost
-            },
-        ));
-        track.push((report.pose, report.status));
-        if k % 16 == 0 {
-            bar.set_message(format!(
-                "{:?} inliers {} alive {}",
-                report.status, report.inliers, report.alive
-            ));
-        }
-    }
+    let mut run = MosaicRun {
+        seq: &seq,
+        bar: &bar,
+        rows: Vec::with_capacity(seq.len()),
+        track: Vec::with_capacity(seq.len()),
+        corrupt: 0,
+        refiner,
+    };
+    let mode = if args.sequential {
+        RunMode::Sequential
+    } else {
+        RunMode::Pipelined
+    };
+    let times = run_sequence(&seq, &mut step, mode, &mut run)?;
+    let engine_time = times.register + times.paste;
+    let MosaicRun {
+        mut rows,
+        track,
+        corrupt,
+        mut refiner,
+        ..
+    } = run;
     let counts = step.counters();
     let (lost, doubtful) = (counts.lost as usize, counts.doubtful as usize);
     bar.finish_and_clear();

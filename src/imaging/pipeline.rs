@@ -194,6 +194,19 @@ impl FramePipeline {
         })
     }
 
+    /// Swaps the outputs of the last [`Self::process`] (RGB, gray) with `rgb` and `gray`: a stage
+    /// that hands converted frames on takes them without a copy and gives the pipeline buffers
+    /// back from its pool (of the same size, so the next frame allocates nothing).
+    pub fn swap_outputs(&mut self, rgb: &mut Vec<u8>, gray: &mut Vec<u8>) {
+        if self.undistort.is_some() {
+            std::mem::swap(&mut self.rgb_u, rgb);
+            std::mem::swap(&mut self.gray_u, gray);
+        } else {
+            std::mem::swap(&mut self.rgb, rgb);
+            std::mem::swap(&mut self.gray, gray);
+        }
+    }
+
     /// The camera-pixel conversion into `rgb` and `gray`.
     fn convert(&mut self, frame: &Frame) -> Result<(), ImagingError> {
         self.prepare(frame, true)?;

@@ -1,6 +1,7 @@
 //! The scanner layer beneath every front-end (the console, scripts and the CLI): what they share
 //! of driving the devices and the engine, written once.
 //! - [`rig`]: the devices, built from a device configuration file or the simulated scanner;
+//! - [`batch`]: a recorded sequence through the scan step, sequential or pipelined on both cores;
 //! - [`scan`]: the scan step a frame goes through (gaps, pipeline, engine, re-acquisition,
 //!   counters, pose log) and the sinks it hands results to;
 //! - [`live`]: the engine on its own thread (the console's), around the scan step;
@@ -9,6 +10,7 @@
 //!
 //! Layering: front-ends -> `scanner` -> `device`, `mosaic`, `imaging`, `session`, `sequence`.
 
+pub mod batch;
 pub mod calibration;
 pub mod journal;
 pub mod live;

@@ -69,6 +69,12 @@ pub enum StepOutcome {
 pub struct ScanStep {
     engine: Engine,
     pipeline: FramePipeline,
+    state: StepState,
+}
+
+/// What the step keeps between frames, apart from the engine and the pipeline (so that a frame
+/// converted by the step's own pipeline and one converted elsewhere go through the same code).
+struct StepState {
     last_sequence: Option<u64>,
     last_pose: Pose,
     needs_reacquire: bool,
@@ -82,12 +88,14 @@ impl ScanStep {
         ScanStep {
             engine,
             pipeline,
-            last_sequence: None,
-            last_pose: Pose::default(),
-            needs_reacquire: false,
-            reacquired: None,
-            counters: ScanCounters::default(),
-            poses: Vec::new(),
+            state: StepState {
+                last_sequence: None,
+                last_pose: Pose::default(),
+                needs_reacquire: false,
+                reacquired: None,
+                counters: ScanCounters::default(),
+                poses: Vec::new(),
+            },
         }
     }
 
@@ -108,6 +116,10 @@ impl ScanStep {
         self.engine.canvas()
     }
 
+    pub fn pipeline(&self) -> &FramePipeline {
+        &self.pipeline
+    }
+
     pub fn pipeline_mut(&mut self) -> &mut FramePipeline {
         &mut self.pipeline
     }
@@ -118,40 +130,40 @@ impl ScanStep {
     }
 
     pub fn counters(&self) -> ScanCounters {
-        self.counters
+        self.state.counters
     }
 
     pub fn poses(&self) -> &PoseLog {
-        &self.poses
+        &self.state.poses
     }
 
     /// Puts `poses` before the log (a recovered scan goes on).
     pub fn prepend_poses(&mut self, poses: PoseLog) {
-        self.poses.splice(0..0, poses);
+        self.state.poses.splice(0..0, poses);
     }
 
     /// The pose of the last processed frame.
     pub fn last_pose(&self) -> Pose {
-        self.last_pose
+        self.state.last_pose
     }
 
     /// The last re-acquisition after a camera loss (`None`: none, or it failed).
     pub fn last_reacquisition(&self) -> Option<Reacquired> {
-        self.reacquired
+        self.state.reacquired
     }
 
     /// A new scan: empty mosaic, pose at the origin, pose log cleared (the counters go on: see
     /// [`ScanStep::reset_counters`]).
     pub fn reset(&mut self) {
         self.engine.reset();
-        self.poses.clear();
-        self.last_sequence = None;
-        self.last_pose = Pose::default();
-        self.needs_reacquire = false;
+        self.state.poses.clear();
+        self.state.last_sequence = None;
+        self.state.last_pose = Pose::default();
+        self.state.needs_reacquire = false;
     }
 
     pub fn reset_counters(&mut self) {
-        self.counters = ScanCounters::default();
+        self.state.counters = ScanCounters::default();
     }
 
     /// Continues the mosaic from `pose` (a reconnect whose position is known).
@@ -162,7 +174,7 @@ impl ScanStep {
     /// The camera was lost: the next mosaicked frame is first registered against the mosaic
     /// around the last pose, since the scanner may have moved meanwhile.
     pub fn camera_lost(&mut self) {
-        self.needs_reacquire = true;
+        self.state.needs_reacquire = true;
     }
 
     /// Runs one frame through the step. `mosaic`: hand it to the engine (else only convert it for
@@ -173,53 +185,120 @@ impl ScanStep {
         mosaic: bool,
         sinks: &mut [&mut dyn ScanSink],
     ) -> Result<StepOutcome, ScannerError> {
-        let mut gap = match self.last_sequence {
-            Some(prev) if frame.sequence > prev => frame.sequence - prev,
+        let ScanStep {
+            engine,
+            pipeline,
+            state,
+        } = self;
+        let gap = state.note_sequence(frame.sequence);
+        if let Some(why) = state.wrong_size(engine, frame.sequence, frame.width, frame.height) {
+            return Ok(StepOutcome::Rejected(why));
+        }
+        let converted = match pipeline.process(frame) {
+            Ok(c) => c,
+            Err(e) => return Ok(state.conversion_failed(frame.sequence, e.to_string())),
+        };
+        state.after_conversion(
+            engine,
+            frame.sequence,
+            gap,
+            converted.gray,
+            converted.rgb,
+            mosaic,
+            sinks,
+        )
+    }
+
+    /// [`ScanStep::process`] for a frame another stage converted (a pipeline on another thread
+    /// with a copy of this step's [`FramePipeline`]): `converted` is its (gray, rgb) planes or
+    /// why the conversion failed. The same frames give the same outcomes, counters and poses as
+    /// [`ScanStep::process`]; a frame of the wrong size is rejected whatever `converted` says.
+    pub fn process_converted(
+        &mut self,
+        sequence: u64,
+        width: u32,
+        height: u32,
+        converted: Result<(&[u8], &[u8]), String>,
+        mosaic: bool,
+        sinks: &mut [&mut dyn ScanSink],
+    ) -> Result<StepOutcome, ScannerError> {
+        let ScanStep { engine, state, .. } = self;
+        let gap = state.note_sequence(sequence);
+        if let Some(why) = state.wrong_size(engine, sequence, width, height) {
+            return Ok(StepOutcome::Rejected(why));
+        }
+        match converted {
+            Ok((gray, rgb)) => {
+                state.after_conversion(engine, sequence, gap, gray, rgb, mosaic, sinks)
+            }
+            Err(why) => Ok(state.conversion_failed(sequence, why)),
+        }
+    }
+}
+
+impl StepState {
+    /// Counts the frames missing before `sequence`; the gap since the last frame.
+    fn note_sequence(&mut self, sequence: u64) -> u64 {
+        let gap = match self.last_sequence {
+            Some(prev) if sequence > prev => sequence - prev,
             _ => 1,
         };
         if gap > 1 {
             self.counters.missing += gap - 1;
         }
-        self.last_sequence = Some(frame.sequence);
-        let (w, h) = self.engine.frame_size();
-        if frame.width != w || frame.height != h {
-            self.counters.rejected += 1;
-            let why = format!(
-                "frame of {}x{} rejected: the engine runs at {w}x{h}",
-                frame.width, frame.height
-            );
-            tracing::warn!(sequence = frame.sequence, "{why}");
-            return Ok(StepOutcome::Rejected(why));
+        self.last_sequence = Some(sequence);
+        gap
+    }
+
+    /// Why a frame of `width` x `height` is rejected, if it is not the engine's size.
+    fn wrong_size(
+        &mut self,
+        engine: &Engine,
+        sequence: u64,
+        width: u32,
+        height: u32,
+    ) -> Option<String> {
+        let (w, h) = engine.frame_size();
+        if (width, height) == (w, h) {
+            return None;
         }
-        let converted = match self.pipeline.process(frame) {
-            Ok(c) => c,
-            Err(e) => {
-                self.counters.rejected += 1;
-                tracing::warn!(sequence = frame.sequence, "frame rejected: {e}");
-                return Ok(StepOutcome::Rejected(e.to_string()));
-            }
-        };
+        self.counters.rejected += 1;
+        let why = format!("frame of {width}x{height} rejected: the engine runs at {w}x{h}");
+        tracing::warn!(sequence, "{why}");
+        Some(why)
+    }
+
+    fn conversion_failed(&mut self, sequence: u64, why: String) -> StepOutcome {
+        self.counters.rejected += 1;
+        tracing::warn!(sequence, "frame rejected: {why}");
+        StepOutcome::Rejected(why)
+    }
+
+    /// Re-acquisition, the engine, the counters, the pose log and the sinks.
+    #[allow(clippy::too_many_arguments)]
+    fn after_conversion(
+        &mut self,
+        engine: &mut Engine,
+        sequence: u64,
+        mut gap: u64,
+        gray: &[u8],
+        rgb: &[u8],
+        mosaic: bool,
+        sinks: &mut [&mut dyn ScanSink],
+    ) -> Result<StepOutcome, ScannerError> {
+        let (w, h) = engine.frame_size();
         let mut report = None;
         if mosaic {
             if self.needs_reacquire {
                 self.needs_reacquire = false;
                 gap = 1;
-                self.reacquired = reacquire_on(
-                    &mut self.engine,
-                    self.last_pose,
-                    converted.gray,
-                    converted.rgb,
-                );
+                self.reacquired = reacquire_on(engine, self.last_pose, gray, rgb);
             }
-            let r = match self.engine.process(
-                converted.gray,
-                converted.rgb,
-                gap.min(u32::MAX as u64) as u32,
-            ) {
+            let r = match engine.process(gray, rgb, gap.min(u32::MAX as u64) as u32) {
                 Ok(r) => r,
                 Err(e) => {
                     self.counters.rejected += 1;
-                    tracing::warn!(sequence = frame.sequence, "engine refused frame: {e}");
+                    tracing::warn!(sequence, "engine refused frame: {e}");
                     return Ok(StepOutcome::Rejected(e.to_string()));
                 }
             };
@@ -231,20 +310,20 @@ impl ScanStep {
                 self.counters.doubtful += 1;
             }
             self.last_pose = r.pose;
-            self.poses.push((frame.sequence, r.pose, r.status));
+            self.poses.push((sequence, r.pose, r.status));
             report = Some(r);
         }
         let scanned = Scanned {
-            sequence: frame.sequence,
+            sequence,
             width: w,
             height: h,
-            gray: converted.gray,
-            rgb: converted.rgb,
+            gray,
+            rgb,
             report: report.as_ref(),
             gap: gap.min(u32::MAX as u64) as u32,
         };
         for sink in sinks.iter_mut() {
-            sink.scanned(&scanned, &mut self.engine)?;
+            sink.scanned(&scanned, engine)?;
         }
         Ok(match report {
             Some(r) => StepOutcome::Processed(Box::new(r)),

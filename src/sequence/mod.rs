@@ -352,6 +352,55 @@ impl Sequence {
         self.read_numbered(WHITE_DIR, index, self.whites)
     }
 
+    /// Reads frame `index` into `frame`, reusing its buffer and `file` (the file's bytes) for
+    /// bayer and gray8 sequences, so that a reader with a pool of frames allocates nothing per
+    /// frame; other formats are read as [`Sequence::frame`] does. The result equals
+    /// [`Sequence::frame`]'s.
+    pub fn read_frame_into(
+        &self,
+        index: usize,
+        file: &mut Vec<u8>,
+        frame: &mut Frame,
+    ) -> Result<(), SequenceError> {
+        if !matches!(
+            self.info.pixel_format,
+            PixelFormat::Bayer8(_) | PixelFormat::Gray8
+        ) {
+            *frame = self.frame(index)?;
+            return Ok(());
+        }
+        if index >= self.frames {
+            return Err(SequenceError::NoSuchFrame {
+                dir: self.dir.join(FRAMES_DIR),
+                index,
+                count: self.frames,
+            });
+        }
+        let path = self.frame_path(index);
+        file.clear();
+        std::io::Read::read_to_end(
+            &mut std::fs::File::open(&path).map_err(io_err(&path))?,
+            file,
+        )
+        .map_err(io_err(&path))?;
+        let (w, h) = pgm::decode_into(file, &path, &mut frame.data)?;
+        if (w, h) != (self.info.width, self.info.height) {
+            return Err(SequenceError::WrongSize {
+                path: path.clone(),
+                expected_w: self.info.width,
+                expected_h: self.info.height,
+                actual_w: w,
+                actual_h: h,
+            });
+        }
+        frame.format = self.info.pixel_format;
+        frame.width = w;
+        frame.height = h;
+        frame.sequence = index as u64;
+        frame.timestamp = Duration::from_secs_f64(index as f64 / self.info.fps);
+        Ok(())
+    }
+
     /// Every frame in order; a corrupt frame is an `Err` item and the iteration goes on.
     pub fn frames(&self) -> impl Iterator<Item = Result<Frame, SequenceError>> + '_ {
         (0..self.frames).map(move |i| self.frame(i))

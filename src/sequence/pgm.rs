@@ -26,6 +26,22 @@ pub fn encode(width: u32, height: u32, data: &[u8]) -> Vec<u8> {
 /// end of the line) are allowed between fields; bytes after the raster are ignored (P5 allows
 /// several images in one file).
 pub fn decode(bytes: &[u8], path: &Path) -> Result<Pgm, SequenceError> {
+    let mut data = Vec::new();
+    let (width, height) = decode_into(bytes, path, &mut data)?;
+    Ok(Pgm {
+        width,
+        height,
+        data,
+    })
+}
+
+/// [`decode`] into a caller's buffer (cleared, then filled with the raster): a reader that
+/// reuses its buffers allocates nothing per frame. Returns (width, height).
+pub fn decode_into(
+    bytes: &[u8],
+    path: &Path,
+    data: &mut Vec<u8>,
+) -> Result<(u32, u32), SequenceError> {
     let corrupt = |message: String| SequenceError::CorruptPgm {
         path: path.to_path_buf(),
         message,
@@ -101,11 +117,9 @@ pub fn decode(bytes: &[u8], path: &Path) -> Result<Pgm, SequenceError> {
             raster.len()
         )));
     }
-    Ok(Pgm {
-        width: width as u32,
-        height: height as u32,
-        data: raster[..n].to_vec(),
-    })
+    data.clear();
+    data.extend_from_slice(&raster[..n]);
+    Ok((width as u32, height as u32))
 }
 
 #[cfg(test)]
