@@ -369,7 +369,6 @@ pub fn flat_field_from_white_frames(
         rejected: String::new(),
     })?;
     let dark = options.dark.as_ref().map(Planes::from_frame).transpose()?;
-    let mut all = Vec::with_capacity(frames.len());
     for f in frames {
         if (f.format, f.width, f.height) != (first.format, first.width, first.height) {
             return Err(CalibrationError::Mismatch {
@@ -385,11 +384,16 @@ pub fn flat_field_from_white_frames(
                 ),
             });
         }
+    }
+    // The snapshots are measured independently: on both cores.
+    let all = planes::par_map(frames, |f| {
         let mut p = Planes::from_frame(f)?;
         subtract_dark(&mut p, dark.as_ref())?;
         let m = measure_snapshot(&p, f, options.outlier_sigmas);
-        all.push((p, m));
-    }
+        Ok::<_, CalibrationError>((p, m))
+    })
+    .into_iter()
+    .collect::<Result<Vec<_>, _>>()?;
     // Texture, saturation and repeated positions, in order.
     let mut rejected: Vec<(usize, Rejection)> = Vec::new();
     let mut kept: Vec<usize> = Vec::new();
@@ -482,26 +486,79 @@ pub fn combine(snapshots: &[&Planes], how: Combine) -> Planes {
             (cut, n - cut)
         }
     };
-    let mut out = base.clone();
-    let mut vals = vec![0f32; n];
-    for (k, plane) in out.planes.iter_mut().enumerate() {
-        for (i, o) in plane.iter_mut().enumerate() {
-            for (j, s) in snapshots.iter().enumerate() {
-                vals[j] = s.planes[k][i] * scale[j];
+    let ks: Vec<usize> = (0..base.planes.len()).collect();
+    let planes = planes::par_map(&ks, |&k| {
+        let sources: Vec<&[f32]> = snapshots.iter().map(|s| s.planes[k].as_slice()).collect();
+        combine_plane(&sources, &scale, how, lo, hi)
+    });
+    Planes {
+        planes,
+        ..base.clone()
+    }
+}
+
+/// Pixels combined at once: the snapshots' values of a block sit in `n` rows of this many, so
+/// that the sorting network runs element-wise along rows (vectorised, no branch).
+const COMBINE_BLOCK: usize = 256;
+
+/// One plane of [`combine`]: every pixel's `n` scaled values sorted by an odd-even
+/// transposition network (n rounds of compare-exchange, which sorts any input), then the median
+/// or the mean of the sorted values `lo..hi`, summed in the same order as a sorted slice.
+fn combine_plane(
+    sources: &[&[f32]],
+    scale: &[f32],
+    how: Combine,
+    lo: usize,
+    hi: usize,
+) -> Vec<f32> {
+    let n = sources.len();
+    let len = sources.first().map_or(0, |s| s.len());
+    let mut out = vec![0f32; len];
+    let mut buf = vec![0f32; n * COMBINE_BLOCK];
+    for start in (0..len).step_by(COMBINE_BLOCK) {
+        let b = COMBINE_BLOCK.min(len - start);
+        for (j, (src, &sc)) in sources.iter().zip(scale).enumerate() {
+            for (v, &x) in buf[j * b..(j + 1) * b]
+                .iter_mut()
+                .zip(&src[start..start + b])
+            {
+                *v = x * sc;
             }
-            vals.sort_unstable_by(|a, b| a.total_cmp(b));
-            *o = match how {
-                Combine::Median => {
-                    if n % 2 == 1 {
-                        vals[n / 2]
-                    } else {
-                        0.5 * (vals[n / 2 - 1] + vals[n / 2])
+        }
+        for round in 0..n {
+            for j in (round % 2..n.saturating_sub(1)).step_by(2) {
+                let (low, high) = buf[j * b..(j + 2) * b].split_at_mut(b);
+                for (x, y) in low.iter_mut().zip(high.iter_mut()) {
+                    let (a, c) = (*x, *y);
+                    *x = a.min(c);
+                    *y = a.max(c);
+                }
+            }
+        }
+        let row = |j: usize| &buf[j * b..(j + 1) * b];
+        let o = &mut out[start..start + b];
+        match how {
+            Combine::Median => {
+                if n % 2 == 1 {
+                    o.copy_from_slice(row(n / 2));
+                } else {
+                    for ((v, &a), &c) in o.iter_mut().zip(row(n / 2 - 1)).zip(row(n / 2)) {
+                        *v = 0.5 * (a + c);
                     }
                 }
-                Combine::TrimmedMean { .. } => {
-                    vals[lo..hi].iter().sum::<f32>() / (hi - lo).max(1) as f32
+            }
+            Combine::TrimmedMean { .. } => {
+                o.fill(-0.0);
+                for j in lo..hi {
+                    for (v, &x) in o.iter_mut().zip(row(j)) {
+                        *v += x;
+                    }
                 }
-            };
+                let d = (hi - lo).max(1) as f32;
+                for v in o.iter_mut() {
+                    *v /= d;
+                }
+            }
         }
     }
     out
@@ -520,11 +577,9 @@ fn gains_from_combined(
         (Smoothing::LocalLinear { sigma_px }, Layout::Bayer(_)) => sigma_px / 2.0,
         (Smoothing::LocalLinear { sigma_px }, _) => sigma_px,
     };
-    let smooth: Vec<Vec<f32>> = combined
-        .planes
-        .iter()
-        .map(|p| planes::local_linear_smooth(p, combined.w, combined.h, plane_sigma))
-        .collect();
+    let smooth: Vec<Vec<f32>> = planes::par_map(&combined.planes, |p| {
+        planes::local_linear_smooth(p, combined.w, combined.h, plane_sigma)
+    });
     // Channel levels: mean of the smoothed planes of each channel.
     let mut sum = [0.0f64; 3];
     let mut count = [0usize; 3];
@@ -637,4 +692,88 @@ fn gains_from_combined(
         clamped,
     };
     Ok((ff, stats))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::imaging::{BayerPattern, PixelFormat};
+
+    /// The direct per-pixel combination (sort the scaled values, take the median or the trimmed
+    /// mean): what the sorting network must reproduce.
+    fn combine_reference(snapshots: &[&Planes], how: Combine) -> Planes {
+        let levels: Vec<f64> = snapshots
+            .iter()
+            .map(|p| p.means().iter().sum::<f64>())
+            .collect();
+        let reference = planes::median(&levels).max(1e-9);
+        let scale: Vec<f32> = levels
+            .iter()
+            .map(|&l| (reference / l.max(1e-9)) as f32)
+            .collect();
+        let n = snapshots.len();
+        let (lo, hi) = match how {
+            Combine::Median => (0, n),
+            Combine::TrimmedMean { fraction } => {
+                let cut = ((fraction.clamp(0.0, 0.49)) * n as f64).floor() as usize;
+                (cut, n - cut)
+            }
+        };
+        let mut out = snapshots[0].clone();
+        let mut vals = vec![0f32; n];
+        for (k, plane) in out.planes.iter_mut().enumerate() {
+            for (i, o) in plane.iter_mut().enumerate() {
+                for (j, s) in snapshots.iter().enumerate() {
+                    vals[j] = s.planes[k][i] * scale[j];
+                }
+                vals.sort_unstable_by(|a, b| a.total_cmp(b));
+                *o = match how {
+                    Combine::Median if n % 2 == 1 => vals[n / 2],
+                    Combine::Median => 0.5 * (vals[n / 2 - 1] + vals[n / 2]),
+                    Combine::TrimmedMean { .. } => {
+                        vals[lo..hi].iter().sum::<f32>() / (hi - lo).max(1) as f32
+                    }
+                };
+            }
+        }
+        out
+    }
+
+    /// `count` white-ish Bayer snapshots of 70x46 (a plane size that is not a multiple of the
+    /// combining block) with pixel noise and a flicker of the level.
+    fn snapshots(count: usize) -> Vec<Planes> {
+        let mut state = 5u32;
+        (0..count)
+            .map(|s| {
+                let data: Vec<u8> = (0..140 * 92)
+                    .map(|i| {
+                        state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+                        (150 + s as u32 * 3 + (i % 140) as u32 / 4 + (state >> 28)) as u8
+                    })
+                    .collect();
+                let f = Frame::new(PixelFormat::Bayer8(BayerPattern::Rggb), 140, 92, data).unwrap();
+                Planes::from_frame(&f).unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_sorting_network_combines_exactly_as_sorting_does() {
+        for count in [1, 2, 5, 16] {
+            let all = snapshots(count);
+            let refs: Vec<&Planes> = all.iter().collect();
+            for how in [
+                Combine::Median,
+                Combine::TrimmedMean { fraction: 0.2 },
+                Combine::TrimmedMean { fraction: 0.0 },
+            ] {
+                // Same values in the same order of summation: equal to the bit.
+                assert_eq!(
+                    combine(&refs, how),
+                    combine_reference(&refs, how),
+                    "{count} snapshots, {how:?}"
+                );
+            }
+        }
+    }
 }

@@ -3,12 +3,13 @@
 //!
 //! [`RunMode::Sequential`] reads, converts and mosaics each frame in turn on the calling thread.
 //! [`RunMode::Pipelined`] overlaps the stages on both cores: a reader thread (file read and PGM
-//! decode), a converter thread (demosaicing and flat field, with a copy of the step's
-//! [`FramePipeline`]) and the calling thread (registration and paste), joined by bounded
-//! channels. Buffers go round: the reader fills frames from a pool the converter gives back, the
-//! converter swaps its outputs with plane buffers the calling thread gives back, so that a run
-//! allocates its buffers once. The conversion is deterministic and the step sees the frames in
-//! the same order, so both modes give the same poses and mosaic.
+//! decode), two converter threads taking alternate frames (demosaicing and flat field, each
+//! with a copy of the step's [`FramePipeline`]: the costliest stage) and the calling thread
+//! (registration and paste, in frame order), joined by bounded channels. Buffers go round: the
+//! reader fills frames from a pool the converters give back, the converters swap their outputs
+//! with plane buffers the calling thread gives back, so that a run allocates its buffers once.
+//! The conversion is deterministic and the step sees the frames in the same order, so both
+//! modes give the same poses and mosaic.
 
 use std::time::{Duration, Instant};
 
@@ -204,6 +205,10 @@ enum Converted {
     Unreadable(usize, SequenceError),
 }
 
+/// Converter threads: conversion (demosaicing and flat field) costs more than registration and
+/// paste together, so two converters take alternate frames and the stages keep both cores busy.
+const CONVERTERS: usize = 2;
+
 fn run_pipelined<O: RunObserver + ?Sized>(
     seq: &Sequence,
     step: &mut ScanStep,
@@ -212,14 +217,12 @@ fn run_pipelined<O: RunObserver + ?Sized>(
     let started = Instant::now();
     let format = seq.info().pixel_format;
     let expected = step.engine().frame_size();
-    let pipeline = step.pipeline().clone();
-    let (free_frames_tx, free_frames_rx) = bounded::<Box<FrameSlot>>(QUEUE_DEPTH + 2);
-    let (read_tx, read_rx) = bounded::<Read>(QUEUE_DEPTH);
-    let (free_planes_tx, free_planes_rx) = bounded::<Box<Planes>>(QUEUE_DEPTH + 2);
-    let (conv_tx, conv_rx) = bounded::<Converted>(QUEUE_DEPTH);
-    // Every buffer of the run, made now; each pool holds one more than its queue plus the one
-    // in each stage's hands, so that no stage waits for a buffer while the queue has room.
-    for _ in 0..QUEUE_DEPTH + 2 {
+    let pool = CONVERTERS * (QUEUE_DEPTH + 2);
+    let (free_frames_tx, free_frames_rx) = bounded::<Box<FrameSlot>>(pool);
+    let (free_planes_tx, free_planes_rx) = bounded::<Box<Planes>>(pool);
+    // Every buffer of the run, made now; each pool holds more than its queues plus the ones in
+    // the stages' hands, so that no stage waits for a buffer while a queue has room.
+    for _ in 0..pool {
         let _ = free_frames_tx.send(Box::new(FrameSlot {
             frame: pool_frame(format),
             file: Vec::new(),
@@ -229,35 +232,49 @@ fn run_pipelined<O: RunObserver + ?Sized>(
             rgb: Vec::new(),
         }));
     }
+    // Frame k goes through converter k % CONVERTERS; the mosaicking stage takes them back in the
+    // same order, so that the step sees the frames in sequence.
+    let (read_txs, read_rxs): (Vec<_>, Vec<_>) = (0..CONVERTERS)
+        .map(|_| bounded::<Read>(QUEUE_DEPTH))
+        .unzip();
+    let (conv_txs, conv_rxs): (Vec<_>, Vec<_>) = (0..CONVERTERS)
+        .map(|_| bounded::<Converted>(QUEUE_DEPTH))
+        .unzip();
     let n = seq.len();
     let mut times = RunTimes::default();
     let result = std::thread::scope(|s| {
-        let reader = s.spawn(move || read_stage(seq, n, free_frames_rx, read_tx));
-        let converter = s.spawn(move || {
-            convert_stage(
-                pipeline,
-                expected,
-                read_rx,
-                free_frames_tx,
-                free_planes_rx,
-                conv_tx,
-            )
-        });
-        let mosaicked = mosaic_stage(step, observer, conv_rx, free_planes_tx, &mut times);
+        let reader = s.spawn(move || read_stage(seq, n, free_frames_rx, read_txs));
+        let converters: Vec<_> = read_rxs
+            .into_iter()
+            .zip(conv_txs)
+            .map(|(input, out)| {
+                let pipeline = step.pipeline().clone();
+                let (free_frames, free_planes) = (free_frames_tx.clone(), free_planes_rx.clone());
+                s.spawn(move || {
+                    convert_stage(pipeline, expected, input, free_frames, free_planes, out)
+                })
+            })
+            .collect();
+        // Only the converters give frame slots back: when they have gone, the reader stops.
+        drop((free_frames_tx, free_planes_rx));
+        let mosaicked = mosaic_stage(step, observer, conv_rxs, free_planes_tx, &mut times);
         // The stages end when their input closes: the reader after the last frame, or every
-        // stage as soon as the one after it has gone (an observer's error drops `conv_rx`).
+        // stage as soon as the one after it has gone (an observer's error drops the receivers).
         let read = reader.join();
-        let convert = converter.join();
-        match (read, convert) {
-            (Ok(r), Ok(c)) => {
-                times.read = r;
-                times.convert = c;
-                mosaicked
+        let mut panicked = read.is_err();
+        times.read = read.unwrap_or_default();
+        for c in converters {
+            match c.join() {
+                Ok(busy) => times.convert += busy,
+                Err(_) => panicked = true,
             }
-            _ => Err(ScannerError::Sink {
-                message: "a stage thread of the pipelined run panicked".into(),
-            }),
         }
+        if panicked {
+            return Err(ScannerError::Sink {
+                message: "a stage thread of the pipelined run panicked".into(),
+            });
+        }
+        mosaicked
     });
     times.wall = started.elapsed();
     result.map(|()| times)
@@ -268,7 +285,7 @@ fn read_stage(
     seq: &Sequence,
     n: usize,
     free: Receiver<Box<FrameSlot>>,
-    out: Sender<Read>,
+    out: Vec<Sender<Read>>,
 ) -> Duration {
     let mut busy = Duration::ZERO;
     let mut spare: Option<Box<FrameSlot>> = None;
@@ -292,7 +309,7 @@ fn read_stage(
                 Read::Unreadable(k, e)
             }
         };
-        if out.send(msg).is_err() {
+        if out[k % out.len()].send(msg).is_err() {
             break;
         }
     }
@@ -348,11 +365,15 @@ fn convert_stage(
 fn mosaic_stage<O: RunObserver + ?Sized>(
     step: &mut ScanStep,
     observer: &mut O,
-    input: Receiver<Converted>,
+    inputs: Vec<Receiver<Converted>>,
     free_planes: Sender<Box<Planes>>,
     times: &mut RunTimes,
 ) -> Result<(), ScannerError> {
-    for msg in input {
+    // Frame k from converter k % n, until the converter whose turn it is has finished.
+    for k in 0.. {
+        let Ok(msg) = inputs[k % inputs.len()].recv() else {
+            break;
+        };
         times.frames += 1;
         match msg {
             Converted::Unreadable(k, e) => observer.unreadable(k, &e, step)?,
