@@ -621,7 +621,7 @@ mod tests {
                 .zip(&direct)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f32::max);
-            // Both round an f64 mean to f32: measured 1.5e-5 at most (one f32 step near 256).
+            // The same window sums: measured equal to the bit; the bound allows for another order.
             assert!(worst < 1e-4, "{w}x{h} r {r}: {worst}");
         }
     }
@@ -637,7 +637,7 @@ mod tests {
                 .zip(&direct)
                 .map(|(a, b)| ((a - b) / b).abs())
                 .fold(0.0, f32::max);
-            // The same f64 sums in another order: measured below 1e-6 relative.
+            // The same f64 sums in another order: measured equal to the bit on these planes.
             assert!(worst < 1e-5, "{w}x{h} sigma {sigma}: {worst}");
         }
     }

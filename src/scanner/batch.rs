@@ -522,7 +522,7 @@ mod tests {
         assert_eq!(runs[0], reference, "sequential");
         assert_eq!(runs[1], reference, "pipelined");
         // Frame 20 missing shows as a gap; the track held: frame 47 is 94 px right of frame 0
-        // (measured 93.99).
+        // (measured 94.005).
         assert_eq!(reference.2.missing, 1);
         let last = reference.0.last().unwrap().1;
         assert!(
