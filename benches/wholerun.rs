@@ -95,12 +95,15 @@ struct Run {
     png: Duration,
     total: Duration,
     poses: Vec<Pose>,
+    /// CPU time of the run, every thread.
+    cpu: Duration,
     png_bytes: u64,
     size: (u32, u32),
 }
 
 fn whole_run(seq: &Sequence, mode: RunMode, out: &Path) -> anyhow::Result<Run> {
     let started = Instant::now();
+    let cpu0 = process_cpu();
     let info = seq.info().clone();
     // The flat field as `brushcam mosaic` builds it from white/.
     let whites = seq.white_frames().collect::<Result<Vec<_>, _>>()?;
@@ -132,10 +135,23 @@ fn whole_run(seq: &Sequence, mode: RunMode, out: &Path) -> anyhow::Result<Run> {
         times,
         png,
         total: started.elapsed(),
+        cpu: process_cpu().saturating_sub(cpu0),
         poses: poses.0,
         png_bytes: std::fs::metadata(out)?.len(),
         size,
     })
+}
+
+/// CPU time of the whole process so far (user + system, every thread), from getrusage.
+fn process_cpu() -> Duration {
+    // SAFETY: getrusage writes into the zeroed struct it is given; RUSAGE_SELF is always valid.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    if rc != 0 {
+        return Duration::ZERO;
+    }
+    let tv = |t: libc::timeval| Duration::new(t.tv_sec as u64, t.tv_usec as u32 * 1000);
+    tv(u.ru_utime) + tv(u.ru_stime)
 }
 
 fn ms_per_frame(d: Duration, n: usize) -> f64 {
@@ -155,6 +171,12 @@ fn report(name: &str, r: &Run) {
         r.size.1,
         r.png.as_secs_f64(),
         r.png_bytes as f64 / (1u64 << 20) as f64
+    );
+    println!(
+        "  CPU {:.2} s ({:.2} cores busy on average); flat field {:.1} ms/white frame",
+        r.cpu.as_secs_f64(),
+        r.cpu.as_secs_f64() / r.total.as_secs_f64(),
+        r.flat.as_secs_f64() * 1e3 / WHITE_FRAMES as f64
     );
     println!(
         "  stage busy time per frame: read+decode {:.3} ms, demosaic+flat {:.3} ms, register {:.3} ms, paste {:.3} ms; loop wall {:.3} ms",
