@@ -94,11 +94,15 @@ fn main() -> anyhow::Result<()> {
         rx,
     );
     let captured: Arc<Mutex<HashMap<u64, Instant>>> = Arc::default();
+    // Sequence numbers in the order they entered the queue, less the ones it dropped: the
+    // engine's k-th processed frame is the k-th of these.
+    let queued: Arc<Mutex<Vec<u64>>> = Arc::default();
     let deadline = Instant::now() + Duration::from_secs(seconds);
     let cpu0 = process_cpu();
     let wall0 = Instant::now();
     let capture = {
         let captured = captured.clone();
+        let queued = queued.clone();
         std::thread::spawn(move || -> anyhow::Result<(u64, Duration)> {
             let c0 = thread_cpu();
             cam.start()?;
@@ -109,15 +113,21 @@ fn main() -> anyhow::Result<()> {
                 if let Ok(mut m) = captured.lock() {
                     m.insert(f.sequence, Instant::now());
                 }
-                tx.send(f);
+                let sequence = f.sequence;
+                let dropped = tx.send(f).map(|d| d.sequence);
+                if let Ok(mut q) = queued.lock() {
+                    if let Some(d) = dropped {
+                        q.retain(|&s| s != d);
+                    }
+                    q.push(sequence);
+                }
                 n += 1;
             }
             cam.stop()?;
             Ok((n, thread_cpu().saturating_sub(c0)))
         })
     };
-    // The first processed frame is the engine's 0th: report index k is camera frame k while
-    // nothing is dropped (checked below).
+    // Report index k is the engine's k-th processed frame (see `queued`).
     let mut visible: Vec<(u64, Instant)> = Vec::new();
     let mut seen_upto: Option<u64> = None;
     while Instant::now() < deadline + Duration::from_millis(500) {
@@ -141,9 +151,15 @@ fn main() -> anyhow::Result<()> {
     let processed = handle.stats.frames_processed.load(Ordering::Relaxed);
     handle.stop();
     let captured = captured.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
+    let queued = queued.lock().map_err(|_| anyhow::anyhow!("poisoned"))?;
     let mut lat: Vec<f64> = visible
         .iter()
-        .filter_map(|(k, t)| captured.get(k).map(|c| t.duration_since(*c).as_secs_f64() * 1e3))
+        .filter_map(|(k, t)| {
+            let seq = queued.get(*k as usize)?;
+            captured
+                .get(seq)
+                .map(|c| t.duration_since(*c).as_secs_f64() * 1e3)
+        })
         .collect();
     lat.sort_by(f64::total_cmp);
     println!(
@@ -151,9 +167,6 @@ fn main() -> anyhow::Result<()> {
         wall.as_secs_f64(),
         frames as f64 / wall.as_secs_f64()
     );
-    if missing > 0 {
-        println!("  (frames were dropped: report indices no longer name camera frames, latencies approximate)");
-    }
     println!(
         "  capture -> visible in the preview snapshot: p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} frames",
         percentile(&lat, 0.5),

@@ -99,6 +99,9 @@ pub fn encode_png<W: Write>(
     Ok((w as u32, h as u32))
 }
 
+/// One part of a band: its filtered rows and their deflate segment.
+type CompressedPart = (Vec<u8>, Vec<u8>);
+
 /// Filters the RGBA rows of `band` (`width` pixels each) with PNG's Sub filter and deflates them
 /// in [`PARTS`] parts on as many threads, each a raw deflate segment that ends byte-aligned (a
 /// sync flush), or with the final block when `last` and it is the band's last part: their
@@ -109,7 +112,7 @@ fn compress_band(
     band: &[u8],
     width: usize,
     last: bool,
-) -> Result<Vec<(Vec<u8>, Vec<u8>)>, flate2::CompressError> {
+) -> Result<Vec<CompressedPart>, flate2::CompressError> {
     let stride = 4 * width;
     let rows = band.len() / stride.max(1);
     let per = rows.div_ceil(PARTS).max(1);
