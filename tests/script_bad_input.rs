@@ -81,7 +81,17 @@ fn calibrate_steps_parse_with_their_options_and_errors_name_the_word() {
     assert!(script_error("calibrate white quickly\n").starts_with("bad.bscr:1:17: `quickly`"));
     assert!(script_error("calibrate black\n").starts_with("bad.bscr:1:11: `black`"));
     assert!(script_error("expect calibration flatness below 1\n").starts_with("bad.bscr:1:20:"));
-    assert!(script_error("expect frame sharpness below 1\n").starts_with("bad.bscr:1:14:"));
+    assert!(script_error("expect frame blurriness below 1\n").starts_with("bad.bscr:1:14:"));
+    // The focus figure: the mean or one of the nine areas; the simulated lens' bounds.
+    let ok = parse(
+        "expect frame sharpness top_left above 0.2\nexpect frame sharpness below 1\nlens focus 2 tilt 1 -1\n",
+        Path::new("ok.bscr"),
+    )
+    .expect("focus steps parse");
+    assert_eq!(ok.steps.len(), 3);
+    assert!(script_error("expect frame sharpness middle above 1\n").starts_with("bad.bscr:1:24:"));
+    assert!(script_error("lens focus 100\n").contains("expected -64 to 64"));
+    assert!(script_error("lens tilt 1 1\n").starts_with("bad.bscr:1:6:"));
 }
 
 #[test]
@@ -354,6 +364,11 @@ const WORDS: &[&str] = &[
     "frame",
     "flatness",
     "channel_spread",
+    "sharpness",
+    "top_left",
+    "lens",
+    "focus",
+    "tilt",
     "3",
     "-2.5",
     "0.002",

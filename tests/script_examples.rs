@@ -46,6 +46,11 @@ fn full_scan() {
 }
 
 #[test]
+fn focus_aid() {
+    run("focus.bscr");
+}
+
+#[test]
 fn faults_survived() {
     run("faults.bscr");
 }

@@ -1,5 +1,6 @@
 //! `brushcam camera`: list cameras, show the feature table (claims, quirk corrections, values),
-//! set a feature, and grab a frame or a sequence (replayable by `brushcam mosaic`).
+//! set a feature, measure the focus (the focus aid), and grab a frame or a sequence (replayable
+//! by `brushcam mosaic`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -13,9 +14,10 @@ use brushcam::device::camera::{
     CameraHandle, Feature, FeatureMode, MockControl, Setting, TypedUnit, TypedValue,
 };
 use brushcam::geometry::Pose;
+use brushcam::imaging::sharpness::{FocusReport, FocusTracker, AREA_NAMES, MIN_CONTRAST};
 use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline};
 use brushcam::sequence::{SequenceInfo, SequenceWriter};
-use brushcam::sim::CameraModel;
+use brushcam::sim::{CameraModel, FocusField};
 
 #[derive(clap::Args)]
 pub struct CameraArgs {
@@ -47,6 +49,24 @@ enum CameraCommand {
         /// The value: `5ms`, `5 ms` (quoted), `raw:5`, `5` (= 5 ms for the shutter), or a mode.
         #[arg(allow_hyphen_values = true)]
         value: String,
+    },
+    /// The focus aid (thesis sec. 5.4): the sharpness figure of the nine areas of the focus view
+    /// over N frames while the focus ring is turned, a line every few frames, then each area's
+    /// last and best figure and the tilt hint.
+    Focus {
+        /// Frames to measure.
+        #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+        frames: u32,
+        /// A progress line every this many frames.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+        every: u32,
+        /// Simulated camera only: the lens this many px of blur radius out of focus.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        sim_defocus: f64,
+        /// Simulated camera only: the head's tilt, `X,Y` px of blur from the centre to the right
+        /// and bottom edges.
+        #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+        sim_tilt: Option<String>,
     },
     /// Grab one frame to a PNG, or N frames to a sequence folder.
     Grab {
@@ -100,6 +120,25 @@ pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
         CameraCommand::Set { feature, value } => {
             let mut cam = open_camera(&args)?;
             set(&mut cam, feature, value)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Focus {
+            frames,
+            every,
+            sim_defocus,
+            sim_tilt,
+        } => {
+            let (mut cam, mock) = open_camera_with_mock(&args)?;
+            let tilt = match sim_tilt {
+                Some(t) => parse_pair(t).with_context(|| format!("--sim-tilt {t}"))?,
+                None => (0.0, 0.0),
+            };
+            let sim = (*sim_defocus != 0.0 || sim_tilt.is_some()).then_some(FocusField {
+                defocus_px: *sim_defocus,
+                tilt_x_px: tilt.0,
+                tilt_y_px: tilt.1,
+            });
+            focus(&mut cam, mock.as_ref(), sim, *frames, *every)?;
             Ok(ExitCode::SUCCESS)
         }
         CameraCommand::Grab { output, frames } => {
@@ -183,6 +222,88 @@ fn set(cam: &mut CameraHandle, feature: &str, value: &str) -> anyhow::Result<()>
                 }
             }
         }
+    }
+    Ok(())
+}
+
+/// `X,Y` as two numbers.
+fn parse_pair(s: &str) -> anyhow::Result<(f64, f64)> {
+    let Some((a, b)) = s.split_once(',') else {
+        bail!("expected two numbers X,Y");
+    };
+    let (a, b): (f64, f64) = (a.trim().parse()?, b.trim().parse()?);
+    if !a.is_finite() || !b.is_finite() || a.abs() > 64.0 || b.abs() > 64.0 {
+        bail!("expected two numbers from -64 to 64");
+    }
+    Ok((a, b))
+}
+
+fn focus(
+    cam: &mut CameraHandle,
+    mock: Option<&MockControl>,
+    sim: Option<FocusField>,
+    frames: u32,
+    every: u32,
+) -> anyhow::Result<()> {
+    if let Some(f) = sim {
+        let Some(m) = mock else {
+            bail!("--sim-defocus and --sim-tilt turn the simulated lens: use --mock");
+        };
+        if !f.defocus_px.is_finite() || f.defocus_px.abs() > 64.0 {
+            bail!("--sim-defocus {}: expected -64 to 64", f.defocus_px);
+        }
+        m.set_focus_field(f);
+    }
+    cam.start()?;
+    let wait = Duration::from_secs(5);
+    let mut tracker = FocusTracker::new();
+    for k in 1..=frames {
+        let frame = cam.next_frame(wait)?;
+        let report = FocusReport::of_frame(&frame)
+            .with_context(|| format!("measuring frame {}", frame.sequence))?;
+        tracker.update(report);
+        if k % every == 0 || k == frames {
+            let (mean, best) = (
+                tracker.last().map_or(0.0, |r| r.mean()),
+                tracker.best_mean(),
+            );
+            let hint = tracker.tilt().map(|t| t.text()).unwrap_or_default();
+            println!(
+                "frame {:>6}  mean {mean:.3}  best {best:.3} ({:>3.0} %)  {hint}",
+                frame.sequence,
+                100.0 * mean / best.max(1e-12)
+            );
+        }
+    }
+    cam.stop()?;
+    let Some(last) = tracker.last() else {
+        bail!("no frame measured");
+    };
+    println!(
+        "{:<13} {:>8} {:>8} {:>9}",
+        "area", "last", "best", "contrast"
+    );
+    for (i, name) in AREA_NAMES.iter().enumerate() {
+        let s = last.figures[i];
+        let low = if s.contrast < MIN_CONTRAST {
+            "  low contrast: focus on a textured target"
+        } else {
+            ""
+        };
+        println!(
+            "{name:<13} {:>8.3} {:>8.3} {:>9.1}{low}",
+            s.figure,
+            tracker.best(i),
+            s.contrast
+        );
+    }
+    println!(
+        "mean          {:>8.3} {:>8.3}",
+        last.mean(),
+        tracker.best_mean()
+    );
+    if let Some(t) = tracker.tilt() {
+        println!("{}", t.text());
     }
     Ok(())
 }

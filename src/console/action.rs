@@ -74,6 +74,8 @@ pub enum Action {
     SavePreset,
     /// Reconnect the camera after a loss or a hang.
     Reconnect,
+    /// Open the focus view: nine areas with their sharpness (issue 15).
+    FocusView,
     /// Answers of the confirmation dialogs (not bound to keys directly).
     ConfirmQuit,
     ConfirmReset,
@@ -122,6 +124,7 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('P') => Action::PickSettings,
         KeyCode::Char('w') => Action::SavePreset,
         KeyCode::Char('x') => Action::Reconnect,
+        KeyCode::Char('z') => Action::FocusView,
         KeyCode::Enter => Action::BeginEdit,
         KeyCode::Up if focus == Focus::Preview => Action::Pan(0, -1),
         KeyCode::Down if focus == Focus::Preview => Action::Pan(0, 1),
@@ -164,6 +167,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("p", "scripted path / key steering"),
     ("x", "reconnect the camera"),
     ("c", "calibration wizard"),
+    ("z", "focus view: nine areas, sharpness, tilt hint"),
     ("P", "apply a calibration profile or settings preset"),
     ("w", "save the settings in force as a preset"),
     ("? / F1", "this help"),

@@ -419,6 +419,9 @@ impl App {
                 };
                 super::panels::settings::save_preset(&mut host, &self.sessions);
             }
+            Action::FocusView => {
+                self.open_overlay(Box::new(super::panels::focus::FocusOverlay::new()))
+            }
             Action::Reconnect => match self.rig.camera.reconnect() {
                 Ok(()) => {
                     self.state.info("camera reconnected");

@@ -1,4 +1,5 @@
-//! Image pipeline: frame types, demosaicing, colour conversion, flat-field correction and grayscale.
+//! Image pipeline: frame types, demosaicing, colour conversion, flat-field correction, grayscale
+//! and the focus measure ([`sharpness`]).
 //!
 //! Everything the engine needs to turn a camera [`Frame`] into an RGB image and the gray image the
 //! trackers work on, with buffers reused from frame to frame.
@@ -11,6 +12,7 @@ pub mod histogram;
 pub mod interp;
 pub mod pipeline;
 pub mod profile;
+pub mod sharpness;
 #[cfg(test)]
 mod testutil;
 pub mod undistort;

@@ -371,6 +371,9 @@ pub enum FrameMeasure {
     Flatness,
     /// Largest minus smallest channel mean, digital numbers.
     ChannelSpread,
+    /// The focus figure (contrast-normalised Tenengrad, [`crate::imaging::sharpness`]): the
+    /// mean of the nine areas of the focus view, or one area's (`sharpness top_left`).
+    Sharpness(Option<usize>),
 }
 
 impl FrameMeasure {
@@ -379,6 +382,8 @@ impl FrameMeasure {
         match self {
             FrameMeasure::Flatness => "flatness",
             FrameMeasure::ChannelSpread => "channel_spread",
+            FrameMeasure::Sharpness(None) => "sharpness",
+            FrameMeasure::Sharpness(Some(i)) => crate::imaging::sharpness::AREA_NAMES[i],
         }
     }
 }
@@ -410,6 +415,9 @@ pub enum Command {
     Fault(Fault),
     ReconnectCamera,
     Echo(String),
+    /// The simulated lens' focus and the head's tilt (`lens focus D [tilt X Y]`, blur radii in
+    /// camera pixels; `lens focus 0` is sharp and level).
+    Lens(crate::sim::FocusField),
 }
 
 #[derive(Debug, Clone)]
@@ -626,6 +634,7 @@ const COMMANDS: &[&str] = &[
     "fault",
     "reconnect",
     "echo",
+    "lens",
 ];
 
 fn command(l: &mut Line) -> PResult<Command> {
@@ -921,6 +930,29 @@ fn command(l: &mut Line) -> PResult<Command> {
             l.keyword(&["camera"])?;
             Command::ReconnectCamera
         }
+        "lens" => {
+            l.keyword(&["focus"])?;
+            let defocus_px = l.number("the defocus (blur radius in px at the centre)")?;
+            let (mut tilt_x_px, mut tilt_y_px) = (0.0, 0.0);
+            if l.accept("tilt") {
+                tilt_x_px = l.number("the left-right tilt (px of blur, centre to edge)")?;
+                tilt_y_px = l.number("the top-bottom tilt (px of blur, centre to edge)")?;
+            }
+            for (v, what) in [
+                (defocus_px, "defocus"),
+                (tilt_x_px, "tilt"),
+                (tilt_y_px, "tilt"),
+            ] {
+                if v.abs() > 64.0 {
+                    return Err((l.column(), format!("{what} {v} px: expected -64 to 64")));
+                }
+            }
+            Command::Lens(crate::sim::FocusField {
+                defocus_px,
+                tilt_x_px,
+                tilt_y_px,
+            })
+        }
         _ => {
             let rest: Vec<&str> = l.words[l.pos..].iter().map(|w| w.text.as_str()).collect();
             l.pos = l.words.len();
@@ -1074,8 +1106,15 @@ fn expectation(l: &mut Line) -> PResult<Command> {
             Expectation::Calibration(m, l.compare()?)
         }
         "frame" => {
-            let m = match l.keyword(&["flatness", "channel_spread"])? {
+            let m = match l.keyword(&["flatness", "channel_spread", "sharpness"])? {
                 "flatness" => FrameMeasure::Flatness,
+                "sharpness" => {
+                    let area = l.peek().and_then(crate::imaging::sharpness::area_index);
+                    if area.is_some() {
+                        l.pos += 1;
+                    }
+                    FrameMeasure::Sharpness(area)
+                }
                 _ => FrameMeasure::ChannelSpread,
             };
             Expectation::Frame(m, l.compare()?)

@@ -484,6 +484,19 @@ impl Runner {
         match command {
             Command::Connect(t) => Ok(self.connect(t)?),
             Command::Echo(t) => Ok(t.clone()),
+            Command::Lens(f) => {
+                let rig = self.rig_or_connect()?;
+                let Some(mock) = rig.mock.clone() else {
+                    return Err(StepFailure::Error(ScriptError::Unsupported {
+                        what: "turning the focus ring needs the simulated scanner".into(),
+                    }));
+                };
+                mock.set_focus_field(*f);
+                Ok(format!(
+                    "simulated lens: defocus {} px, tilt {} / {} px",
+                    f.defocus_px, f.tilt_x_px, f.tilt_y_px
+                ))
+            }
             Command::SetCamera { feature, value } => {
                 let rig = self.rig_or_connect()?;
                 let cam = &mut rig.camera;
@@ -1288,6 +1301,12 @@ impl Runner {
                 let v = match m {
                     FrameMeasure::Flatness => {
                         flatness(&self.last_rgb, w as usize, h as usize, 16, w as usize / 10)
+                    }
+                    FrameMeasure::Sharpness(area) => {
+                        let luma = crate::imaging::sharpness::Luma::from_rgb(&self.last_rgb, w, h)
+                            .map_err(|e| StepFailure::Expectation(e.to_string()))?;
+                        let r = crate::imaging::sharpness::FocusReport::measure(&luma);
+                        area.map_or_else(|| r.mean(), |i| r.figure(i))
                     }
                     FrameMeasure::ChannelSpread => {
                         let h = self.histogram.as_ref().ok_or_else(|| {

@@ -5,10 +5,12 @@
 //! - [`Surface`]: the printed page, photograph or white target on the world plane;
 //! - [`CameraModel`], [`LensDistortion`]: frame size, format, resolution and optics;
 //! - [`SensorModel`], [`SensorSettings`], [`LightLevels`]: the sensor chain and the LED levels;
+//! - [`FocusField`]: the lens' focus and the head's tilt (a defocus varying across the frame);
 //! - [`Renderer`]: frames at subpixel poses; [`Scan`]: a whole path;
 //! - [`path`]: the experiments' camera paths.
 
 pub mod camera;
+pub mod focus;
 pub mod path;
 pub mod render;
 pub mod scan;
@@ -16,6 +18,7 @@ pub mod sensor;
 pub mod surface;
 
 pub use camera::{CameraModel, LensDistortion};
+pub use focus::FocusField;
 pub use render::{LinearRgb, Renderer};
 pub use scan::{Scan, SceneEvent};
 pub use sensor::{IlluminationField, LightLevels, SensorModel, SensorSettings};

@@ -13,6 +13,7 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::camera::CameraModel;
+use super::focus::FocusField;
 use super::sensor::{apply_gamma, channel_index, gain_linear, wb, IlluminationField};
 use super::sensor::{LightLevels, SensorModel, SensorSettings};
 use super::surface::Surface;
@@ -55,6 +56,10 @@ pub struct Renderer {
     row8: Vec<u8>,
     /// Defocus blur radius in camera pixels (0: in focus): a scanner lifted off the surface.
     defocus_px: f64,
+    /// The lens' focus and the head's tilt: a blur varying across the frame (the focus view).
+    focus: FocusField,
+    focus_sat: Vec<f64>,
+    focus_tmp: Vec<f32>,
 }
 
 impl Renderer {
@@ -88,7 +93,32 @@ impl Renderer {
             noise_row: Vec::new(),
             row8: Vec::new(),
             defocus_px: 0.0,
+            focus: FocusField::SHARP,
+            focus_sat: Vec::new(),
+            focus_tmp: Vec::new(),
         }
+    }
+
+    /// Sets the lens' focus and tilt for the following renders ([`FocusField::SHARP`], the
+    /// default, changes nothing).
+    pub fn set_focus_field(&mut self, focus: FocusField) {
+        self.focus = focus;
+    }
+
+    pub fn focus_field(&self) -> FocusField {
+        self.focus
+    }
+
+    /// Applies the focus field to sampled reflectance planes (`stride` 2 for Bayer sites).
+    fn blur_focus(&mut self, plane: &mut [f32], stride: usize) {
+        let size = (self.camera.width, self.camera.height);
+        self.focus.apply(
+            plane,
+            size,
+            stride,
+            &mut self.focus_sat,
+            &mut self.focus_tmp,
+        );
     }
 
     /// Sets the defocus blur radius (camera pixels) of the following renders: a uniform disk, as
@@ -182,6 +212,7 @@ impl Renderer {
             PixelFormat::Bayer8(pattern) => {
                 let mut refl = std::mem::take(&mut self.refl[0]);
                 self.sample_bayer(&subposes, pattern, &mut refl);
+                self.blur_focus(&mut refl, 2);
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, &mut rng);
                 let w = w as usize;
@@ -214,6 +245,9 @@ impl Renderer {
                     p.resize(n, 0.0);
                 }
                 self.sample_rgb(&subposes, &mut refl);
+                for p in refl.iter_mut() {
+                    self.blur_focus(p, 1);
+                }
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, &mut rng);
                 let field = match &self.field {
@@ -292,6 +326,9 @@ impl Renderer {
         let mut planes = [vec![0.0; n], vec![0.0; n], vec![0.0; n]];
         let subposes = self.blur_poses(pose, previous, exposure_s);
         self.sample_rgb(&subposes, &mut planes);
+        for p in planes.iter_mut() {
+            self.blur_focus(p, 1);
+        }
         LinearRgb {
             width: self.camera.width,
             height: self.camera.height,

@@ -4,6 +4,7 @@
 pub mod calibration;
 pub mod camera;
 pub mod confirm;
+pub mod focus;
 pub mod help;
 pub mod histogram;
 pub mod light;

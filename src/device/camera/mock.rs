@@ -14,7 +14,9 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::device::light::{LightState, Segment};
 use crate::geometry::Pose;
 use crate::imaging::frame::{BayerPattern, Frame, PixelFormat};
-use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings, Surface};
+use crate::sim::{
+    CameraModel, FocusField, LightLevels, Renderer, SensorModel, SensorSettings, Surface,
+};
 
 use super::error::{CameraError, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode, LinearScale, Unit};
@@ -32,6 +34,8 @@ pub struct SensorState {
     /// Black-level offset in digital numbers.
     pub brightness: f64,
     pub fps: f64,
+    /// The lens' focus and the head's tilt (no camera feature: a ring the operator turns).
+    pub focus: FocusField,
 }
 
 impl SensorState {
@@ -72,6 +76,7 @@ pub fn controller_lights(state: LightState) -> LightSource {
 pub fn sim_renderer(mut renderer: Renderer, lights: LightSource) -> RenderFn {
     Box::new(move |pose, previous, state, n| {
         renderer.set_frame_index(n);
+        renderer.set_focus_field(state.focus);
         renderer.render(pose, previous, &state.settings(), &lights())
     })
 }
@@ -131,6 +136,8 @@ pub struct MockSpec {
     pub features: BTreeMap<Feature, MockFeature>,
     /// Deliver frames at the frame rate in wall-clock time (the console); tests run unpaced.
     pub paced: bool,
+    /// Where the simulated lens focuses and how the head is tilted (sharp and level by default).
+    pub focus: FocusField,
 }
 
 fn abs_info(min: u32, max: u32, scale: LinearScale, unit: Unit) -> FeatureInfo {
@@ -204,6 +211,7 @@ impl MockSpec {
             },
             features,
             paced: false,
+            focus: FocusField::SHARP,
         }
     }
 
@@ -243,6 +251,7 @@ impl MockSpec {
             },
             features,
             paced: false,
+            focus: FocusField::SHARP,
         }
     }
 
@@ -268,6 +277,7 @@ impl MockSpec {
                 gamma: (raw(Feature::Gamma, 21845) as f64 / 21845.0).max(0.05),
                 brightness: raw(Feature::Brightness, 0) as f64 / 1024.0,
                 fps: abs(Feature::FrameRate, 30.0),
+                focus: self.focus,
             }
         } else {
             SensorState {
@@ -278,6 +288,7 @@ impl MockSpec {
                 gamma: abs(Feature::Gamma, 1.0),
                 brightness: raw(Feature::Brightness, 0) as f64 / 4.0,
                 fps: abs(Feature::FrameRate, 30.0),
+                focus: self.focus,
             }
         }
     }
@@ -461,6 +472,16 @@ impl MockControl {
             lights,
         ));
         control
+    }
+
+    /// Turns the simulated focus ring and tilts the head: the following frames are rendered with
+    /// this defocus field.
+    pub fn set_focus_field(&self, focus: FocusField) {
+        self.lock().spec.focus = focus;
+    }
+
+    pub fn focus_field(&self) -> FocusField {
+        self.lock().spec.focus
     }
 
     /// Sets the renderer that turns pose and sensor state into frames.

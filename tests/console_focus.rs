@@ -1,0 +1,114 @@
+//! The console's focus view (key `z`) on the simulated scanner: it measures the live frames,
+//! turns the simulated focus ring and tilt, and names the soft side of a tilted head.
+
+use std::time::{Duration, Instant};
+
+use brushcam::console::app::{App, AppOptions};
+use brushcam::console::color::ColorMode;
+use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::logging::LogBuffer;
+use brushcam::console::ui::Ui;
+use brushcam::mosaic::EngineConfig;
+use brushcam::sim::FocusField;
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+
+fn app(model: MockModel, sessions: &std::path::Path) -> App {
+    let rig = Rig::simulated(&RigOptions {
+        model,
+        seed: 3,
+        paced: false,
+        profiles: None,
+        scripted: false,
+    })
+    .expect("simulated rig");
+    App::new(
+        rig,
+        AppOptions {
+            sessions: sessions.to_path_buf(),
+            engine: EngineConfig::default(),
+            color_mode: ColorMode::TrueColor,
+            calibration: None,
+        },
+        LogBuffer::new(),
+    )
+}
+
+fn key(app: &mut App, c: char) {
+    app.handle_key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
+}
+
+fn screen(app: &mut App) -> String {
+    let area = Rect::new(0, 0, 200, 60);
+    let mut buf = Buffer::empty(area);
+    Ui::new().draw(app, area, &mut buf);
+    (0..area.height)
+        .map(|y| {
+            (0..area.width)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
+        .collect()
+}
+
+/// Ticks (the overlay measures the tapped frames) until the screen shows `want`.
+fn until_shown(app: &mut App, want: &str) -> Option<String> {
+    for _ in 0..1500 {
+        app.tick(Instant::now());
+        let text = screen(app);
+        if text.contains(want) {
+            return Some(text);
+        }
+        // The capture and engine threads run on their own; give them the core.
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    None
+}
+
+#[test]
+fn focus_view_measures_turns_the_simulated_ring_and_hints_the_tilt() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = app(MockModel::Webcam, dir.path());
+    let mock = app.rig.mock.clone().unwrap();
+    app.start_engine().unwrap();
+    key(&mut app, 'z');
+    assert!(app.overlay_open());
+    let text = until_shown(&mut app, "at best").expect("the focus view measured frames");
+    for area in [
+        "top_left",
+        "top_right",
+        "centre",
+        "bottom_left",
+        "bottom_right",
+    ] {
+        assert!(text.contains(area), "{area} missing:\n{text}");
+    }
+    assert!(text.contains("Focus view"), "{text}");
+    assert!(text.contains("corners agree"), "{text}");
+    // The ring and the tilt: six steps each of 0.5 px.
+    for _ in 0..6 {
+        key(&mut app, ']');
+        key(&mut app, '}');
+    }
+    assert_eq!(
+        mock.focus_field(),
+        FocusField {
+            defocus_px: 3.0,
+            tilt_x_px: 3.0,
+            tilt_y_px: 0.0
+        }
+    );
+    // The left edge stays at its best, the right edge is 6 px of blur.
+    let text = until_shown(&mut app, "right side softer than left")
+        .expect("the tilt hint names the right side");
+    assert!(text.contains("% of best"), "{text}");
+    // `r` forgets the best values: the blurred frame is the new best.
+    key(&mut app, 'r');
+    until_shown(&mut app, "at best").expect("best values reset");
+    key(&mut app, '[');
+    assert_eq!(mock.focus_field().defocus_px, 2.5);
+    app.handle_key(KeyEvent::new(KeyCode::Esc, KeyModifiers::NONE));
+    assert!(!app.overlay_open());
+}
