@@ -13,10 +13,10 @@ use brushcam::device::camera::units::format_number;
 use brushcam::device::camera::{
     CameraHandle, Feature, FeatureMode, MockControl, Setting, TypedUnit, TypedValue,
 };
-use brushcam::geometry::Pose;
 use brushcam::imaging::sharpness::{FocusReport, FocusTracker, AREA_NAMES, MIN_CONTRAST};
-use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline};
-use brushcam::sequence::{SequenceInfo, SequenceWriter};
+use brushcam::imaging::{DemosaicMethod, FramePipeline};
+use brushcam::sequence::recorder::{Recorder, DEFAULT_CAPACITY};
+use brushcam::sequence::SequenceInfo;
 use brushcam::sim::{CameraModel, FocusField};
 
 #[derive(clap::Args)]
@@ -73,8 +73,9 @@ enum CameraCommand {
         /// A .png file for one frame, or a folder for a sequence.
         #[arg(long)]
         output: PathBuf,
-        /// Frames to grab (1 to 10000: they are held in memory until written).
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10_000))]
+        /// Frames to grab (1 to 1000000), streamed to disk by a writer thread; frames it cannot
+        /// take in time are counted as dropped, never waited for.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         frames: u32,
     },
 }
@@ -338,69 +339,53 @@ fn grab(
         );
         return Ok(());
     }
-    let mut grabbed = Vec::with_capacity(frames as usize);
+    let mode = cam.current_mode()?;
+    let info = sequence_info(&mode, mock.is_some());
+    let recorder = Recorder::start(output, &info, DEFAULT_CAPACITY)
+        .with_context(|| format!("creating sequence {}", output.display()))?;
     let bar = super::progress::bar(frames as u64, "frames");
     bar.set_message("grab");
-    while grabbed.len() < frames as usize {
-        grabbed.push(cam.next_frame(wait)?);
+    for _ in 0..frames {
+        // Handed to the writer thread without waiting: a slow disk drops, capture goes on.
+        recorder.offer(cam.next_frame(wait)?);
         bar.inc(1);
     }
     bar.finish_and_clear();
     cam.stop()?;
-    let mode = cam.current_mode()?;
-    let fps = mode.frame_rates.first().copied().unwrap_or(30.0);
-    let truth = mock.map(|m| {
-        grabbed
-            .iter()
-            .filter_map(|f| m.true_pose(f.sequence))
-            .collect::<Vec<_>>()
-    });
-    write_sequence(output, &grabbed, fps, truth.as_deref())?;
+    let summary = match mock {
+        Some(m) => recorder.finish_with_truth(|s| m.true_pose(s))?,
+        None => recorder.finish()?,
+    };
     let s = cam.stats();
     println!(
-        "wrote {} frames to {} (dropped {}, corrupt {})",
-        grabbed.len(),
+        "wrote {} frames to {} (recorder dropped {}; camera dropped {}, corrupt {})",
+        summary.written,
         output.display(),
+        summary.dropped,
         s.dropped,
         s.corrupt
     );
     Ok(())
 }
 
-/// Writes frames in the recorded-sequence format, so `brushcam mosaic` can replay a capture.
-fn write_sequence(
-    dir: &Path,
-    frames: &[Frame],
-    fps: f64,
-    truth: Option<&[Pose]>,
-) -> anyhow::Result<()> {
-    let Some(first) = frames.first() else {
-        bail!("no frames to write");
-    };
-    let px_per_mm = match (first.width, first.format) {
-        (1024, brushcam::imaging::PixelFormat::Bayer8(_)) => {
-            truth.map(|_| CameraModel::fo323c().px_per_mm)
+/// The recorded-sequence header for the camera's mode, so `brushcam mosaic` can replay a
+/// capture (the scale is known for the simulated cameras only).
+fn sequence_info(mode: &brushcam::device::camera::VideoMode, simulated: bool) -> SequenceInfo {
+    let px_per_mm = match (mode.width, mode.format) {
+        (1024, brushcam::imaging::PixelFormat::Bayer8(_)) if simulated => {
+            Some(CameraModel::fo323c().px_per_mm)
         }
-        (320, brushcam::imaging::PixelFormat::Yuv420p) => {
-            truth.map(|_| CameraModel::webcam().px_per_mm)
+        (320, brushcam::imaging::PixelFormat::Yuv420p) if simulated => {
+            Some(CameraModel::webcam().px_per_mm)
         }
         _ => None,
     };
-    let info = SequenceInfo {
-        width: first.width,
-        height: first.height,
-        pixel_format: first.format,
-        fps,
+    SequenceInfo {
+        width: mode.width,
+        height: mode.height,
+        pixel_format: mode.format,
+        fps: mode.frame_rates.first().copied().unwrap_or(30.0),
         px_per_mm,
         lens: None,
-    };
-    let mut writer = SequenceWriter::create(dir, &info)
-        .with_context(|| format!("creating sequence {}", dir.display()))?;
-    for f in frames {
-        writer.write_frame(f)?;
     }
-    if let Some(poses) = truth.filter(|t| t.len() == frames.len()) {
-        writer.write_truth(poses)?;
-    }
-    Ok(())
 }

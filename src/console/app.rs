@@ -419,6 +419,12 @@ impl App {
                 };
                 super::panels::settings::save_preset(&mut host, &self.sessions);
             }
+            Action::ToggleRecording => super::record::toggle(
+                self.engine.as_ref(),
+                &mut self.state,
+                &self.sessions,
+                &mut self.rig,
+            ),
             Action::FocusView => {
                 self.open_overlay(Box::new(super::panels::focus::FocusOverlay::new()))
             }
@@ -806,6 +812,7 @@ impl App {
                     self.state.telemetry.report = Some(snap.report);
                 }
             }
+            super::record::refresh(Some(engine), &mut self.state);
             let stats = engine.stats();
             let t = &mut self.state.telemetry;
             t.frames_processed = stats.frames_processed;

@@ -6,7 +6,7 @@
 //! killed earlier and recovered goes on in its own session folder.
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -64,6 +64,8 @@ pub struct EngineLink {
     /// A copy of the newest raw frame for the calibration wizard, while it asks for one.
     tap: Arc<Latest<Frame>>,
     tap_on: Arc<AtomicBool>,
+    /// The stream recording in progress: the capture thread offers it every frame.
+    recorder: Arc<Mutex<Option<crate::sequence::recorder::Recorder>>>,
 }
 
 impl EngineLink {
@@ -164,6 +166,8 @@ impl EngineLink {
             stream.clone(),
         );
         let (tp, tp_on) = (tap.clone(), tap_on.clone());
+        let recorder = Arc::new(Mutex::new(None::<crate::sequence::recorder::Recorder>));
+        let rec = recorder.clone();
         let capture = std::thread::Builder::new()
             .name("brushcam-capture".into())
             .spawn(move || {
@@ -173,6 +177,11 @@ impl EngineLink {
                             c.fetch_add(1, Ordering::Relaxed);
                             if tp_on.load(Ordering::Acquire) {
                                 tp.publish(frame.clone());
+                            }
+                            // Never waits: a full recorder queue counts a drop.
+                            if let Some(r) = rec.lock().unwrap_or_else(|e| e.into_inner()).as_ref()
+                            {
+                                r.offer(frame.clone());
                             }
                             if tx.send(frame).is_some() {
                                 d.fetch_add(1, Ordering::Relaxed);
@@ -197,6 +206,7 @@ impl EngineLink {
                 frame_size: (mode.width, mode.height),
                 tap,
                 tap_on,
+                recorder,
             },
             applied,
         ))
@@ -304,11 +314,40 @@ impl EngineLink {
         self.engine.export(timeout)
     }
 
+    /// Hands the capture thread a recorder, or takes it back (`None`); returns the one that
+    /// was recording.
+    pub fn set_recorder(
+        &self,
+        recorder: Option<crate::sequence::recorder::Recorder>,
+    ) -> Option<crate::sequence::recorder::Recorder> {
+        let mut slot = self.recorder.lock().unwrap_or_else(|e| e.into_inner());
+        std::mem::replace(&mut *slot, recorder)
+    }
+
+    pub fn is_recording(&self) -> bool {
+        self.recorder
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .is_some()
+    }
+
+    /// Frames written and dropped by the recording in progress.
+    pub fn recording_counts(&self) -> Option<(u64, u64)> {
+        let slot = self.recorder.lock().unwrap_or_else(|e| e.into_inner());
+        slot.as_ref().map(|r| (r.written(), r.dropped()))
+    }
+
     /// Stops capture and the engine, and the camera stream.
     pub fn stop(mut self, rig: &mut Rig) {
         self.stop.store(true, Ordering::Release);
         if let Some(t) = self.capture.take() {
             let _ = t.join();
+        }
+        if let Some(r) = self.set_recorder(None) {
+            match r.finish() {
+                Ok(s) => tracing::info!("recorded {} frames ({} dropped)", s.written, s.dropped),
+                Err(e) => tracing::error!("recording: {e}"),
+            }
         }
         if let Err(e) = rig.camera.stop() {
             tracing::warn!("stopping the camera: {e}");

@@ -27,6 +27,7 @@ pub mod graphics;
 pub mod halfblock;
 pub mod logging;
 pub mod panels;
+pub mod record;
 pub mod run;
 pub mod session;
 pub mod speed;

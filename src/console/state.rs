@@ -151,6 +151,8 @@ pub struct ConsoleState {
     pub snapshots: u64,
     /// The calibration profile or preset whose settings are in force (from the device store).
     pub settings_profile: Option<String>,
+    /// The raw stream being recorded (key `r`), with its counters.
+    pub recording: Option<super::record::RecordingStatus>,
 }
 
 impl ConsoleState {
@@ -190,6 +192,7 @@ impl ConsoleState {
             graphics: super::graphics::GraphicsState::default(),
             snapshots: 0,
             settings_profile: None,
+            recording: None,
         }
     }
 

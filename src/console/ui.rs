@@ -78,6 +78,20 @@ pub fn layout(area: Rect) -> Areas {
 
 /// The bottom bar: the last notice, else the main keys.
 pub fn bar_line(state: &ConsoleState) -> Line<'static> {
+    let mut line = notice_line(state);
+    if let Some(r) = &state.recording {
+        let rec = format!(" ● REC {} frames, {} dropped ", r.written, r.dropped);
+        let style = if r.dropped > 0 {
+            Style::default().fg(Color::Black).bg(Color::Yellow)
+        } else {
+            Style::default().fg(Color::White).bg(Color::Red)
+        };
+        line.spans.insert(0, Span::styled(rec, style));
+    }
+    line
+}
+
+fn notice_line(state: &ConsoleState) -> Line<'static> {
     match &state.notice {
         Some(n) => Line::styled(
             n.text.clone(),

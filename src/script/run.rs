@@ -783,30 +783,32 @@ impl Runner {
             px_per_mm: Some(rig.px_per_mm),
             lens: None,
         };
-        let mut writer = crate::sequence::SequenceWriter::create(&out, &info)?;
-        let mut truth = Vec::new();
+        // The stream recorder's own thread writes; `push` waits for room, since the runner
+        // paces the simulated camera and a reproducible run records every frame.
+        let recorder = crate::sequence::recorder::Recorder::start(
+            &out,
+            &info,
+            crate::sequence::recorder::DEFAULT_CAPACITY,
+        )?;
         for _ in 0..n {
             self.check_cancelled()?;
             let Some(frame) = self.next_frame()? else {
                 break;
             };
-            writer.write_frame(&frame)?;
-            if let Some(t) = self
-                .rig
-                .as_ref()
-                .and_then(|r| r.mock.as_ref())
-                .and_then(|m| m.true_pose(frame.sequence))
-            {
-                truth.push(t);
-            }
+            recorder.push(frame.clone());
             self.arrive(frame)?;
         }
-        if truth.len() == writer.len() && !truth.is_empty() {
-            let origin = truth[0];
-            let rel: Vec<Pose> = truth.iter().map(|p| p.relative_to(origin)).collect();
-            writer.write_truth(&rel)?;
-        }
-        Ok(format!("{} frames to {}", writer.len(), out.display()))
+        let mock = self.rig.as_ref().and_then(|r| r.mock.clone());
+        let summary = match mock {
+            Some(m) => recorder.finish_with_truth(|s| m.true_pose(s))?,
+            None => recorder.finish()?,
+        };
+        Ok(format!(
+            "{} frames to {} ({} dropped)",
+            summary.written,
+            out.display(),
+            summary.dropped
+        ))
     }
 
     // ---- calibration ------------------------------------------------------------------------

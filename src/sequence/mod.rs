@@ -1,5 +1,5 @@
 //! The recorded-sequence folder format (`sequence.toml`, `frames/`, `white/`, `truth.csv`) and pose
-//! CSV files.
+//! CSV files; [`recorder`] writes a live stream into one from a thread of its own.
 //!
 //! ```text
 //! DIR/sequence.toml    width, height, pixel_format, fps, optional px_per_mm, optional [lens]
@@ -14,6 +14,7 @@
 
 pub mod pgm;
 pub mod pose_csv;
+pub mod recorder;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
