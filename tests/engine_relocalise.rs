@@ -133,7 +133,6 @@ fn start_from_standstill_at_28_and_60_px_per_frame() {
 
 /// Cruising, then a burst to 150 px/frame within 3 frames, held, and back.
 #[test]
-#[ignore = "unfinished: lost at 103-150 px/frame (frames 17-18) and never found again on new ground (measured at min_gain 0.5, doubtful velocity kept)"]
 fn burst_of_fast_motion() {
     let surface = printed_page();
     let poses = centred(
@@ -158,7 +157,11 @@ fn burst_of_fast_motion() {
 #[ignore = "runs over 15 min in the test profile; its figure is not yet measured (issue 14 note)"]
 fn speed_ramp_to_200_with_exposure_blur() {
     let surface = printed_page();
+    // 2 -> 200 px/frame over 100 frames (2 px/frame per frame): every speed band is crossed in
+    // a few frames, and the motion-blurred renders (32 sub-renders a frame past 80 px/frame)
+    // stay within a few minutes.
     let p = path::SpeedRamp {
+        frames: 100,
         end_speed: 200.0,
         ..path::SpeedRamp::default()
     };
@@ -294,7 +297,6 @@ fn lift_and_land_on_scanned_ground() {
 /// the frames on blank paper are lost (nothing to register), the first frame back is found again
 /// near the predicted pose.
 #[test]
-#[ignore = "unfinished: frames half on the blank band register up to 66 px off (frame 75), and none after it is found again"]
 fn blank_margin_crossing() {
     let plain = Surface::printed_page(PRINTED_PAGE_SEED);
     let (cx, _) = plain.world_centre();

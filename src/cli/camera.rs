@@ -1,5 +1,6 @@
 //! `brushcam camera`: list cameras, show the feature table (claims, quirk corrections, values),
-//! set a feature, and grab a frame or a sequence (replayable by `brushcam mosaic`).
+//! set a feature, measure the focus (the focus aid), and grab a frame or a sequence (replayable
+//! by `brushcam mosaic`).
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -12,10 +13,11 @@ use brushcam::device::camera::units::format_number;
 use brushcam::device::camera::{
     CameraHandle, Feature, FeatureMode, MockControl, Setting, TypedUnit, TypedValue,
 };
-use brushcam::geometry::Pose;
-use brushcam::imaging::{DemosaicMethod, Frame, FramePipeline};
-use brushcam::sequence::{SequenceInfo, SequenceWriter};
-use brushcam::sim::CameraModel;
+use brushcam::imaging::sharpness::{FocusReport, FocusTracker, AREA_NAMES, MIN_CONTRAST};
+use brushcam::imaging::{DemosaicMethod, FramePipeline};
+use brushcam::sequence::recorder::{Recorder, DEFAULT_CAPACITY};
+use brushcam::sequence::SequenceInfo;
+use brushcam::sim::{CameraModel, FocusField};
 
 #[derive(clap::Args)]
 pub struct CameraArgs {
@@ -48,13 +50,32 @@ enum CameraCommand {
         #[arg(allow_hyphen_values = true)]
         value: String,
     },
+    /// The focus aid (thesis sec. 5.4): the sharpness figure of the nine areas of the focus view
+    /// over N frames while the focus ring is turned, a line every few frames, then each area's
+    /// last and best figure and the tilt hint.
+    Focus {
+        /// Frames to measure.
+        #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+        frames: u32,
+        /// A progress line every this many frames.
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+        every: u32,
+        /// Simulated camera only: the lens this many px of blur radius out of focus.
+        #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+        sim_defocus: f64,
+        /// Simulated camera only: the head's tilt, `X,Y` px of blur from the centre to the right
+        /// and bottom edges.
+        #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+        sim_tilt: Option<String>,
+    },
     /// Grab one frame to a PNG, or N frames to a sequence folder.
     Grab {
         /// A .png file for one frame, or a folder for a sequence.
         #[arg(long)]
         output: PathBuf,
-        /// Frames to grab (1 to 10000: they are held in memory until written).
-        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10_000))]
+        /// Frames to grab (1 to 1000000), streamed to disk by a writer thread; frames it cannot
+        /// take in time are counted as dropped, never waited for.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=1_000_000))]
         frames: u32,
     },
 }
@@ -100,6 +121,25 @@ pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
         CameraCommand::Set { feature, value } => {
             let mut cam = open_camera(&args)?;
             set(&mut cam, feature, value)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Focus {
+            frames,
+            every,
+            sim_defocus,
+            sim_tilt,
+        } => {
+            let (mut cam, mock) = open_camera_with_mock(&args)?;
+            let tilt = match sim_tilt {
+                Some(t) => parse_pair(t).with_context(|| format!("--sim-tilt {t}"))?,
+                None => (0.0, 0.0),
+            };
+            let sim = (*sim_defocus != 0.0 || sim_tilt.is_some()).then_some(FocusField {
+                defocus_px: *sim_defocus,
+                tilt_x_px: tilt.0,
+                tilt_y_px: tilt.1,
+            });
+            focus(&mut cam, mock.as_ref(), sim, *frames, *every)?;
             Ok(ExitCode::SUCCESS)
         }
         CameraCommand::Grab { output, frames } => {
@@ -187,6 +227,88 @@ fn set(cam: &mut CameraHandle, feature: &str, value: &str) -> anyhow::Result<()>
     Ok(())
 }
 
+/// `X,Y` as two numbers.
+fn parse_pair(s: &str) -> anyhow::Result<(f64, f64)> {
+    let Some((a, b)) = s.split_once(',') else {
+        bail!("expected two numbers X,Y");
+    };
+    let (a, b): (f64, f64) = (a.trim().parse()?, b.trim().parse()?);
+    if !a.is_finite() || !b.is_finite() || a.abs() > 64.0 || b.abs() > 64.0 {
+        bail!("expected two numbers from -64 to 64");
+    }
+    Ok((a, b))
+}
+
+fn focus(
+    cam: &mut CameraHandle,
+    mock: Option<&MockControl>,
+    sim: Option<FocusField>,
+    frames: u32,
+    every: u32,
+) -> anyhow::Result<()> {
+    if let Some(f) = sim {
+        let Some(m) = mock else {
+            bail!("--sim-defocus and --sim-tilt turn the simulated lens: use --mock");
+        };
+        if !f.defocus_px.is_finite() || f.defocus_px.abs() > 64.0 {
+            bail!("--sim-defocus {}: expected -64 to 64", f.defocus_px);
+        }
+        m.set_focus_field(f);
+    }
+    cam.start()?;
+    let wait = Duration::from_secs(5);
+    let mut tracker = FocusTracker::new();
+    for k in 1..=frames {
+        let frame = cam.next_frame(wait)?;
+        let report = FocusReport::of_frame(&frame)
+            .with_context(|| format!("measuring frame {}", frame.sequence))?;
+        tracker.update(report);
+        if k % every == 0 || k == frames {
+            let (mean, best) = (
+                tracker.last().map_or(0.0, |r| r.mean()),
+                tracker.best_mean(),
+            );
+            let hint = tracker.tilt().map(|t| t.text()).unwrap_or_default();
+            println!(
+                "frame {:>6}  mean {mean:.3}  best {best:.3} ({:>3.0} %)  {hint}",
+                frame.sequence,
+                100.0 * mean / best.max(1e-12)
+            );
+        }
+    }
+    cam.stop()?;
+    let Some(last) = tracker.last() else {
+        bail!("no frame measured");
+    };
+    println!(
+        "{:<13} {:>8} {:>8} {:>9}",
+        "area", "last", "best", "contrast"
+    );
+    for (i, name) in AREA_NAMES.iter().enumerate() {
+        let s = last.figures[i];
+        let low = if s.contrast < MIN_CONTRAST {
+            "  low contrast: focus on a textured target"
+        } else {
+            ""
+        };
+        println!(
+            "{name:<13} {:>8.3} {:>8.3} {:>9.1}{low}",
+            s.figure,
+            tracker.best(i),
+            s.contrast
+        );
+    }
+    println!(
+        "mean          {:>8.3} {:>8.3}",
+        last.mean(),
+        tracker.best_mean()
+    );
+    if let Some(t) = tracker.tilt() {
+        println!("{}", t.text());
+    }
+    Ok(())
+}
+
 fn grab(
     cam: &mut CameraHandle,
     mock: Option<&MockControl>,
@@ -217,69 +339,53 @@ fn grab(
         );
         return Ok(());
     }
-    let mut grabbed = Vec::with_capacity(frames as usize);
+    let mode = cam.current_mode()?;
+    let info = sequence_info(&mode, mock.is_some());
+    let recorder = Recorder::start(output, &info, DEFAULT_CAPACITY)
+        .with_context(|| format!("creating sequence {}", output.display()))?;
     let bar = super::progress::bar(frames as u64, "frames");
     bar.set_message("grab");
-    while grabbed.len() < frames as usize {
-        grabbed.push(cam.next_frame(wait)?);
+    for _ in 0..frames {
+        // Handed to the writer thread without waiting: a slow disk drops, capture goes on.
+        recorder.offer(cam.next_frame(wait)?);
         bar.inc(1);
     }
     bar.finish_and_clear();
     cam.stop()?;
-    let mode = cam.current_mode()?;
-    let fps = mode.frame_rates.first().copied().unwrap_or(30.0);
-    let truth = mock.map(|m| {
-        grabbed
-            .iter()
-            .filter_map(|f| m.true_pose(f.sequence))
-            .collect::<Vec<_>>()
-    });
-    write_sequence(output, &grabbed, fps, truth.as_deref())?;
+    let summary = match mock {
+        Some(m) => recorder.finish_with_truth(|s| m.true_pose(s))?,
+        None => recorder.finish()?,
+    };
     let s = cam.stats();
     println!(
-        "wrote {} frames to {} (dropped {}, corrupt {})",
-        grabbed.len(),
+        "wrote {} frames to {} (recorder dropped {}; camera dropped {}, corrupt {})",
+        summary.written,
         output.display(),
+        summary.dropped,
         s.dropped,
         s.corrupt
     );
     Ok(())
 }
 
-/// Writes frames in the recorded-sequence format, so `brushcam mosaic` can replay a capture.
-fn write_sequence(
-    dir: &Path,
-    frames: &[Frame],
-    fps: f64,
-    truth: Option<&[Pose]>,
-) -> anyhow::Result<()> {
-    let Some(first) = frames.first() else {
-        bail!("no frames to write");
-    };
-    let px_per_mm = match (first.width, first.format) {
-        (1024, brushcam::imaging::PixelFormat::Bayer8(_)) => {
-            truth.map(|_| CameraModel::fo323c().px_per_mm)
+/// The recorded-sequence header for the camera's mode, so `brushcam mosaic` can replay a
+/// capture (the scale is known for the simulated cameras only).
+fn sequence_info(mode: &brushcam::device::camera::VideoMode, simulated: bool) -> SequenceInfo {
+    let px_per_mm = match (mode.width, mode.format) {
+        (1024, brushcam::imaging::PixelFormat::Bayer8(_)) if simulated => {
+            Some(CameraModel::fo323c().px_per_mm)
         }
-        (320, brushcam::imaging::PixelFormat::Yuv420p) => {
-            truth.map(|_| CameraModel::webcam().px_per_mm)
+        (320, brushcam::imaging::PixelFormat::Yuv420p) if simulated => {
+            Some(CameraModel::webcam().px_per_mm)
         }
         _ => None,
     };
-    let info = SequenceInfo {
-        width: first.width,
-        height: first.height,
-        pixel_format: first.format,
-        fps,
+    SequenceInfo {
+        width: mode.width,
+        height: mode.height,
+        pixel_format: mode.format,
+        fps: mode.frame_rates.first().copied().unwrap_or(30.0),
         px_per_mm,
         lens: None,
-    };
-    let mut writer = SequenceWriter::create(dir, &info)
-        .with_context(|| format!("creating sequence {}", dir.display()))?;
-    for f in frames {
-        writer.write_frame(f)?;
     }
-    if let Some(poses) = truth.filter(|t| t.len() == frames.len()) {
-        writer.write_truth(poses)?;
-    }
-    Ok(())
 }

@@ -187,6 +187,7 @@ impl App {
                     self.state.telemetry.report = Some(snap.report);
                 }
             }
+            crate::console::record::refresh(Some(engine), &mut self.state);
             let stats = engine.stats();
             let t = &mut self.state.telemetry;
             t.frames_processed = stats.frames_processed;

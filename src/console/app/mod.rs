@@ -391,6 +391,20 @@ impl App {
                 // From the device store alone: no device call.
                 super::panels::settings::save_preset(&self.store, &mut self.state, &self.sessions);
             }
+            Action::ToggleRecording => {
+                self.home();
+                if let Some(rig) = self.rig.home_mut() {
+                    super::record::toggle(
+                        self.engine.as_ref(),
+                        &mut self.state,
+                        &self.sessions,
+                        rig,
+                    );
+                }
+            }
+            Action::FocusView => {
+                self.open_overlay(Box::new(super::panels::focus::FocusOverlay::new()))
+            }
             Action::Reconnect => self.device(
                 "reconnecting the camera",
                 Box::new(|rig: &mut Rig| -> Done {
