@@ -123,13 +123,12 @@ fn sequence_to_mosaic_and_poses() {
     }
 }
 
-/// Observed failure, kept as a test for the engine's owners: on the 60-frame loop (about 52 px a
-/// frame from the first frame on, 35 px at 90 frames) both presets lose frame 1 and about half of
-/// the rest, and frames re-acquired afterwards are reported tracked about 1000 px from the truth
-/// (default: 28 lost, position RMSE 1010 px; thesis: 58 lost, 807 px). 120 frames (26 px a
-/// frame) track to 0.04 px.
+/// Observed failure, reproduced: on the 60-frame loop (about 52 px a frame from the first frame
+/// on) the default preset lost frame 1 and about half of the rest, and frames re-acquired
+/// afterwards were reported tracked about 1000 px from the truth (28 lost, position RMSE
+/// 1010 px). Fixed by registering a frame the keyframe no longer holds against the previous
+/// frame (`mosaic::keyframe`).
 #[test]
-#[ignore = "engine bug: a 52 px/frame loop loses track from frame 1 and re-acquires ~1000 px off"]
 fn fast_loop_from_the_first_frame() {
     let tmp = tempfile::tempdir().unwrap();
     let seq = tmp.path().join("seq");

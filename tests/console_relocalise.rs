@@ -213,13 +213,20 @@ fn processed(app: &App) -> u64 {
     app.state.telemetry.frames_processed
 }
 
-/// Steers the simulated scanner by (dx, dy) and waits until the engine has processed two frames
-/// from the new place (the first may have been rendered before the move).
+/// Steers the simulated scanner by (dx, dy) and waits until the console has the engine's report
+/// of the second frame after the move (the first may have been rendered before it). The
+/// engine's frame counter runs ahead of the reports the console has folded in, so the wait is
+/// on the report itself.
 fn steer_and_settle(app: &mut App, dx: f64, dy: f64) {
     assert!(app.rig().steer(dx, dy, 0.0));
     let n = processed(app);
     assert!(
-        tick_until(app, 3000, |a| processed(a) >= n + 2),
+        tick_until(app, 3000, |a| a
+            .state
+            .telemetry
+            .report
+            .as_ref()
+            .is_some_and(|r| r.index > n)),
         "the engine stopped processing frames"
     );
 }
@@ -229,7 +236,6 @@ fn steer_and_settle(app: &mut App, dx: f64, dy: f64) {
 /// the last good frame was), carried back through the air and put down on the row it scanned:
 /// RELOCALISED, and the pose is the true one again.
 #[test]
-#[ignore = "regressed in the merge of the scanner layer with relocalisation: a lost frame moves the held pose by 8 px (issue 14 note)"]
 fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
     let dir = tempfile::tempdir().unwrap();
     let rig = Rig::simulated(&RigOptions {

@@ -154,7 +154,6 @@ fn burst_of_fast_motion() {
 /// Speed ramp 2 -> 200 px/frame with 20 % exposure blur: no frame lost and the absolute error
 /// under 2 px up to 150 px/frame; beyond, no lost frame leaves an offset on the frames after it.
 #[test]
-#[ignore = "runs over 15 min in the test profile; its figure is not yet measured (issue 14 note)"]
 fn speed_ramp_to_200_with_exposure_blur() {
     let surface = printed_page();
     // 2 -> 200 px/frame over 100 frames (2 px/frame per frame): every speed band is crossed in
