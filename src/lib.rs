@@ -9,6 +9,7 @@
 //! - [`sequence`]: the recorded-sequence folder format and pose CSV files;
 //! - [`fsio`]: crash-safe file output (temporary, fsync, rename), shared by every writer;
 //! - [`output`]: mosaic files written tile by tile (streaming PNG, pyramidal BigTIFF);
+//! - [`relief`]: photometric stereo, gradient integration and registration for the relief map;
 //! - [`device`]: cameras and the LED light controller behind traits, with mock twins;
 //! - [`calibration`]: the guided white-target calibration and its profiles;
 //! - [`scanner`]: what every front-end shares: one rig, one scan step, the engine thread;
@@ -25,6 +26,7 @@ pub mod geometry;
 pub mod imaging;
 pub mod mosaic;
 pub mod output;
+pub mod relief;
 pub mod scanner;
 pub mod script;
 pub mod sequence;

@@ -10,6 +10,7 @@
 
 pub mod camera;
 pub mod path;
+pub mod relief;
 pub mod render;
 pub mod scan;
 pub mod sensor;

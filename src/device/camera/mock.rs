@@ -76,6 +76,29 @@ pub fn sim_renderer(mut renderer: Renderer, lights: LightSource) -> RenderFn {
     })
 }
 
+/// A renderer that draws a relief sheet (issue 17) under `lights`, sampled once per frame as
+/// [`sim_renderer`] does; frame `n` gets the relief renderer's noise stream `n`.
+pub fn relief_renderer(
+    mut renderer: crate::sim::relief::ReliefRenderer,
+    lights: LightSource,
+) -> RenderFn {
+    Box::new(move |pose, _previous, state, n| {
+        renderer.set_frame_index(n);
+        renderer.render(pose, &state.settings(), &lights())
+    })
+}
+
+/// The controller's levels with its trigger input wired to the camera's strobe output: every
+/// frame's exposure begins with an edge (the armed strobe's next pattern, nothing when none is
+/// armed), then the frame sees the levels in force, as the real wiring does.
+pub fn strobed_lights(device: crate::device::light::MockDevice) -> LightSource {
+    let levels = controller_lights(device.light_state());
+    Arc::new(move || {
+        device.trigger();
+        levels()
+    })
+}
+
 /// Renders one frame: pose, previous pose (for motion blur), sensor state, frame number.
 pub type RenderFn = Box<dyn FnMut(Pose, Option<Pose>, &SensorState, u64) -> Frame + Send>;
 
