@@ -59,7 +59,11 @@ pub fn frankot_chellappa(
     fft2(&mut planner, &mut pp, w2, h2, false);
     fft2(&mut planner, &mut qq, w2, h2, false);
     let freq = |k: usize, n: usize| {
-        let k = if k < n.div_ceil(2) { k as f64 } else { k as f64 - n as f64 };
+        let k = if k < n.div_ceil(2) {
+            k as f64
+        } else {
+            k as f64 - n as f64
+        };
         std::f64::consts::TAU * k / n as f64
     };
     for y in 0..h2 {
@@ -90,7 +94,13 @@ pub fn frankot_chellappa(
 }
 
 /// In-place 2-D FFT (rows, then columns); unnormalised both ways.
-pub(crate) fn fft2(planner: &mut FftPlanner<f64>, data: &mut [Complex<f64>], w: usize, h: usize, inverse: bool) {
+pub(crate) fn fft2(
+    planner: &mut FftPlanner<f64>,
+    data: &mut [Complex<f64>],
+    w: usize,
+    h: usize,
+    inverse: bool,
+) {
     let row = if inverse {
         planner.plan_fft_inverse(w)
     } else {

@@ -1,17 +1,20 @@
 //! Relief of the sheet from frames lit from different directions (issue 17): least-squares
 //! photometric stereo ([`photometric`]), gradient integration by Frankot-Chellappa ([`integrate`]),
+//! per-light flat fields and light positions from the white target ([`flat`]),
 //! translation registration across a lighting change ([`register`]), the still detector that
 //! says when the scanner rests ([`still`]) and the renderings a preview or an export shows
 //! ([`view`]).
 //!
 //! Engine level: plain `f32` planes in, planes out; no disk, no devices, no simulator.
 
+pub mod flat;
 pub mod integrate;
 pub mod photometric;
 pub mod register;
 pub mod still;
 pub mod view;
 
+pub use flat::{fit_point_source, FlatField};
 pub use integrate::{frankot_chellappa, gradients_from_normals};
 pub use photometric::{photometric_stereo, LightDir, Observation, PsOptions, PsResult};
 pub use register::{phase_correlate, Shift};

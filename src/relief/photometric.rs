@@ -132,7 +132,8 @@ pub fn photometric_stereo(
             if brightest < options.min_signal {
                 continue;
             }
-            let skip = (k > 3 && darkest.0 < options.shadow_fraction * brightest).then_some(darkest.1);
+            let skip =
+                (k > 3 && darkest.0 < options.shadow_fraction * brightest).then_some(darkest.1);
             let Some(b) = solve(&m, &v, skip) else {
                 continue;
             };
@@ -141,7 +142,11 @@ pub fn photometric_stereo(
                 continue;
             }
             out.albedo[i] = len as f32;
-            out.normals[i] = [(b[0] / len) as f32, (b[1] / len) as f32, (b[2] / len) as f32];
+            out.normals[i] = [
+                (b[0] / len) as f32,
+                (b[1] / len) as f32,
+                (b[2] / len) as f32,
+            ];
             let mut r2 = 0.0;
             let mut used = 0.0;
             for j in 0..k {
@@ -278,7 +283,10 @@ mod tests {
             .collect();
         let r = photometric_stereo(w, h, &obs, &PsOptions::default()).unwrap();
         for i in 0..w * h {
-            assert!((r.albedo[i] - 0.7).abs() < 1e-5 && r.normals[i][2] > 0.99999, "{i}");
+            assert!(
+                (r.albedo[i] - 0.7).abs() < 1e-5 && r.normals[i][2] > 0.99999,
+                "{i}"
+            );
         }
     }
 
@@ -286,17 +294,26 @@ mod tests {
     fn refuses_too_few_or_degenerate_lights_and_bad_planes() {
         let img = vec![0.5f32; 4];
         let l = LightDir::Distant([0.0, 0.0, 1.0]);
-        let two = [Observation { image: &img, light: l }; 2];
+        let two = [Observation {
+            image: &img,
+            light: l,
+        }; 2];
         assert_eq!(
             photometric_stereo(2, 2, &two, &PsOptions::default()),
             Err(ReliefError::TooFewLights { got: 2 })
         );
-        let three = [Observation { image: &img, light: l }; 3];
+        let three = [Observation {
+            image: &img,
+            light: l,
+        }; 3];
         assert_eq!(
             photometric_stereo(2, 2, &three, &PsOptions::default()),
             Err(ReliefError::DegenerateLights)
         );
-        let short = [Observation { image: &img[..3], light: l }; 3];
+        let short = [Observation {
+            image: &img[..3],
+            light: l,
+        }; 3];
         assert!(matches!(
             photometric_stereo(2, 2, &short, &PsOptions::default()),
             Err(ReliefError::PlaneSize { .. })

@@ -149,11 +149,17 @@ mod tests {
         let a = texture(w, h, 0.0, 0.0);
         let b = texture(w, h, 7.0, -4.0);
         let s = phase_correlate(&a, &b, w, h).unwrap();
-        assert!((s.dx - 7.0).abs() < 0.05 && (s.dy + 4.0).abs() < 0.05, "{s:?}");
+        assert!(
+            (s.dx - 7.0).abs() < 0.05 && (s.dy + 4.0).abs() < 0.05,
+            "{s:?}"
+        );
         let c = texture(w, h, 3.4, 1.7);
         let s = phase_correlate(&a, &c, w, h).unwrap();
         // Measured: (3.30, 1.81), 0.1 px off; part of it is the bilinear resampling of the test
         // texture, whose phase response is not a pure shift.
-        assert!((s.dx - 3.4).abs() < 0.15 && (s.dy - 1.7).abs() < 0.15, "{s:?}");
+        assert!(
+            (s.dx - 3.4).abs() < 0.15 && (s.dy - 1.7).abs() < 0.15,
+            "{s:?}"
+        );
     }
 }

@@ -27,7 +27,9 @@ impl StillDetector {
     /// the scanner is still now. `None` (the motion could not be measured) counts as moving.
     pub fn push(&mut self, motion: Option<(f64, f64, f64)>, half_diagonal: f64) -> bool {
         match motion {
-            Some((dx, dy, dth)) if (dx * dx + dy * dy).sqrt() + dth.abs() * half_diagonal <= self.max_px => {
+            Some((dx, dy, dth))
+                if (dx * dx + dy * dy).sqrt() + dth.abs() * half_diagonal <= self.max_px =>
+            {
                 self.run = self.run.saturating_add(1)
             }
             _ => self.run = 0,

@@ -161,8 +161,14 @@ impl ReliefSurface {
             let amp: f64 = rng.gen_range(0.25..0.55);
             let sigma = 1.3f64;
             let reach = (3.0 * sigma).ceil() as i64;
-            let (xa, xb) = (fx.min(fx + dx * len) as i64 - reach, fx.max(fx + dx * len) as i64 + reach);
-            let (ya, yb) = (fy.min(fy + dy * len) as i64 - reach, fy.max(fy + dy * len) as i64 + reach);
+            let (xa, xb) = (
+                fx.min(fx + dx * len) as i64 - reach,
+                fx.max(fx + dx * len) as i64 + reach,
+            );
+            let (ya, yb) = (
+                fy.min(fy + dy * len) as i64 - reach,
+                fy.max(fy + dy * len) as i64 + reach,
+            );
             for y in ya.max(0)..=yb.min(h as i64 - 1) {
                 for x in xa.max(0)..=xb.min(w as i64 - 1) {
                     let (px, py) = (x as f64 - fx, y as f64 - fy);
@@ -241,8 +247,18 @@ impl ReliefSurface {
         let cl = |a: f64, n: usize| (a.max(0.0) as usize).min(n - 1);
         let (xa, xb) = (cl(x0, self.width), cl(x0 + 1.0, self.width));
         let (ya, yb) = (cl(y0, self.height), cl(y0 + 1.0, self.height));
-        let idx = [ya * self.width + xa, ya * self.width + xb, yb * self.width + xa, yb * self.width + xb];
-        let wts = [(1.0 - fx) * (1.0 - fy), fx * (1.0 - fy), (1.0 - fx) * fy, fx * fy];
+        let idx = [
+            ya * self.width + xa,
+            ya * self.width + xb,
+            yb * self.width + xa,
+            yb * self.width + xb,
+        ];
+        let wts = [
+            (1.0 - fx) * (1.0 - fy),
+            fx * (1.0 - fy),
+            (1.0 - fx) * fy,
+            fx * fy,
+        ];
         let (mut a, mut hgt, mut n) = (0.0f32, 0.0f32, [0.0f32; 3]);
         for (&i, &k) in idx.iter().zip(&wts) {
             a += k * self.albedo[i];
@@ -393,8 +409,14 @@ impl ReliefRenderer {
     pub fn render(&mut self, pose: Pose, settings: &SensorSettings, lights: &LightLevels) -> Frame {
         let (w, h) = (self.camera.width, self.camera.height);
         let n = (w * h) as usize;
-        let levels = [lights.north, lights.east, lights.south, lights.west, lights.ring]
-            .map(|v| v.clamp(0.0, 1.0));
+        let levels = [
+            lights.north,
+            lights.east,
+            lights.south,
+            lights.west,
+            lights.ring,
+        ]
+        .map(|v| v.clamp(0.0, 1.0));
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         rng.set_stream(self.frame_index);
         let index = self.frame_index;
@@ -423,8 +445,8 @@ impl ReliefRenderer {
                     let src = self.sources[k];
                     let l = [src[0] - x as f64, src[1] - y as f64, src[2]];
                     let len = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
-                    let ndotl = (nf[0] as f64 * l[0] + nf[1] as f64 * l[1] + nf[2] as f64 * l[2])
-                        / len;
+                    let ndotl =
+                        (nf[0] as f64 * l[0] + nf[1] as f64 * l[1] + nf[2] as f64 * l[2]) / len;
                     flat += e;
                     shaded += e * ndotl.max(0.0) / (l[2] / len);
                 }
@@ -520,25 +542,44 @@ mod tests {
     #[test]
     fn flat_sheet_renders_as_the_flat_field_and_tilt_favours_the_facing_segment() {
         let (w, h) = (200u32, 160u32);
-        let flat = Arc::new(ReliefSurface::from_heights(
-            w,
-            h,
-            vec![0.0; (w * h) as usize],
-            vec![0.8; (w * h) as usize],
-        )
-        .unwrap());
+        let flat = Arc::new(
+            ReliefSurface::from_heights(
+                w,
+                h,
+                vec![0.0; (w * h) as usize],
+                vec![0.8; (w * h) as usize],
+            )
+            .unwrap(),
+        );
         let settings = SensorSettings::default();
         let mut r = ReliefRenderer::new(flat, small_camera(), SensorModel::default(), 1);
         let pose = Pose::new(100.0, 80.0, 0.0);
         let f = r.render(pose, &settings, &LightLevels::all(0.0));
         assert!(f.data.iter().all(|&v| v <= 1), "dark without light");
         // A slope rising to the east (normal tilted west) is lit more by the west segment.
-        let tilt: Vec<f32> = (0..(w * h) as usize).map(|i| 0.3 * (i as u32 % w) as f32).collect();
-        let tilted = Arc::new(ReliefSurface::from_heights(w, h, tilt, vec![0.8; (w * h) as usize]).unwrap());
+        let tilt: Vec<f32> = (0..(w * h) as usize)
+            .map(|i| 0.3 * (i as u32 % w) as f32)
+            .collect();
+        let tilted =
+            Arc::new(ReliefSurface::from_heights(w, h, tilt, vec![0.8; (w * h) as usize]).unwrap());
         let mut r = ReliefRenderer::new(tilted, small_camera(), SensorModel::default(), 1);
         let mean = |f: &Frame| f.data.iter().map(|&v| v as f64).sum::<f64>() / f.data.len() as f64;
-        let east = mean(&r.render(pose, &settings, &LightLevels { east: 1.0, ..LightLevels::OFF }));
-        let west = mean(&r.render(pose, &settings, &LightLevels { west: 1.0, ..LightLevels::OFF }));
+        let east = mean(&r.render(
+            pose,
+            &settings,
+            &LightLevels {
+                east: 1.0,
+                ..LightLevels::OFF
+            },
+        ));
+        let west = mean(&r.render(
+            pose,
+            &settings,
+            &LightLevels {
+                west: 1.0,
+                ..LightLevels::OFF
+            },
+        ));
         // Measured: west 26.5, east 16.6 DN (the two patterns have equal means on a flat sheet).
         assert!(west > 1.4 * east, "west {west} east {east}");
         let t = r.truth(pose);
@@ -561,7 +602,13 @@ mod tests {
         let min_albedo = a.albedo().iter().cloned().fold(f32::MAX, f32::min);
         let max_albedo = a.albedo().iter().cloned().fold(f32::MIN, f32::max);
         assert!(min_albedo < 0.3, "ink is dark: {min_albedo}");
-        assert!(max_albedo > 0.83, "fibres are brighter than the paper: {max_albedo}");
-        assert!(a.normals().iter().all(|n| (n[0] * n[0] + n[1] * n[1] + n[2] * n[2] - 1.0).abs() < 1e-4));
+        assert!(
+            max_albedo > 0.83,
+            "fibres are brighter than the paper: {max_albedo}"
+        );
+        assert!(a
+            .normals()
+            .iter()
+            .all(|n| (n[0] * n[0] + n[1] * n[1] + n[2] * n[2] - 1.0).abs() < 1e-4));
     }
 }

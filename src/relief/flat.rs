@@ -1,0 +1,163 @@
+//! Per-light flat fields: the white target read under one light, which each frame taken under
+//! that light is divided by, so that the light's uneven irradiance (its LEDs, their spread, the
+//! vignetting) leaves only the shading photometric stereo needs (see [`super::photometric`]).
+
+use super::{check_plane, ReliefError};
+
+/// The white target under one light, averaged over frames, in the frames' own units.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlatField {
+    pub width: usize,
+    pub height: usize,
+    pub white: Vec<f32>,
+}
+
+impl FlatField {
+    /// The mean of `frames` (each `width` x `height`).
+    pub fn from_frames(
+        frames: &[&[f32]],
+        width: usize,
+        height: usize,
+    ) -> Result<FlatField, ReliefError> {
+        if frames.is_empty() {
+            return Err(ReliefError::Empty);
+        }
+        let mut white = vec![0.0f32; width * height];
+        for f in frames {
+            check_plane("white frame", f.len(), width, height)?;
+            for (w, &v) in white.iter_mut().zip(f.iter()) {
+                *w += v;
+            }
+        }
+        let k = frames.len() as f32;
+        for w in &mut white {
+            *w /= k;
+        }
+        Ok(FlatField {
+            width,
+            height,
+            white,
+        })
+    }
+
+    /// `image / white` in place; a pixel where the white reads under `min_white` (no light
+    /// reaches it) becomes 0.
+    pub fn apply(&self, image: &mut [f32], min_white: f32) -> Result<(), ReliefError> {
+        check_plane("flat-fielded image", image.len(), self.width, self.height)?;
+        for (v, &w) in image.iter_mut().zip(&self.white) {
+            *v = if w > min_white { *v / w } else { 0.0 };
+        }
+        Ok(())
+    }
+}
+
+/// The point source `(x, y, z)` (pixels, the sheet at z = 0) that best explains a light's flat
+/// field up to a common factor: the irradiance of a point source on the sheet is `I z / d^3`, and
+/// what is common to every light (the lens' vignetting) is divided out by `common`, the mean
+/// flat field of all the lights (pass `None` to fit the raw field).
+///
+/// A coarse-to-fine search over the source position: the model is smooth and has one minimum in
+/// the region a light head can be (beyond the frame's edges, up to a frame's height above), and
+/// a search needs no derivatives. Fitted on a grid of about 48 x 36 samples.
+pub fn fit_point_source(
+    white: &[f32],
+    common: Option<&[f32]>,
+    width: usize,
+    height: usize,
+    start: [f64; 3],
+) -> Result<[f64; 3], ReliefError> {
+    check_plane("white frame", white.len(), width, height)?;
+    if let Some(c) = common {
+        check_plane("common flat field", c.len(), width, height)?;
+    }
+    let step = (width / 48).max(1);
+    let mut samples = Vec::new();
+    for y in (step / 2..height).step_by(step) {
+        for x in (step / 2..width).step_by(step) {
+            let i = y * width + x;
+            let c = common.map_or(1.0, |c| c[i] as f64);
+            if c > 1e-6 && white[i] > 0.0 {
+                samples.push((x as f64, y as f64, (white[i] as f64 / c).ln()));
+            }
+        }
+    }
+    if samples.len() < 4 {
+        return Err(ReliefError::Empty);
+    }
+    // Log model: ln E = ln I + ln z - 1.5 ln d^2; ln I is the mean residual (solved in closed form).
+    let cost = |s: [f64; 3]| -> f64 {
+        if s[2] <= 1.0 {
+            return f64::INFINITY;
+        }
+        let pred: Vec<f64> = samples
+            .iter()
+            .map(|&(x, y, _)| {
+                let d2 = (s[0] - x).powi(2) + (s[1] - y).powi(2) + s[2] * s[2];
+                s[2].ln() - 1.5 * d2.ln()
+            })
+            .collect();
+        let off = samples.iter().zip(&pred).map(|(a, p)| a.2 - p).sum::<f64>() / pred.len() as f64;
+        samples
+            .iter()
+            .zip(&pred)
+            .map(|(a, p)| (a.2 - p - off).powi(2))
+            .sum()
+    };
+    let mut best = start;
+    let mut best_cost = cost(best);
+    let mut radius = 0.5 * (width.max(height) as f64);
+    while radius > 0.05 {
+        let mut improved = false;
+        for d in [
+            [1.0, 0.0, 0.0],
+            [-1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, -1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+        ] {
+            let c = [
+                best[0] + d[0] * radius,
+                best[1] + d[1] * radius,
+                best[2] + d[2] * radius,
+            ];
+            let v = cost(c);
+            if v < best_cost {
+                best = c;
+                best_cost = v;
+                improved = true;
+            }
+        }
+        if !improved {
+            radius *= 0.5;
+        }
+    }
+    Ok(best)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_source_field_gives_its_source_back() {
+        let (w, h) = (160usize, 120usize);
+        let src = [80.0, -70.0, 90.0];
+        let white: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let d2 = (src[0] - x).powi(2) + (src[1] - y).powi(2) + src[2] * src[2];
+                (3e5 * src[2] / (d2 * d2.sqrt())) as f32
+            })
+            .collect();
+        let got = fit_point_source(&white, None, w, h, [80.0, -30.0, 60.0]).unwrap();
+        let e = ((got[0] - src[0]).powi(2) + (got[1] - src[1]).powi(2) + (got[2] - src[2]).powi(2))
+            .sqrt();
+        // Measured: 0.1 px (the search stops at a 0.05 px step).
+        assert!(e < 1.0, "{got:?}");
+        let ff = FlatField::from_frames(&[&white, &white], w, h).unwrap();
+        let mut img = white.clone();
+        ff.apply(&mut img, 0.0).unwrap();
+        assert!(img.iter().all(|&v| (v - 1.0).abs() < 1e-6));
+    }
+}
