@@ -10,6 +10,7 @@
 //! one the caller commits together with other files (the poses beside the mosaic).
 
 pub mod png;
+pub mod relief;
 pub mod tiff;
 
 use std::path::{Path, PathBuf};

@@ -61,7 +61,11 @@ pub fn phase_correlate(
     // Foroosh, Zerubia and Berthod (2002): a subpixel shift makes the phase-correlation peak a
     // sampled Dirichlet kernel, whose main lobe and larger neighbour give the fraction as
     // `n / (n + c)` (a parabola through the three samples is biased by up to 0.2 px here).
+    // The noise floor (what both neighbours share) is taken off first: without that a noisy
+    // peak at zero shift reads as 0.37 px.
     let sub = |m: f64, c: f64, p: f64| {
+        let floor = m.min(p).max(0.0);
+        let (m, c, p) = (m - floor, c - floor, p - floor);
         if c <= 0.0 {
             return 0.0;
         }

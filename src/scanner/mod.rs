@@ -6,12 +6,14 @@
 //! - [`live`]: the engine on its own thread (the console's), around the scan step;
 //! - [`journal`]: the crash-safe session sink of that thread;
 //! - [`calibration`]: the calibration's view of the rig (feature control and frame source).
+//! - [`relief`]: the directional-light capture (stop and go, strobed) and the relief maps.
 //!
 //! Layering: front-ends -> `scanner` -> `device`, `mosaic`, `imaging`, `session`, `sequence`.
 
 pub mod calibration;
 pub mod journal;
 pub mod live;
+pub mod relief;
 pub mod rig;
 pub mod scan;
 

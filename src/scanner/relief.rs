@@ -1,0 +1,633 @@
+//! Relief capture (issue 17): the frames of one sheet position lit by each segment in turn, and
+//! what becomes of them (flat fields, photometric stereo, heights, files).
+//!
+//! - Stop and go ([`capture_at_rest`]): frames under the all-on light feed the still detector
+//!   (phase correlation of consecutive frames); once the scanner rests, each light of the set is
+//!   switched on alone and, `settle_frames` later, one frame taken; the set is checked for
+//!   movement by a last all-on frame compared with the first.
+//! - While moving ([`capture_strobed`]): the controller's strobe (`T`) is armed with all-on and
+//!   directional patterns interleaved, and every frame's exposure steps it (the camera's strobe
+//!   output on the controller's trigger input; the mock wires the same edge). All-on frames are
+//!   registered to each other by phase correlation; a directional frame between two of them is
+//!   placed half way ([`strobed_mosaics`]).
+//!
+//! How the light and the frame stay in step on real hardware, and where it fails, is in the
+//! README ("Directional light and relief").
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::device::camera::{Camera, CameraError};
+use crate::device::light::{LightController, LightError, Segment, SegmentLevels};
+use crate::imaging::{DemosaicMethod, Demosaicer, Frame, ImagingError, PixelFormat};
+use crate::relief::{
+    frankot_chellappa, gradients_from_normals, phase_correlate, photometric_stereo, FlatField,
+    LightDir, Observation, PsOptions, ReliefError, StillDetector,
+};
+
+/// Errors of a relief capture.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReliefCaptureError {
+    #[error(transparent)]
+    Camera(#[from] CameraError),
+    #[error(transparent)]
+    Light(#[from] LightError),
+    #[error(transparent)]
+    Imaging(#[from] ImagingError),
+    #[error(transparent)]
+    Relief(#[from] ReliefError),
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
+    /// The scanner did not come to rest within the frames allowed.
+    #[error("the scanner did not rest for {frames} frames within {waited} frames")]
+    NotStill { frames: u32, waited: u32 },
+    /// The scanner moved while the set was taken (first and last all-on frames differ).
+    #[error("the scanner moved {moved_px:.2} px while the set was taken")]
+    Moved { moved_px: f64 },
+    /// A strobed run's frames do not hold a full cycle of patterns.
+    #[error("{message}")]
+    Strobe { message: String },
+}
+
+/// One light of a set: a segment alone, or everything on (the registration light).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetLight {
+    Segment(Segment),
+    AllOn,
+}
+
+/// Options of a capture.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureOptions {
+    /// Level of a directional (or ring) light on its own (0..steps).
+    pub level: u8,
+    /// Level of each segment in the all-on frames (lower: five lights at once).
+    pub all_on_level: u8,
+    /// Also take the ring on its own.
+    pub ring: bool,
+    /// Frames discarded after each switch (a frame exposed during the switch sees both lights).
+    pub settle_frames: u32,
+    /// Still: this many consecutive motions under `still_px`.
+    pub still_frames: u32,
+    pub still_px: f64,
+    /// Give up waiting for rest after this many frames.
+    pub max_wait_frames: u32,
+    pub frame_timeout: Duration,
+}
+
+impl Default for CaptureOptions {
+    fn default() -> Self {
+        CaptureOptions {
+            level: 15,
+            all_on_level: 4,
+            ring: false,
+            settle_frames: 1,
+            still_frames: 3,
+            still_px: 0.3,
+            max_wait_frames: 300,
+            frame_timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+impl CaptureOptions {
+    /// The lights of one set, in the order taken.
+    pub fn lights(&self) -> Vec<Segment> {
+        let mut v = Segment::SQUARE.to_vec();
+        if self.ring {
+            v.push(Segment::Ring);
+        }
+        v
+    }
+
+    fn levels(&self, light: SetLight) -> SegmentLevels {
+        match light {
+            SetLight::Segment(s) => SegmentLevels::only(s, self.level),
+            SetLight::AllOn => {
+                let l = self.all_on_level;
+                SegmentLevels::new(l, l, l, l, l)
+            }
+        }
+    }
+}
+
+/// The frames of one position, as linear luma planes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReliefSet {
+    pub width: usize,
+    pub height: usize,
+    pub images: Vec<(SetLight, Vec<f32>)>,
+    /// Frames the camera delivered for this set: the wait for rest, the settling, the set.
+    pub frames_used: u32,
+    /// Frames of the set itself (settling and directional frames, without the wait).
+    pub frames_in_set: u32,
+}
+
+impl ReliefSet {
+    pub fn image(&self, light: SetLight) -> Option<&[f32]> {
+        self.images
+            .iter()
+            .find(|(l, _)| *l == light)
+            .map(|(_, v)| v.as_slice())
+    }
+}
+
+/// A frame's luma as `f32` (0..=255): gray as is, Bayer demosaiced (bilinear) to gray, RGB the
+/// mean of the three, YUV420P its Y plane back to full range.
+pub fn frame_luma(frame: &Frame, demosaicer: &mut Demosaicer) -> Result<Vec<f32>, ImagingError> {
+    let (w, h) = (frame.width, frame.height);
+    let n = w as usize * h as usize;
+    match frame.format {
+        PixelFormat::Gray8 => Ok(frame.data[..n.min(frame.data.len())]
+            .iter()
+            .map(|&v| v as f32)
+            .collect()),
+        PixelFormat::Bayer8(p) => {
+            let mut g = vec![0u8; n];
+            demosaicer.demosaic_gray(&frame.data, w, h, p, &mut g)?;
+            Ok(g.into_iter().map(|v| v as f32).collect())
+        }
+        PixelFormat::Rgb8 => Ok(frame
+            .data
+            .chunks_exact(3)
+            .map(|c| (c[0] as f32 + c[1] as f32 + c[2] as f32) / 3.0)
+            .collect()),
+        PixelFormat::Yuv420p => Ok(frame.data[..n.min(frame.data.len())]
+            .iter()
+            .map(|&y| ((y as f32 - 16.0) * 255.0 / 219.0).max(0.0))
+            .collect()),
+    }
+}
+
+/// A demosaicer for [`frame_luma`].
+pub fn luma_demosaicer() -> Demosaicer {
+    Demosaicer::new(DemosaicMethod::Bilinear)
+}
+
+fn grab(
+    camera: &mut dyn Camera,
+    demosaicer: &mut Demosaicer,
+    timeout: Duration,
+) -> Result<(usize, usize, Vec<f32>), ReliefCaptureError> {
+    let f = camera.next_frame(timeout)?;
+    let (w, h) = (f.width as usize, f.height as usize);
+    Ok((w, h, frame_luma(&f, demosaicer)?))
+}
+
+/// Stop and go: waits (all-on light) until the still detector says the scanner rests, then takes
+/// each light of the set on its own; fails if the scanner moved meanwhile. The light is left
+/// all-on. The camera must be streaming.
+pub fn capture_at_rest(
+    camera: &mut dyn Camera,
+    light: &mut dyn LightController,
+    options: &CaptureOptions,
+) -> Result<ReliefSet, ReliefCaptureError> {
+    let mut dm = luma_demosaicer();
+    light.set_all(options.levels(SetLight::AllOn))?;
+    let mut used = 0u32;
+    for _ in 0..options.settle_frames {
+        grab(camera, &mut dm, options.frame_timeout)?;
+        used += 1;
+    }
+    let (w, h, mut prev) = grab(camera, &mut dm, options.frame_timeout)?;
+    used += 1;
+    let half_diag = 0.5 * ((w * w + h * h) as f64).sqrt();
+    let mut still = StillDetector::new(options.still_px, options.still_frames);
+    let mut waited = 0u32;
+    while !still.is_still() {
+        if waited >= options.max_wait_frames {
+            return Err(ReliefCaptureError::NotStill {
+                frames: options.still_frames,
+                waited,
+            });
+        }
+        let (_, _, cur) = grab(camera, &mut dm, options.frame_timeout)?;
+        used += 1;
+        waited += 1;
+        let s = phase_correlate(&prev, &cur, w, h)?;
+        // A weak peak is no measurement (a blank sheet, a lifted scanner): counts as moving.
+        let motion = (s.peak > 0.05).then_some((s.dx, s.dy, 0.0));
+        still.push(motion, half_diag);
+        prev = cur;
+    }
+    let reference = prev;
+    let mut images = vec![(SetLight::AllOn, reference.clone())];
+    let mut in_set = 0u32;
+    for seg in options.lights() {
+        let l = SetLight::Segment(seg);
+        light.set_all(options.levels(l))?;
+        for _ in 0..options.settle_frames {
+            grab(camera, &mut dm, options.frame_timeout)?;
+            in_set += 1;
+        }
+        let (_, _, img) = grab(camera, &mut dm, options.frame_timeout)?;
+        in_set += 1;
+        images.push((l, img));
+    }
+    light.set_all(options.levels(SetLight::AllOn))?;
+    for _ in 0..options.settle_frames {
+        grab(camera, &mut dm, options.frame_timeout)?;
+        in_set += 1;
+    }
+    let (_, _, last) = grab(camera, &mut dm, options.frame_timeout)?;
+    in_set += 1;
+    let s = phase_correlate(&reference, &last, w, h)?;
+    let moved_px = (s.dx * s.dx + s.dy * s.dy).sqrt();
+    if moved_px > options.still_px.max(0.5) {
+        return Err(ReliefCaptureError::Moved { moved_px });
+    }
+    tracing::info!(frames = used + in_set, set = in_set, "relief set taken");
+    Ok(ReliefSet {
+        width: w,
+        height: h,
+        images,
+        frames_used: used + in_set,
+        frames_in_set: in_set,
+    })
+}
+
+/// Per-light calibration: the white target under each light (flat field) and where the light is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LightCalibration {
+    pub segment: Segment,
+    pub flat: FlatField,
+    /// Equivalent point source in frame pixels (z towards the camera).
+    pub source: [f64; 3],
+}
+
+/// The relief of one set: albedo (relative to the white target), normals, heights (pixels).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReliefMaps {
+    pub width: usize,
+    pub height: usize,
+    pub albedo: Vec<f32>,
+    pub normals: Vec<[f32; 3]>,
+    pub heights: Vec<f32>,
+}
+
+/// Photometric stereo and Frankot-Chellappa over a set's directional images, each flat-fielded
+/// with its light's white frame. Lights without calibration are left out.
+pub fn solve_set(
+    set: &ReliefSet,
+    calibration: &[LightCalibration],
+) -> Result<ReliefMaps, ReliefCaptureError> {
+    let mut corrected = Vec::new();
+    let mut dirs = Vec::new();
+    for c in calibration {
+        let Some(img) = set.image(SetLight::Segment(c.segment)) else {
+            continue;
+        };
+        let mut img = img.to_vec();
+        c.flat.apply(&mut img, 1.0)?;
+        corrected.push(img);
+        dirs.push(LightDir::Point(c.source));
+    }
+    let obs: Vec<Observation> = corrected
+        .iter()
+        .zip(&dirs)
+        .map(|(image, &light)| Observation { image, light })
+        .collect();
+    let ps = photometric_stereo(set.width, set.height, &obs, &PsOptions::default())?;
+    let (p, q) = gradients_from_normals(&ps.normals, 4.0);
+    let heights = frankot_chellappa(&p, &q, set.width, set.height)?;
+    Ok(ReliefMaps {
+        width: set.width,
+        height: set.height,
+        albedo: ps.albedo,
+        normals: ps.normals,
+        heights,
+    })
+}
+
+/// Writes `albedo.png`, `height.png` (16-bit, the scale in `relief.toml`), `normals.png` (16-bit
+/// RGB) and `shaded.png` into `dir`, each with px/mm.
+pub fn export_maps(
+    maps: &ReliefMaps,
+    dir: &Path,
+    px_per_mm: f64,
+) -> Result<(), ReliefCaptureError> {
+    use crate::output::relief::save_png16;
+    use crate::relief::view;
+    let (w, h) = (maps.width as u32, maps.height as u32);
+    let scale = Some(px_per_mm);
+    let albedo: Vec<u16> = maps
+        .albedo
+        .iter()
+        .map(|&a| (a.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
+        .collect();
+    save_png16(&dir.join("albedo.png"), w, h, 1, &albedo, scale)?;
+    let (hs, offset, step) = view::to_u16(&maps.heights);
+    save_png16(&dir.join("height.png"), w, h, 1, &hs, scale)?;
+    save_png16(
+        &dir.join("normals.png"),
+        w,
+        h,
+        3,
+        &view::normals_rgb16(&maps.normals),
+        scale,
+    )?;
+    let shaded: Vec<u16> = view::shaded(&maps.normals)
+        .iter()
+        .map(|&v| (v * 65535.0 + 0.5) as u16)
+        .collect();
+    save_png16(&dir.join("shaded.png"), w, h, 1, &shaded, scale)?;
+    let meta = format!(
+        "# heights: h_px = offset_px + step_px * sample (height.png); mm = px / px_per_mm\n\
+         px_per_mm = {px_per_mm}\nheight_offset_px = {offset}\nheight_step_px = {step}\n\
+         height_offset_mm = {}\nheight_step_mm = {}\n",
+        offset / px_per_mm,
+        step / px_per_mm
+    );
+    crate::fsio::write_atomic(&dir.join("relief.toml"), meta.as_bytes())
+        .map_err(crate::output::OutputError::from)?;
+    Ok(())
+}
+
+/// The strobe cycle of a moving capture: all-on before each directional light, so that every
+/// directional frame sits between two registered all-on frames.
+pub fn strobe_patterns(options: &CaptureOptions) -> Vec<(SetLight, SegmentLevels)> {
+    let mut v = Vec::new();
+    for s in options
+        .lights()
+        .into_iter()
+        .take(firmware_protocol::MAX_PATTERNS / 2)
+    {
+        v.push((SetLight::AllOn, options.levels(SetLight::AllOn)));
+        v.push((SetLight::Segment(s), options.levels(SetLight::Segment(s))));
+    }
+    v
+}
+
+/// A strobed run: arms the strobe with [`strobe_patterns`] and takes `frames` frames, frame `k`
+/// lit by pattern `k` of the cycle (the camera's exposure steps the strobe). Disarms the strobe.
+pub fn capture_strobed(
+    camera: &mut dyn Camera,
+    light: &mut dyn LightController,
+    options: &CaptureOptions,
+    frames: usize,
+) -> Result<Vec<(SetLight, Vec<f32>)>, ReliefCaptureError> {
+    let cycle = strobe_patterns(options);
+    let levels: Vec<SegmentLevels> = cycle.iter().map(|c| c.1).collect();
+    light.strobe(&levels)?;
+    let mut dm = luma_demosaicer();
+    let mut out = Vec::with_capacity(frames);
+    let result = (|| {
+        for k in 0..frames {
+            let (_, _, img) = grab(camera, &mut dm, options.frame_timeout)?;
+            out.push((cycle[k % cycle.len()].0, img));
+        }
+        Ok::<_, ReliefCaptureError>(())
+    })();
+    light.strobe_stop()?;
+    result?;
+    Ok(out)
+}
+
+/// Per-direction mosaics of a strobed run: all-on frames registered frame to frame by phase
+/// correlation (translation), each directional frame placed half way between its two all-on
+/// neighbours, every frame pasted (bilinear, averaged where frames overlap) onto its light's
+/// canvas. Returns the canvas size, the lights, the mosaics (0 where no frame reached) and the
+/// offset of each frame's origin on the canvas.
+pub fn strobed_mosaics(
+    frames: &[(SetLight, Vec<f32>)],
+    width: usize,
+    height: usize,
+) -> Result<StrobedMosaics, ReliefCaptureError> {
+    let all_on: Vec<usize> = (0..frames.len())
+        .filter(|&i| frames[i].0 == SetLight::AllOn)
+        .collect();
+    if all_on.len() < 2 {
+        return Err(ReliefCaptureError::Strobe {
+            message: "a strobed run needs two all-on frames at least".into(),
+        });
+    }
+    // Frame origins in the first all-on frame's coordinates.
+    let mut pos = vec![None; frames.len()];
+    pos[all_on[0]] = Some((0.0f64, 0.0f64));
+    for pair in all_on.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        let s = phase_correlate(&frames[a].1, &frames[b].1, width, height)?;
+        let pa = pos[a].unwrap_or((0.0, 0.0));
+        // Content moved by (dx, dy) in the frame: the scanner moved by the opposite.
+        let pb = (pa.0 - s.dx, pa.1 - s.dy);
+        pos[b] = Some(pb);
+        for (i, p) in pos.iter_mut().enumerate().take(b).skip(a + 1) {
+            let f = (i - a) as f64 / (b - a) as f64;
+            *p = Some((pa.0 + f * (pb.0 - pa.0), pa.1 + f * (pb.1 - pa.1)));
+        }
+    }
+    let placed: Vec<(usize, (f64, f64))> = pos
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.map(|p| (i, p)))
+        .collect();
+    let (minx, miny) = placed.iter().fold((f64::MAX, f64::MAX), |(a, b), (_, p)| {
+        (a.min(p.0), b.min(p.1))
+    });
+    let (maxx, maxy) = placed.iter().fold((f64::MIN, f64::MIN), |(a, b), (_, p)| {
+        (a.max(p.0), b.max(p.1))
+    });
+    let cw = (maxx - minx).ceil() as usize + width;
+    let ch = (maxy - miny).ceil() as usize + height;
+    let mut lights: Vec<SetLight> = Vec::new();
+    for (l, _) in frames {
+        if !lights.contains(l) {
+            lights.push(*l);
+        }
+    }
+    let mut sum = vec![vec![0.0f32; cw * ch]; lights.len()];
+    let mut wsum = vec![vec![0.0f32; cw * ch]; lights.len()];
+    let mut offsets = Vec::new();
+    for &(i, p) in &placed {
+        let k = lights.iter().position(|l| *l == frames[i].0).unwrap_or(0);
+        let (ox, oy) = (p.0 - minx, p.1 - miny);
+        offsets.push((i, (ox, oy)));
+        let img = &frames[i].1;
+        // Canvas pixel (X, Y) is frame pixel (X - ox, Y - oy).
+        let (x0, y0) = (ox.ceil() as usize, oy.ceil() as usize);
+        for y in y0..(y0 + height).min(ch) {
+            let fy = y as f64 - oy;
+            if fy < 0.0 || fy > (height - 1) as f64 {
+                continue;
+            }
+            for x in x0..(x0 + width).min(cw) {
+                let fx = x as f64 - ox;
+                if fx < 0.0 || fx > (width - 1) as f64 {
+                    continue;
+                }
+                let (ix, iy) = (fx.floor() as usize, fy.floor() as usize);
+                let (ax, ay) = ((fx - ix as f64) as f32, (fy - iy as f64) as f32);
+                let (jx, jy) = ((ix + 1).min(width - 1), (iy + 1).min(height - 1));
+                let v = (1.0 - ax) * (1.0 - ay) * img[iy * width + ix]
+                    + ax * (1.0 - ay) * img[iy * width + jx]
+                    + (1.0 - ax) * ay * img[jy * width + ix]
+                    + ax * ay * img[jy * width + jx];
+                sum[k][y * cw + x] += v;
+                wsum[k][y * cw + x] += 1.0;
+            }
+        }
+    }
+    let mosaics = sum
+        .into_iter()
+        .zip(wsum)
+        .map(|(s, w)| {
+            s.iter()
+                .zip(&w)
+                .map(|(&a, &b)| if b > 0.0 { a / b } else { 0.0 })
+                .collect()
+        })
+        .collect();
+    Ok(StrobedMosaics {
+        width: cw,
+        height: ch,
+        lights,
+        mosaics,
+        offsets,
+    })
+}
+
+/// See [`strobed_mosaics`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct StrobedMosaics {
+    pub width: usize,
+    pub height: usize,
+    pub lights: Vec<SetLight>,
+    pub mosaics: Vec<Vec<f32>>,
+    /// (frame index, origin on the canvas).
+    pub offsets: Vec<(usize, (f64, f64))>,
+}
+
+/// The simulated scanner for relief work: an FO323C over a relief sheet, its light controller's
+/// trigger input wired to the camera's exposure ([`strobed_lights`](crate::device::camera::mock::strobed_lights)),
+/// and a white target that can be put under the head in the sheet's place.
+pub struct MockReliefRig {
+    pub control: crate::device::camera::mock::MockControl,
+    pub light: crate::device::light::MockLightController,
+    pub sheet: std::sync::Arc<crate::sim::relief::ReliefSurface>,
+    pub white: std::sync::Arc<crate::sim::relief::ReliefSurface>,
+    seed: u64,
+}
+
+impl MockReliefRig {
+    /// A sheet of `width` x `height` px; the camera at its centre, streaming, shutter 1.5 ms (a
+    /// lone segment at full level stays in the sensor's linear range).
+    pub fn new(width: u32, height: u32, seed: u64) -> Result<MockReliefRig, ReliefCaptureError> {
+        use crate::device::camera::mock::MockSpec;
+        use crate::device::camera::Feature;
+        use crate::sim::relief::ReliefSurface;
+        use std::sync::Arc;
+        let sheet = Arc::new(ReliefSurface::paper_sheet(width, height, seed));
+        let n = width as usize * height as usize;
+        let white = Arc::new(
+            ReliefSurface::from_heights(width, height, vec![0.0; n], vec![WHITE_ALBEDO; n])
+                .map_err(|e| ReliefCaptureError::Strobe {
+                    message: e.to_string(),
+                })?,
+        );
+        let light = crate::device::light::MockLightController::default();
+        let control = crate::device::camera::mock::MockControl::new(MockSpec::fo323c());
+        let rig = MockReliefRig {
+            control,
+            light,
+            sheet,
+            white,
+            seed,
+        };
+        rig.show(false);
+        let (cx, cy) = rig.sheet.world_centre();
+        rig.control
+            .set_pose(crate::geometry::Pose::new(cx, cy, 0.0));
+        let mut cam = rig.control.camera();
+        cam.set_absolute(Feature::Shutter, 0.0015)?;
+        Ok(rig)
+    }
+
+    /// Puts the white target (`true`) or the sheet under the head.
+    pub fn show(&self, white: bool) {
+        use crate::device::camera::mock::{relief_renderer, strobed_lights};
+        use crate::sim::relief::ReliefRenderer;
+        let surface = if white {
+            self.white.clone()
+        } else {
+            self.sheet.clone()
+        };
+        let r = ReliefRenderer::new(
+            surface,
+            crate::sim::CameraModel::fo323c(),
+            crate::sim::SensorModel::default(),
+            self.seed,
+        );
+        self.control
+            .set_renderer(relief_renderer(r, strobed_lights(self.light.device())));
+    }
+}
+
+/// Reflectance of the simulated white target.
+pub const WHITE_ALBEDO: f32 = 0.9;
+
+/// Flat fields of each light from `frames` frames of the white target per light (the scanner at
+/// rest on it), light positions fitted from them ([`crate::relief::fit_point_source`], divided
+/// by the lights' mean field so that what all share, the vignetting, drops out) or, with
+/// `nominal`, taken from the light head's drawing.
+pub fn calibrate_lights(
+    camera: &mut dyn Camera,
+    light: &mut dyn LightController,
+    options: &CaptureOptions,
+    frames: usize,
+    nominal: Option<[[f64; 3]; 5]>,
+) -> Result<Vec<LightCalibration>, ReliefCaptureError> {
+    let mut dm = luma_demosaicer();
+    let mut flats = Vec::new();
+    for seg in options.lights() {
+        light.set_all(options.levels(SetLight::Segment(seg)))?;
+        for _ in 0..options.settle_frames {
+            grab(camera, &mut dm, options.frame_timeout)?;
+        }
+        let mut imgs = Vec::new();
+        let (mut w, mut h) = (0, 0);
+        for _ in 0..frames.max(1) {
+            let (fw, fh, img) = grab(camera, &mut dm, options.frame_timeout)?;
+            (w, h) = (fw, fh);
+            imgs.push(img);
+        }
+        let refs: Vec<&[f32]> = imgs.iter().map(|v| v.as_slice()).collect();
+        let mut flat = FlatField::from_frames(&refs, w, h)?;
+        // Relative to the white target's albedo, so that albedo maps read true reflectance.
+        for v in &mut flat.white {
+            *v /= WHITE_ALBEDO;
+        }
+        flats.push((seg, flat));
+    }
+    light.set_all(options.levels(SetLight::AllOn))?;
+    let (w, h) = flats
+        .first()
+        .map(|f| (f.1.width, f.1.height))
+        .unwrap_or((0, 0));
+    let mut common = vec![0.0f32; w * h];
+    let square: Vec<&FlatField> = flats
+        .iter()
+        .filter(|(s, _)| *s != Segment::Ring)
+        .map(|(_, f)| f)
+        .collect();
+    for f in &square {
+        for (c, &v) in common.iter_mut().zip(&f.white) {
+            *c += v / square.len() as f32;
+        }
+    }
+    let drawing = crate::sim::relief::segment_sources(w as u32, h as u32);
+    let mut out = Vec::new();
+    for (seg, flat) in flats {
+        let start = drawing[seg.index()];
+        let source = match nominal {
+            Some(n) => n[seg.index()],
+            None => crate::relief::fit_point_source(&flat.white, Some(&common), w, h, start)?,
+        };
+        out.push(LightCalibration {
+            segment: seg,
+            flat,
+            source,
+        });
+    }
+    Ok(out)
+}
