@@ -34,6 +34,8 @@ enum Command {
     Calibrate(cli::calibrate::CalibrateArgs),
     /// Run device test scripts.
     Script(cli::script::ScriptArgs),
+    /// A relief map (albedo, normals, heights) from frames lit by each segment in turn.
+    Relief(cli::relief::ReliefArgs),
     /// Recover a scan session after a crash.
     Recover(cli::recover::RecoverArgs),
 }
@@ -50,6 +52,7 @@ fn main() -> std::process::ExitCode {
                 Command::Simulate(a) => cli::simulate::run(a),
                 Command::Mosaic(a) => cli::mosaic::run(a),
                 Command::Light(a) => cli::light::run(a),
+                Command::Relief(a) => cli::relief::run(a),
                 Command::Camera(a) => cli::camera::run(a),
                 Command::Calibrate(a) => cli::calibrate::run(a),
                 Command::Script(a) => cli::script::run(a),

@@ -7,6 +7,7 @@ pub mod light;
 pub mod mosaic;
 pub mod progress;
 pub mod recover;
+pub mod relief;
 pub mod script;
 pub mod simulate;
 

@@ -1,0 +1,106 @@
+//! `brushcam relief`: a relief map of the sheet under the head, on the simulated scanner: the
+//! white target first (flat fields per light), then the sheet; stop and go (a set at rest) or a
+//! strobed run (per-direction mosaics). Writes 16-bit PNGs with px/mm into the output folder.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use brushcam::device::camera::Camera;
+use brushcam::scanner::relief::{
+    calibrate_lights, capture_at_rest, capture_strobed, export_maps, solve_set, strobed_mosaics,
+    CaptureOptions, MockReliefRig, ReliefSet, SetLight,
+};
+
+#[derive(clap::Args)]
+pub struct ReliefArgs {
+    /// Use the simulated scanner (the only rig this command drives so far).
+    #[arg(long)]
+    mock: bool,
+    /// Output folder (created): albedo.png, height.png, normals.png, shaded.png, relief.toml.
+    #[arg(long, value_name = "DIR")]
+    output: PathBuf,
+    /// Take the set while moving, lights strobed frame by frame, over N frames.
+    #[arg(long, value_name = "N")]
+    strobed: Option<usize>,
+    /// Also take the ring light on its own.
+    #[arg(long)]
+    ring: bool,
+    /// White-target frames per light for the flat fields.
+    #[arg(long, default_value_t = 4)]
+    white_frames: usize,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
+    if !args.mock {
+        anyhow::bail!("brushcam relief drives the simulated scanner only so far: pass --mock");
+    }
+    super::remove_temporaries_on_signal();
+    std::fs::create_dir_all(&args.output)
+        .with_context(|| format!("creating {}", args.output.display()))?;
+    let mut rig = MockReliefRig::new(1600, 1200, args.seed)?;
+    let mut cam = rig.control.camera();
+    cam.start()?;
+    let opts = CaptureOptions {
+        ring: args.ring,
+        ..CaptureOptions::default()
+    };
+    rig.show(true);
+    let nominal = brushcam::sim::relief::segment_sources(1024, 768);
+    let cal = calibrate_lights(
+        &mut cam,
+        &mut rig.light,
+        &opts,
+        args.white_frames,
+        Some(nominal),
+    )?;
+    rig.show(false);
+    let set = match args.strobed {
+        None => capture_at_rest(&mut cam, &mut rig.light, &opts)?,
+        Some(n) => {
+            let (cx, cy) = rig.sheet.world_centre();
+            rig.control.set_path(Box::new(move |k| {
+                brushcam::geometry::Pose::new(cx - 100.0 + 2.0 * k as f64, cy, 0.0)
+            }));
+            let frames = capture_strobed(&mut cam, &mut rig.light, &opts, n.max(8))?;
+            let m = strobed_mosaics(&frames, 1024, 768)?;
+            // Photometric stereo over the frame-sized window common to every mosaic's first
+            // frame (the flat fields are per frame pixel).
+            let (ox, oy) = m.offsets.first().map(|o| o.1).unwrap_or((0.0, 0.0));
+            let (x0, y0) = (ox.round() as usize, oy.round() as usize);
+            let images = m
+                .lights
+                .iter()
+                .zip(&m.mosaics)
+                .map(|(l, mos)| {
+                    let mut img = vec![0.0f32; 1024 * 768];
+                    for y in 0..768usize.min(m.height - y0) {
+                        for x in 0..1024usize.min(m.width - x0) {
+                            img[y * 1024 + x] = mos[(y + y0) * m.width + x + x0];
+                        }
+                    }
+                    (*l, img)
+                })
+                .collect::<Vec<(SetLight, Vec<f32>)>>();
+            ReliefSet {
+                width: 1024,
+                height: 768,
+                images,
+                frames_used: n as u32,
+                frames_in_set: n as u32,
+            }
+        }
+    };
+    let maps = solve_set(&set, &cal)?;
+    export_maps(&maps, &args.output, 18.0)?;
+    println!(
+        "relief: {} frames ({} in the set), {:.2} s at 30 fr/s; wrote {}",
+        set.frames_used,
+        set.frames_in_set,
+        set.frames_used as f64 / 30.0,
+        args.output.display()
+    );
+    Ok(ExitCode::SUCCESS)
+}
