@@ -38,7 +38,7 @@ pub fn to_u16(plane: &[f32]) -> (Vec<u16>, f64, f64) {
     let (lo, hi) = plane
         .iter()
         .fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
-    if plane.is_empty() || !(hi > lo) {
+    if plane.is_empty() || hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return (vec![0; plane.len()], lo.min(0.0) as f64, 1.0);
     }
     let step = (hi - lo) as f64 / 65535.0;

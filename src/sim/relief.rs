@@ -142,10 +142,9 @@ impl ReliefSurface {
             for dy in -ri..=ri {
                 for dx in -ri..=ri {
                     let (x, y) = (cx as i64 + dx, cy as i64 + dy);
-                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
-                        if ((dx * dx + dy * dy) as f64) <= r * r {
-                            ink[y as usize * w + x as usize] = 1.0;
-                        }
+                    let inside = x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h;
+                    if inside && ((dx * dx + dy * dy) as f64) <= r * r {
+                        ink[y as usize * w + x as usize] = 1.0;
                     }
                 }
             }
@@ -263,8 +262,8 @@ impl ReliefSurface {
         for (&i, &k) in idx.iter().zip(&wts) {
             a += k * self.albedo[i];
             hgt += k * self.heights[i];
-            for c in 0..3 {
-                n[c] += k * self.normals[i][c];
+            for (nc, &v) in n.iter_mut().zip(&self.normals[i]) {
+                *nc += k * v;
             }
         }
         let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt().max(1e-12);
@@ -437,12 +436,12 @@ impl ReliefRenderer {
                 let (a, _, nw) = self.surface.sample(wx, wy);
                 let nf = to_frame(nw, s as f32, c as f32);
                 let (mut flat, mut shaded) = (0.0f64, 0.0f64);
-                for k in 0..5 {
-                    if levels[k] <= 0.0 {
+                for ((&level, pattern), src) in levels.iter().zip(&self.patterns).zip(&self.sources)
+                {
+                    if level <= 0.0 {
                         continue;
                     }
-                    let e = self.patterns[k][i] as f64 * levels[k];
-                    let src = self.sources[k];
+                    let e = pattern[i] as f64 * level;
                     let l = [src[0] - x as f64, src[1] - y as f64, src[2]];
                     let len = (l[0] * l[0] + l[1] * l[1] + l[2] * l[2]).sqrt();
                     let ndotl =
