@@ -166,9 +166,9 @@ fn strobed_frames_are_lit_in_step_and_registered_across_the_lighting_change() {
         m.width,
         m.height
     );
-    // Measured: 0.740 px (the all-on frames are dim and noisy; the placement of directional
+    // Measured: 0.115 px (the all-on frames are dim and noisy; the placement of directional
     // frames assumes constant speed).
-    assert!(worst < 1.2, "placement {worst}");
+    assert!(worst < 0.3, "placement {worst}");
     // Status flag bit 1 (02): strobe armed.
     assert_eq!(
         rig.light.status().unwrap().flags & 0x02,
