@@ -146,7 +146,7 @@ impl RunObserver for MosaicRun<'_> {
             },
         ));
         self.track.push((report.pose, report.status));
-        if k % 16 == 0 {
+        if k.is_multiple_of(16) {
             self.bar.set_message(format!(
                 "{:?} inliers {} alive {}",
                 report.status, report.inliers, report.alive

@@ -6,8 +6,9 @@
 //!   counters, pose log) and the sinks it hands results to;
 //! - [`live`]: the engine on its own thread (the console's), around the scan step;
 //! - [`journal`]: the crash-safe session sink of that thread;
-//! - [`calibration`]: the calibration's view of the rig (feature control and frame source).
-//! - [`lend`]: lending the devices to a worker thread for one job (the console never waits).
+//! - [`calibration`]: the calibration's view of the rig (feature control and frame source);
+//! - [`lend`]: lending the devices to a worker thread for one job (the console never waits);
+//! - [`relief`]: the directional-light capture (stop and go, strobed) and the relief maps.
 //!
 //! Layering: front-ends -> `scanner` -> `device`, `mosaic`, `imaging`, `session`, `sequence`.
 
@@ -16,6 +17,7 @@ pub mod calibration;
 pub mod journal;
 pub mod lend;
 pub mod live;
+pub mod relief;
 pub mod rig;
 pub mod scan;
 

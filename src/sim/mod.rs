@@ -12,6 +12,7 @@
 pub mod camera;
 pub mod focus;
 pub mod path;
+pub mod relief;
 pub mod render;
 pub mod scan;
 pub mod sensor;
