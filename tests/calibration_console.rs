@@ -2,6 +2,9 @@
 //! from the UI tick with the engine running, shows the histogram and each step's measurement,
 //! accepts with Enter, saves the profile, applies it and marks it active.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::time::Instant;
 
 use brushcam::calibration::profile::active;
@@ -33,24 +36,7 @@ fn screen_text(app: &mut App) -> String {
 #[test]
 fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     let dir = tempfile::tempdir().unwrap();
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .unwrap();
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: dir.path().join("sessions"),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
-        },
-        LogBuffer::new(),
-    );
+    let mut app = console_support::console(dir.path().join("sessions"), Sim::default());
     app.start_engine().unwrap();
     app.settle();
     let out = dir.path().join("profiles").join("webcam");
@@ -156,24 +142,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
 fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
     use brushcam::calibration::ManualStep;
     let dir = tempfile::tempdir().unwrap();
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .unwrap();
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: dir.path().join("sessions"),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
-        },
-        LogBuffer::new(),
-    );
+    let mut app = console_support::console(dir.path().join("sessions"), Sim::default());
     app.start_engine().unwrap();
     app.settle();
     let overlay = CalibrationOverlay::with_options(WorkflowOptions {

@@ -2,41 +2,30 @@
 //! settings through the mock devices and the panels' read-back shows the change; mosaicking,
 //! saving, and the questions that protect unsaved work.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::time::{Duration, Instant};
 
 use brushcam::console::action::Focus;
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::color::ColorMode;
+use brushcam::console::app::App;
 use brushcam::console::component::Component;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
-use brushcam::console::logging::LogBuffer;
+use brushcam::console::devices::MockModel;
 use brushcam::console::panels::camera::CameraPanel;
 use brushcam::console::ui::{layout, Ui};
 use brushcam::device::camera::Feature;
 use brushcam::device::light::Segment;
-use brushcam::mosaic::EngineConfig;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 
 fn app(model: MockModel, sessions: &std::path::Path) -> App {
-    let rig = Rig::simulated(&RigOptions {
-        model,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .expect("simulated rig");
-    App::new(
-        rig,
-        AppOptions {
-            sessions: sessions.to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    console_support::console(
+        sessions.to_path_buf(),
+        Sim {
+            model,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     )
 }
 

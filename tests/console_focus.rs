@@ -1,37 +1,26 @@
 //! The console's focus view (key `z`) on the simulated scanner: it measures the live frames,
 //! turns the simulated focus ring and tilt, and names the soft side of a tilted head.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::time::{Duration, Instant};
 
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
-use brushcam::console::logging::LogBuffer;
+use brushcam::console::app::App;
+use brushcam::console::devices::MockModel;
 use brushcam::console::ui::Ui;
-use brushcam::mosaic::EngineConfig;
 use brushcam::sim::FocusField;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 
 fn app(model: MockModel, sessions: &std::path::Path) -> App {
-    let rig = Rig::simulated(&RigOptions {
-        model,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .expect("simulated rig");
-    App::new(
-        rig,
-        AppOptions {
-            sessions: sessions.to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    console_support::console(
+        sessions.to_path_buf(),
+        Sim {
+            model,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     )
 }
 

@@ -5,12 +5,14 @@
 //! footprint), sixel's `\x1bP...q` DCS with its raster size, tmux passthrough wrapping, the
 //! threaded encoder's fallback and its re-encode-only-on-change rule.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::time::Duration;
 
-use brushcam::console::app::{App, AppOptions};
+use brushcam::console::app::App;
 use brushcam::console::color::ColorMode;
 use brushcam::console::component::Component;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
 use brushcam::console::graphics::{
     select, should_query, GraphicsMode, GraphicsPreview, GraphicsState, PreviewChoice,
     TerminalGraphics, DEFAULT_CELL_PX,
@@ -20,7 +22,7 @@ use brushcam::console::logging::LogBuffer;
 use brushcam::console::panels::preview::PreviewPanel;
 use brushcam::console::state::ConsoleState;
 use brushcam::console::ui::{layout, Ui};
-use brushcam::mosaic::{EngineConfig, Overview};
+use brushcam::mosaic::Overview;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
@@ -138,23 +140,12 @@ fn toggle_cycles_what_the_terminal_speaks() {
 }
 
 fn app(sessions: &std::path::Path) -> App {
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 2,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .expect("simulated rig");
-    App::new(
-        rig,
-        AppOptions {
-            sessions: sessions.to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    console_support::console(
+        sessions.to_path_buf(),
+        Sim {
+            seed: 2,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     )
 }
 

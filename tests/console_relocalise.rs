@@ -4,6 +4,8 @@
 //! Rendered on ratatui's buffers: the panels from a given state, and the whole console (the App on
 //! the simulated devices) while its simulated scanner is lifted, moved and put down again.
 
+#[path = "support/console.rs"]
+mod console_support;
 use brushcam::console::color::ColorMode;
 use brushcam::console::component::Component;
 use brushcam::console::logging::LogBuffer;
@@ -12,6 +14,7 @@ use brushcam::console::panels::status::StatusPanel;
 use brushcam::console::state::{ConsoleState, Telemetry};
 use brushcam::geometry::Pose;
 use brushcam::mosaic::{FrameReport, Overview, TrackStatus};
+use console_support::Sim;
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
 use ratatui::style::Color;
@@ -19,11 +22,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::app::App;
 use brushcam::console::ui::Ui;
 use brushcam::device::camera::mock::RenderFn;
-use brushcam::mosaic::EngineConfig;
 use brushcam::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
@@ -238,23 +239,12 @@ fn steer_and_settle(app: &mut App, dx: f64, dy: f64) {
 #[test]
 fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
     let dir = tempfile::tempdir().unwrap();
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: SEED,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .expect("simulated rig");
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: dir.path().to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    let mut app = console_support::console(
+        dir.path().to_path_buf(),
+        Sim {
+            seed: SEED,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     );
     let mock = app.rig().mock.clone().expect("simulated scanner");
     let home = app.rig().home;

@@ -5,19 +5,18 @@
 //! `settings.toml` saved stale values without naming the profile, and Esc did not put back the
 //! settings from before the wizard.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::time::Instant;
 
 use brushcam::calibration::{Step, WorkflowOptions};
 use brushcam::console::action::Focus;
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
-use brushcam::console::logging::LogBuffer;
+use brushcam::console::app::App;
 use brushcam::console::panels::calibration::CalibrationOverlay;
 use brushcam::console::ui::Ui;
 use brushcam::device::camera::Feature;
 use brushcam::device::light::{LightController, SegmentLevels};
-use brushcam::mosaic::EngineConfig;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 use ratatui::buffer::Buffer;
 use ratatui::layout::Rect;
@@ -27,23 +26,12 @@ fn key(code: KeyCode) -> KeyEvent {
 }
 
 fn console(dir: &std::path::Path, calibration: Option<std::path::PathBuf>) -> App {
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .unwrap();
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: dir.join("sessions"),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
+    let mut app = console_support::console(
+        dir.join("sessions"),
+        Sim {
             calibration,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     );
     app.start_engine().unwrap();
     app.settle();

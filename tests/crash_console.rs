@@ -5,14 +5,14 @@
 //! restored mosaic and journals into the same session. The end-to-end test SIGKILLs the real
 //! console in tmux mid-scan (skipped, with a message, without tmux).
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
-use brushcam::console::logging::LogBuffer;
+use brushcam::console::app::App;
 use brushcam::geometry::Pose;
 use brushcam::mosaic::config::BlendMode;
 use brushcam::mosaic::{Canvas, EngineConfig, FrameReport};
@@ -52,23 +52,12 @@ fn the_console_restores_a_killed_scan_on_start() {
     session.checkpoint(&mut canvas).unwrap();
     drop(session);
 
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: false,
-    })
-    .unwrap();
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: root.path().to_path_buf(),
+    let mut app = console_support::console(
+        root.path().to_path_buf(),
+        Sim {
             engine: config,
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     );
     app.start_engine().unwrap();
     app.settle();
@@ -105,23 +94,12 @@ fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
 }
 
 fn console(root: &Path, every: Duration) -> App {
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: true,
-    })
-    .unwrap();
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: root.to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    let mut app = console_support::console(
+        root.to_path_buf(),
+        Sim {
+            scripted: true,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     );
     app.set_checkpoint_every(every);
     app.start_engine().unwrap();

@@ -2,15 +2,13 @@
 //! `brushcam mosaic` on that recording reproduces the poses the live scan found; the console
 //! records with `r`, and `camera grab --frames N` streams to disk.
 
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use brushcam::console::app::{App, AppOptions};
-use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
-use brushcam::console::logging::LogBuffer;
-use brushcam::mosaic::EngineConfig;
 use brushcam::script::{parse, RunOptions, Runner, StepStatus};
 use brushcam::sequence::Sequence;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
@@ -95,23 +93,12 @@ fn mosaic_on_a_recording_reproduces_the_live_poses() {
 #[test]
 fn the_console_records_with_r_and_counts_what_it_wrote() {
     let tmp = tempfile::tempdir().unwrap();
-    let rig = Rig::simulated(&RigOptions {
-        model: MockModel::Webcam,
-        seed: 3,
-        paced: false,
-        profiles: None,
-        scripted: true,
-    })
-    .expect("simulated rig");
-    let mut app = App::new(
-        rig,
-        AppOptions {
-            sessions: tmp.path().to_path_buf(),
-            engine: EngineConfig::default(),
-            color_mode: ColorMode::TrueColor,
-            calibration: None,
+    let mut app = console_support::console(
+        tmp.path().to_path_buf(),
+        Sim {
+            scripted: true,
+            ..Sim::default()
         },
-        LogBuffer::new(),
     );
     app.start_engine().unwrap();
     app.settle();
