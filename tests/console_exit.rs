@@ -190,7 +190,7 @@ fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
         capture(&run.name).contains("exit status 137").then_some(())
     })
     .unwrap_or_else(|| panic!("the killed console is gone:\n{}", capture(&run.name)));
-    // Nothing on the host side set them: the controller's watchdog must (its timeout is 3 s).
+    // Nothing on the host side set them: the controller's watchdog must (its timeout is 10 s).
     poll(30, || {
         (run.mock.device().levels().as_slice() == [0; 5]).then_some(())
     })

@@ -288,11 +288,13 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
         steer_and_settle(&mut app, -20.0, 0.0);
         assert_eq!(status(&app), Some(TrackStatus::Lost));
     }
+    // Held where the last tracked frame put it (a frame between `last_good` and the loss may
+    // still have registered, a few thousandths of a pixel on: the loss must not move it 8 px).
     let held = app.state.telemetry.report.as_ref().unwrap().pose;
-    assert_eq!(
-        (held.x, held.y),
-        (last_good.x, last_good.y),
-        "a lost frame moved the pose"
+    let moved = (held.x - last_good.x).hypot(held.y - last_good.y);
+    assert!(
+        moved < 0.05,
+        "a lost frame moved the pose {moved} px: {held:?} vs {last_good:?}"
     );
     let text = screen(&mut app);
     assert!(text.contains("return to a scanned area"), "{text}");

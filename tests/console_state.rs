@@ -73,7 +73,7 @@ struct DeviceReadBack {
 
 fn read_devices(app: &mut App) -> DeviceReadBack {
     // The lights first: the camera read-back below is some 30 slow calls, and under load they can
-    // outlast the controller's 3 s watchdog, which would then (rightly) put the lights at their
+    // outlast the controller's watchdog, which would then (rightly) put the lights at their
     // safe levels before this reads them.
     let light = app.rig().light.get().unwrap();
     let mut features = Vec::new();

@@ -87,11 +87,12 @@ fn scan_and_exports_stay_within_the_budget() {
     assert_eq!(size, (b.width() as u32, b.height() as u32));
     let tif = dir.path().join("m.tif");
     let (_, tif_peak) = peak_during(|| save_tiff(&canvas, &tif, Some(18.0)).unwrap());
-    // One band of 256 rows (3 MiB at 3000 px) and the encoders' state; the TIFF adds one band per
-    // pyramid level (under a band in all). The whole mosaic is 34 MiB.
+    // One band of 256 rows (3 MiB at 3000 px) and the encoders' state; the PNG writer deflates a
+    // band in two parts on both cores while the next is read (8.6 MiB measured: three bands); the
+    // TIFF adds one band per pyramid level (under a band in all). The whole mosaic is 34 MiB.
     let band = 256 * b.width() as usize * 4;
     for (name, peak, bound) in [
-        ("png", png_peak, 2 * band + 2 * MIB),
+        ("png", png_peak, 3 * band + 2 * MIB),
         ("tiff", tif_peak, 4 * band + 2 * MIB),
     ] {
         assert!(

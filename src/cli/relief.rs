@@ -20,18 +20,31 @@ pub struct ReliefArgs {
     /// Output folder (created): albedo.png, height.png, normals.png, shaded.png, relief.toml.
     #[arg(long, value_name = "DIR")]
     output: PathBuf,
-    /// Take the set while moving, lights strobed frame by frame, over N frames.
-    #[arg(long, value_name = "N")]
-    strobed: Option<usize>,
+    /// Take the set while moving, lights strobed frame by frame, over N frames (8 to 600: every
+    /// frame of the run is held until the mosaics are built).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(8..=600))]
+    strobed: Option<u32>,
     /// Also take the ring light on its own.
     #[arg(long)]
     ring: bool,
-    /// White-target frames per light for the flat fields.
-    #[arg(long, default_value_t = 4)]
-    white_frames: usize,
+    /// White-target frames per light for the flat fields (1 to 64).
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
+    white_frames: u32,
+    /// Replace maps already in the output folder.
+    #[arg(long)]
+    force: bool,
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
+
+/// What `export_maps` writes into the output folder.
+const MAPS: [&str; 5] = [
+    "albedo.png",
+    "height.png",
+    "normals.png",
+    "shaded.png",
+    "relief.toml",
+];
 
 pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     if !args.mock {
@@ -40,6 +53,16 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     super::remove_temporaries_on_signal();
     std::fs::create_dir_all(&args.output)
         .with_context(|| format!("creating {}", args.output.display()))?;
+    // Maps already there are refused before the capture, not replaced after it.
+    let outputs: Vec<PathBuf> = MAPS.iter().map(|f| args.output.join(f)).collect();
+    let refs: Vec<&std::path::Path> = outputs.iter().map(|p| p.as_path()).collect();
+    brushcam::fsio::check_distinct_outputs(&refs, &brushcam::fsio::Inputs::default(), args.force)
+        .map_err(|e| match e {
+        brushcam::fsio::OutputError::Exists { .. } => {
+            anyhow::anyhow!("{e}; pass --force to replace the maps")
+        }
+        e => e.into(),
+    })?;
     let mut rig = MockReliefRig::new(1600, 1200, args.seed)?;
     let mut cam = rig.control.camera();
     cam.start()?;
@@ -53,13 +76,14 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
         &mut cam,
         &mut rig.light,
         &opts,
-        args.white_frames,
+        args.white_frames as usize,
         Some(nominal),
     )?;
     rig.show(false);
     let set = match args.strobed {
         None => capture_at_rest(&mut cam, &mut rig.light, &opts)?,
         Some(n) => {
+            let n = n as usize;
             let (cx, cy) = rig.sheet.world_centre();
             rig.control.set_path(Box::new(move |k| {
                 brushcam::geometry::Pose::new(cx - 100.0 + 2.0 * k as f64, cy, 0.0)
@@ -76,8 +100,8 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
                 .zip(&m.mosaics)
                 .map(|(l, mos)| {
                     let mut img = vec![0.0f32; 1024 * 768];
-                    for y in 0..768usize.min(m.height - y0) {
-                        for x in 0..1024usize.min(m.width - x0) {
+                    for y in 0..768usize.min(m.height.saturating_sub(y0)) {
+                        for x in 0..1024usize.min(m.width.saturating_sub(x0)) {
                             img[y * 1024 + x] = mos[(y + y0) * m.width + x + x0];
                         }
                     }

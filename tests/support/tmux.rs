@@ -36,23 +36,29 @@ pub enum Pane {
 
 /// Starts `brushcam ARGS` in a detached 120x40 tmux session `name`.
 pub fn start_brushcam(name: &str, args: &str, pane: Pane) -> TmuxSession {
+    start_brushcam_with_env(name, args, pane, &[])
+}
+
+/// [`start_brushcam`] with these environment variables set for it (`tmux new-session -e`).
+pub fn start_brushcam_with_env(
+    name: &str,
+    args: &str,
+    pane: Pane,
+    env: &[(&str, &str)],
+) -> TmuxSession {
     let bin = env!("CARGO_BIN_EXE_brushcam");
     let cmd = match pane {
         Pane::Exec => format!("exec {bin} {args}"),
         Pane::Shell => format!("{bin} {args}; echo \"exit status $?\"; exec sleep 3600"),
     };
-    tmux(&[
-        "new-session",
-        "-d",
-        "-s",
-        name,
-        "-x",
-        "120",
-        "-y",
-        "40",
-        &cmd,
-    ])
-    .expect("tmux session");
+    let vars: Vec<String> = env.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let mut argv: Vec<&str> = vec!["new-session", "-d", "-s", name, "-x", "120", "-y", "40"];
+    for v in &vars {
+        argv.push("-e");
+        argv.push(v);
+    }
+    argv.push(&cmd);
+    tmux(&argv).expect("tmux session");
     TmuxSession(name.to_string())
 }
 

@@ -44,6 +44,8 @@ impl App {
             // Each job has the controller watchdog's whole timeout: it is fed as the job starts.
             let _ = rig.light.status();
             let dones: Vec<Done> = jobs.into_iter().map(|j| j(rig)).collect();
+            // ... and as it ends, so that the gap is one job's length at most, not two.
+            let _ = rig.light.status();
             Box::new(move |app: &mut App| {
                 for d in dones {
                     d(app);

@@ -19,8 +19,11 @@ use crate::device::state::DeviceStore;
 pub const SAFE_LEVELS: SegmentLevels = SegmentLevels::OFF;
 
 /// How long the controller waits for a request before it falls to the safe levels. The console
-/// polls the status every second, so three missed polls trip it.
-pub const WATCHDOG_TIMEOUT: Duration = Duration::from_secs(3);
+/// polls the status every second and each device job feeds it as it starts and ends; 3 s was
+/// missed by a live console on a loaded 2-core machine (a wizard step's device job outlasted it,
+/// and the lights went off mid-calibration), so ten missed polls trip it: the lights go safe
+/// within 10 s of the host's death.
+pub const WATCHDOG_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// A controller whose reports go to a device-state store.
 pub struct TrackedLight<L: LightController> {
