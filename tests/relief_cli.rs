@@ -37,15 +37,16 @@ fn maps_are_not_replaced_without_force_and_counts_are_bounded() {
     let dir = tempfile::tempdir().unwrap();
     let run = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_brushcam"))
-            .args(["relief", "--mock", "--white-frames", "1", "--output"])
+            .args(["relief", "--mock", "--output"])
             .arg(dir.path())
             .args(extra)
             .output()
             .unwrap()
     };
-    assert!(run(&[]).status.success());
+    let one = ["--white-frames", "1"];
+    assert!(run(&one).status.success());
     let before = std::fs::read(dir.path().join("albedo.png")).unwrap();
-    let again = run(&[]);
+    let again = run(&one);
     let err = String::from_utf8_lossy(&again.stderr);
     assert!(!again.status.success());
     assert!(
@@ -56,7 +57,7 @@ fn maps_are_not_replaced_without_force_and_counts_are_bounded() {
         std::fs::read(dir.path().join("albedo.png")).unwrap(),
         before
     );
-    assert!(run(&["--force"]).status.success());
+    assert!(run(&["--white-frames", "1", "--force"]).status.success());
     for (flag, value) in [
         ("--strobed", "100000"),
         ("--strobed", "2"),
