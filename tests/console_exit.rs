@@ -9,28 +9,15 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::time::{Duration, Instant};
 
 use brushcam::device::light::mock::MockOptions;
 use brushcam::device::light::{FaultPlan, PtyMock};
 
 #[path = "support/tmux.rs"]
 mod tmux_support;
-use tmux_support::{capture, console_pid, mosaic_size, start_brushcam, tmux, Pane, TmuxSession};
-
-/// Polls `f` every 20 ms until it gives a value, for at most `seconds`.
-fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    loop {
-        if let Some(v) = f() {
-            return Some(v);
-        }
-        if Instant::now() > deadline {
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+use tmux_support::{
+    capture, console_pid, mosaic_size, poll, start_brushcam, tmux, Pane, TmuxSession,
+};
 
 fn start_console(name: &str, config: &Path, sessions: &Path, log: &Path) -> TmuxSession {
     let args = format!(

@@ -9,28 +9,13 @@
 #![cfg(unix)]
 
 use std::path::Path;
-use std::time::{Duration, Instant};
 
 use brushcam::device::light::mock::MockOptions;
 use brushcam::device::light::{FaultPlan, PtyMock};
 
 #[path = "support/tmux.rs"]
 mod tmux_support;
-use tmux_support::{capture, start_brushcam_with_env, tmux, Pane};
-
-/// Polls `f` every 50 ms until it gives a value, for at most `seconds`.
-fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    loop {
-        if let Some(v) = f() {
-            return Some(v);
-        }
-        if Instant::now() > deadline {
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use tmux_support::{capture, poll, start_brushcam_with_env, tmux, Pane};
 
 fn keys(name: &str, k: &str) {
     tmux(&["send-keys", "-t", name, k]).expect("tmux send-keys");

@@ -76,6 +76,21 @@ pub fn console_pid(name: &str) -> Option<String> {
     children.split_whitespace().next().map(str::to_string)
 }
 
+/// Polls `f` every 20 ms until it gives a value, for at most `seconds` (a bounded wait on the
+/// state; no sleep decides pass or fail).
+pub fn poll<T>(seconds: u64, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(seconds);
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if std::time::Instant::now() > deadline {
+            return None;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// Runs `tmux ARGS`; its stdout when it succeeded.
 pub fn tmux(args: &[&str]) -> Option<String> {
     let out = Command::new("tmux").args(args).output().ok()?;
