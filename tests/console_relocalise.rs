@@ -269,6 +269,18 @@ fn console_lost_while_lifted_then_relocalised_on_scanned_ground() {
         "{:?}",
         status(&app)
     );
+    // The camera may still hold frames rendered before the last steer: wait until the engine's
+    // reports have reached the place the twelve steps put the scanner (96 px from home).
+    assert!(
+        tick_until(&mut app, 3000, |a| a
+            .state
+            .telemetry
+            .report
+            .as_ref()
+            .is_some_and(|r| (r.pose.x - 96.0).abs() < 1.0)),
+        "the engine never reached the steered place: {:?}",
+        app.state.telemetry.report
+    );
     let last_good = app.state.telemetry.report.as_ref().unwrap().pose;
     assert!(!screen(&mut app).contains("return to a scanned area"));
     // Lifted: the frames go dark and blurred.
