@@ -8,6 +8,7 @@
 //! in one job never loses the devices; their read-back state stays in the device store either way.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crossbeam_channel::{Receiver, TryRecvError};
@@ -67,40 +68,30 @@ impl<R: Send + 'static, T: Send + 'static> Lender<R, T> {
         if self.out.is_some() {
             return Err(job);
         }
-        let Some(mut owner) = self.home.take() else {
+        let Some(owner) = self.home.take() else {
             return Err(job);
         };
-        let (tx, rx) = crossbeam_channel::bounded(1);
-        // The job is moved into the thread through a slot so that a failed spawn hands it back.
-        let slot = std::sync::Arc::new(std::sync::Mutex::new(Some(job)));
+        // Owner and job go to the thread through a slot, so that a thread that cannot be
+        // started hands both back instead of dropping the devices with it.
+        let slot = Arc::new(Mutex::new(Some((owner, job))));
         let theirs = slot.clone();
-        let (otx, orx) = crossbeam_channel::bounded::<R>(1);
+        let (tx, rx) = crossbeam_channel::bounded(1);
         let spawned = std::thread::Builder::new()
             .name(format!("devices: {name}"))
             .spawn(move || {
-                let Ok(mut owner) = orx.recv() else {
+                let Some((mut owner, job)) = take(&theirs) else {
                     return;
                 };
-                let job = theirs.lock().ok().and_then(|mut j| j.take());
-                let result = match job {
-                    Some(job) => catch_unwind(AssertUnwindSafe(|| job(&mut owner))).map_err(|p| {
-                        p.downcast_ref::<&str>()
-                            .map(|s| s.to_string())
-                            .or_else(|| p.downcast_ref::<String>().cloned())
-                            .unwrap_or_else(|| "a device job panicked".into())
-                    }),
-                    None => Err("the device job was lost".into()),
-                };
+                let result = catch_unwind(AssertUnwindSafe(|| job(&mut owner))).map_err(|p| {
+                    p.downcast_ref::<&str>()
+                        .map(|s| s.to_string())
+                        .or_else(|| p.downcast_ref::<String>().cloned())
+                        .unwrap_or_else(|| "a device job panicked".into())
+                });
                 let _ = tx.send((owner, result));
             });
         match spawned {
             Ok(thread) => {
-                // The thread is waiting for the owner; it cannot have gone.
-                if let Err(e) = otx.send(owner) {
-                    owner = e.into_inner();
-                    self.home = Some(owner);
-                    return Err(take_job(&slot));
-                }
                 self.out = Some(Out {
                     name: name.to_string(),
                     since: std::time::Instant::now(),
@@ -111,8 +102,10 @@ impl<R: Send + 'static, T: Send + 'static> Lender<R, T> {
             }
             Err(e) => {
                 tracing::error!("cannot start a device job thread: {e}");
+                let (owner, job) =
+                    take(&slot).expect("a thread that never started took nothing from the slot");
                 self.home = Some(owner);
-                Err(take_job(&slot))
+                Err(job)
             }
         }
     }
@@ -158,12 +151,11 @@ impl<R: Send + 'static, T: Send + 'static> Lender<R, T> {
     }
 }
 
-fn take_job<F>(slot: &std::sync::Arc<std::sync::Mutex<Option<F>>>) -> F {
+fn take<X>(slot: &Mutex<Option<X>>) -> Option<X> {
     match slot.lock() {
-        Ok(mut j) => j.take(),
+        Ok(mut x) => x.take(),
         Err(p) => p.into_inner().take(),
     }
-    .expect("the job is still in its slot: the thread never started")
 }
 
 #[cfg(test)]
