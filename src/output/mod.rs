@@ -78,6 +78,18 @@ impl MosaicFormat {
     }
 }
 
+/// Writes `path` through a temporary beside it: `encode` fills the temporary, which replaces the
+/// file only once it is complete (fsynced and renamed); on an error nothing is replaced.
+pub(crate) fn write_through_temporary<T>(
+    path: &Path,
+    encode: impl FnOnce(&mut AtomicFile) -> Result<T, OutputError>,
+) -> Result<T, OutputError> {
+    let mut file = AtomicFile::create(path)?;
+    let value = encode(&mut file)?;
+    file.commit()?;
+    Ok(value)
+}
+
 /// Writes the covered area of `canvas` to `path` in the format its extension names, with its
 /// physical resolution from `px_per_mm`. Returns the image size.
 pub fn save_mosaic(
@@ -87,10 +99,7 @@ pub fn save_mosaic(
 ) -> Result<(u32, u32), OutputError> {
     // The format is checked before the temporary is created, so a wrong name leaves nothing.
     MosaicFormat::from_path(path)?;
-    let mut file = AtomicFile::create(path)?;
-    let size = encode_mosaic(canvas, &mut file, px_per_mm)?;
-    file.commit()?;
-    Ok(size)
+    write_through_temporary(path, |file| encode_mosaic(canvas, file, px_per_mm))
 }
 
 /// Encodes the covered area of `canvas` into `out` (not committed: the caller commits it, alone

@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::{band_rows, checked_bounds, resolution, OutputError};
-use crate::fsio::AtomicFile;
+
 use crate::mosaic::Canvas;
 
 /// Parts a band is compressed in at once: the machine's two cores.
@@ -25,14 +25,11 @@ pub fn save_png(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), OutputError> {
-    let mut file = AtomicFile::create(path)?;
-    let size = encode_png(canvas, &mut file, path, px_per_mm)?;
-    file.commit()?;
-    Ok(size)
+    super::write_through_temporary(path, |file| encode_png(canvas, file, path, px_per_mm))
 }
 
 /// Streams the PNG of [`save_png`] into `out` (named `path` in errors); any `Write` will do, an
-/// [`AtomicFile`] for a file.
+/// [`crate::fsio::AtomicFile`] for a file.
 pub fn encode_png<W: Write>(
     canvas: &Canvas,
     out: &mut W,

@@ -15,7 +15,7 @@ use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use super::{band_rows, checked_bounds, resolution, OutputError};
-use crate::fsio::{AtomicFile, FsError};
+use crate::fsio::FsError;
 use crate::mosaic::Canvas;
 
 /// Side of a TIFF tile.
@@ -38,10 +38,7 @@ pub fn save_tiff(
     path: &Path,
     px_per_mm: Option<f64>,
 ) -> Result<(u32, u32), OutputError> {
-    let mut file = AtomicFile::create(path)?;
-    let size = encode_tiff(canvas, &mut file, path, px_per_mm)?;
-    file.commit()?;
-    Ok(size)
+    super::write_through_temporary(path, |file| encode_tiff(canvas, file, path, px_per_mm))
 }
 
 /// Writes the BigTIFF of [`save_tiff`] into `out` (named `path` in errors), from its start.
