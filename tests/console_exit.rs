@@ -192,3 +192,66 @@ fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
     );
     drop(run.guard.take());
 }
+
+/// Whether the process is gone (or a zombie: it has exited, its parent not yet told).
+fn exited(pid: &str) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        // "pid (comm) S ...": the state follows the command's closing parenthesis.
+        Ok(stat) => stat
+            .rsplit_once(") ")
+            .is_some_and(|(_, rest)| rest.starts_with('Z') || rest.starts_with('X')),
+    }
+}
+
+/// The terminal itself goes away (the tmux session is killed, as a closed window or a lost ssh
+/// link would): crossterm's reader spins on a hung-up tty and never returned to the loop, so the
+/// console kept running at most of a core, saved nothing and left the lights to the watchdog
+/// (seen in session 3 as consoles outliving their tests). Now it must leave as on SIGHUP.
+#[test]
+fn a_terminal_that_hangs_up_ends_the_console_with_its_work_saved_and_the_lights_safe() {
+    require_tmux();
+    let mut run = console_up("hangup");
+    let pid = console_pid(&run.name).expect("the console runs under the pane's shell");
+    let shell = tmux_support::pane_pid(&run.name).expect("the pane's shell");
+    // Closing the session closes the pseudo-terminal's master: the console's tty hangs up. The
+    // guard must not kill the processes afterwards (it would hide a console that stayed).
+    tmux(&["kill-session", "-t", &run.name]).expect("tmux kill-session");
+    std::mem::forget(run.guard.take());
+    let gone = poll(60, || exited(&pid).then_some(()));
+    if gone.is_none() {
+        // Leave nothing spinning behind for the rest of the run, then fail.
+        let _ = Command::new("kill").args(["-KILL", &pid]).status();
+        let _ = Command::new("kill").args(["-KILL", &shell]).status();
+        panic!("the console {pid} still runs 60 s after its terminal hung up");
+    }
+    assert_eq!(
+        run.mock.device().levels().as_slice(),
+        &[0; 5],
+        "lights safe after the hang-up"
+    );
+    assert!(
+        run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED == 0,
+        "set safe by the console, not left to the watchdog"
+    );
+    let dirs: Vec<PathBuf> = std::fs::read_dir(&run.sessions)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join("session.toml").is_file())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{dirs:?}");
+    for f in ["mosaic.png", "poses.csv", "finished"] {
+        assert!(
+            dirs[0].join(f).exists(),
+            "{f} in {} after the hang-up:\n{}",
+            dirs[0].display(),
+            std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default()
+        );
+    }
+    let log = std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default();
+    assert!(
+        log.contains("the terminal hung up") || log.contains("signal received"),
+        "{log}"
+    );
+}

@@ -1,6 +1,7 @@
 //! `brushcam console`: the terminal instrument console, on the simulated scanner by default or on
 //! the devices of a configuration file.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -111,9 +112,15 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
     let signals = brushcam::console::run::ExitSignals::install()?;
     app.start_engine()?;
     let result = brushcam::console::run::run(&mut app, Some(&signals));
-    if let Ok(Some(sig)) = &result {
+    match &result {
         // Nothing the operator made is lost: unsaved work is saved before the engine stops.
-        app.save_on_signal(*sig);
+        Ok(Some(sig)) => app.save_on_signal(*sig),
+        // The terminal failed (a write to a closed one): no one to ask either.
+        Err(e) => {
+            tracing::error!("console: {e}");
+            app.save_on_signal(0);
+        }
+        Ok(None) => {}
     }
     let last = app.state.last_save.clone();
     // Final checkpoint (the engine finishes the open session), lights to their safe levels.
@@ -123,11 +130,14 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         tracing::warn!(removed, "unfinished temporaries removed on exit");
     }
     let signal = result?;
+    // After a hang-up there is no terminal: the last words may go nowhere, but never panic
+    // (println! would).
+    let mut out = std::io::stdout();
     if let Some(dir) = last {
-        println!("last session saved in {}", dir.display());
+        let _ = writeln!(out, "last session saved in {}", dir.display());
     }
     if let Some(sig) = signal {
-        println!("stopped by signal {sig}; lights at their safe levels");
+        let _ = writeln!(out, "stopped by signal {sig}; lights at their safe levels");
         return Ok(ExitCode::from(128u8.saturating_add(sig as u8)));
     }
     Ok(ExitCode::SUCCESS)

@@ -289,6 +289,11 @@ impl EngineLink {
             .send(EngineCommand::PreviewSize { width, height });
     }
 
+    /// See [`EngineHandle::sync`].
+    pub fn sync(&self, timeout: Duration) -> bool {
+        self.engine.sync(timeout)
+    }
+
     /// Reports that arrived since the last call.
     pub fn reports(&self) -> impl Iterator<Item = FrameReport> + '_ {
         self.engine.reports.try_iter()

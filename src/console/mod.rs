@@ -32,6 +32,7 @@ pub mod run;
 pub mod session;
 pub mod speed;
 pub mod state;
+pub mod tty;
 pub mod ui;
 pub mod view;
 

@@ -4,7 +4,8 @@
 //!
 //! SIGINT, SIGTERM and SIGHUP end the loop like a quit ([`ExitSignals`]): the caller then saves
 //! unsaved work, writes the final checkpoint, sets the lights safe and the terminal is restored.
-//! A second signal while that runs exits at once.
+//! A second signal while that runs exits at once. A terminal that hangs up ends the loop as a
+//! SIGHUP does, even when no signal reaches the console ([`super::tty`]).
 
 use std::io::{self, Stdout, Write};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -21,6 +22,7 @@ use ratatui::backend::CrosstermBackend;
 use ratatui::Terminal;
 
 use super::app::App;
+use super::tty::{Input, TtyWatch};
 use super::ui::Ui;
 use super::ConsoleError;
 
@@ -106,13 +108,38 @@ fn setup() -> Result<(TerminalGuard, Terminal<CrosstermBackend<Stdout>>), Consol
     Ok((guard, terminal))
 }
 
-/// Runs the console until the operator quits or a signal arrives (returned, the terminal
-/// already restored).
+/// The terminal hung up: handled as the SIGHUP that comes with it (the kernel sends it to the
+/// terminal's session, but the console must not depend on being in that session).
+fn hung_up() -> i32 {
+    tracing::warn!("the terminal hung up: shutting down");
+    super::tty::silence_dead_terminal();
+    signal_hook::consts::SIGHUP
+}
+
+/// Runs the console until the operator quits, a signal arrives or the terminal hangs up (the
+/// signal returned; a hang-up is returned as SIGHUP).
 pub fn run(app: &mut App, signals: Option<&ExitSignals>) -> Result<Option<i32>, ConsoleError> {
     install_panic_hook();
     let (_guard, mut terminal) = setup()?;
     // The graphics query reads its answer from stdin: before any input is read.
     super::graphics::detect(&mut app.state.graphics, super::graphics::QUERY_TIMEOUT);
+    let tty = TtyWatch::new().map_err(term_err)?;
+    match run_loop(app, signals, &mut terminal, &tty) {
+        // A write to the terminal failed because it hung up between two looks at it.
+        Err(e) if matches!(tty.wait(Duration::ZERO), Ok(Input::HungUp)) => {
+            tracing::warn!("{e}");
+            Ok(Some(hung_up()))
+        }
+        other => other,
+    }
+}
+
+fn run_loop(
+    app: &mut App,
+    signals: Option<&ExitSignals>,
+    terminal: &mut Terminal<CrosstermBackend<Stdout>>,
+    tty: &TtyWatch,
+) -> Result<Option<i32>, ConsoleError> {
     let mut ui = Ui::new();
     let mut next_draw = Instant::now();
     loop {
@@ -121,19 +148,29 @@ pub fn run(app: &mut App, signals: Option<&ExitSignals>) -> Result<Option<i32>, 
             return Ok(Some(sig));
         }
         // Read every pending key before drawing, waiting no longer than the next frame is due.
+        // The terminal is asked first: crossterm would spin on a hung-up one (see `tty`).
         let wait = next_draw.saturating_duration_since(Instant::now());
-        if event::poll(wait).map_err(term_err)? {
-            loop {
+        match tty.wait(wait).map_err(term_err)? {
+            Input::HungUp => return Ok(Some(hung_up())),
+            Input::Quiet => {}
+            Input::Pending => loop {
+                if !event::poll(Duration::ZERO).map_err(term_err)? {
+                    break;
+                }
                 match event::read().map_err(term_err)? {
                     Event::Key(k) if k.kind != KeyEventKind::Release => app.handle_key(k),
                     // The next draw picks up the new size.
                     Event::Resize(_, _) => next_draw = Instant::now(),
                     _ => {}
                 }
-                if app.should_quit() || !event::poll(Duration::ZERO).map_err(term_err)? {
+                if app.should_quit() {
                     break;
                 }
-            }
+                // Before crossterm reads again (it keeps parsed events of its own as well).
+                if tty.wait(Duration::ZERO).map_err(term_err)? == Input::HungUp {
+                    return Ok(Some(hung_up()));
+                }
+            },
         }
         if app.should_quit() {
             break;

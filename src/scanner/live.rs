@@ -55,6 +55,8 @@ pub enum EngineCommand {
     ExportFinishing(Sender<MosaicExport>),
     /// Crash-safe scan sessions on (`Some`) or off (`None`, finishing the open one).
     Journal(Option<Box<JournalOptions>>),
+    /// Answered at once: every frame the engine took before it was done, its report sent.
+    Sync(Sender<()>),
     /// End the thread (finishing the open session).
     Stop,
 }
@@ -172,6 +174,14 @@ impl EngineHandle {
             return None;
         }
         rx.recv_timeout(timeout).ok()
+    }
+
+    /// Waits up to `timeout` until the engine has dealt with everything sent before (commands are
+    /// taken in order, between frames): the reports of the frames it took are then all sent.
+    /// False if it did not answer in time.
+    pub fn sync(&self, timeout: Duration) -> bool {
+        let (tx, rx) = crossbeam_channel::bounded(1);
+        self.send(EngineCommand::Sync(tx)) && rx.recv_timeout(timeout).is_ok()
     }
 
     /// Stops the thread and waits for it.
@@ -312,6 +322,9 @@ impl Worker {
                     self.step.prepend_poses(poses);
                     self.journal = Some(journal);
                 }
+            }
+            EngineCommand::Sync(reply) => {
+                let _ = reply.send(());
             }
             EngineCommand::Stop => return false,
         }

@@ -60,6 +60,11 @@ pub struct Renderer {
     focus: FocusField,
     focus_sat: Vec<f64>,
     focus_tmp: Vec<f32>,
+    /// What `refl[0]` holds when it is a Bayer sampling still valid: the sub-poses and focus it
+    /// was sampled with. A scanner at rest (the console idle on its desk) is sampled once and
+    /// only the sensor and its noise are rendered per frame: the sampling is most of a frame's
+    /// cost, and the output is the same bits as sampling it again.
+    sampled: Option<(Vec<Pose>, FocusField)>,
 }
 
 impl Renderer {
@@ -96,6 +101,7 @@ impl Renderer {
             focus: FocusField::SHARP,
             focus_sat: Vec::new(),
             focus_tmp: Vec::new(),
+            sampled: None,
         }
     }
 
@@ -211,8 +217,12 @@ impl Renderer {
         match format {
             PixelFormat::Bayer8(pattern) => {
                 let mut refl = std::mem::take(&mut self.refl[0]);
-                self.sample_bayer(&subposes, pattern, &mut refl);
-                self.blur_focus(&mut refl, 2);
+                let key = (subposes, self.focus);
+                if self.sampled.as_ref() != Some(&key) {
+                    self.sample_bayer(&key.0, pattern, &mut refl);
+                    self.blur_focus(&mut refl, 2);
+                    self.sampled = Some(key);
+                }
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, &mut rng);
                 let w = w as usize;
@@ -240,6 +250,8 @@ impl Renderer {
                 self.refl[0] = refl;
             }
             PixelFormat::Gray8 | PixelFormat::Rgb8 | PixelFormat::Yuv420p => {
+                // The planes end up holding sensor output: nothing sampled survives this frame.
+                self.sampled = None;
                 let mut refl = std::mem::take(&mut self.refl);
                 for p in refl.iter_mut() {
                     p.resize(n, 0.0);
@@ -850,6 +862,49 @@ mod tests {
             px_per_mm: 18.0,
             fps: 30.0,
             lens: None,
+        }
+    }
+
+    /// The resting-scanner shortcut (the sampling kept while pose and focus stay) gives the same
+    /// bits as a renderer that samples afresh, and a move or a focus turn samples again.
+    #[test]
+    fn a_resting_scanner_renders_the_bits_of_a_fresh_sampling() {
+        let surface = random_surface(256, 192, 1.3, 11);
+        let cam = bayer_camera(96, 64);
+        let settings = SensorSettings::default();
+        let lights = LightLevels::default();
+        let fresh = |index: u64, pose: Pose, prev: Option<Pose>, focus: FocusField| {
+            let mut r = Renderer::new(surface.clone(), cam.clone(), SensorModel::default(), 5);
+            r.set_frame_index(index);
+            r.set_focus_field(focus);
+            r.render(pose, prev, &settings, &lights).data
+        };
+        let mut kept = Renderer::new(surface.clone(), cam.clone(), SensorModel::default(), 5);
+        let rest = Pose::new(120.0, 90.0, 0.1);
+        let moved = Pose::new(121.5, 90.0, 0.1);
+        let blurred = FocusField {
+            defocus_px: 2.0,
+            ..FocusField::SHARP
+        };
+        let steps = [
+            (rest, None, FocusField::SHARP),
+            (rest, Some(rest), FocusField::SHARP),
+            (rest, Some(rest), FocusField::SHARP),
+            (moved, Some(rest), FocusField::SHARP),
+            (moved, Some(moved), FocusField::SHARP),
+            (moved, Some(moved), blurred),
+            (moved, Some(moved), blurred),
+        ];
+        let mut previous: Option<Vec<u8>> = None;
+        for (i, &(pose, prev, focus)) in steps.iter().enumerate() {
+            kept.set_focus_field(focus);
+            let got = kept.render(pose, prev, &settings, &lights).data;
+            assert_eq!(got, fresh(i as u64, pose, prev, focus), "frame {i}");
+            // Each frame has its own noise: the shortcut does not repeat a frame.
+            if let Some(p) = &previous {
+                assert_ne!(&got, p, "frame {i} repeats the one before");
+            }
+            previous = Some(got);
         }
     }
 

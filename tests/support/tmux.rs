@@ -10,8 +10,9 @@ pub struct TmuxSession(pub String);
 
 impl Drop for TmuxSession {
     fn drop(&mut self) {
-        // The pane's processes are killed outright as well: a console that outlived its session's
-        // hang-up (seen: spinning at half a core after the test) must not load the rest of the run.
+        // The pane's processes are killed outright as well: a console that failed to leave on its
+        // terminal's hang-up (the bug tests/console_exit.rs now guards against) must not load the
+        // rest of the run.
         let pid = pane_pid(&self.0);
         let child = console_pid(&self.0);
         let _ = Command::new("tmux")

@@ -124,12 +124,28 @@ impl App {
         }
     }
 
-    /// After SIGINT / SIGTERM / SIGHUP: saves an unsaved mosaic (there is no one to ask).
+    /// After SIGINT / SIGTERM / SIGHUP, a hang-up or a failed terminal (`signal` 0): saves an
+    /// unsaved mosaic (there is no one to ask).
     pub fn save_on_signal(&mut self, signal: i32) {
         // Paused first: frames after the save would otherwise open a new session folder.
         if let Some(engine) = &self.engine {
             engine.set_mosaicking(false);
             self.state.mosaicking = false;
+            // Frames pasted since the last tick read the reports (a tick reads them before the
+            // snapshot, so the screen can show a mosaic whose reports are still queued): once
+            // the engine has taken the pause, their reports are all sent; read them here.
+            let synced = engine.sync(EXPORT_TIMEOUT);
+            let pasted = engine.reports().filter(|r| r.pasted).count();
+            tracing::debug!(
+                signal,
+                synced,
+                pasted,
+                unsaved = self.state.unsaved,
+                "exit: looking for unsaved work"
+            );
+            if pasted > 0 {
+                self.state.unsaved = true;
+            }
         }
         if self.state.unsaved {
             tracing::info!(signal, "saving the unsaved mosaic before exiting");
