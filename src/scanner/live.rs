@@ -110,6 +110,8 @@ pub struct EngineStats {
     pub session_errors: AtomicU64,
     /// The open scan session's folder.
     pub session_dir: Mutex<Option<PathBuf>>,
+    /// Frames taken while paused with no preview due: counted, not converted.
+    pub frames_passed: AtomicU64,
 }
 
 /// Handle to a running engine thread.
@@ -216,8 +218,17 @@ struct Worker {
     journal: Option<Journal>,
 }
 
-/// Snapshots at most this often: previews redraw at ~30 Hz.
-const SNAPSHOT_PERIOD: Duration = Duration::from_millis(33);
+/// Snapshots at most this often while mosaicking. Shorter than the 33 ms frame period on
+/// purpose: at 33 ms a frame arriving 32.9 ms after the last snapshot was skipped and its paste
+/// shown a frame later (the live bench's p99 of 142 ms); at 20 ms every frame of a 30 fr/s
+/// camera makes one, and a faster camera is held to 50 Hz (previews redraw at ~30 Hz).
+const SNAPSHOT_PERIOD: Duration = Duration::from_millis(20);
+
+/// Paused, the live view and the histogram refresh at 10 Hz, and only the frames they take are
+/// converted: demosaicing every frame of a console left idle cost 15 % of a core (issue 16's
+/// budget for the whole idle console is 10 %). 100 ms still follows a shutter or light change
+/// as the operator makes it.
+const PAUSED_SNAPSHOT_PERIOD: Duration = Duration::from_millis(100);
 
 impl Worker {
     fn run(mut self) {
@@ -334,6 +345,11 @@ impl Worker {
     }
 
     fn frame(&mut self, frame: Frame) {
+        if self.paused && !self.preview.due() {
+            self.step.pass(frame.sequence);
+            self.stats.frames_passed.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
         let started = Instant::now();
         let mut sinks: Vec<&mut dyn ScanSink> = Vec::with_capacity(3);
         if let Some(j) = self.journal.as_mut() {
@@ -386,10 +402,22 @@ struct PreviewSink {
     paused: bool,
 }
 
+impl PreviewSink {
+    /// Whether the next frame makes a snapshot.
+    fn due(&self) -> bool {
+        let period = if self.paused {
+            PAUSED_SNAPSHOT_PERIOD
+        } else {
+            SNAPSHOT_PERIOD
+        };
+        self.last.is_none_or(|t| t.elapsed() >= period)
+    }
+}
+
 impl ScanSink for PreviewSink {
     fn scanned(&mut self, frame: &Scanned<'_>, engine: &mut Engine) -> Result<(), ScannerError> {
         // Live view and histogram only when a snapshot is due: they cost a pass over the frame.
-        if self.last.is_some_and(|t| t.elapsed() < SNAPSHOT_PERIOD) {
+        if !self.due() {
             return Ok(());
         }
         self.last = Some(Instant::now());
@@ -637,6 +665,37 @@ mod tests {
         assert!(r.canvas.to_image() == before.canvas.to_image());
         let folders = std::fs::read_dir(root.path()).unwrap().count();
         assert_eq!(folders, 1);
+    }
+
+    /// Paused, frames no snapshot takes are passed, not converted; their sequence numbers are
+    /// still noted, so a resumed scan sees no gap and nothing is counted missing.
+    #[test]
+    fn a_paused_engine_passes_frames_without_losing_their_sequence() {
+        let (tx, h) = handle(64);
+        h.send(EngineCommand::Pause);
+        assert!(h.sync(Duration::from_secs(30)));
+        let sent = frames(24, 2);
+        for f in sent[..20].iter().cloned() {
+            assert!(tx.send(f).is_none());
+        }
+        assert!(h.sync(Duration::from_secs(30)));
+        // Some frame of the burst was converted for the live view (the first always is).
+        let snap = h.snapshot.take().expect("a snapshot while paused");
+        assert!(snap.paused && snap.live.is_some() && snap.histogram.is_some());
+        let passed = h.stats.frames_passed.load(Ordering::Relaxed);
+        h.send(EngineCommand::Resume);
+        for f in sent[20..].iter().cloned() {
+            assert!(tx.send(f).is_none());
+        }
+        wait_reports(&h, 4);
+        assert!(h.sync(Duration::from_secs(30)));
+        assert_eq!(h.stats.frames_processed.load(Ordering::Relaxed), 4);
+        assert_eq!(
+            h.stats.frames_missing.load(Ordering::Relaxed),
+            0,
+            "{passed} passed frames counted as missing"
+        );
+        h.stop();
     }
 
     #[test]

@@ -124,6 +124,12 @@ impl ScanStep {
         &mut self.pipeline
     }
 
+    /// A frame nobody needs converted (mosaicking paused, no preview due): only its sequence
+    /// number is noted, so that the gap to the next frame and the missing count stay right.
+    pub fn pass(&mut self, sequence: u64) {
+        self.state.note_sequence(sequence);
+    }
+
     /// Replaces the flat-field correction (None: no correction).
     pub fn set_flat_field(&mut self, flat: Option<FlatField>) {
         self.pipeline.set_flat_field(flat);
