@@ -11,12 +11,9 @@ use std::collections::BTreeMap;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn tmux(args: &[&str]) -> Option<String> {
-    let out = Command::new("tmux").args(args).output().ok()?;
-    out.status
-        .success()
-        .then(|| String::from_utf8_lossy(&out.stdout).into_owned())
-}
+#[path = "../tests/support/tmux.rs"]
+mod tmux_support;
+use tmux_support::{capture, pane_pid, poll, tmux};
 
 /// CPU ticks (utime + stime) per thread name of process `pid`.
 fn thread_ticks(pid: &str) -> BTreeMap<String, u64> {
@@ -66,14 +63,7 @@ fn measure(pid: &str, window: Duration) -> (BTreeMap<String, f64>, f64) {
 }
 
 fn wait_for(name: &str, text: &str, seconds: u64) -> bool {
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    while Instant::now() < deadline {
-        if tmux(&["capture-pane", "-p", "-t", name]).is_some_and(|s| s.contains(text)) {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    false
+    poll(seconds, || capture(name).contains(text).then_some(())).is_some()
 }
 
 fn report(state: &str, shares: &BTreeMap<String, f64>, total: f64) {
@@ -124,9 +114,7 @@ fn main() -> anyhow::Result<()> {
         kill();
         anyhow::bail!("the console did not come up");
     }
-    let pid = tmux(&["display-message", "-p", "-t", &name, "#{pane_pid}"])
-        .map(|p| p.trim().to_string())
-        .unwrap_or_default();
+    let pid = pane_pid(&name).unwrap_or_default();
     // Past the start (profile load, first frames).
     std::thread::sleep(Duration::from_secs(3));
     let (shares, total) = measure(&pid, window);

@@ -87,6 +87,35 @@ fn console_up(tag: &str) -> Run {
     }
 }
 
+/// What every orderly exit leaves: the lights safe, set by the console (the watchdog did not
+/// trip), and the unsaved mosaic saved into its one session folder, finished.
+fn assert_left_safe_and_saved(run: &Run, what: &str, screen: &str) {
+    assert_eq!(
+        run.mock.device().levels().as_slice(),
+        &[0; 5],
+        "{what}: lights safe"
+    );
+    assert!(
+        run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED == 0,
+        "{what}: set safe by the console, not left to the watchdog"
+    );
+    let dirs: Vec<PathBuf> = std::fs::read_dir(&run.sessions)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.join("session.toml").is_file())
+        .collect();
+    assert_eq!(dirs.len(), 1, "{what}: {dirs:?}");
+    for f in ["mosaic.png", "poses.csv", "settings.toml", "finished"] {
+        assert!(
+            dirs[0].join(f).exists(),
+            "{what}: {f} in {}:\n{screen}\n{}",
+            dirs[0].display(),
+            std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default()
+        );
+    }
+}
+
 /// A test that cannot run must not pass: scripts/test.sh installs tmux.
 fn require_tmux() {
     assert!(
@@ -133,32 +162,8 @@ fn sigint_sigterm_and_sighup_save_checkpoint_set_safe_lights_and_restore_the_ter
             )),
             "SIG{sig}:\n{text}"
         );
-        assert_eq!(
-            run.mock.device().levels().as_slice(),
-            &[0; 5],
-            "SIG{sig}: lights safe"
-        );
-        assert!(
-            run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED
-                == 0,
-            "SIG{sig}: set safe by the console, not left to the watchdog"
-        );
         // The unsaved mosaic was saved into its session, which is finished (final checkpoint).
-        let dirs: Vec<PathBuf> = std::fs::read_dir(&run.sessions)
-            .unwrap()
-            .flatten()
-            .map(|e| e.path())
-            .filter(|p| p.join("session.toml").is_file())
-            .collect();
-        assert_eq!(dirs.len(), 1, "SIG{sig}: {dirs:?}");
-        for f in ["mosaic.png", "poses.csv", "settings.toml", "finished"] {
-            assert!(
-                dirs[0].join(f).exists(),
-                "SIG{sig}: {f} in {}:\n{text}\n{}",
-                dirs[0].display(),
-                std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default()
-            );
-        }
+        assert_left_safe_and_saved(&run, &format!("SIG{sig}"), &text);
         drop(run.guard.take());
     }
 }
@@ -225,30 +230,7 @@ fn a_terminal_that_hangs_up_ends_the_console_with_its_work_saved_and_the_lights_
         let _ = Command::new("kill").args(["-KILL", &shell]).status();
         panic!("the console {pid} still runs 60 s after its terminal hung up");
     }
-    assert_eq!(
-        run.mock.device().levels().as_slice(),
-        &[0; 5],
-        "lights safe after the hang-up"
-    );
-    assert!(
-        run.mock.device().status().flags & brushcam::device::light::Status::WATCHDOG_TRIPPED == 0,
-        "set safe by the console, not left to the watchdog"
-    );
-    let dirs: Vec<PathBuf> = std::fs::read_dir(&run.sessions)
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.join("session.toml").is_file())
-        .collect();
-    assert_eq!(dirs.len(), 1, "{dirs:?}");
-    for f in ["mosaic.png", "poses.csv", "finished"] {
-        assert!(
-            dirs[0].join(f).exists(),
-            "{f} in {} after the hang-up:\n{}",
-            dirs[0].display(),
-            std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default()
-        );
-    }
+    assert_left_safe_and_saved(&run, "after the hang-up", "");
     let log = std::fs::read_to_string(run._tmp.path().join("console.log")).unwrap_or_default();
     assert!(
         log.contains("the terminal hung up") || log.contains("signal received"),
