@@ -8,7 +8,6 @@
 //! Needs tmux. Wall time here only sets the window; what is measured is CPU time.
 
 use std::collections::BTreeMap;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 #[path = "../tests/support/tmux.rs"]
