@@ -10,6 +10,7 @@
 //! - [`profile`]: the calibration profile on disk (TOML + 16-bit gain map), list, load, apply.
 
 pub mod device;
+pub mod directional;
 pub mod flatfield;
 pub mod measure;
 pub mod planes;

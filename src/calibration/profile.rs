@@ -9,6 +9,7 @@
 //! [white_balance]  # software gains R G B (already folded into the gain map), camera raw values
 //! [exposure]       # Eq. 22: max speed, px/mm, delta, bound, exposure in force
 //! [statistics]     # linearity per light level, gain, flat-field statistics
+//! [directional]    # optional: per-light flat fields and positions (super::directional)
 //! ```
 //!
 //! The gain map is what the engine applies: the flat field times the software white balance, so
@@ -27,7 +28,9 @@ use crate::device::preset::{ApplyReport, DevicePreset, PresetCamera, PresetFeatu
 use crate::imaging::{FlatField, FlatFieldProfile};
 
 use super::device::CalibrationCamera;
-use super::workflow::{fold_white_balance, CalibrationData, ExposureBound, LinearityPoint};
+use super::workflow::{
+    fold_white_balance, CalibrationData, DirectionalLight, ExposureBound, LinearityPoint,
+};
 use super::CalibrationError;
 
 /// File name of a profile inside its folder.
@@ -111,6 +114,8 @@ pub struct CalibrationProfile {
     pub statistics: Statistics,
     /// The gain map the engine applies (flat field x software white balance).
     pub flat: FlatFieldProfile,
+    /// Each light alone: flat field and position (empty: not calibrated).
+    pub directional: Vec<DirectionalLight>,
 }
 
 /// One line of `list`.
@@ -239,6 +244,7 @@ impl CalibrationProfile {
                 dark_frame: data.dark.is_some(),
             },
             flat,
+            directional: data.directional.clone(),
         })
     }
 
@@ -287,7 +293,8 @@ impl CalibrationProfile {
     /// profile or image.
     pub fn save(&self, path: &Path) -> Result<PathBuf, CalibrationError> {
         let toml_path = Self::toml_path(path);
-        let taken = Self::files(path, self.flat.flat_field.dark().is_some());
+        let mut taken = Self::files(path, self.flat.flat_field.dark().is_some());
+        taken.extend(super::directional::files(&toml_path, &self.directional));
         if let Some(p) = taken.iter().find(|p| p.exists()) {
             return Err(CalibrationError::Exists { path: p.clone() });
         }
@@ -316,6 +323,11 @@ impl CalibrationProfile {
         }
         flat.metadata
             .insert("statistics".into(), table(&self.statistics)?);
+        if !self.directional.is_empty() {
+            // The images first: a profile never names files that are not there.
+            let t = super::directional::save(&toml_path, &self.directional)?;
+            flat.metadata.insert(super::directional::TABLE.into(), t);
+        }
         let written = flat.save(&toml_path).map_err(CalibrationError::Imaging)?;
         tracing::info!(path = %written.display(), "calibration profile saved");
         Ok(written)
@@ -380,9 +392,16 @@ impl CalibrationProfile {
             .and_then(|c| c.as_str())
             .ok_or_else(|| need("calibration"))?
             .to_string();
+        let camera: CameraInfo = get(&flat, &toml_path, "camera")?.ok_or_else(|| need("camera"))?;
+        let directional = super::directional::load(
+            flat.metadata.get(super::directional::TABLE),
+            &toml_path,
+            camera.width,
+            camera.height,
+        )?;
         Ok(CalibrationProfile {
             created,
-            camera: get(&flat, &toml_path, "camera")?.ok_or_else(|| need("camera"))?,
+            camera,
             settings: get(&flat, &toml_path, "settings")?.unwrap_or_default(),
             lights: get(&flat, &toml_path, "lights")?.ok_or_else(|| need("lights"))?,
             white_balance: get(&flat, &toml_path, "white_balance")?
@@ -390,6 +409,7 @@ impl CalibrationProfile {
             exposure: get(&flat, &toml_path, "exposure")?,
             statistics: get(&flat, &toml_path, "statistics")?.ok_or_else(|| need("statistics"))?,
             flat,
+            directional,
         })
     }
 

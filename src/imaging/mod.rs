@@ -10,6 +10,7 @@ pub mod frame;
 pub mod gray;
 pub mod histogram;
 pub mod interp;
+pub mod luma;
 pub mod pipeline;
 pub mod profile;
 pub mod sharpness;

@@ -14,7 +14,9 @@ pub mod register;
 pub mod still;
 pub mod view;
 
-pub use flat::{fit_point_source, FlatField};
+pub use flat::{
+    drawn_lights, fit_light_sources, fit_line_source, fit_point_source, DrawnLight, FlatField,
+};
 pub use integrate::{frankot_chellappa, gradients_from_normals};
 pub use photometric::{photometric_stereo, LightDir, Observation, PsOptions, PsResult};
 pub use register::{phase_correlate, Shift};

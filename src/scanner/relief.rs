@@ -19,7 +19,8 @@ use std::time::Duration;
 
 use crate::device::camera::{Camera, CameraError};
 use crate::device::light::{LightController, LightError, Segment, SegmentLevels};
-use crate::imaging::{DemosaicMethod, Demosaicer, Frame, ImagingError, PixelFormat};
+pub use crate::imaging::luma::{frame_luma, luma_demosaicer};
+use crate::imaging::{Demosaicer, ImagingError};
 use crate::relief::{
     frankot_chellappa, gradients_from_normals, phase_correlate, photometric_stereo, FlatField,
     LightDir, Observation, PsOptions, ReliefError, StillDetector,
@@ -131,38 +132,6 @@ impl ReliefSet {
             .find(|(l, _)| *l == light)
             .map(|(_, v)| v.as_slice())
     }
-}
-
-/// A frame's luma as `f32` (0..=255): gray as is, Bayer demosaiced (bilinear) to gray, RGB the
-/// mean of the three, YUV420P its Y plane back to full range.
-pub fn frame_luma(frame: &Frame, demosaicer: &mut Demosaicer) -> Result<Vec<f32>, ImagingError> {
-    let (w, h) = (frame.width, frame.height);
-    let n = w as usize * h as usize;
-    match frame.format {
-        PixelFormat::Gray8 => Ok(frame.data[..n.min(frame.data.len())]
-            .iter()
-            .map(|&v| v as f32)
-            .collect()),
-        PixelFormat::Bayer8(p) => {
-            let mut g = vec![0u8; n];
-            demosaicer.demosaic_gray(&frame.data, w, h, p, &mut g)?;
-            Ok(g.into_iter().map(|v| v as f32).collect())
-        }
-        PixelFormat::Rgb8 => Ok(frame
-            .data
-            .chunks_exact(3)
-            .map(|c| (c[0] as f32 + c[1] as f32 + c[2] as f32) / 3.0)
-            .collect()),
-        PixelFormat::Yuv420p => Ok(frame.data[..n.min(frame.data.len())]
-            .iter()
-            .map(|&y| ((y as f32 - 16.0) * 255.0 / 219.0).max(0.0))
-            .collect()),
-    }
-}
-
-/// A demosaicer for [`frame_luma`].
-pub fn luma_demosaicer() -> Demosaicer {
-    Demosaicer::new(DemosaicMethod::Bilinear)
 }
 
 fn grab(
@@ -567,7 +536,7 @@ impl MockReliefRig {
 pub const WHITE_ALBEDO: f32 = 0.9;
 
 /// Flat fields of each light from `frames` frames of the white target per light (the scanner at
-/// rest on it), light positions fitted from them ([`crate::relief::fit_point_source`], divided
+/// rest on it), light positions fitted from them ([`crate::relief::fit_light_sources`], divided
 /// by the lights' mean field so that what all share, the vignetting, drops out) or, with
 /// `nominal`, taken from the light head's drawing.
 pub fn calibrate_lights(
@@ -604,30 +573,24 @@ pub fn calibrate_lights(
         .first()
         .map(|f| (f.1.width, f.1.height))
         .unwrap_or((0, 0));
-    let mut common = vec![0.0f32; w * h];
-    let square: Vec<&FlatField> = flats
-        .iter()
-        .filter(|(s, _)| *s != Segment::Ring)
-        .map(|(_, f)| f)
-        .collect();
-    for f in &square {
-        for (c, &v) in common.iter_mut().zip(&f.white) {
-            *c += v / square.len() as f32;
+    let sources: Vec<[f64; 3]> = match nominal {
+        Some(n) => flats.iter().map(|(s, _)| n[s.index()]).collect(),
+        None => {
+            let drawing = crate::relief::drawn_lights(w as u32, h as u32);
+            let whites: Vec<&[f32]> = flats.iter().map(|(_, f)| f.white.as_slice()).collect();
+            let drawn: Vec<_> = flats.iter().map(|(s, _)| drawing[s.index()]).collect();
+            let square: Vec<bool> = flats.iter().map(|(s, _)| *s != Segment::Ring).collect();
+            crate::relief::fit_light_sources(&whites, &drawn, &square, w, h)?
         }
-    }
-    let drawing = crate::sim::relief::segment_sources(w as u32, h as u32);
-    let mut out = Vec::new();
-    for (seg, flat) in flats {
-        let start = drawing[seg.index()];
-        let source = match nominal {
-            Some(n) => n[seg.index()],
-            None => crate::relief::fit_point_source(&flat.white, Some(&common), w, h, start)?,
-        };
-        out.push(LightCalibration {
-            segment: seg,
+    };
+    let out = flats
+        .into_iter()
+        .zip(sources)
+        .map(|((segment, flat), source)| LightCalibration {
+            segment,
             flat,
             source,
-        });
-    }
+        })
+        .collect();
     Ok(out)
 }

@@ -38,6 +38,8 @@ pub struct CalibrationData {
     /// Snapshots turned down while taking the flat field.
     pub flat_rejections: Vec<String>,
     pub dark: Option<Frame>,
+    /// Step 8: each light alone, its flat field and position (empty when skipped).
+    pub directional: Vec<super::DirectionalLight>,
     /// Readings of the last measured frame of each step.
     pub readings: Vec<(Step, FrameReading)>,
     pub saved: Option<PathBuf>,

@@ -17,7 +17,9 @@
 //! 6. [`Step::RecheckWhiteBalance`]: the balance (and saturation) measured again and fixed if off;
 //! 7. [`Step::FlatField`]: N white snapshots at different positions, screened and combined
 //!    ([`super::flatfield`]), optionally after a dark frame with the lights off;
-//! 8. [`Step::Save`]: the calibration profile written ([`super::profile`]).
+//! 8. [`Step::Directional`]: each light of the set alone on the white target, its flat field and
+//!    its fitted position (issue 17; skippable with [`Workflow::skip`]);
+//! 9. [`Step::Save`]: the calibration profile written ([`super::profile`]).
 //!
 //! Before step 1 the wizard prompts for the thesis' manual set-up ([`ManualStep`]: open the
 //! aperture, focus on texture, turn the polariser to its dimmest), each confirmed or skipped by
@@ -29,12 +31,13 @@
 //!
 //! One module a step: `setup` for the manual steps before them, then `reset` (1),
 //! `illumination` (2), `gain` (3), `white_balance` (4), `exposure` (5), `recheck` (6),
-//! `flat_field` (7), `save` (8), and `adjust` for the adjustment by hand of any step. This module
+//! `flat_field` (7), `directional` (8), `save` (9), and `adjust` for the adjustment by hand of any step. This module
 //! holds the sequence and the machine that drives them; `options` the run's settings and `data`
 //! what the steps found.
 
 mod adjust;
 mod data;
+mod directional;
 mod exposure;
 mod flat_field;
 mod gain;
@@ -55,6 +58,7 @@ use super::measure::{read_frame, FrameReading};
 use super::CalibrationError;
 
 pub use data::CalibrationData;
+pub use directional::DirectionalLight;
 pub use exposure::{blur_delta_px, max_exposure_s, ExposureBound};
 pub use flat_field::block_flatness;
 pub use illumination::LinearityPoint;
@@ -63,6 +67,7 @@ pub use setup::{ManualRecord, ManualStep};
 pub use white_balance::fold_white_balance;
 
 use adjust::AdjustTask;
+use directional::DirectionalTask;
 use exposure::ExposureTask;
 use flat_field::FlatTask;
 use gain::GainTask;
@@ -82,11 +87,12 @@ pub enum Step {
     Exposure,
     RecheckWhiteBalance,
     FlatField,
+    Directional,
     Save,
 }
 
 impl Step {
-    pub const ALL: [Step; 8] = [
+    pub const ALL: [Step; 9] = [
         Step::Reset,
         Step::Illumination,
         Step::Gain,
@@ -94,6 +100,7 @@ impl Step {
         Step::Exposure,
         Step::RecheckWhiteBalance,
         Step::FlatField,
+        Step::Directional,
         Step::Save,
     ];
 
@@ -110,6 +117,7 @@ impl Step {
             Step::Exposure => "exposure bound (Eq. 22)",
             Step::RecheckWhiteBalance => "white balance recheck",
             Step::FlatField => "flat field",
+            Step::Directional => "directional light (flat field and position per light)",
             Step::Save => "save profile",
         }
     }
@@ -127,6 +135,12 @@ impl Step {
 
     fn next(self) -> Option<Step> {
         Step::ALL.get(self as usize + 1).copied()
+    }
+
+    /// Whether [`Workflow::skip`] may leave this measured step out (the profile is complete
+    /// without it).
+    pub fn skippable(self) -> bool {
+        matches!(self, Step::Directional)
     }
 
     /// Whether [`Workflow::adjust`] has something to turn in this step.
@@ -220,6 +234,9 @@ pub struct Workflow {
     last: Option<FrameReading>,
     /// An adjustment by hand waiting to be made on the next poll.
     pending_adjust: Option<i32>,
+    /// A skip of a skippable step waiting to be made on the next poll (the lights are put back
+    /// there), with its reason.
+    pending_skip: Option<String>,
     /// A hint for the operator while measuring (the flat field's last rejection).
     pub hint: Option<String>,
 }
@@ -289,6 +306,7 @@ impl Workflow {
             frames_in_step: 0,
             last: None,
             pending_adjust: None,
+            pending_skip: None,
             hint: None,
         }
     }
@@ -329,10 +347,17 @@ impl Workflow {
         }
     }
 
-    /// Skips the current manual step; `reason` goes into its note ("non-interactive run").
+    /// Skips the current manual step, or a [`Step::skippable`] measured step (measuring, in
+    /// review or failed: the next poll puts the lights back and records the skip as the step's
+    /// outcome); `reason` goes into its note ("non-interactive run").
     pub fn skip(&mut self, reason: &str) {
-        if let Phase::Manual(m) = self.phase {
-            self.end_manual(ManualRecord::skipped(m, reason));
+        match self.phase {
+            Phase::Manual(m) => self.end_manual(ManualRecord::skipped(m, reason)),
+            Phase::Measuring | Phase::Review | Phase::Failed(_) if self.step.skippable() => {
+                self.pending_skip = Some(reason.to_string());
+                self.phase = Phase::Measuring;
+            }
+            _ => {}
         }
     }
 
@@ -412,6 +437,23 @@ impl Workflow {
             data: &mut self.data,
             options: &self.options,
         };
+        if let Some(reason) = self.pending_skip.take() {
+            if let Some(task) = self.task.as_mut() {
+                task.abort(&mut ctx)?;
+            }
+            ctx.data.directional.clear();
+            self.task = None;
+            self.waiting = None;
+            self.hint = None;
+            tracing::info!(step = %self.step, "skipped: {reason}");
+            self.outcomes.push(StepOutcome {
+                step: self.step,
+                lines: vec![format!("skipped: {reason}")],
+                manual: true,
+            });
+            self.phase = Phase::Review;
+            return Ok(());
+        }
         let next = match self.task.as_mut() {
             None => {
                 let mut task = match self.pending_adjust.take() {
@@ -479,7 +521,7 @@ impl Workflow {
         Ok(())
     }
 
-    /// Accepts the step's result and moves on (after step 8: done).
+    /// Accepts the step's result and moves on (after step 9: done).
     pub fn accept(&mut self) {
         if self.phase != Phase::Review {
             return;
@@ -563,6 +605,7 @@ enum Task {
     Exposure(ExposureTask),
     Recheck(RecheckTask),
     Flat(FlatTask),
+    Directional(DirectionalTask),
     Save,
     Adjust(AdjustTask),
 }
@@ -577,6 +620,7 @@ impl Task {
             Step::Exposure => Task::Exposure(ExposureTask::default()),
             Step::RecheckWhiteBalance => Task::Recheck(RecheckTask::default()),
             Step::FlatField => Task::Flat(FlatTask::default()),
+            Step::Directional => Task::Directional(DirectionalTask::default()),
             Step::Save => Task::Save,
         }
     }
@@ -593,6 +637,7 @@ impl Task {
             Task::Exposure(t) => t.start(ctx),
             Task::Recheck(_) => Ok(ctx.settle()),
             Task::Flat(t) => t.start(ctx),
+            Task::Directional(t) => t.start(ctx),
             Task::Save => save(ctx),
             Task::Adjust(t) => t.start(ctx),
         }
@@ -616,6 +661,7 @@ impl Task {
             Task::Exposure(t) => t.on_frame(ctx, frame, r),
             Task::Recheck(t) => t.on_frame(ctx, r),
             Task::Flat(t) => t.on_frame(ctx, frame),
+            Task::Directional(t) => t.on_frame(ctx, frame),
             Task::Save => Ok(Next::Done(Vec::new())),
             Task::Adjust(t) => t.on_frame(ctx, r),
         }
@@ -624,7 +670,16 @@ impl Task {
     fn hint(&self) -> Option<String> {
         match self {
             Task::Flat(t) => t.hint.clone(),
+            Task::Directional(t) => t.hint.clone(),
             _ => None,
+        }
+    }
+
+    /// Leaves the task part way (a skip): puts back what it changed.
+    fn abort(&mut self, ctx: &mut Ctx) -> Result<(), CalibrationError> {
+        match self {
+            Task::Directional(t) => t.abort(ctx),
+            _ => Ok(()),
         }
     }
 }

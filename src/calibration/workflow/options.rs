@@ -1,5 +1,6 @@
 //! The settings of one calibration run: snapshots, hand speed and scale (Eq. 22), the gain
-//! step's target, the light segments searched, settling, timeouts and where the profile goes.
+//! step's target, the light segments searched, the directional step, settling, timeouts and
+//! where the profile goes.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -34,11 +35,21 @@ pub struct WorkflowOptions {
     /// Take a dark frame (lights off) before the snapshots.
     pub dark_frame: bool,
     pub flat: FlatFieldOptions,
+    /// Step 8: calibrate each light alone (off: the step records itself skipped).
+    pub directional: bool,
+    /// Step 8 also takes the ring on its own.
+    pub directional_ring: bool,
+    /// Step 8's level of a light alone; `None`: the level step 2 (or 5) found.
+    pub directional_level: Option<u8>,
+    /// Step 8's white frames averaged per light.
+    pub directional_frames: usize,
+    /// Reflectance of the white target (step 8's fields are divided by it).
+    pub white_reflectance: f64,
     /// How long one poll waits for a frame.
     pub frame_timeout: Duration,
     /// Frames one step may take before it gives up.
     pub max_frames_per_step: u32,
-    /// Where step 8 writes the profile: a folder or a `.toml` path; `None`: a new folder under
+    /// Where step 9 writes the profile: a folder or a `.toml` path; `None`: a new folder under
     /// [`crate::calibration::profile::default_dir`].
     pub output: Option<PathBuf>,
 }
@@ -58,6 +69,11 @@ impl Default for WorkflowOptions {
             wb_tolerance: 0.003,
             dark_frame: false,
             flat: FlatFieldOptions::default(),
+            directional: true,
+            directional_ring: false,
+            directional_level: None,
+            directional_frames: 4,
+            white_reflectance: 0.9,
             frame_timeout: Duration::from_millis(200),
             max_frames_per_step: 2000,
             output: None,

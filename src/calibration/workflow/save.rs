@@ -1,4 +1,4 @@
-//! Step 8, save: the calibration profile written ([`crate::calibration::profile`]), to the
+//! Step 9, save: the calibration profile written ([`crate::calibration::profile`]), to the
 //! run's output or a new folder in the user's profile directory.
 
 use crate::calibration::profile::{default_dir, CalibrationProfile};
@@ -6,7 +6,7 @@ use crate::calibration::CalibrationError;
 
 use super::{Ctx, Next};
 
-/// Step 8.
+/// Step 9.
 pub(super) fn save(ctx: &mut Ctx) -> Result<Next, CalibrationError> {
     let profile = CalibrationProfile::from_calibration(ctx.data, ctx.cam, ctx.light)?;
     let path = match &ctx.options.output {

@@ -343,7 +343,10 @@ impl Overlay for CalibrationOverlay {
                 }
                 _ => {}
             },
-            KeyCode::Char('s') if matches!(phase, Phase::Manual(_)) => {
+            KeyCode::Char('s')
+                if matches!(phase, Phase::Manual(_))
+                    || lock(&self.measure).workflow.step().skippable() =>
+            {
                 lock(&self.measure).workflow.skip("skipped in the wizard")
             }
             KeyCode::Char('r') => lock(&self.measure).workflow.redo(),
@@ -400,6 +403,8 @@ impl Component for CalibrationOverlay {
             })
             .title_bottom(if wf.manual_step().is_some() {
                 " Enter done · s skip · Esc leave "
+            } else if step.skippable() {
+                " Enter accept · r redo · s skip · Esc leave "
             } else {
                 " Enter accept · r redo · +/- adjust by hand · Esc leave "
             });
