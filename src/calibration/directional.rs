@@ -83,6 +83,8 @@ pub fn save(
     lights: &[DirectionalLight],
 ) -> Result<toml::Value, CalibrationError> {
     let dir = toml_path.parent().unwrap_or(Path::new("."));
+    // The profile's folder is made by the profile's own save, which comes after the images.
+    std::fs::create_dir_all(dir).map_err(|e| error(dir, e.to_string()))?;
     let mut entries = Vec::new();
     for l in lights {
         let name = image_name(toml_path, l.segment);

@@ -1,6 +1,8 @@
 //! `brushcam relief`: a relief map of the sheet under the head, on the simulated scanner: the
 //! white target first (flat fields per light), then the sheet; stop and go (a set at rest) or a
 //! strobed run (per-direction mosaics). Writes 16-bit PNGs with px/mm into the output folder.
+//! With `--profile`, a calibration whose directional step ran supplies the flat fields and light
+//! positions (and the shutter and gain they hold for) and no white frames are taken.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -8,8 +10,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use brushcam::device::camera::Camera;
 use brushcam::scanner::relief::{
-    calibrate_lights, capture_at_rest, capture_strobed, export_maps, solve_set, strobed_mosaics,
-    CaptureOptions, MockReliefRig, ReliefSet, SetLight,
+    calibrate_lights, capture_at_rest, capture_strobed, export_maps, profile_capture, solve_set,
+    strobed_mosaics, CaptureOptions, MockReliefRig, ReliefSet, SetLight,
 };
 
 #[derive(clap::Args)]
@@ -30,6 +32,10 @@ pub struct ReliefArgs {
     /// White-target frames per light for the flat fields (1 to 64).
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=64))]
     white_frames: u32,
+    /// A calibration profile (its folder or TOML file): its per-light flat fields and light
+    /// positions are used when its directional step ran, instead of white frames taken now.
+    #[arg(long, value_name = "PATH")]
+    profile: Option<PathBuf>,
     /// Replace maps already in the output folder.
     #[arg(long)]
     force: bool,
@@ -66,20 +72,49 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     let mut rig = MockReliefRig::new(1600, 1200, args.seed)?;
     let mut cam = rig.control.camera();
     cam.start()?;
-    let opts = CaptureOptions {
+    let mut opts = CaptureOptions {
         ring: args.ring,
         ..CaptureOptions::default()
     };
-    rig.show(true);
-    let nominal = brushcam::sim::relief::segment_sources(1024, 768);
-    let cal = calibrate_lights(
-        &mut cam,
-        &mut rig.light,
-        &opts,
-        args.white_frames as usize,
-        Some(nominal),
-    )?;
-    rig.show(false);
+    let stored = match &args.profile {
+        None => None,
+        Some(p) => {
+            let profile = brushcam::calibration::CalibrationProfile::load(p)
+                .with_context(|| format!("loading the calibration profile {}", p.display()))?;
+            let stored = profile_capture(&profile, &mut cam, &opts)?;
+            match &stored {
+                Some((lights, _)) => println!(
+                    "relief: using the profile's flat fields and positions of {} lights ({}); no white frames taken",
+                    lights.len(),
+                    p.display()
+                ),
+                None => println!(
+                    "relief: the profile {} has no directional calibration; taking white frames",
+                    p.display()
+                ),
+            }
+            stored
+        }
+    };
+    let cal = match stored {
+        Some((lights, o)) => {
+            opts = o;
+            lights
+        }
+        None => {
+            rig.show(true);
+            let nominal = brushcam::sim::relief::segment_sources(1024, 768);
+            let cal = calibrate_lights(
+                &mut cam,
+                &mut rig.light,
+                &opts,
+                args.white_frames as usize,
+                Some(nominal),
+            )?;
+            rig.show(false);
+            cal
+        }
+    };
     let set = match args.strobed {
         None => capture_at_rest(&mut cam, &mut rig.light, &opts)?,
         Some(n) => {

@@ -225,6 +225,60 @@ pub struct LightCalibration {
     pub source: [f64; 3],
 }
 
+impl LightCalibration {
+    /// The lights a calibration profile's directional step stored (empty: it has none).
+    pub fn from_profile(profile: &crate::calibration::CalibrationProfile) -> Vec<LightCalibration> {
+        profile
+            .directional
+            .iter()
+            .map(|l| LightCalibration {
+                segment: l.segment,
+                flat: l.flat.clone(),
+                source: l.source,
+            })
+            .collect()
+    }
+}
+
+/// A relief capture calibrated by a profile's directional step: its lights, and the options the
+/// sets must be taken with for its flat fields to hold (each light alone at the stored level,
+/// the ring if it was calibrated). The camera's features are put back as the profile recorded
+/// them; `None` when the profile has no such step.
+pub fn profile_capture(
+    profile: &crate::calibration::CalibrationProfile,
+    camera: &mut dyn Camera,
+    base: &CaptureOptions,
+) -> Result<Option<(Vec<LightCalibration>, CaptureOptions)>, ReliefCaptureError> {
+    use crate::device::camera::{Feature, FeatureMode};
+    let lights = LightCalibration::from_profile(profile);
+    let Some(first) = profile.directional.first() else {
+        return Ok(None);
+    };
+    // Every feature the profile recorded as settable, by its raw value, as the profile's own
+    // apply does: the fields scale with shutter and gain, and white balance weighs the channels
+    // the luma mixes. What a camera refuses is logged, not fatal (a mode it lacks).
+    for (name, v) in &profile.settings {
+        let (Some(f), Some(raw)) = (Feature::from_name(name), v.raw) else {
+            continue;
+        };
+        if !v.settable {
+            continue;
+        }
+        if let Err(e) = camera
+            .set_feature_mode(f, FeatureMode::Manual)
+            .and_then(|_| camera.set_raw(f, raw))
+        {
+            tracing::warn!("{name}: not put back as calibrated: {e}");
+        }
+    }
+    let options = CaptureOptions {
+        level: first.level,
+        ring: lights.iter().any(|l| l.segment == Segment::Ring),
+        ..base.clone()
+    };
+    Ok(Some((lights, options)))
+}
+
 /// The relief of one set: albedo (relative to the white target), normals, heights (pixels).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReliefMaps {
