@@ -37,7 +37,7 @@ fn headless_calibration_of_the_simulated_scanner() {
     // Every step's heading on a line of its own, in order, each followed by its result lines
     // (indented). The titles are written out here, not taken from `Step`, so that a renamed or
     // renumbered step shows.
-    const STEPS: [&str; 8] = [
+    const STEPS: [&str; 9] = [
         "1. neutral camera",
         "2. illumination (last linear level)",
         "3. gain",
@@ -45,7 +45,8 @@ fn headless_calibration_of_the_simulated_scanner() {
         "5. exposure bound (Eq. 22)",
         "6. white balance recheck",
         "7. flat field",
-        "8. save profile",
+        "8. directional light",
+        "9. save profile",
     ];
     let lines: Vec<&str> = stdout.lines().collect();
     // First the thesis' manual set-up: with no terminal, each printed with its instruction and

@@ -67,7 +67,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             // A step's measurement is on screen: note it and accept.
             let title = Step::ALL
                 .iter()
-                .find(|s| text.contains(&format!("step {} of 8", s.number())))
+                .find(|s| text.contains(&format!("step {} of {}", s.number(), Step::ALL.len())))
                 .copied()
                 .unwrap();
             seen_steps.push(title);
@@ -192,7 +192,7 @@ fn the_wizard_prompts_for_the_manual_setup_before_the_measured_steps() {
     assert!(text.contains("✓ a. open the aperture"), "{text}");
     assert!(text.contains("– b. focus on texture"), "{text}");
     assert!(text.contains("✓ c. polariser to its dimmest"), "{text}");
-    assert!(text.contains("step 1 of 8: neutral camera"), "{text}");
+    assert!(text.contains("step 1 of 9: neutral camera"), "{text}");
     // Then the measured steps run as before: step 1 comes to its review.
     let mut ticks = 0;
     while !screen_text(&mut app).contains("result (Enter accept") {

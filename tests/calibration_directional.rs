@@ -239,8 +239,16 @@ fn the_directional_step_fits_the_lights_and_its_profile_makes_as_good_a_relief()
          error: profile {e_profile:.3} deg, white frames at capture (fitted) {e_now:.3} deg, \
          (drawn positions) {e_nominal:.3} deg; light level {searched}"
     );
-    assert!(fit_err < 90.0, "{fit_err}");
-    assert!(e_profile <= e_now + 90.0, "{e_profile} vs {e_now}");
+    // Measured: 2.69 deg (2.84 from the capture-time frames); the LED-line model of the fit
+    // (the point model was 6.95 deg off at the centre alone).
+    assert!(fit_err < 3.5 && fit_now < 3.5, "{fit_err} {fit_now}");
+    // Measured: profile 1.794 deg; capture-time white frames with fitted positions 1.770, with
+    // the drawn positions (what `brushcam relief` uses without a profile) 1.800. The profile's
+    // fields were taken on the calibration's white paper (its texture is common to every light,
+    // so it leaves the normals alone).
+    assert!(e_profile < 2.2, "{e_profile}");
+    assert!(e_profile <= e_nominal + 0.02, "{e_profile} vs {e_nominal}");
+    assert!(e_profile <= e_now + 0.05, "{e_profile} vs {e_now}");
 }
 
 /// What the `[directional]` table of the profile at `path` says is bounded: each spoiling of it

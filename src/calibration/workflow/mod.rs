@@ -117,7 +117,7 @@ impl Step {
             Step::Exposure => "exposure bound (Eq. 22)",
             Step::RecheckWhiteBalance => "white balance recheck",
             Step::FlatField => "flat field",
-            Step::Directional => "directional light (flat field and position per light)",
+            Step::Directional => "directional light",
             Step::Save => "save profile",
         }
     }
