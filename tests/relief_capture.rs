@@ -116,9 +116,9 @@ fn stop_and_go_set_after_rest_recovers_the_sheet() {
         set.frames_used > set.frames_in_set + 12,
         "the wait for rest is counted"
     );
-    // Measured: 6.95 deg. The point-source fit ignores the LEDs' line extent and spread, so
-    // the calibration above uses the light head's drawing; the bound keeps the fit honest.
-    assert!(fit_err < 10.0, "fitted light direction error {fit_err}");
+    // Measured: 2.09 deg with each light fitted as its line of LEDs (a point-source fit, which
+    // ignores the line's extent, was 6.95 deg off); the LEDs' unequal brightness remains.
+    assert!(fit_err < 3.0, "fitted light direction error {fit_err}");
 }
 
 #[test]

@@ -1,5 +1,5 @@
 //! `brushcam relief --mock` writes the relief maps, 16-bit with px/mm, and says how many frames
-//! the set took.
+//! the set took; with `--profile` it uses a calibration's per-light fields and says so.
 
 use std::process::Command;
 
@@ -69,6 +69,61 @@ fn maps_are_not_replaced_without_force_and_counts_are_bounded() {
         assert!(
             err.contains(flag) && err.contains(value),
             "{flag} {value}: {err}"
+        );
+    }
+}
+
+/// A headless calibration of the simulated FO323C, then a relief from its profile: no white
+/// frames are taken (the set alone: 1 settling + 3 still frames + 10), the maps are written.
+#[test]
+fn relief_from_a_calibration_profile_uses_its_light_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let profile = dir.path().join("fo323c");
+    let cal = Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "calibrate",
+            "--mock",
+            "--snapshots",
+            "4",
+            "--no-activate",
+            "--output",
+        ])
+        .arg(&profile)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&cal.stdout);
+    assert!(
+        cal.status.success(),
+        "{text} {}",
+        String::from_utf8_lossy(&cal.stderr)
+    );
+    assert!(text.contains("8. directional light"), "{text}");
+    assert!(profile.join("light-west.png").is_file());
+    let maps = dir.path().join("maps");
+    let out = Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .args(["relief", "--mock", "--profile"])
+        .arg(&profile)
+        .arg("--output")
+        .arg(&maps)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout} {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("using the profile's flat fields and positions of 4 lights"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("frames (10 in the set)"), "{stdout}");
+    for f in ["albedo.png", "height.png", "normals.png", "shaded.png"] {
+        let dec = png::Decoder::new(std::fs::File::open(maps.join(f)).unwrap());
+        assert_eq!(
+            dec.read_info().unwrap().info().bit_depth,
+            png::BitDepth::Sixteen
         );
     }
 }

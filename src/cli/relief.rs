@@ -81,6 +81,18 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
         Some(p) => {
             let profile = brushcam::calibration::CalibrationProfile::load(p)
                 .with_context(|| format!("loading the calibration profile {}", p.display()))?;
+            // The stored fields are per frame pixel: a profile of another camera mode is refused
+            // before anything is changed on the camera.
+            if let Some(l) = profile.directional.first() {
+                if (l.flat.width, l.flat.height) != (1024, 768) {
+                    anyhow::bail!(
+                        "the profile {} holds {}x{} light fields; the camera takes 1024x768 frames",
+                        p.display(),
+                        l.flat.width,
+                        l.flat.height
+                    );
+                }
+            }
             let stored = profile_capture(&profile, &mut cam, &opts)?;
             match &stored {
                 Some((lights, _)) => println!(
