@@ -154,8 +154,13 @@ pub fn fit_line_source(
         })
         .collect();
     // Log model: ln E = ln I + ln(sum z / d^3); ln I is the mean residual (solved in closed form).
+    // The search stays where a light head can be: within 4 frame sizes of the frame's centre
+    // and above the sheet. A field that no position explains (the same under every light)
+    // would otherwise walk the source off towards infinity.
+    let reach = 4.0 * width.max(height) as f64;
+    let (cx, cy) = (width as f64 / 2.0, height as f64 / 2.0);
     let cost = |s: [f64; 3]| -> f64 {
-        if s[2] <= 1.0 {
+        if s[2] <= 1.0 || s[2] > reach || (s[0] - cx).abs() > reach || (s[1] - cy).abs() > reach {
             return f64::INFINITY;
         }
         let pred: Vec<f64> = samples

@@ -141,6 +141,22 @@ impl DirectionalTask {
     fn finish(&mut self, ctx: &mut Ctx, width: u32, height: u32) -> Result<Next, CalibrationError> {
         self.hint = Some("fitting the lights' positions".into());
         let (w, h) = (width as usize, height as usize);
+        // Lights that light the target alike (a camera whose head has no sides, or a
+        // simulator without them) have no direction to fit: nothing is stored, and captures
+        // take their own white frames.
+        let contrast = self
+            .flats
+            .iter()
+            .map(|(s, f)| side_contrast(*s, f))
+            .fold(0.0f64, f64::max);
+        if contrast < MIN_SIDE_CONTRAST {
+            self.flats.clear();
+            self.hint = None;
+            return Ok(Next::Done(vec![format!(
+                "the lights alone light the target alike (strongest side contrast {:.1} %): no directional calibration stored",
+                100.0 * contrast
+            )]));
+        }
         let drawing = drawn_lights(width, height);
         let whites: Vec<&[f32]> = self.flats.iter().map(|(_, f)| f.white.as_slice()).collect();
         let drawn: Vec<_> = self.flats.iter().map(|(s, _)| drawing[s.index()]).collect();
@@ -182,6 +198,39 @@ impl DirectionalTask {
         self.hint = None;
         Ok(Next::Done(lines))
     }
+}
+
+/// A side light's field is brighter on its side: below this (the far half over the near half,
+/// less one) the lights are not told apart. The simulated FO323C's are over 20 %.
+const MIN_SIDE_CONTRAST: f64 = 0.05;
+
+/// How much brighter `segment`'s field is in the half of the frame towards it than in the other
+/// half, less one (0 for the ring, which has no side).
+fn side_contrast(segment: Segment, f: &FlatField) -> f64 {
+    let (w, h) = (f.width, f.height);
+    let mut near = (0.0f64, 0usize);
+    let mut far = (0.0f64, 0usize);
+    for y in 0..h {
+        for x in 0..w {
+            let toward = match segment {
+                Segment::North => Some(y < h / 2),
+                Segment::South => Some(y >= h - h / 2),
+                Segment::East => Some(x >= w - w / 2),
+                Segment::West => Some(x < w / 2),
+                Segment::Ring => None,
+            };
+            let v = f.white[y * w + x] as f64;
+            match toward {
+                Some(true) => near = (near.0 + v, near.1 + 1),
+                Some(false) => far = (far.0 + v, far.1 + 1),
+                None => return 0.0,
+            }
+        }
+    }
+    if near.1 == 0 || far.1 == 0 || far.0 <= 0.0 {
+        return 0.0;
+    }
+    (near.0 / near.1 as f64) / (far.0 / far.1 as f64) - 1.0
 }
 
 fn relief_error(e: crate::relief::ReliefError) -> CalibrationError {
