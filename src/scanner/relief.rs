@@ -19,7 +19,8 @@ use std::time::Duration;
 
 use crate::device::camera::{Camera, CameraError};
 use crate::device::light::{LightController, LightError, Segment, SegmentLevels};
-use crate::imaging::{DemosaicMethod, Demosaicer, Frame, ImagingError, PixelFormat};
+pub use crate::imaging::luma::{frame_luma, luma_demosaicer};
+use crate::imaging::{Demosaicer, ImagingError};
 use crate::relief::{
     frankot_chellappa, gradients_from_normals, phase_correlate, photometric_stereo, FlatField,
     LightDir, Observation, PsOptions, ReliefError, StillDetector,
@@ -133,38 +134,6 @@ impl ReliefSet {
     }
 }
 
-/// A frame's luma as `f32` (0..=255): gray as is, Bayer demosaiced (bilinear) to gray, RGB the
-/// mean of the three, YUV420P its Y plane back to full range.
-pub fn frame_luma(frame: &Frame, demosaicer: &mut Demosaicer) -> Result<Vec<f32>, ImagingError> {
-    let (w, h) = (frame.width, frame.height);
-    let n = w as usize * h as usize;
-    match frame.format {
-        PixelFormat::Gray8 => Ok(frame.data[..n.min(frame.data.len())]
-            .iter()
-            .map(|&v| v as f32)
-            .collect()),
-        PixelFormat::Bayer8(p) => {
-            let mut g = vec![0u8; n];
-            demosaicer.demosaic_gray(&frame.data, w, h, p, &mut g)?;
-            Ok(g.into_iter().map(|v| v as f32).collect())
-        }
-        PixelFormat::Rgb8 => Ok(frame
-            .data
-            .chunks_exact(3)
-            .map(|c| (c[0] as f32 + c[1] as f32 + c[2] as f32) / 3.0)
-            .collect()),
-        PixelFormat::Yuv420p => Ok(frame.data[..n.min(frame.data.len())]
-            .iter()
-            .map(|&y| ((y as f32 - 16.0) * 255.0 / 219.0).max(0.0))
-            .collect()),
-    }
-}
-
-/// A demosaicer for [`frame_luma`].
-pub fn luma_demosaicer() -> Demosaicer {
-    Demosaicer::new(DemosaicMethod::Bilinear)
-}
-
 fn grab(
     camera: &mut dyn Camera,
     demosaicer: &mut Demosaicer,
@@ -254,6 +223,60 @@ pub struct LightCalibration {
     pub flat: FlatField,
     /// Equivalent point source in frame pixels (z towards the camera).
     pub source: [f64; 3],
+}
+
+impl LightCalibration {
+    /// The lights a calibration profile's directional step stored (empty: it has none).
+    pub fn from_profile(profile: &crate::calibration::CalibrationProfile) -> Vec<LightCalibration> {
+        profile
+            .directional
+            .iter()
+            .map(|l| LightCalibration {
+                segment: l.segment,
+                flat: l.flat.clone(),
+                source: l.source,
+            })
+            .collect()
+    }
+}
+
+/// A relief capture calibrated by a profile's directional step: its lights, and the options the
+/// sets must be taken with for its flat fields to hold (each light alone at the stored level,
+/// the ring if it was calibrated). The camera's features are put back as the profile recorded
+/// them; `None` when the profile has no such step.
+pub fn profile_capture(
+    profile: &crate::calibration::CalibrationProfile,
+    camera: &mut dyn Camera,
+    base: &CaptureOptions,
+) -> Result<Option<(Vec<LightCalibration>, CaptureOptions)>, ReliefCaptureError> {
+    use crate::device::camera::{Feature, FeatureMode};
+    let lights = LightCalibration::from_profile(profile);
+    let Some(first) = profile.directional.first() else {
+        return Ok(None);
+    };
+    // Every feature the profile recorded as settable, by its raw value, as the profile's own
+    // apply does: the fields scale with shutter and gain, and white balance weighs the channels
+    // the luma mixes. What a camera refuses is logged, not fatal (a mode it lacks).
+    for (name, v) in &profile.settings {
+        let (Some(f), Some(raw)) = (Feature::from_name(name), v.raw) else {
+            continue;
+        };
+        if !v.settable {
+            continue;
+        }
+        if let Err(e) = camera
+            .set_feature_mode(f, FeatureMode::Manual)
+            .and_then(|_| camera.set_raw(f, raw))
+        {
+            tracing::warn!("{name}: not put back as calibrated: {e}");
+        }
+    }
+    let options = CaptureOptions {
+        level: first.level,
+        ring: lights.iter().any(|l| l.segment == Segment::Ring),
+        ..base.clone()
+    };
+    Ok(Some((lights, options)))
 }
 
 /// The relief of one set: albedo (relative to the white target), normals, heights (pixels).
@@ -567,7 +590,7 @@ impl MockReliefRig {
 pub const WHITE_ALBEDO: f32 = 0.9;
 
 /// Flat fields of each light from `frames` frames of the white target per light (the scanner at
-/// rest on it), light positions fitted from them ([`crate::relief::fit_point_source`], divided
+/// rest on it), light positions fitted from them ([`crate::relief::fit_light_sources`], divided
 /// by the lights' mean field so that what all share, the vignetting, drops out) or, with
 /// `nominal`, taken from the light head's drawing.
 pub fn calibrate_lights(
@@ -604,30 +627,24 @@ pub fn calibrate_lights(
         .first()
         .map(|f| (f.1.width, f.1.height))
         .unwrap_or((0, 0));
-    let mut common = vec![0.0f32; w * h];
-    let square: Vec<&FlatField> = flats
-        .iter()
-        .filter(|(s, _)| *s != Segment::Ring)
-        .map(|(_, f)| f)
-        .collect();
-    for f in &square {
-        for (c, &v) in common.iter_mut().zip(&f.white) {
-            *c += v / square.len() as f32;
+    let sources: Vec<[f64; 3]> = match nominal {
+        Some(n) => flats.iter().map(|(s, _)| n[s.index()]).collect(),
+        None => {
+            let drawing = crate::relief::drawn_lights(w as u32, h as u32);
+            let whites: Vec<&[f32]> = flats.iter().map(|(_, f)| f.white.as_slice()).collect();
+            let drawn: Vec<_> = flats.iter().map(|(s, _)| drawing[s.index()]).collect();
+            let square: Vec<bool> = flats.iter().map(|(s, _)| *s != Segment::Ring).collect();
+            crate::relief::fit_light_sources(&whites, &drawn, &square, w, h)?
         }
-    }
-    let drawing = crate::sim::relief::segment_sources(w as u32, h as u32);
-    let mut out = Vec::new();
-    for (seg, flat) in flats {
-        let start = drawing[seg.index()];
-        let source = match nominal {
-            Some(n) => n[seg.index()],
-            None => crate::relief::fit_point_source(&flat.white, Some(&common), w, h, start)?,
-        };
-        out.push(LightCalibration {
-            segment: seg,
+    };
+    let out = flats
+        .into_iter()
+        .zip(sources)
+        .map(|((segment, flat), source)| LightCalibration {
+            segment,
             flat,
             source,
-        });
-    }
+        })
+        .collect();
     Ok(out)
 }
