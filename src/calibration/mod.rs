@@ -7,10 +7,12 @@
 //!   [`crate::device::camera::CameraHandle`] or any [`crate::device::camera::Camera`]);
 //! - [`workflow`]: the state machine, one step a screen, each step measuring (one module a
 //!   step), after the thesis' manual set-up (aperture, focus, polariser) the operator confirms;
+//! - [`lens`]: lens and scale calibration from a printed checkerboard (issue 15 point 2);
 //! - [`profile`]: the calibration profile on disk (TOML + 16-bit gain map), list, load, apply.
 
 pub mod device;
 pub mod flatfield;
+pub mod lens;
 pub mod measure;
 pub mod planes;
 pub mod profile;

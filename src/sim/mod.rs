@@ -7,7 +7,8 @@
 //! - [`SensorModel`], [`SensorSettings`], [`LightLevels`]: the sensor chain and the LED levels;
 //! - [`FocusField`]: the lens' focus and the head's tilt (a defocus varying across the frame);
 //! - [`Renderer`]: frames at subpixel poses; [`Scan`]: a whole path;
-//! - [`path`]: the experiments' camera paths.
+//! - [`path`]: the experiments' camera paths;
+//! - [`target`]: the printed checkerboard a lens calibration looks at, and its poses.
 
 pub mod camera;
 pub mod focus;
@@ -17,6 +18,7 @@ pub mod render;
 pub mod scan;
 pub mod sensor;
 pub mod surface;
+pub mod target;
 
 pub use camera::{CameraModel, LensDistortion};
 pub use focus::FocusField;
