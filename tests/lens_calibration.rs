@@ -76,15 +76,23 @@ fn webcam_recovers_the_simulated_lens() {
     let opts = FitOptions {
         focal_px: Some(truth.fx),
         principal: Some((truth.cx, truth.cy)),
+        // The webcam's 22 px squares leave k3 undetermined (0.14 +- 0.08 when fitted, with
+        // 0.6 px of field error at the corners); the simulated lens has none.
+        fit_k3: false,
         ..FitOptions::default()
     };
     let cal = fit(&camera, &frames, &opts);
     report("webcam", &cal, &truth);
     assert_eq!(cal.views.len(), 9, "rejected: {:?}", cal.rejected);
-    assert!(cal.rms_px < 0.1, "rms {}", cal.rms_px);
-    assert!(cal.rms_uncorrected_px > 1.0, "{}", cal.rms_uncorrected_px);
-    assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.01 * camera.px_per_mm);
-    assert!(cal.max_difference(&truth) < 0.5, "{}", cal.max_difference(&truth));
+    // Measured (k3 held): rms 0.044 px (0.39 without the correction), px/mm 5.59989, field
+    // difference 0.132 px, k1 -0.0928 (truth -0.09), p1 0.000760 (0.0008), p2 -0.000601.
+    assert!(cal.rms_px < 0.08, "rms {}", cal.rms_px);
+    assert!(cal.rms_uncorrected_px > 4.0 * cal.rms_px, "{}", cal.rms_uncorrected_px);
+    assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.002 * camera.px_per_mm);
+    assert!(cal.max_difference(&truth) < 0.3, "{}", cal.max_difference(&truth));
+    assert!((cal.lens.k1 - truth.k1).abs() < 0.01, "k1 {}", cal.lens.k1);
+    assert!((cal.lens.p1 - truth.p1).abs() < 1e-4, "p1 {}", cal.lens.p1);
+    assert!((cal.lens.p2 - truth.p2).abs() < 1e-4, "p2 {}", cal.lens.p2);
 }
 
 #[test]
@@ -97,9 +105,17 @@ fn fo323c_recovers_the_simulated_lens_and_scale() {
     let cal = fit(&camera, &frames, &FitOptions::default());
     report("fo323c", &cal, &truth);
     assert_eq!(cal.views.len(), 9, "rejected: {:?}", cal.rejected);
-    assert!(cal.rms_px < 0.1, "rms {}", cal.rms_px);
-    assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.01 * camera.px_per_mm);
-    assert!(cal.max_difference(&truth) < 0.5, "{}", cal.max_difference(&truth));
+    // The defaults (f = width, centre) are the simulated lens' own, so the coefficients
+    // compare directly. Measured: rms 0.103 px (1.26 without the correction; the Bayer
+    // demosaic's noise), px/mm 18.0017, field difference 0.060 px, k1 -0.0927 (truth -0.09),
+    // p1 0.000809 (0.0008), p2 -0.000636 (-0.0006).
+    assert!(cal.rms_px < 0.15, "rms {}", cal.rms_px);
+    assert!(cal.rms_uncorrected_px > 8.0 * cal.rms_px, "{}", cal.rms_uncorrected_px);
+    assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.001 * camera.px_per_mm);
+    assert!(cal.max_difference(&truth) < 0.2, "{}", cal.max_difference(&truth));
+    assert!((cal.lens.k1 - truth.k1).abs() < 0.01, "k1 {}", cal.lens.k1);
+    assert!((cal.lens.p1 - truth.p1).abs() < 1e-4, "p1 {}", cal.lens.p1);
+    assert!((cal.lens.p2 - truth.p2).abs() < 1e-4, "p2 {}", cal.lens.p2);
 }
 
 #[test]

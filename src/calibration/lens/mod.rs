@@ -23,6 +23,7 @@
 
 pub mod corners;
 pub mod fit;
+pub mod printable;
 pub mod store;
 
 pub use corners::{detect_board, DetectOptions};
