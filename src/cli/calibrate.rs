@@ -18,7 +18,12 @@ use brushcam::scanner::calibration::RigCamera;
 use brushcam::scanner::rig::{LockstepOptions, Rig};
 
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct CalibrateArgs {
+    /// `target` (the printable checkerboard) or `lens` (lens and px/mm from it); without one,
+    /// the white-target calibration.
+    #[command(subcommand)]
+    what: Option<super::calibrate_lens::CalibrateWhat>,
     /// Calibrate the simulated scanner (FO323C, or `webcam`) on a simulated paper stack.
     #[arg(long, num_args = 0..=1, default_missing_value = "fo323c", conflicts_with = "config")]
     mock: Option<String>,
@@ -64,6 +69,9 @@ pub struct CalibrateArgs {
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    if let Some(what) = args.what {
+        return super::calibrate_lens::run(what);
+    }
     super::init_stderr_logging("warn");
     if args.list {
         let dir = match &args.output {

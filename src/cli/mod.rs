@@ -1,6 +1,7 @@
 //! Subcommands of the binary: argument parsing and the `anyhow` edge over the library.
 
 pub mod calibrate;
+pub mod calibrate_lens;
 pub mod camera;
 pub mod console;
 pub mod light;

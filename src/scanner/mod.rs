@@ -8,6 +8,7 @@
 //! - [`journal`]: the crash-safe session sink of that thread;
 //! - [`calibration`]: the calibration's view of the rig (feature control and frame source);
 //! - [`lend`]: lending the devices to a worker thread for one job (the console never waits);
+//! - [`lens`]: frames of the lens calibration target (the simulated checkerboard on the mock);
 //! - [`relief`]: the directional-light capture (stop and go, strobed) and the relief maps.
 //!
 //! Layering: front-ends -> `scanner` -> `device`, `mosaic`, `imaging`, `session`, `sequence`.
@@ -16,6 +17,7 @@ pub mod batch;
 pub mod calibration;
 pub mod journal;
 pub mod lend;
+pub mod lens;
 pub mod live;
 pub mod relief;
 pub mod rig;

@@ -1,0 +1,84 @@
+//! `brushcam calibrate target` and `brushcam calibrate lens --mock`: the printable target is
+//! written once (refused without --force), and the lens calibrated on the simulated scanner is
+//! stored in a calibration profile that still loads, with the `[lens]` every reader of a profile
+//! applies and its `px_per_mm`.
+
+use std::process::{Command, Output};
+
+use brushcam::calibration::lens::store;
+use brushcam::calibration::CalibrationProfile;
+
+fn brushcam(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+#[test]
+fn target_file_is_written_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("target.svg");
+    let svg_s = svg.to_str().unwrap();
+    let stdout = ok(&brushcam(&["calibrate", "target", "--output", svg_s]));
+    assert!(stdout.contains("8 x 6 = 48 inner corners"), "{stdout}");
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.contains("width=\"56mm\" height=\"54mm\""), "{text}");
+    let again = brushcam(&["calibrate", "target", "--output", svg_s]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    ok(&brushcam(&["calibrate", "target", "--output", svg_s, "--force", "--square-mm", "5"]));
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("width=\"65mm\""));
+}
+
+#[test]
+fn lens_on_the_simulated_scanner_goes_into_the_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let prof = dir.path().join("webcam");
+    let prof_s = prof.to_str().unwrap();
+    ok(&brushcam(&[
+        "calibrate", "--mock", "webcam", "--snapshots", "4", "--no-activate", "--skip-manual",
+        "--output", prof_s,
+    ]));
+    let before = CalibrationProfile::load(&prof).unwrap();
+    let lens_file = dir.path().join("lens.toml");
+    let stdout = ok(&brushcam(&[
+        "calibrate", "lens", "--mock", "webcam", "--views", "9", "--no-k3", "--profile", prof_s,
+        "--output", lens_file.to_str().unwrap(),
+    ]));
+    println!("{stdout}");
+    assert!(stdout.contains("reprojection RMS"), "{stdout}");
+    assert!(stdout.contains("stored [lens] and px_per_mm"), "{stdout}");
+    // The profile still loads, unchanged but for the lens tables.
+    let after = CalibrationProfile::load(&prof).unwrap();
+    assert_eq!(after.camera, before.camera);
+    assert_eq!(after.flat_field(), before.flat_field());
+    let (lens, scale) = store::from_tables(&after.flat.metadata, "profile").unwrap();
+    let lens = lens.expect("a [lens] table");
+    let scale = scale.expect("px_per_mm");
+    // The simulated webcam: 5.6 px/mm, k1 -0.09 at f = 320 (see tests/lens_calibration.rs for
+    // the bounds' measurements).
+    assert!((scale - 5.6).abs() < 0.01, "{scale}");
+    assert!((lens.k1 + 0.09).abs() < 0.01, "{}", lens.k1);
+    let (l2, s2) = store::from_tables(
+        &std::fs::read_to_string(&lens_file).unwrap().parse().unwrap(),
+        "lens.toml",
+    )
+    .unwrap();
+    assert_eq!((l2, s2), (Some(lens), Some(scale)));
+    // No profile and no --output: refused, saying so.
+    let none = brushcam(&["calibrate", "lens", "--mock", "webcam", "--profile", "/nonexistent/p.toml"]);
+    assert!(!none.status.success());
+    assert!(String::from_utf8_lossy(&none.stderr).contains("does not exist"));
+}
