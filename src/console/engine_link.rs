@@ -262,6 +262,12 @@ impl EngineLink {
         self.engine.send(EngineCommand::SetFlatField(flat));
     }
 
+    /// Replaces the engine's lens correction (a calibration profile's `[lens]`, as a remap
+    /// table built once: the frame path only looks it up).
+    pub fn set_lens(&self, map: Option<crate::imaging::UndistortMap>) {
+        self.engine.send(EngineCommand::SetLens(map));
+    }
+
     pub fn frame_size(&self) -> (u32, u32) {
         self.frame_size
     }

@@ -59,15 +59,40 @@ pub fn simulated_target_views(
         }
     })?;
     let px_per_mm = model.px_per_mm;
-    mock.set_renderer(sim_renderer(
+    // The scene is swapped for the target for the views only, and put back after.
+    let previous = mock.replace_renderer(sim_renderer(
         Renderer::new(target.surface.clone(), model, SensorModel::default(), seed),
         fixed_lights(LightLevels::default()),
     ));
+    let home = rig.home;
+    let result = capture(rig, &mock, &target, views);
+    if let Some(r) = previous {
+        mock.set_renderer(r);
+    }
+    mock.set_pose(home);
+    let (frames, width, height) = result?;
+    Ok(TargetViews {
+        width,
+        height,
+        frames,
+        true_lens: Some(lens.into()),
+        true_px_per_mm: Some(px_per_mm),
+    })
+}
+
+type Captured = (Vec<Vec<u8>>, u32, u32);
+
+fn capture(
+    rig: &mut Rig,
+    mock: &crate::device::camera::MockControl,
+    target: &crate::sim::target::TargetSurface,
+    views: usize,
+) -> Result<Captured, ScannerError> {
     let credits = RigCamera::credits_of(rig);
     let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
     let mut frames = Vec::with_capacity(views);
     let (mut width, mut height) = (rig.mode.width, rig.mode.height);
-    for pose in calibration_poses(&target, views) {
+    for pose in calibration_poses(target, views) {
         mock.set_pose(pose);
         // Frames rendered before the move are still queued on a free-running camera: the
         // sequence number after the move is the first at the new pose.
@@ -83,11 +108,5 @@ pub fn simulated_target_views(
         (width, height) = (gray.width, gray.height);
         frames.push(gray.gray.to_vec());
     }
-    Ok(TargetViews {
-        width,
-        height,
-        frames,
-        true_lens: Some(lens.into()),
-        true_px_per_mm: Some(px_per_mm),
-    })
+    Ok((frames, width, height))
 }

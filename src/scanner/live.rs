@@ -43,6 +43,9 @@ pub enum EngineCommand {
     },
     /// Replace the flat-field correction (None: no correction).
     SetFlatField(Option<FlatField>),
+    /// Replace the lens correction (a profile's `[lens]`, its remap table built off this
+    /// thread; None: no correction).
+    SetLens(Option<crate::imaging::UndistortMap>),
     /// Continue onto the same mosaic from `pose` after a reconnect.
     ResumeAt(Pose),
     /// The camera was lost and is back: the next mosaicked frame is registered against the
@@ -294,6 +297,7 @@ impl Worker {
                 self.preview.size = (width.clamp(1, 4096), height.clamp(1, 4096));
             }
             EngineCommand::SetFlatField(ff) => self.step.set_flat_field(ff),
+            EngineCommand::SetLens(map) => self.step.pipeline_mut().set_undistort(map),
             EngineCommand::ResumeAt(pose) => self.step.resume_at(pose),
             EngineCommand::CameraLost => self.step.camera_lost(),
             EngineCommand::Export(reply) => {

@@ -9,6 +9,7 @@
 //! - `calibrate`: the `calibrate white` step on the rig's camera and lights.
 
 mod calibrate;
+mod calibrate_lens;
 pub mod junit;
 pub mod parse;
 pub mod rig;

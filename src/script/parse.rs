@@ -410,6 +410,8 @@ pub enum Command {
         step: Box<Command>,
     },
     Calibrate(CalibrateOptions),
+    /// `calibrate lens [views N] [to FILE]`.
+    CalibrateLens(super::calibrate_lens::LensStep),
     Scan(ScanCommand),
     Move(MoveCommand),
     Fault(Fault),
@@ -748,7 +750,19 @@ fn command(l: &mut Line) -> PResult<Command> {
         }
         "expect" => expectation(l)?,
         "calibrate" => {
-            l.keyword(&["white"])?;
+            if l.keyword(&["white", "lens"])? == "lens" {
+                let mut o = super::calibrate_lens::LensStep::default();
+                while let Some(k) = l.peek() {
+                    let col = l.column();
+                    l.pos += 1;
+                    match k {
+                        "views" => o.views = l.count("a view count", 100)?.max(1) as usize,
+                        "to" => o.output = Some(l.path("a lens .toml file")?),
+                        _ => return Err((col, format!("`{k}`: expected views N or to FILE"))),
+                    }
+                }
+                return Ok(Command::CalibrateLens(o));
+            }
             let mut o = CalibrateOptions::default();
             while let Some(k) = l.peek() {
                 let col = l.column();

@@ -584,6 +584,16 @@ impl Runner {
                 }
             },
             Command::Calibrate(o) => self.calibrate(o),
+            Command::CalibrateLens(o) => {
+                let out = o.output.as_ref().map(|p| self.out_path(p));
+                let seed = self.counters.frames;
+                let rig = self.rig_or_connect()?;
+                let (msg, map) = super::calibrate_lens::run(rig, o, out.as_deref(), seed)?;
+                if let Some(step) = self.step.as_mut() {
+                    step.pipeline_mut().set_undistort(Some(map));
+                }
+                Ok(msg)
+            }
             Command::Scan(s) => self.scan_command(s),
             Command::Move(m) => self.move_command(m),
             Command::Fault(f) => self.fault(f),

@@ -109,3 +109,18 @@ pub fn from_tables(
     let scale = scale_from_tables(tables, origin).map_err(|e| e.to_string())?;
     Ok((lens, scale))
 }
+
+/// The remap table of a profile's `[lens]` for `width` x `height` frames (`None` without a lens
+/// or with `model = "none"`): built once when a profile is applied, so the live frame path only
+/// looks pixels up.
+pub fn undistort_map_for(
+    tables: &toml::Table,
+    width: u32,
+    height: u32,
+    origin: &str,
+) -> Result<Option<crate::imaging::UndistortMap>, String> {
+    let (lens, _) = from_tables(tables, origin)?;
+    lens.map(|l| crate::imaging::UndistortMap::new(&l, width, height))
+        .transpose()
+        .map_err(|e| format!("{origin}: {e}"))
+}

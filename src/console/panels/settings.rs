@@ -124,11 +124,32 @@ pub fn apply_profile(host: &mut OverlayHost<'_>, path: &Path, only_if_fits: bool
             }
             let report = profile.apply(&mut rig.camera, &mut rig.light);
             rig.store.set_profile(Some(path.display().to_string()));
+            // The lens' remap table is built here, on the device worker, not on the UI thread.
+            let lens = crate::calibration::lens::store::undistort_map_for(
+                &profile.flat.metadata,
+                flat.width(),
+                flat.height(),
+                &path.display().to_string(),
+            );
             Box::new(move |app: &mut App| {
                 let gain_map = match (fits, app.engine()) {
                     (true, Some(e)) => {
                         e.set_flat_field(Some(flat));
-                        "gain map"
+                        match lens {
+                            Ok(map) => {
+                                let on = map.is_some();
+                                e.set_lens(map);
+                                if on {
+                                    "gain map and lens"
+                                } else {
+                                    "gain map"
+                                }
+                            }
+                            Err(err) => {
+                                tracing::warn!("lens not applied: {err}");
+                                "gain map (lens not applied: see the log)"
+                            }
+                        }
                     }
                     (true, None) => "no engine for the gain map",
                     (false, _) => "gain map not applied (another camera or video mode)",
