@@ -89,6 +89,30 @@ fn matches_opencv_calibrate_camera() {
         cal.rms_px, l.k1, l.k2, l.p1, l.p2, cal.px_per_mm,
         figure(&figures, "rms_px"), cv.k1, cv.k2, cv.p1, cv.p2, figure(&figures, "px_per_mm")
     );
-    assert_eq!(cal.views.len(), figure(&figures, "views") as usize);
-    let _ = field;
+    assert_eq!(
+        Some(cal.views.len() as i64),
+        figures.get("views").and_then(|v| v.as_integer())
+    );
+    // Against the simulator's truth, each: how close either gets.
+    let mut camera = brushcam::sim::CameraModel::webcam();
+    let truth: LensModel = brushcam::sim::target::calibration_lens(&camera).into();
+    camera.lens = None;
+    let (ours, theirs) = (
+        max_field_difference(&cal.lens, &truth, 320, 240),
+        max_field_difference(&cv, &truth, 320, 240),
+    );
+    println!("against the truth: brushcam {ours:.4} px, opencv {theirs:.4} px");
+    // Measured (OpenCV 4.6.0): the two corrections 0.083 px apart at most over the frame;
+    // brushcam 0.132 px and OpenCV 0.163 px from the truth; px/mm 5.59989 and 5.60047 (0.010 %
+    // apart); k1 -0.0928 and -0.0889, p1 0.000760 and 0.000856, p2 -0.000601 and -0.000632;
+    // RMS 0.044 and 0.095 px (OpenCV fits a 6-dof pose per view, brushcam a shared scale and
+    // an in-plane pose, and the two detectors differ).
+    assert!(field < 0.25, "brushcam and OpenCV corrections {field} px apart");
+    assert!(ours < 0.3, "brushcam {ours} px from the truth");
+    let ppmm_cv = figure(&figures, "px_per_mm");
+    assert!((cal.px_per_mm / ppmm_cv - 1.0).abs() < 5e-4, "px/mm {} vs {ppmm_cv}", cal.px_per_mm);
+    assert!((l.k1 - cv.k1).abs() < 0.01, "k1 {} vs {}", l.k1, cv.k1);
+    assert!((l.p1 - cv.p1).abs() < 2e-4, "p1 {} vs {}", l.p1, cv.p1);
+    assert!((l.p2 - cv.p2).abs() < 2e-4, "p2 {} vs {}", l.p2, cv.p2);
+    assert!(cal.rms_px < 1.5 * figure(&figures, "rms_px"), "rms {}", cal.rms_px);
 }
