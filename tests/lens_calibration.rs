@@ -106,16 +106,32 @@ fn fo323c_recovers_the_simulated_lens_and_scale() {
     report("fo323c", &cal, &truth);
     assert_eq!(cal.views.len(), 9, "rejected: {:?}", cal.rejected);
     // The defaults (f = width, centre) are the simulated lens' own, so the coefficients
-    // compare directly. Measured: rms 0.103 px (1.26 without the correction; the Bayer
-    // demosaic's noise), px/mm 18.0017, field difference 0.060 px, k1 -0.0927 (truth -0.09),
-    // p1 0.000809 (0.0008), p2 -0.000636 (-0.0006).
+    // compare directly. k3 comes out -0.026 +- 0.054, not determined, so it is held at 0.
+    // Measured: rms 0.103 px (1.26 without the correction; the Bayer demosaic's noise), px/mm
+    // 18.0013, field difference 0.327 px (at the frame's corners, beyond the last corner seen),
+    // k1 -0.0917 (truth -0.09), k2 0.0372 (0.03), p1 0.000809 (0.0008), p2 -0.000636 (-0.0006).
+    assert_eq!(cal.lens.k3, 0.0);
     assert!(cal.rms_px < 0.15, "rms {}", cal.rms_px);
     assert!(cal.rms_uncorrected_px > 8.0 * cal.rms_px, "{}", cal.rms_uncorrected_px);
     assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.001 * camera.px_per_mm);
-    assert!(cal.max_difference(&truth) < 0.2, "{}", cal.max_difference(&truth));
-    assert!((cal.lens.k1 - truth.k1).abs() < 0.01, "k1 {}", cal.lens.k1);
+    assert!(cal.max_difference(&truth) < 0.45, "{}", cal.max_difference(&truth));
+    assert!((cal.lens.k1 - truth.k1).abs() < 0.008, "k1 {}", cal.lens.k1);
+    assert!((cal.lens.k2 - truth.k2).abs() < 0.03, "k2 {}", cal.lens.k2);
     assert!((cal.lens.p1 - truth.p1).abs() < 1e-4, "p1 {}", cal.lens.p1);
     assert!((cal.lens.p2 - truth.p2).abs() < 1e-4, "p2 {}", cal.lens.p2);
+    // k3 kept free: k1 -0.0927, k2 0.0469, k3 -0.026, rms 0.103 px, field difference 0.060 px.
+    let free = fit(
+        &camera,
+        &frames,
+        &FitOptions {
+            k3_only_if_significant: false,
+            ..FitOptions::default()
+        },
+    );
+    report("fo323c k3 free", &free, &truth);
+    assert!(free.lens.k3 != 0.0);
+    assert!(free.rms_px <= cal.rms_px + 1e-9, "{} {}", free.rms_px, cal.rms_px);
+    assert!(free.max_difference(&truth) < 0.2, "{}", free.max_difference(&truth));
 }
 
 #[test]

@@ -82,3 +82,34 @@ fn lens_on_the_simulated_scanner_goes_into_the_profile() {
     assert!(!none.status.success());
     assert!(String::from_utf8_lossy(&none.stderr).contains("does not exist"));
 }
+
+#[test]
+fn script_step_calibrates_the_lens_and_writes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let lens_file = dir.path().join("lens.toml");
+    let script = dir.path().join("lens.bscr");
+    std::fs::write(
+        &script,
+        format!(
+            "calibrate lens views 6 to {}\ngrab 1 frames to {}\n",
+            lens_file.display(),
+            dir.path().join("after").display()
+        ),
+    )
+    .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .current_dir(dir.path())
+        .args(["script", "lens.bscr", "--mock"])
+        .output()
+        .unwrap();
+    let stdout = ok(&out);
+    assert!(stdout.contains("lens from 6 views"), "{stdout}");
+    assert!(stdout.contains("lens correction in force"), "{stdout}");
+    let tables: toml::Table = std::fs::read_to_string(&lens_file).unwrap().parse().unwrap();
+    let (lens, scale) = store::from_tables(&tables, "lens.toml").unwrap();
+    println!("{stdout}");
+    // The scripts' simulated camera is the webcam: 5.6 px/mm, k1 -0.09 at f = 320 (k3 fitted
+    // here; bounds measured in tests/lens_calibration.rs: 5.5992 px/mm in this run).
+    assert!((scale.unwrap() - 5.6).abs() < 0.01, "{scale:?}");
+    assert!((lens.unwrap().k1 + 0.09).abs() < 0.015, "{lens:?}");
+}

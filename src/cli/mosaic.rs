@@ -172,7 +172,7 @@ const CLOSING_FRACTION: f64 = 0.1;
 pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
     super::remove_temporaries_on_signal();
     let seq = Sequence::open(&args.input)?;
-    let info = seq.info().clone();
+    let mut info = seq.info().clone();
     // Every output is checked against every input and the other output before any work, and
     // its temporary is opened now: a folder that is missing or not writable fails here, not
     // after the engine run.
@@ -205,6 +205,13 @@ pub fn run(args: MosaicArgs) -> anyhow::Result<ExitCode> {
             profile_lens =
                 LensModel::from_profile_tables(&profile.metadata, &p.display().to_string())?
                     .map(|l| (l, p.display().to_string()));
+            // A lens calibration's px/mm stands in where the recording does not know its scale.
+            if info.px_per_mm.is_none() {
+                info.px_per_mm = brushcam::calibration::lens::store::scale_from_tables(
+                    &profile.metadata,
+                    &p.display().to_string(),
+                )?;
+            }
             if profile.pixel_format != info.pixel_format {
                 bail!(
                     "{}: the flat field is for {} frames, the sequence has {}",

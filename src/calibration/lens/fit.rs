@@ -22,6 +22,10 @@ pub struct FitOptions {
     pub principal: Option<(f64, f64)>,
     /// Fit the third radial term (else it is held at 0).
     pub fit_k3: bool,
+    /// Hold k3 at 0 after all when the fit does not determine it (|k3| under twice its
+    /// standard error): with small squares or few views at the frame's corners a free k3 trades
+    /// off against k2 and bends the correction where no corner was seen.
+    pub k3_only_if_significant: bool,
     /// Fewest usable views.
     pub min_views: usize,
 }
@@ -32,6 +36,7 @@ impl Default for FitOptions {
             focal_px: None,
             principal: None,
             fit_k3: true,
+            k3_only_if_significant: true,
             min_views: 4,
         }
     }
@@ -294,6 +299,32 @@ fn solve(problem: &Problem<'_>, mut p: Vec<f64>) -> (Vec<f64>, DMatrix<f64>, usi
 /// Fits the lens and scale to detected corners: `views[v]` holds the inner corners of one view
 /// in board order (as [`super::detect_board`] returns them). Every view must have all of them.
 pub fn calibrate_views(
+    views: &[Vec<(f64, f64)>],
+    width: u32,
+    height: u32,
+    board: &Checkerboard,
+    options: &FitOptions,
+) -> Result<LensCalibration, LensFitError> {
+    let cal = fit_views(views, width, height, board, options)?;
+    if options.fit_k3
+        && options.k3_only_if_significant
+        && !(cal.lens.k3.abs() > 2.0 * cal.std_err[4])
+    {
+        tracing::info!(
+            k3 = cal.lens.k3,
+            std_err = cal.std_err[4],
+            "k3 not determined by these views: held at 0"
+        );
+        let held = FitOptions {
+            fit_k3: false,
+            ..*options
+        };
+        return fit_views(views, width, height, board, &held);
+    }
+    Ok(cal)
+}
+
+fn fit_views(
     views: &[Vec<(f64, f64)>],
     width: u32,
     height: u32,
