@@ -7,7 +7,9 @@ use brushcam::calibration::lens::{
     calibrate, store, Checkerboard, DetectOptions, FitOptions, LensCalibration, LensFitError,
 };
 use brushcam::imaging::{DemosaicMethod, FramePipeline, LensModel};
-use brushcam::sim::target::{calibration_lens, calibration_poses, checkerboard_surface, TargetLayout};
+use brushcam::sim::target::{
+    calibration_lens, calibration_poses, checkerboard_surface, TargetLayout,
+};
 use brushcam::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings};
 
 fn layout(board: &Checkerboard) -> TargetLayout {
@@ -87,9 +89,17 @@ fn webcam_recovers_the_simulated_lens() {
     // Measured (k3 held): rms 0.044 px (0.39 without the correction), px/mm 5.59989, field
     // difference 0.132 px, k1 -0.0928 (truth -0.09), p1 0.000760 (0.0008), p2 -0.000601.
     assert!(cal.rms_px < 0.08, "rms {}", cal.rms_px);
-    assert!(cal.rms_uncorrected_px > 4.0 * cal.rms_px, "{}", cal.rms_uncorrected_px);
+    assert!(
+        cal.rms_uncorrected_px > 4.0 * cal.rms_px,
+        "{}",
+        cal.rms_uncorrected_px
+    );
     assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.002 * camera.px_per_mm);
-    assert!(cal.max_difference(&truth) < 0.3, "{}", cal.max_difference(&truth));
+    assert!(
+        cal.max_difference(&truth) < 0.3,
+        "{}",
+        cal.max_difference(&truth)
+    );
     assert!((cal.lens.k1 - truth.k1).abs() < 0.01, "k1 {}", cal.lens.k1);
     assert!((cal.lens.p1 - truth.p1).abs() < 1e-4, "p1 {}", cal.lens.p1);
     assert!((cal.lens.p2 - truth.p2).abs() < 1e-4, "p2 {}", cal.lens.p2);
@@ -112,9 +122,17 @@ fn fo323c_recovers_the_simulated_lens_and_scale() {
     // k1 -0.0917 (truth -0.09), k2 0.0372 (0.03), p1 0.000809 (0.0008), p2 -0.000636 (-0.0006).
     assert_eq!(cal.lens.k3, 0.0);
     assert!(cal.rms_px < 0.15, "rms {}", cal.rms_px);
-    assert!(cal.rms_uncorrected_px > 8.0 * cal.rms_px, "{}", cal.rms_uncorrected_px);
+    assert!(
+        cal.rms_uncorrected_px > 8.0 * cal.rms_px,
+        "{}",
+        cal.rms_uncorrected_px
+    );
     assert!((cal.px_per_mm - camera.px_per_mm).abs() < 0.001 * camera.px_per_mm);
-    assert!(cal.max_difference(&truth) < 0.45, "{}", cal.max_difference(&truth));
+    assert!(
+        cal.max_difference(&truth) < 0.45,
+        "{}",
+        cal.max_difference(&truth)
+    );
     assert!((cal.lens.k1 - truth.k1).abs() < 0.008, "k1 {}", cal.lens.k1);
     assert!((cal.lens.k2 - truth.k2).abs() < 0.03, "k2 {}", cal.lens.k2);
     assert!((cal.lens.p1 - truth.p1).abs() < 1e-4, "p1 {}", cal.lens.p1);
@@ -130,8 +148,17 @@ fn fo323c_recovers_the_simulated_lens_and_scale() {
     );
     report("fo323c k3 free", &free, &truth);
     assert!(free.lens.k3 != 0.0);
-    assert!(free.rms_px <= cal.rms_px + 1e-9, "{} {}", free.rms_px, cal.rms_px);
-    assert!(free.max_difference(&truth) < 0.2, "{}", free.max_difference(&truth));
+    assert!(
+        free.rms_px <= cal.rms_px + 1e-9,
+        "{} {}",
+        free.rms_px,
+        cal.rms_px
+    );
+    assert!(
+        free.max_difference(&truth) < 0.2,
+        "{}",
+        free.max_difference(&truth)
+    );
 }
 
 #[test]

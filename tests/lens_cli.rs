@@ -38,8 +38,18 @@ fn target_file_is_written_once() {
     let again = brushcam(&["calibrate", "target", "--output", svg_s]);
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
-    ok(&brushcam(&["calibrate", "target", "--output", svg_s, "--force", "--square-mm", "5"]));
-    assert!(std::fs::read_to_string(&svg).unwrap().contains("width=\"65mm\""));
+    ok(&brushcam(&[
+        "calibrate",
+        "target",
+        "--output",
+        svg_s,
+        "--force",
+        "--square-mm",
+        "5",
+    ]));
+    assert!(std::fs::read_to_string(&svg)
+        .unwrap()
+        .contains("width=\"65mm\""));
 }
 
 #[test]
@@ -48,14 +58,30 @@ fn lens_on_the_simulated_scanner_goes_into_the_profile() {
     let prof = dir.path().join("webcam");
     let prof_s = prof.to_str().unwrap();
     ok(&brushcam(&[
-        "calibrate", "--mock", "webcam", "--snapshots", "4", "--no-activate", "--skip-manual",
-        "--output", prof_s,
+        "calibrate",
+        "--mock",
+        "webcam",
+        "--snapshots",
+        "4",
+        "--no-activate",
+        "--skip-manual",
+        "--output",
+        prof_s,
     ]));
     let before = CalibrationProfile::load(&prof).unwrap();
     let lens_file = dir.path().join("lens.toml");
     let stdout = ok(&brushcam(&[
-        "calibrate", "lens", "--mock", "webcam", "--views", "9", "--no-k3", "--profile", prof_s,
-        "--output", lens_file.to_str().unwrap(),
+        "calibrate",
+        "lens",
+        "--mock",
+        "webcam",
+        "--views",
+        "9",
+        "--no-k3",
+        "--profile",
+        prof_s,
+        "--output",
+        lens_file.to_str().unwrap(),
     ]));
     println!("{stdout}");
     assert!(stdout.contains("reprojection RMS"), "{stdout}");
@@ -72,13 +98,23 @@ fn lens_on_the_simulated_scanner_goes_into_the_profile() {
     assert!((scale - 5.6).abs() < 0.01, "{scale}");
     assert!((lens.k1 + 0.09).abs() < 0.01, "{}", lens.k1);
     let (l2, s2) = store::from_tables(
-        &std::fs::read_to_string(&lens_file).unwrap().parse().unwrap(),
+        &std::fs::read_to_string(&lens_file)
+            .unwrap()
+            .parse()
+            .unwrap(),
         "lens.toml",
     )
     .unwrap();
     assert_eq!((l2, s2), (Some(lens), Some(scale)));
     // No profile and no --output: refused, saying so.
-    let none = brushcam(&["calibrate", "lens", "--mock", "webcam", "--profile", "/nonexistent/p.toml"]);
+    let none = brushcam(&[
+        "calibrate",
+        "lens",
+        "--mock",
+        "webcam",
+        "--profile",
+        "/nonexistent/p.toml",
+    ]);
     assert!(!none.status.success());
     assert!(String::from_utf8_lossy(&none.stderr).contains("does not exist"));
 }
@@ -105,7 +141,10 @@ fn script_step_calibrates_the_lens_and_writes_it() {
     let stdout = ok(&out);
     assert!(stdout.contains("lens from 6 views"), "{stdout}");
     assert!(stdout.contains("lens correction in force"), "{stdout}");
-    let tables: toml::Table = std::fs::read_to_string(&lens_file).unwrap().parse().unwrap();
+    let tables: toml::Table = std::fs::read_to_string(&lens_file)
+        .unwrap()
+        .parse()
+        .unwrap();
     let (lens, scale) = store::from_tables(&tables, "lens.toml").unwrap();
     println!("{stdout}");
     // The scripts' simulated camera is the webcam: 5.6 px/mm, k1 -0.09 at f = 320 (k3 fitted

@@ -6,8 +6,8 @@
 
 use std::path::PathBuf;
 
-use brushcam::calibration::lens::{calibrate, Checkerboard, DetectOptions, FitOptions};
 use brushcam::calibration::lens::fit::max_field_difference;
+use brushcam::calibration::lens::{calibrate, Checkerboard, DetectOptions, FitOptions};
 use brushcam::imaging::LensModel;
 
 const VIEWS: usize = 9;
@@ -21,7 +21,9 @@ fn dir() -> PathBuf {
 #[ignore]
 fn write_fixture_frames() {
     use brushcam::imaging::{DemosaicMethod, FramePipeline};
-    use brushcam::sim::target::{calibration_lens, calibration_poses, checkerboard_surface, TargetLayout};
+    use brushcam::sim::target::{
+        calibration_lens, calibration_poses, checkerboard_surface, TargetLayout,
+    };
     use brushcam::sim::{CameraModel, LightLevels, Renderer, SensorModel, SensorSettings};
     let mut camera = CameraModel::webcam();
     camera.lens = Some(calibration_lens(&camera));
@@ -35,7 +37,12 @@ fn write_fixture_frames() {
     let mut r = Renderer::new(target.surface.clone(), camera, SensorModel::default(), 7);
     let mut pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
     for (k, pose) in calibration_poses(&target, VIEWS).into_iter().enumerate() {
-        let frame = r.render(pose, None, &SensorSettings::default(), &LightLevels::default());
+        let frame = r.render(
+            pose,
+            None,
+            &SensorSettings::default(),
+            &LightLevels::default(),
+        );
         let g = pipeline.process_gray(&frame).unwrap();
         let bytes = brushcam::sequence::pgm::encode(g.width, g.height, g.gray);
         brushcam::fsio::write_atomic(&dir().join(format!("view_{k:02}.pgm")), &bytes).unwrap();
@@ -69,8 +76,15 @@ fn matches_opencv_calibrate_camera() {
         fit_k3: false,
         ..FitOptions::default()
     };
-    let cal = calibrate(&refs, 320, 240, &Checkerboard::DEFAULT, &DetectOptions::default(), &opts)
-        .unwrap();
+    let cal = calibrate(
+        &refs,
+        320,
+        240,
+        &Checkerboard::DEFAULT,
+        &DetectOptions::default(),
+        &opts,
+    )
+    .unwrap();
     let cv = LensModel {
         fx: figure(&figures, "fx"),
         fy: figure(&figures, "fy"),
@@ -107,12 +121,23 @@ fn matches_opencv_calibrate_camera() {
     // apart); k1 -0.0928 and -0.0889, p1 0.000760 and 0.000856, p2 -0.000601 and -0.000632;
     // RMS 0.044 and 0.095 px (OpenCV fits a 6-dof pose per view, brushcam a shared scale and
     // an in-plane pose, and the two detectors differ).
-    assert!(field < 0.25, "brushcam and OpenCV corrections {field} px apart");
+    assert!(
+        field < 0.25,
+        "brushcam and OpenCV corrections {field} px apart"
+    );
     assert!(ours < 0.3, "brushcam {ours} px from the truth");
     let ppmm_cv = figure(&figures, "px_per_mm");
-    assert!((cal.px_per_mm / ppmm_cv - 1.0).abs() < 5e-4, "px/mm {} vs {ppmm_cv}", cal.px_per_mm);
+    assert!(
+        (cal.px_per_mm / ppmm_cv - 1.0).abs() < 5e-4,
+        "px/mm {} vs {ppmm_cv}",
+        cal.px_per_mm
+    );
     assert!((l.k1 - cv.k1).abs() < 0.01, "k1 {} vs {}", l.k1, cv.k1);
     assert!((l.p1 - cv.p1).abs() < 2e-4, "p1 {} vs {}", l.p1, cv.p1);
     assert!((l.p2 - cv.p2).abs() < 2e-4, "p2 {} vs {}", l.p2, cv.p2);
-    assert!(cal.rms_px < 1.5 * figure(&figures, "rms_px"), "rms {}", cal.rms_px);
+    assert!(
+        cal.rms_px < 1.5 * figure(&figures, "rms_px"),
+        "rms {}",
+        cal.rms_px
+    );
 }

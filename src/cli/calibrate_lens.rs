@@ -164,13 +164,16 @@ pub fn run_lens(args: LensArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(out) = &args.output {
         if out.exists() && !args.force {
-            anyhow::bail!("--output {} exists; add --force to overwrite it", out.display());
+            anyhow::bail!(
+                "--output {} exists; add --force to overwrite it",
+                out.display()
+            );
         }
     }
     let profile_text = match &profile {
-        Some(p) => Some(
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-        ),
+        Some(p) => {
+            Some(std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?)
+        }
         None => None,
     };
     // The profile's own lens sets the focal length and centre the coefficients are held at.
@@ -193,10 +196,7 @@ pub fn run_lens(args: LensArgs) -> anyhow::Result<ExitCode> {
             };
             let mut rig = Rig::lockstep_by_name(model, args.seed, &lockstep, None)?;
             let views = brushcam::scanner::lens::simulated_target_views(
-                &mut rig,
-                &board,
-                args.views,
-                args.seed,
+                &mut rig, &board, args.views, args.seed,
             )?;
             let truth = views.true_lens.zip(views.true_px_per_mm);
             (views.frames, views.width, views.height, truth)
@@ -205,7 +205,9 @@ pub fn run_lens(args: LensArgs) -> anyhow::Result<ExitCode> {
             let (f, w, h) = sequence_frames(dir)?;
             (f, w, h, None)
         }
-        (None, None) => anyhow::bail!("say where the target's frames come from: --mock or --frames DIR"),
+        (None, None) => {
+            anyhow::bail!("say where the target's frames come from: --mock or --frames DIR")
+        }
     };
     let options = FitOptions {
         focal_px: args.focal.or(prior.map(|l| l.fx)),
@@ -214,7 +216,14 @@ pub fn run_lens(args: LensArgs) -> anyhow::Result<ExitCode> {
         ..FitOptions::default()
     };
     let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
-    let cal = calibrate(&refs, width, height, &board, &DetectOptions::default(), &options)?;
+    let cal = calibrate(
+        &refs,
+        width,
+        height,
+        &board,
+        &DetectOptions::default(),
+        &options,
+    )?;
     print_result(&cal, truth.as_ref());
     let created = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
     if let (Some(p), Some(text)) = (&profile, &profile_text) {

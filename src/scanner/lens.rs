@@ -97,14 +97,16 @@ fn capture(
         // Frames rendered before the move are still queued on a free-running camera: the
         // sequence number after the move is the first at the new pose.
         let mut cam = RigCamera::new(&mut rig.camera, credits.clone());
-        let frame = cam
-            .frame(Duration::from_secs(5))?
-            .ok_or_else(|| ScannerError::Unsupported {
-                what: "the simulated camera sent no frame in 5 s".into(),
+        let frame =
+            cam.frame(Duration::from_secs(5))?
+                .ok_or_else(|| ScannerError::Unsupported {
+                    what: "the simulated camera sent no frame in 5 s".into(),
+                })?;
+        let gray = pipeline
+            .process_gray(&frame)
+            .map_err(|e| ScannerError::Unsupported {
+                what: format!("frame {}: {e}", frame.sequence),
             })?;
-        let gray = pipeline.process_gray(&frame).map_err(|e| ScannerError::Unsupported {
-            what: format!("frame {}: {e}", frame.sequence),
-        })?;
         (width, height) = (gray.width, gray.height);
         frames.push(gray.gray.to_vec());
     }

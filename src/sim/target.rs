@@ -48,7 +48,10 @@ fn integrals(a: f64, b: f64, n: u32, q: f64) -> (f64, f64) {
         return (0.0, 0.0);
     }
     let mut wave = 0.0;
-    let (k0, k1) = ((lo / q).floor() as i64, ((hi / q).ceil() as i64).min(n as i64));
+    let (k0, k1) = (
+        (lo / q).floor() as i64,
+        ((hi / q).ceil() as i64).min(n as i64),
+    );
     for k in k0..k1 {
         let (s0, s1) = ((k as f64 * q).max(lo), ((k + 1) as f64 * q).min(hi));
         if s1 > s0 {
@@ -147,7 +150,8 @@ pub fn calibration_poses(target: &TargetSurface, count: usize) -> Vec<Pose> {
             // Later rounds shrink the shifts and turn the other way, so no two views coincide.
             let round = (k / SHIFTS.len()) as f64;
             let f = 1.0 / (1.0 + 0.35 * round);
-            let theta = 0.08 * ((k as f64 * 0.7).sin()) * if round as u64 % 2 == 0 { 1.0 } else { -1.0 };
+            let theta =
+                0.08 * ((k as f64 * 0.7).sin()) * if round as u64 % 2 == 0 { 1.0 } else { -1.0 };
             // The camera moves opposite to the board's shift in the image.
             Pose::new(
                 target.centre.0 - sx * f * target.px_per_mm,

@@ -107,7 +107,13 @@ fn saddle_response(img: &Image) -> Vec<f32> {
 }
 
 /// Local maxima of the response above `threshold` x the strongest, `radius` apart at least.
-fn local_maxima(resp: &[f32], w: usize, h: usize, threshold: f64, radius: usize) -> Vec<(usize, usize)> {
+fn local_maxima(
+    resp: &[f32],
+    w: usize,
+    h: usize,
+    threshold: f64,
+    radius: usize,
+) -> Vec<(usize, usize)> {
     let max = resp.iter().copied().fold(0f32, f32::max);
     if max <= 0.0 {
         return Vec::new();
@@ -277,9 +283,9 @@ fn order_grid(
     let n = points.len();
     let d2 = |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).powi(2) + (a.1 - b.1).powi(2);
     // Seed: the candidate nearest the centroid (inside the board when the board fills the view).
-    let (mx, my) = points
-        .iter()
-        .fold((0.0, 0.0), |(x, y), p| (x + p.0 / n as f64, y + p.1 / n as f64));
+    let (mx, my) = points.iter().fold((0.0, 0.0), |(x, y), p| {
+        (x + p.0 / n as f64, y + p.1 / n as f64)
+    });
     let seed = (0..n)
         .min_by(|&a, &b| d2(points[a], (mx, my)).total_cmp(&d2(points[b], (mx, my))))
         .ok_or("no candidates")?;
@@ -351,8 +357,12 @@ fn order_grid(
             queue.push_back(key);
         }
     }
-    let (imin, imax) = label.keys().fold((i64::MAX, i64::MIN), |(a, b), k| (a.min(k.0), b.max(k.0)));
-    let (jmin, jmax) = label.keys().fold((i64::MAX, i64::MIN), |(a, b), k| (a.min(k.1), b.max(k.1)));
+    let (imin, imax) = label
+        .keys()
+        .fold((i64::MAX, i64::MIN), |(a, b), k| (a.min(k.0), b.max(k.0)));
+    let (jmin, jmax) = label
+        .keys()
+        .fold((i64::MAX, i64::MIN), |(a, b), k| (a.min(k.1), b.max(k.1)));
     let (ni, nj) = ((imax - imin + 1) as usize, (jmax - jmin + 1) as usize);
     // The grid may come out turned by 90 degrees (a board rotated past 45): relabel by a
     // rotation, never a reflection, so the labels keep the board's handedness.
@@ -427,8 +437,15 @@ mod tests {
         let (w, h) = (320usize, 240usize);
         let (pitch, o, theta) = (24.0, (70.3, 52.8), 0.12f64);
         let img = board_image(w, h, pitch, o, theta);
-        let found =
-            detect_board(&img, w as u32, h as u32, &board, &DetectOptions::default(), 0).unwrap();
+        let found = detect_board(
+            &img,
+            w as u32,
+            h as u32,
+            &board,
+            &DetectOptions::default(),
+            0,
+        )
+        .unwrap();
         let (s, c) = theta.sin_cos();
         let mut worst = 0f64;
         for (k, p) in found.iter().enumerate() {
@@ -443,8 +460,15 @@ mod tests {
     #[test]
     fn a_frame_without_the_board_is_named_not_found() {
         let img = vec![128u8; 320 * 240];
-        let err = detect_board(&img, 320, 240, &Checkerboard::DEFAULT, &DetectOptions::default(), 3)
-            .unwrap_err();
+        let err = detect_board(
+            &img,
+            320,
+            240,
+            &Checkerboard::DEFAULT,
+            &DetectOptions::default(),
+            3,
+        )
+        .unwrap_err();
         assert!(
             matches!(err, LensFitError::BoardNotFound { view: 3, .. }),
             "{err}"

@@ -208,7 +208,11 @@ impl Problem<'_> {
             for v in views {
                 q[i] = p[i] + h;
                 let pose = |q: &[f64]| -> [f64; 3] {
-                    [q[GLOBAL + 3 * v], q[GLOBAL + 3 * v + 1], q[GLOBAL + 3 * v + 2]]
+                    [
+                        q[GLOBAL + 3 * v],
+                        q[GLOBAL + 3 * v + 1],
+                        q[GLOBAL + 3 * v + 2],
+                    ]
                 };
                 self.view_residuals(&self.lens(&q), q[5], &pose(&q), v, &mut plus);
                 q[i] = p[i] - h;
@@ -344,11 +348,7 @@ fn fit_views(
     if let Some(v) = views.iter().position(|v| v.len() != object.len()) {
         return Err(LensFitError::BadFrame {
             view: v,
-            reason: format!(
-                "{} corners, the board has {}",
-                views[v].len(),
-                object.len()
-            ),
+            reason: format!("{} corners, the board has {}", views[v].len(), object.len()),
         });
     }
     let f = options.focal_px.unwrap_or(width as f64);
@@ -408,7 +408,10 @@ fn fit_views(
     let r = problem.residuals(&p);
     let corners = r.len() / 2;
     let m = 2 * problem.object.len();
-    let sq: Vec<f64> = r.chunks_exact(2).map(|e| e[0] * e[0] + e[1] * e[1]).collect();
+    let sq: Vec<f64> = r
+        .chunks_exact(2)
+        .map(|e| e[0] * e[0] + e[1] * e[1])
+        .collect();
     let rms_px = (sq.iter().sum::<f64>() / corners as f64).sqrt();
     let max_px = sq.iter().copied().fold(0.0, f64::max).sqrt();
     // Covariance of the free parameters: (J^T J)^-1 times the residual variance.
@@ -523,9 +526,15 @@ mod tests {
         let board = Checkerboard::DEFAULT;
         let obj = board.object_points();
         let mut out = Vec::new();
-        for (k, (dx, dy)) in [(-50.0, -35.0), (50.0, -35.0), (-50.0, 35.0), (50.0, 35.0), (0.0, 0.0)]
-            .into_iter()
-            .enumerate()
+        for (k, (dx, dy)) in [
+            (-50.0, -35.0),
+            (50.0, -35.0),
+            (-50.0, 35.0),
+            (50.0, 35.0),
+            (0.0, 0.0),
+        ]
+        .into_iter()
+        .enumerate()
         {
             let th = 0.05 * (k as f64 - 2.0);
             let (s, c) = (th as f64).sin_cos();
@@ -556,7 +565,11 @@ mod tests {
         // Exact corners: the fit reaches the solver's tolerance.
         assert!(cal.rms_px < 1e-6, "rms {}", cal.rms_px);
         assert!((cal.px_per_mm - 5.6).abs() < 1e-6, "{}", cal.px_per_mm);
-        assert!(cal.max_difference(&lens) < 1e-4, "{}", cal.max_difference(&lens));
+        assert!(
+            cal.max_difference(&lens) < 1e-4,
+            "{}",
+            cal.max_difference(&lens)
+        );
         // Measured 0.403 px: poses and scale absorb most of a lens this mild.
         assert!(cal.rms_uncorrected_px > 0.3, "{}", cal.rms_uncorrected_px);
     }
@@ -573,7 +586,14 @@ mod tests {
         )
         .unwrap_err();
         assert!(
-            matches!(err, LensFitError::TooFewViews { usable: 1, needed: 4, .. }),
+            matches!(
+                err,
+                LensFitError::TooFewViews {
+                    usable: 1,
+                    needed: 4,
+                    ..
+                }
+            ),
             "{err}"
         );
     }

@@ -75,8 +75,7 @@ impl Checkerboard {
 
     /// Checks that the board has inner corners both ways and a positive finite square.
     pub fn validate(&self) -> Result<(), LensFitError> {
-        if self.squares_x < 3 || self.squares_y < 3 || self.squares_x > 64 || self.squares_y > 64
-        {
+        if self.squares_x < 3 || self.squares_y < 3 || self.squares_x > 64 || self.squares_y > 64 {
             return Err(LensFitError::BadBoard(format!(
                 "{} x {} squares: need 3 to 64 each way",
                 self.squares_x, self.squares_y

@@ -21,7 +21,11 @@ pub enum StoreError {
     #[error("{origin}: {message}")]
     Encode { origin: String, message: String },
     #[error("{origin}: {key} = {value} is not a usable scale (a positive number)")]
-    BadScale { origin: String, key: String, value: String },
+    BadScale {
+        origin: String,
+        key: String,
+        value: String,
+    },
 }
 
 /// The calibration's figures, for `[lens_calibration]`.
@@ -33,8 +37,14 @@ fn figures(cal: &LensCalibration, created: &str) -> toml::Table {
         "target".into(),
         toml::Value::String(format!("checkerboard {}", cal.board)),
     );
-    t.insert("squares_x".into(), toml::Value::Integer(cal.board.squares_x.into()));
-    t.insert("squares_y".into(), toml::Value::Integer(cal.board.squares_y.into()));
+    t.insert(
+        "squares_x".into(),
+        toml::Value::Integer(cal.board.squares_x.into()),
+    );
+    t.insert(
+        "squares_y".into(),
+        toml::Value::Integer(cal.board.squares_y.into()),
+    );
     t.insert("square_mm".into(), f(cal.board.square_mm));
     t.insert("width".into(), toml::Value::Integer(cal.width.into()));
     t.insert("height".into(), toml::Value::Integer(cal.height.into()));
@@ -62,13 +72,18 @@ pub fn apply_to_profile_text(
     created: &str,
     origin: &str,
 ) -> Result<String, StoreError> {
-    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| StoreError::Parse {
-        origin: origin.to_string(),
-        message: e.message().to_string(),
-    })?;
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| StoreError::Parse {
+            origin: origin.to_string(),
+            message: e.message().to_string(),
+        })?;
     table.insert(SCALE_KEY.into(), toml::Value::Float(cal.px_per_mm));
     table.insert("lens".into(), toml::Value::Table(cal.lens.to_toml_table()));
-    table.insert(FIGURES_TABLE.into(), toml::Value::Table(figures(cal, created)));
+    table.insert(
+        FIGURES_TABLE.into(),
+        toml::Value::Table(figures(cal, created)),
+    );
     toml::to_string(&table).map_err(|e| StoreError::Encode {
         origin: origin.to_string(),
         message: e.to_string(),
