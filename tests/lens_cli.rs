@@ -5,11 +5,17 @@
 
 use std::process::{Command, Output};
 
+#[path = "support/console.rs"]
+mod console_support;
+
 use brushcam::calibration::lens::store;
 use brushcam::calibration::CalibrationProfile;
 
 fn brushcam(args: &[&str]) -> Output {
+    // No user profile directory: an active profile of the machine's user is never written to.
+    let no_profiles = std::env::temp_dir().join("brushcam-lens-cli-no-data-dir");
     Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .env("XDG_DATA_HOME", no_profiles)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args(args)
         .output()
@@ -106,6 +112,27 @@ fn lens_on_the_simulated_scanner_goes_into_the_profile() {
     )
     .unwrap();
     assert_eq!((l2, s2), (Some(lens), Some(scale)));
+    // The console applies the active profile when its engine starts: gain map and lens.
+    brushcam::calibration::profile::set_active(dir.path(), &prof.join("calibration.toml")).unwrap();
+    let mut app = console_support::console(
+        dir.path().join("sessions"),
+        console_support::Sim {
+            calibration: Some(dir.path().to_path_buf()),
+            ..console_support::Sim::default()
+        },
+    );
+    app.start_engine().unwrap();
+    app.settle();
+    let notice = app
+        .state
+        .notice
+        .clone()
+        .expect("a notice about the profile");
+    assert!(
+        notice.text.contains("applied: gain map and lens"),
+        "{notice:?}"
+    );
+    app.shutdown();
     // No profile and no --output: refused, saying so.
     let none = brushcam(&[
         "calibrate",
@@ -134,6 +161,7 @@ fn script_step_calibrates_the_lens_and_writes_it() {
     )
     .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_brushcam"))
+        .env("XDG_DATA_HOME", dir.path().join("data"))
         .current_dir(dir.path())
         .args(["script", "lens.bscr", "--mock"])
         .output()
@@ -151,4 +179,55 @@ fn script_step_calibrates_the_lens_and_writes_it() {
     // here; bounds measured in tests/lens_calibration.rs: 5.5992 px/mm in this run).
     assert!((scale.unwrap() - 5.6).abs() < 0.01, "{scale:?}");
     assert!((lens.unwrap().k1 + 0.09).abs() < 0.015, "{lens:?}");
+}
+
+#[test]
+fn lens_from_a_recorded_sequence_folder() {
+    // The stored OpenCV fixture views as a gray8 sequence folder, as `camera grab` records one.
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    std::fs::create_dir_all(seq.join("frames")).unwrap();
+    std::fs::write(
+        seq.join("sequence.toml"),
+        "width = 320\nheight = 240\npixel_format = \"gray8\"\nfps = 30.0\n",
+    )
+    .unwrap();
+    let fixtures = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/lens");
+    for k in 0..9 {
+        std::fs::copy(
+            fixtures.join(format!("view_{k:02}.pgm")),
+            seq.join("frames").join(format!("{k:06}.pgm")),
+        )
+        .unwrap();
+    }
+    let out = dir.path().join("lens.toml");
+    let stdout = ok(&brushcam(&[
+        "calibrate",
+        "lens",
+        "--frames",
+        seq.to_str().unwrap(),
+        "--focal",
+        "320",
+        "--output",
+        out.to_str().unwrap(),
+    ]));
+    assert!(
+        stdout.contains("lens from 9 views (0 rejected)"),
+        "{stdout}"
+    );
+    let tables: toml::Table = std::fs::read_to_string(&out).unwrap().parse().unwrap();
+    let (lens, scale) = store::from_tables(&tables, "lens.toml").unwrap();
+    // The same fit as tests/lens_opencv.rs: 5.59989 px/mm, k1 -0.0928.
+    assert!((scale.unwrap() - 5.6).abs() < 0.01, "{scale:?}");
+    assert!((lens.unwrap().k1 + 0.09).abs() < 0.01, "{lens:?}");
+    // --output is not overwritten without --force.
+    let again = brushcam(&[
+        "calibrate",
+        "lens",
+        "--frames",
+        seq.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!again.status.success());
 }

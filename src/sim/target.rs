@@ -150,8 +150,7 @@ pub fn calibration_poses(target: &TargetSurface, count: usize) -> Vec<Pose> {
             // Later rounds shrink the shifts and turn the other way, so no two views coincide.
             let round = (k / SHIFTS.len()) as f64;
             let f = 1.0 / (1.0 + 0.35 * round);
-            let theta =
-                0.08 * ((k as f64 * 0.7).sin()) * if round as u64 % 2 == 0 { 1.0 } else { -1.0 };
+            let theta = 0.08 * (k as f64 * 0.7).sin() * (-1f64).powi(round as i32);
             // The camera moves opposite to the board's shift in the image.
             Pose::new(
                 target.centre.0 - sx * f * target.px_per_mm,

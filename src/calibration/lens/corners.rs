@@ -273,6 +273,9 @@ pub fn detect_board(
         .collect()
 }
 
+/// The two step vectors (along the board's x and y) measured on the way to a grid node.
+type Steps = ((f64, f64), (f64, f64));
+
 /// Orders candidate points into a `cols` x `rows` grid: returns the points row by row and the
 /// median corner pitch in pixels.
 fn order_grid(
@@ -318,7 +321,7 @@ fn order_grid(
     use std::collections::{HashMap, VecDeque};
     let mut label: HashMap<(i64, i64), usize> = HashMap::new();
     let mut taken = vec![false; n];
-    let mut steps: HashMap<(i64, i64), ((f64, f64), (f64, f64))> = HashMap::new();
+    let mut steps: HashMap<(i64, i64), Steps> = HashMap::new();
     label.insert((0, 0), seed);
     taken[seed] = true;
     steps.insert((0, 0), (e1, e2));

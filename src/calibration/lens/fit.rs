@@ -312,7 +312,8 @@ pub fn calibrate_views(
     let cal = fit_views(views, width, height, board, options)?;
     if options.fit_k3
         && options.k3_only_if_significant
-        && !(cal.lens.k3.abs() > 2.0 * cal.std_err[4])
+        // A NaN standard error (a singular fit) counts as not determined.
+        && (cal.lens.k3.abs() <= 2.0 * cal.std_err[4] || cal.std_err[4].is_nan())
     {
         tracing::info!(
             k3 = cal.lens.k3,
@@ -537,7 +538,7 @@ mod tests {
         .enumerate()
         {
             let th = 0.05 * (k as f64 - 2.0);
-            let (s, c) = (th as f64).sin_cos();
+            let (s, c) = th.sin_cos();
             let (ox, oy) = (159.5 - 5.6 * 14.0 + dx, 119.5 - 5.6 * 10.0 + dy);
             out.push(
                 obj.iter()
