@@ -174,6 +174,32 @@ impl Camera for Lockstep {
     fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
         self.inner.set_feature_mode(feature, mode)
     }
+    fn roi_limits(
+        &mut self,
+    ) -> Result<Option<crate::device::camera::RoiLimits>, CameraError> {
+        self.inner.roi_limits()
+    }
+    fn roi(&mut self) -> Result<crate::device::camera::Roi, CameraError> {
+        self.inner.roi()
+    }
+    fn set_roi(&mut self, roi: crate::device::camera::Roi) -> Result<(), CameraError> {
+        self.inner.set_roi(roi)
+    }
+    fn trigger_caps(&mut self) -> Result<crate::device::camera::TriggerCaps, CameraError> {
+        self.inner.trigger_caps()
+    }
+    fn trigger(&mut self) -> Result<crate::device::camera::TriggerSetting, CameraError> {
+        self.inner.trigger()
+    }
+    fn set_trigger(
+        &mut self,
+        setting: crate::device::camera::TriggerSetting,
+    ) -> Result<(), CameraError> {
+        self.inner.set_trigger(setting)
+    }
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        self.inner.fire_trigger()
+    }
     fn start(&mut self) -> Result<(), CameraError> {
         self.inner.start()
     }
@@ -181,6 +207,15 @@ impl Camera for Lockstep {
         self.inner.stop()
     }
     fn next_frame(&mut self, timeout: Duration) -> Result<Frame, CameraError> {
+        if self.inner.control().awaiting_trigger() {
+            // A credit is for a frame; a camera waiting for its trigger makes none, so keep it.
+            std::thread::sleep(CREDIT_POLL);
+            return Err(CameraError::Timeout {
+                device: "mock".into(),
+                operation: Operation::Frame,
+                timeout: CREDIT_POLL,
+            });
+        }
         match self.credits.recv_timeout(timeout.min(CREDIT_POLL)) {
             Ok(()) => self.inner.next_frame(timeout),
             Err(_) => Err(CameraError::Timeout {

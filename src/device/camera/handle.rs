@@ -24,6 +24,7 @@ use super::error::{CameraError, ErrorKind, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode};
 use super::profile::{CameraProfile, ProfileLibrary};
 use super::stream::{CameraEvent, FrameStream, StatsShared, StreamStats};
+use super::modes::{ModeState, Roi, RoiLimits, TriggerCaps, TriggerSetting};
 use super::traits::{Camera, CameraIdentity, VideoMode};
 use crate::device::state::{DeviceStore, FeatureState};
 
@@ -242,7 +243,9 @@ fn device_loop(
             match cam.frame_wait().filter(|w| !w.is_zero()) {
                 Some(wait) => match cmd_rx.recv_timeout(wait) {
                     Ok(c) => Some(c),
-                    Err(RecvTimeoutError::Timeout) => None,
+                    // Ask again rather than pull a frame: a camera waiting for a trigger has
+                    // none due yet; a paced one answers zero now and the frame is taken.
+                    Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => break,
                 },
                 None => match cmd_rx.try_recv() {
@@ -755,6 +758,75 @@ impl CameraHandle {
             }
         }
         result
+    }
+
+    /// The regions the camera accepts in its current mode (`None`: no ROI control).
+    pub fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        let t = self.profile.timeouts.call;
+        self.call(Operation::Modes, t, |c| c.roi_limits())
+    }
+
+    pub fn roi(&mut self) -> Result<Roi, CameraError> {
+        let t = self.profile.timeouts.call;
+        self.call(Operation::Modes, t, |c| c.roi())
+    }
+
+    /// Selects a region of interest, checked against the camera's bounds and unit steps first
+    /// (the error names the bound broken); frames then arrive at the region's size.
+    pub fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        let Some(limits) = self.roi_limits()? else {
+            return Err(CameraError::not_supported(
+                self.device(),
+                format!("region of interest {roi} (no ROI/Format7 control)"),
+            ));
+        };
+        limits.check(self.device(), &roi)?;
+        let t = self.profile.timeouts.call;
+        self.call(Operation::SetMode, t, move |c| c.set_roi(roi))
+    }
+
+    pub fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        let t = self.profile.timeouts.call;
+        self.call(Operation::Modes, t, |c| c.trigger_caps())
+    }
+
+    pub fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        let t = self.profile.feature_timeout(Feature::Trigger);
+        self.call(Operation::Feature(Feature::Trigger), t, |c| c.trigger())
+    }
+
+    /// Sets the trigger mode and source, checked against what the camera offers; the `trigger`
+    /// feature is read back and published, so the feature table shows the change.
+    pub fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        let caps = self.trigger_caps()?;
+        caps.check(self.device(), &setting)?;
+        let t = self.profile.feature_timeout(Feature::Trigger);
+        let result = self.call(Operation::Feature(Feature::Trigger), t, move |c| {
+            c.set_trigger(setting)
+        });
+        if self.feature_info(Feature::Trigger).is_ok_and(|i| i.present) {
+            self.publish_after(Feature::Trigger, &result);
+        }
+        result
+    }
+
+    /// Fires the software trigger: one frame from a camera in software-trigger mode.
+    pub fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        let t = self.profile.feature_timeout(Feature::Trigger);
+        self.call(Operation::Feature(Feature::Trigger), t, |c| c.fire_trigger())
+    }
+
+    /// Modes, region and trigger in one snapshot (what `camera modes` and the console's modes
+    /// overlay show).
+    pub fn mode_state(&mut self) -> Result<ModeState, CameraError> {
+        Ok(ModeState {
+            modes: self.modes()?,
+            current: self.current_mode()?,
+            roi: self.roi()?,
+            roi_limits: self.roi_limits()?,
+            trigger: self.trigger()?,
+            trigger_caps: self.trigger_caps()?,
+        })
     }
 
     fn stream_cmd(&mut self, on: bool) -> Result<(), CameraError> {

@@ -20,6 +20,7 @@ use crate::sim::{
 
 use super::error::{CameraError, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode, LinearScale, Unit};
+use super::modes::{Roi, RoiLimits, TriggerCaps, TriggerMode, TriggerSetting, TriggerSource};
 use super::traits::{Camera, CameraIdentity, VideoMode};
 
 /// Physical sensor settings the features map to (what the simulator's sensor model consumes).
@@ -222,6 +223,11 @@ impl MockSpec {
             Feature::FrameRate,
             MockFeature::honest(abs_info(1, 30, fps, Unit::FramesPerSecond), 30, Some(fps)),
         );
+        // The IIDC trigger feature: raw 0 free-run, 1 external, 2 software (see `TriggerMode::raw`).
+        features.insert(
+            Feature::Trigger,
+            MockFeature::honest(FeatureInfo::manual(0, 2), 0, None),
+        );
         MockSpec {
             vendor: "NET GmbH (simulated)".into(),
             model: "FO323C".into(),
@@ -349,6 +355,83 @@ struct MockDevice {
     started: Option<Instant>,
     pacer: Pacer,
     timeline: Timeline,
+    /// The selected video mode's size: a centred window of the sensor (`spec.mode`), as
+    /// cameras with fixed lower-resolution modes window their sensor.
+    mode_size: (u32, u32),
+    /// The region of interest within the selected mode; `None`: all of it.
+    roi: Option<Roi>,
+    trigger_source: TriggerSource,
+    /// Triggers received and not yet answered with a frame (software fires, line pulses).
+    pending_triggers: u64,
+}
+
+/// Smallest region the simulated sensor reads out.
+const MIN_ROI: u32 = 16;
+
+/// How often a camera waiting for a trigger looks for a line pulse between commands.
+const TRIGGER_POLL: Duration = Duration::from_millis(10);
+
+impl MockDevice {
+    /// The modes offered: the sensor's own and its standard smaller windows.
+    fn modes(&self) -> Vec<VideoMode> {
+        let own = &self.spec.mode;
+        let mut out = vec![own.clone()];
+        for (w, h) in [(640, 480), (320, 240), (160, 120)] {
+            if w < own.width && h < own.height {
+                out.push(VideoMode {
+                    width: w,
+                    height: h,
+                    ..own.clone()
+                });
+            }
+        }
+        out
+    }
+
+    fn roi_limits(&self) -> RoiLimits {
+        // Bayer and I420 frames keep their colour layout only on even positions and sizes.
+        let step = match self.spec.mode.format {
+            PixelFormat::Bayer8(_) | PixelFormat::Yuv420p => 2,
+            _ => 1,
+        };
+        RoiLimits {
+            max_width: self.mode_size.0,
+            max_height: self.mode_size.1,
+            min_width: MIN_ROI,
+            min_height: MIN_ROI,
+            width_step: step,
+            height_step: step,
+            x_step: step,
+            y_step: step,
+        }
+    }
+
+    fn roi(&self) -> Roi {
+        self.roi
+            .unwrap_or(Roi::full(self.mode_size.0, self.mode_size.1))
+    }
+
+    /// The part of the rendered sensor frame delivered: the mode's window, then the region.
+    fn sensor_window(&self) -> Roi {
+        let (sw, sh) = (self.spec.mode.width, self.spec.mode.height);
+        // Even offsets keep the Bayer phase of the full frame.
+        let x0 = ((sw - self.mode_size.0) / 2) & !1;
+        let y0 = ((sh - self.mode_size.1) / 2) & !1;
+        let r = self.roi();
+        Roi {
+            x: x0 + r.x,
+            y: y0 + r.y,
+            ..r
+        }
+    }
+
+    fn trigger_mode(&self) -> TriggerMode {
+        self.spec
+            .features
+            .get(&Feature::Trigger)
+            .and_then(|f| TriggerMode::from_raw(f.value))
+            .unwrap_or(TriggerMode::FreeRun)
+    }
 }
 
 /// Wall-clock pacing of the simulated camera: frame `tick` is due one period after the last
@@ -446,6 +529,7 @@ impl Drop for HangGate {
 impl MockControl {
     /// A mock device with the given spec, at the origin, unscripted.
     pub fn new(spec: MockSpec) -> Self {
+        let (spec_w, spec_h) = (spec.mode.width, spec.mode.height);
         MockControl {
             device: Arc::new(Mutex::new(MockDevice {
                 spec,
@@ -466,6 +550,10 @@ impl MockControl {
                 started: None,
                 pacer: Pacer::default(),
                 timeline: Timeline::default(),
+                mode_size: (spec_w, spec_h),
+                roi: None,
+                trigger_source: TriggerSource::Line(0),
+                pending_triggers: 0,
             })),
         }
     }
@@ -608,6 +696,27 @@ impl MockControl {
         self.lock().spec.sensor_state()
     }
 
+    /// An edge on the external trigger line `line`: a camera in external-trigger mode from that
+    /// line exposes one frame; otherwise the pulse is ignored, as by a real camera.
+    pub fn pulse_trigger_line(&self, line: u8) {
+        let mut d = self.lock();
+        if d.trigger_mode() == TriggerMode::External && d.trigger_source == TriggerSource::Line(line)
+        {
+            d.pending_triggers += 1;
+        }
+    }
+
+    /// The camera is in a trigger mode and no trigger is waiting: no frame would come now.
+    pub fn awaiting_trigger(&self) -> bool {
+        let d = self.lock();
+        d.trigger_mode() != TriggerMode::FreeRun && d.pending_triggers == 0
+    }
+
+    /// Triggers received and not yet answered with a frame.
+    pub fn pending_triggers(&self) -> u64 {
+        self.lock().pending_triggers
+    }
+
     /// Opens a camera on this device.
     pub fn camera(&self) -> MockCamera {
         MockCamera {
@@ -670,18 +779,24 @@ impl Camera for MockCamera {
     }
 
     fn modes(&mut self) -> Result<Vec<VideoMode>, CameraError> {
-        Ok(vec![self.enter(None)?.spec.mode.clone()])
+        Ok(self.enter(None)?.modes())
     }
 
+    /// Selects a mode; the region of interest goes back to the whole of the new mode.
     fn set_mode(&mut self, mode: &VideoMode, frame_rate: Option<f64>) -> Result<(), CameraError> {
         let mut d = self.enter(None)?;
-        let own = &d.spec.mode;
-        if own.width != mode.width || own.height != mode.height || own.format != mode.format {
+        let Some(own) = d
+            .modes()
+            .into_iter()
+            .find(|m| m.width == mode.width && m.height == mode.height && m.format == mode.format)
+        else {
             return Err(CameraError::not_supported(
                 &Self::device_id(&d),
                 format!("video mode {mode}"),
             ));
-        }
+        };
+        d.mode_size = (own.width, own.height);
+        d.roi = None;
         if let Some(rate) = frame_rate {
             if !own.frame_rates.iter().any(|r| (r - rate).abs() < 1e-6) {
                 return Err(CameraError::not_supported(
@@ -699,8 +814,84 @@ impl Camera for MockCamera {
     fn current_mode(&mut self) -> Result<VideoMode, CameraError> {
         let d = self.enter(None)?;
         let mut mode = d.spec.mode.clone();
+        let r = d.roi();
+        (mode.width, mode.height) = (r.width, r.height);
         mode.frame_rates = vec![d.spec.sensor_state().fps];
         Ok(mode)
+    }
+
+    fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        Ok(Some(self.enter(None)?.roi_limits()))
+    }
+
+    fn roi(&mut self) -> Result<Roi, CameraError> {
+        Ok(self.enter(None)?.roi())
+    }
+
+    fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        let mut d = self.enter(None)?;
+        d.roi_limits().check(&Self::device_id(&d), &roi)?;
+        d.roi = (roi != Roi::full(d.mode_size.0, d.mode_size.1)).then_some(roi);
+        Ok(())
+    }
+
+    fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        let d = self.enter(None)?;
+        Ok(if d.spec.features.contains_key(&Feature::Trigger) {
+            TriggerCaps {
+                modes: TriggerMode::ALL.to_vec(),
+                sources: (0..4).map(TriggerSource::Line).collect(),
+            }
+        } else {
+            TriggerCaps {
+                modes: vec![TriggerMode::FreeRun],
+                sources: Vec::new(),
+            }
+        })
+    }
+
+    fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        let d = self.enter(None)?;
+        let mode = d.trigger_mode();
+        Ok(TriggerSetting {
+            mode,
+            source: match mode {
+                TriggerMode::Software => TriggerSource::Software,
+                _ => d.trigger_source,
+            },
+        })
+    }
+
+    fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        let caps = self.trigger_caps()?;
+        let mut d = self.enter(Some(Feature::Trigger))?;
+        let id = Self::device_id(&d);
+        caps.check(&id, &setting)?;
+        if let Some(f) = d.spec.features.get_mut(&Feature::Trigger) {
+            f.value = setting.mode.raw();
+        }
+        if setting.mode == TriggerMode::External {
+            d.trigger_source = setting.source;
+        }
+        // A mode change forgets triggers that were waiting for the old one.
+        d.pending_triggers = 0;
+        Ok(())
+    }
+
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        let mut d = self.enter(Some(Feature::Trigger))?;
+        if d.trigger_mode() != TriggerMode::Software {
+            return Err(CameraError::device(
+                &Self::device_id(&d),
+                Operation::Feature(Feature::Trigger),
+                format!(
+                    "software trigger fired in trigger mode {}",
+                    d.trigger_mode()
+                ),
+            ));
+        }
+        d.pending_triggers += 1;
+        Ok(())
     }
 
     fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
@@ -833,7 +1024,18 @@ impl Camera for MockCamera {
         }
         let state = d.spec.sensor_state();
         let fps = state.fps.max(0.1);
-        if d.spec.paced {
+        let triggered = d.trigger_mode() != TriggerMode::FreeRun;
+        if triggered {
+            // A triggered camera exposes one frame per trigger, at once, and none without.
+            if d.pending_triggers == 0 {
+                return Err(CameraError::Timeout {
+                    device: id,
+                    operation: Operation::Frame,
+                    timeout,
+                });
+            }
+            d.pending_triggers -= 1;
+        } else if d.spec.paced {
             let tick = d.tick;
             let now = Instant::now();
             let due = d.pacer.due(now, tick, fps);
@@ -883,6 +1085,7 @@ impl Camera for MockCamera {
             false
         };
         let mode = d.spec.mode.clone();
+        let window = d.sensor_window();
         let timestamp = d.timeline.timestamp(tick, fps);
         let mut frame = match d.render.as_mut() {
             Some(render) => render(pose, previous, &state, sequence),
@@ -904,6 +1107,15 @@ impl Camera for MockCamera {
                 ),
             ));
         }
+        if window != Roi::full(mode.width, mode.height) {
+            frame = super::modes::crop(&frame, &window).ok_or_else(|| {
+                CameraError::device(
+                    &id,
+                    Operation::Frame,
+                    format!("region {window} does not fit the {mode} sensor"),
+                )
+            })?;
+        }
         if corrupt {
             // A short read off the bus: the buffer is truncated.
             let half = frame.data.len() / 2;
@@ -916,7 +1128,19 @@ impl Camera for MockCamera {
 
     fn frame_wait(&mut self) -> Option<Duration> {
         let mut d = self.control.lock();
-        if !d.spec.paced || !d.streaming || !d.connected {
+        if !d.streaming || !d.connected {
+            return None;
+        }
+        if d.trigger_mode() != TriggerMode::FreeRun {
+            // Nothing is due until a trigger comes: look again soon for a line pulse (a software
+            // fire arrives as a command and ends the wait at once).
+            return Some(if d.pending_triggers > 0 {
+                Duration::ZERO
+            } else {
+                TRIGGER_POLL
+            });
+        }
+        if !d.spec.paced {
             return None;
         }
         let fps = d.spec.sensor_state().fps.max(0.1);

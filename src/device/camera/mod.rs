@@ -9,6 +9,7 @@
 //! - [`handle`]: [`CameraHandle`], timeouts, quirks, capture thread, reconnect;
 //! - [`stream`]: stream statistics and events;
 //! - [`mock`]: the simulated camera with fault injection;
+//! - [`modes`]: region of interest and trigger settings, with their bounds;
 //! - [`open`]: camera names (`backend:id`), listing and opening;
 //! - [`config`]: the `[camera]` table of a device configuration file.
 
@@ -19,6 +20,7 @@ pub mod error;
 pub mod feature;
 pub mod handle;
 pub mod mock;
+pub mod modes;
 pub mod open;
 pub mod profile;
 pub mod stream;
@@ -30,6 +32,7 @@ pub use error::{CameraError, ErrorKind, Operation};
 pub use feature::{AbsoluteRange, Feature, FeatureInfo, FeatureMode, FeatureModes, Unit};
 pub use handle::{CameraHandle, FeatureReport, HandleOptions, Opener, ProfileChoice};
 pub use mock::{MockCamera, MockControl, MockSpec, SensorState};
+pub use modes::{ModeState, Roi, RoiLimits, TriggerCaps, TriggerMode, TriggerSetting, TriggerSource};
 pub use profile::{CameraProfile, ProfileLibrary, Timeouts};
 pub use stream::{CameraEvent, FrameStream, StreamStats};
 pub use traits::{Camera, CameraIdentity, VideoMode};

@@ -7,6 +7,7 @@ use crate::imaging::frame::{Frame, PixelFormat};
 
 use super::error::CameraError;
 use super::feature::{Feature, FeatureInfo, FeatureMode};
+use super::modes::{Roi, RoiLimits, TriggerCaps, TriggerSetting};
 
 /// Who a camera is: enough to pick its quirk profile and to find it again after a reconnect.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -109,6 +110,56 @@ pub trait Camera {
         ))
     }
 
+    /// The regions the camera accepts in its current mode; `None` when it has no ROI (Format7,
+    /// GenICam region) control, the default.
+    fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        Ok(None)
+    }
+
+    /// The region in use (the whole mode where the camera has no ROI control).
+    fn roi(&mut self) -> Result<Roi, CameraError> {
+        let m = self.current_mode()?;
+        Ok(Roi::full(m.width, m.height))
+    }
+
+    /// Selects a region (checked against [`Camera::roi_limits`] by the handle first).
+    fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        let id = self.identify()?;
+        Err(CameraError::not_supported(
+            &id.id,
+            format!("region of interest {roi}"),
+        ))
+    }
+
+    /// Trigger modes and sources offered; the default is a free-running camera only.
+    fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        Ok(TriggerCaps {
+            modes: vec![super::modes::TriggerMode::FreeRun],
+            sources: Vec::new(),
+        })
+    }
+
+    fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        Ok(TriggerSetting::FREE_RUN)
+    }
+
+    fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        if setting.mode == super::modes::TriggerMode::FreeRun {
+            return Ok(());
+        }
+        let id = self.identify()?;
+        Err(CameraError::not_supported(
+            &id.id,
+            format!("trigger {setting}"),
+        ))
+    }
+
+    /// Fires the software trigger: a camera in software-trigger mode exposes one frame.
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        let id = self.identify()?;
+        Err(CameraError::not_supported(&id.id, "software trigger"))
+    }
+
     fn start(&mut self) -> Result<(), CameraError>;
 
     fn stop(&mut self) -> Result<(), CameraError>;
@@ -120,7 +171,8 @@ pub trait Camera {
     /// How long until the next frame is due, for a camera that knows (the simulated one paces
     /// itself): the device thread waits that long for commands instead of inside
     /// [`Camera::next_frame`], so a feature call is served at once, not after the next frame.
-    /// `None` (the default): unknown, `next_frame` waits.
+    /// When the wait ends the camera is asked again (a triggered camera stays not due until its
+    /// trigger). `None` (the default): unknown, `next_frame` waits.
     fn frame_wait(&mut self) -> Option<Duration> {
         None
     }
@@ -182,6 +234,27 @@ impl<T: Camera + ?Sized> Camera for Box<T> {
     }
     fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
         (**self).set_feature_mode(feature, mode)
+    }
+    fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        (**self).roi_limits()
+    }
+    fn roi(&mut self) -> Result<Roi, CameraError> {
+        (**self).roi()
+    }
+    fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        (**self).set_roi(roi)
+    }
+    fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        (**self).trigger_caps()
+    }
+    fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        (**self).trigger()
+    }
+    fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        (**self).set_trigger(setting)
+    }
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        (**self).fire_trigger()
     }
     fn start(&mut self) -> Result<(), CameraError> {
         (**self).start()
