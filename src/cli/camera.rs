@@ -50,6 +50,27 @@ enum CameraCommand {
         #[arg(allow_hyphen_values = true)]
         value: String,
     },
+    /// List the video modes (`*` marks the one in use), the region of interest with its bounds
+    /// and unit steps, and the trigger with the modes and sources offered.
+    Modes,
+    /// Set the video mode, the region of interest and/or the trigger, then grab one frame and
+    /// report its size (software trigger: fired once for it).
+    SetMode {
+        /// The mode's number in `camera modes`, or its size WxH.
+        mode: Option<String>,
+        /// One of the mode's frame rates.
+        #[arg(long)]
+        fps: Option<f64>,
+        /// Region of interest WxH+X+Y within the mode (`full`: all of it).
+        #[arg(long, value_name = "WxH+X+Y")]
+        roi: Option<String>,
+        /// Trigger mode: free-run, external or software.
+        #[arg(long, value_name = "MODE")]
+        trigger: Option<String>,
+        /// Where an external trigger comes from: line0..line3.
+        #[arg(long, value_name = "SOURCE")]
+        trigger_source: Option<String>,
+    },
     /// The focus aid (thesis sec. 5.4): the sharpness figure of the nine areas of the focus view
     /// over N frames while the focus ring is turned, a line every few frames, then each area's
     /// last and best figure and the tilt hint.
@@ -121,6 +142,29 @@ pub fn run(args: CameraArgs) -> anyhow::Result<ExitCode> {
         CameraCommand::Set { feature, value } => {
             let mut cam = open_camera(&args)?;
             set(&mut cam, feature, value)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::Modes => {
+            let mut cam = open_camera(&args)?;
+            super::camera_modes::modes(&mut cam)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        CameraCommand::SetMode {
+            mode,
+            fps,
+            roi,
+            trigger,
+            trigger_source,
+        } => {
+            let mut cam = open_camera(&args)?;
+            let a = super::camera_modes::SetModeArgs {
+                mode: mode.as_deref(),
+                fps: *fps,
+                roi: roi.as_deref(),
+                trigger: trigger.as_deref(),
+                trigger_source: trigger_source.as_deref(),
+            };
+            super::camera_modes::set_mode(&mut cam, &a)?;
             Ok(ExitCode::SUCCESS)
         }
         CameraCommand::Focus {

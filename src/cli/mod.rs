@@ -2,6 +2,7 @@
 
 pub mod calibrate;
 pub mod camera;
+pub mod camera_modes;
 pub mod console;
 pub mod light;
 pub mod mosaic;

@@ -174,9 +174,7 @@ impl Camera for Lockstep {
     fn set_feature_mode(&mut self, feature: Feature, mode: FeatureMode) -> Result<(), CameraError> {
         self.inner.set_feature_mode(feature, mode)
     }
-    fn roi_limits(
-        &mut self,
-    ) -> Result<Option<crate::device::camera::RoiLimits>, CameraError> {
+    fn roi_limits(&mut self) -> Result<Option<crate::device::camera::RoiLimits>, CameraError> {
         self.inner.roi_limits()
     }
     fn roi(&mut self) -> Result<crate::device::camera::Roi, CameraError> {

@@ -10,6 +10,7 @@
 
 mod calibrate;
 pub mod junit;
+pub mod modes;
 pub mod parse;
 pub mod rig;
 pub mod run;

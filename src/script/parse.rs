@@ -196,6 +196,8 @@ pub enum Expectation {
     Calibration(CalibrationMeasure, Compare),
     /// A figure of the last frame.
     Frame(FrameMeasure, Compare),
+    /// The last frame's size (after a video mode or region change).
+    FrameSize(u32, u32),
     /// The last re-acquisition registered against the mosaic (with inliers).
     Reacquired,
 }
@@ -418,6 +420,8 @@ pub enum Command {
     /// The simulated lens' focus and the head's tilt (`lens focus D [tilt X Y]`, blur radii in
     /// camera pixels; `lens focus 0` is sharp and level).
     Lens(crate::sim::FocusField),
+    /// Video mode, region of interest or trigger (`camera mode|roi|trigger ...`).
+    CameraMode(super::modes::ModeStep),
 }
 
 #[derive(Debug, Clone)]
@@ -635,6 +639,7 @@ const COMMANDS: &[&str] = &[
     "reconnect",
     "echo",
     "lens",
+    "camera",
 ];
 
 fn command(l: &mut Line) -> PResult<Command> {
@@ -930,6 +935,14 @@ fn command(l: &mut Line) -> PResult<Command> {
             l.keyword(&["camera"])?;
             Command::ReconnectCamera
         }
+        "camera" => {
+            let rest: Vec<(&str, usize)> = l.words[l.pos..]
+                .iter()
+                .map(|w| (w.text.as_str(), w.column))
+                .collect();
+            l.pos = l.words.len();
+            Command::CameraMode(super::modes::parse(&rest, l.end_column)?)
+        }
         "lens" => {
             l.keyword(&["focus"])?;
             let defocus_px = l.number("the defocus (blur radius in px at the centre)")?;
@@ -1106,7 +1119,19 @@ fn expectation(l: &mut Line) -> PResult<Command> {
             Expectation::Calibration(m, l.compare()?)
         }
         "frame" => {
-            let m = match l.keyword(&["flatness", "channel_spread", "sharpness"])? {
+            let m = match l.keyword(&["flatness", "channel_spread", "sharpness", "size"])? {
+                "size" => {
+                    let w = l.next("a frame size WxH")?;
+                    let r = crate::device::camera::Roi::parse(&w.text)
+                        .ok()
+                        .filter(|r| (r.x, r.y) == (0, 0) && !w.text.contains('+'))
+                        .ok_or_else(|| {
+                            (w.column, format!("`{}`: expected a frame size WxH", w.text))
+                        })?;
+                    return l
+                        .done()
+                        .map(|()| Command::Expect(Expectation::FrameSize(r.width, r.height)));
+                }
                 "flatness" => FrameMeasure::Flatness,
                 "sharpness" => {
                     let area = l.peek().and_then(crate::imaging::sharpness::area_index);

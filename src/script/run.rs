@@ -587,6 +587,7 @@ impl Runner {
             Command::Scan(s) => self.scan_command(s),
             Command::Move(m) => self.move_command(m),
             Command::Fault(f) => self.fault(f),
+            Command::CameraMode(m) => self.camera_mode(m),
             Command::ReconnectCamera => {
                 let rig = self.rig_or_connect()?;
                 rig.hangs.clear();
@@ -603,6 +604,33 @@ impl Runner {
                 ))
             }
         }
+    }
+
+    /// A video mode, region or trigger step; a new frame size gets a fresh engine at that size
+    /// (refused during a scan: a mosaic has one frame size).
+    fn camera_mode(&mut self, step: &super::modes::ModeStep) -> StepResult {
+        let resizes = !matches!(
+            step,
+            super::modes::ModeStep::Trigger(_) | super::modes::ModeStep::Fire(_)
+        );
+        if resizes && self.scan.active {
+            return Err(StepFailure::Error(ScriptError::Unsupported {
+                what: "changing the video mode or region during a scan (stop the scan first)"
+                    .into(),
+            }));
+        }
+        let rig = self.rig_or_connect()?;
+        let (msg, resized) = super::modes::run(&mut rig.camera, step)?;
+        if resized {
+            let mode = rig.camera.current_mode()?;
+            let (w, h) = (mode.width, mode.height);
+            rig.mode = mode;
+            if let Some(old) = self.step.take() {
+                let engine = Engine::new(self.options.engine.clone(), w, h)?;
+                self.step = Some(ScanStep::new(engine, old.into_pipeline()));
+            }
+        }
+        Ok(msg)
     }
 
     // ---- frames -----------------------------------------------------------------------------
@@ -1321,6 +1349,21 @@ impl Runner {
                     }
                 };
                 check(format!("frame {}", m.name()), v, c)
+            }
+            Expectation::FrameSize(w, h) => {
+                if self.last_rgb.is_empty() {
+                    return Err(StepFailure::Expectation(
+                        "no frame yet: wait for frames first".into(),
+                    ));
+                }
+                let (fw, fh) = self.last_size;
+                if (fw, fh) == (*w, *h) {
+                    Ok(format!("frame size {fw}x{fh}"))
+                } else {
+                    Err(StepFailure::Expectation(format!(
+                        "frame size {fw}x{fh}, expected {w}x{h}"
+                    )))
+                }
             }
             Expectation::Reacquired => match self.last_reacquisition() {
                 Some(r) if r.inliers > 0 => Ok(format!(

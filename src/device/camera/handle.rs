@@ -22,9 +22,9 @@ use crate::stream::{drop_oldest, DropSender};
 
 use super::error::{CameraError, ErrorKind, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode};
+use super::modes::{ModeState, Roi, RoiLimits, TriggerCaps, TriggerSetting};
 use super::profile::{CameraProfile, ProfileLibrary};
 use super::stream::{CameraEvent, FrameStream, StatsShared, StreamStats};
-use super::modes::{ModeState, Roi, RoiLimits, TriggerCaps, TriggerSetting};
 use super::traits::{Camera, CameraIdentity, VideoMode};
 use crate::device::state::{DeviceStore, FeatureState};
 
@@ -813,7 +813,9 @@ impl CameraHandle {
     /// Fires the software trigger: one frame from a camera in software-trigger mode.
     pub fn fire_trigger(&mut self) -> Result<(), CameraError> {
         let t = self.profile.feature_timeout(Feature::Trigger);
-        self.call(Operation::Feature(Feature::Trigger), t, |c| c.fire_trigger())
+        self.call(Operation::Feature(Feature::Trigger), t, |c| {
+            c.fire_trigger()
+        })
     }
 
     /// Modes, region and trigger in one snapshot (what `camera modes` and the console's modes

@@ -700,7 +700,8 @@ impl MockControl {
     /// line exposes one frame; otherwise the pulse is ignored, as by a real camera.
     pub fn pulse_trigger_line(&self, line: u8) {
         let mut d = self.lock();
-        if d.trigger_mode() == TriggerMode::External && d.trigger_source == TriggerSource::Line(line)
+        if d.trigger_mode() == TriggerMode::External
+            && d.trigger_source == TriggerSource::Line(line)
         {
             d.pending_triggers += 1;
         }

@@ -32,7 +32,9 @@ pub use error::{CameraError, ErrorKind, Operation};
 pub use feature::{AbsoluteRange, Feature, FeatureInfo, FeatureMode, FeatureModes, Unit};
 pub use handle::{CameraHandle, FeatureReport, HandleOptions, Opener, ProfileChoice};
 pub use mock::{MockCamera, MockControl, MockSpec, SensorState};
-pub use modes::{ModeState, Roi, RoiLimits, TriggerCaps, TriggerMode, TriggerSetting, TriggerSource};
+pub use modes::{
+    ModeState, Roi, RoiLimits, TriggerCaps, TriggerMode, TriggerSetting, TriggerSource,
+};
 pub use profile::{CameraProfile, ProfileLibrary, Timeouts};
 pub use stream::{CameraEvent, FrameStream, StreamStats};
 pub use traits::{Camera, CameraIdentity, VideoMode};

@@ -440,7 +440,15 @@ mod tests {
         );
         assert_eq!(r.to_string(), "640x480+192+144");
         assert_eq!(Roi::parse("64X32").unwrap(), Roi::full(64, 32));
-        for bad in ["", "640", "640x", "x480", "640x480+1", "-1x2", "640x480+a+b"] {
+        for bad in [
+            "",
+            "640",
+            "640x",
+            "x480",
+            "640x480+1",
+            "-1x2",
+            "640x480+a+b",
+        ] {
             assert!(Roi::parse(bad).is_err(), "{bad}");
         }
     }
@@ -457,8 +465,14 @@ mod tests {
             x_step: 2,
             y_step: 2,
         };
-        assert!(l.check("cam", &Roi::parse("640x480+192+144").unwrap()).is_ok());
-        let msg = |r: &str| l.check("cam", &Roi::parse(r).unwrap()).unwrap_err().to_string();
+        assert!(l
+            .check("cam", &Roi::parse("640x480+192+144").unwrap())
+            .is_ok());
+        let msg = |r: &str| {
+            l.check("cam", &Roi::parse(r).unwrap())
+                .unwrap_err()
+                .to_string()
+        };
         assert!(msg("2048x480+0+0").contains("width 2048 outside 16..1024"));
         assert!(msg("644x480+0+0").contains("multiple of 8x2"));
         assert!(msg("640x480+1+0").contains("multiple of 2+2"));

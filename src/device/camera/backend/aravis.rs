@@ -11,6 +11,9 @@ use crate::imaging::frame::Frame;
 
 use super::super::error::{CameraError, Operation};
 use super::super::feature::{Feature, FeatureInfo, FeatureMode, FeatureModes};
+use super::super::modes::{
+    Roi, RoiLimits, TriggerCaps, TriggerMode, TriggerSetting, TriggerSource,
+};
 use super::super::traits::{Camera, CameraIdentity, VideoMode};
 use super::genicam_map::{self, GenicamMap};
 
@@ -105,6 +108,35 @@ impl AravisCamera {
     fn fail(&self, feature: Feature, e: glib::Error) -> CameraError {
         gerr(&self.address, Self::op(feature), e)
     }
+
+    /// The GenICam `TriggerSource` entries this camera offers, as brushcam sources.
+    fn trigger_sources(&self) -> Result<Vec<TriggerSource>, CameraError> {
+        let names = self
+            .camera
+            .dup_available_trigger_sources()
+            .map_err(|e| self.fail(Feature::Trigger, e))?;
+        Ok(names
+            .iter()
+            .filter_map(|n| source_from_genicam(n))
+            .collect())
+    }
+}
+
+/// `Line0` -> line 0, `Software` -> software; other entries (counters, actions) are not used.
+fn source_from_genicam(name: &str) -> Option<TriggerSource> {
+    if name == "Software" {
+        return Some(TriggerSource::Software);
+    }
+    name.strip_prefix("Line")
+        .and_then(|n| n.parse().ok())
+        .map(TriggerSource::Line)
+}
+
+fn source_to_genicam(source: TriggerSource) -> String {
+    match source {
+        TriggerSource::Line(n) => format!("Line{n}"),
+        TriggerSource::Software => "Software".to_string(),
+    }
 }
 
 impl Camera for AravisCamera {
@@ -197,6 +229,116 @@ impl Camera for AravisCamera {
             format,
             frame_rates: rate.into_iter().collect(),
         })
+    }
+
+    fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        let a = &self.address;
+        let e = |e| gerr(a, Operation::Modes, e);
+        let (wmin, wmax) = self.camera.width_bounds().map_err(e)?;
+        let (hmin, hmax) = self.camera.height_bounds().map_err(e)?;
+        // The Width maximum shrinks as OffsetX grows on many cameras; the sensor is the bound.
+        let (sw, sh) = self.camera.sensor_size().unwrap_or((wmax, hmax));
+        let step = |r: Result<i32, glib::Error>| r.unwrap_or(1).max(1) as u32;
+        Ok(Some(RoiLimits {
+            max_width: sw.max(wmax).max(1) as u32,
+            max_height: sh.max(hmax).max(1) as u32,
+            min_width: wmin.max(1) as u32,
+            min_height: hmin.max(1) as u32,
+            width_step: step(self.camera.width_increment()),
+            height_step: step(self.camera.height_increment()),
+            x_step: step(self.camera.x_offset_increment()),
+            y_step: step(self.camera.y_offset_increment()),
+        }))
+    }
+
+    fn roi(&mut self) -> Result<Roi, CameraError> {
+        let (x, y, w, h) = self
+            .camera
+            .region()
+            .map_err(|e| gerr(&self.address, Operation::Modes, e))?;
+        Ok(Roi {
+            x: x.max(0) as u32,
+            y: y.max(0) as u32,
+            width: w.max(0) as u32,
+            height: h.max(0) as u32,
+        })
+    }
+
+    fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        let i = |v: u32| i32::try_from(v).unwrap_or(i32::MAX);
+        self.camera
+            .set_region(i(roi.x), i(roi.y), i(roi.width), i(roi.height))
+            .map_err(|e| gerr(&self.address, Operation::SetMode, e))
+    }
+
+    fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        let sources = if self.available("TriggerSource") {
+            self.trigger_sources()?
+        } else {
+            Vec::new()
+        };
+        let mut modes = vec![TriggerMode::FreeRun];
+        if sources.iter().any(|s| matches!(s, TriggerSource::Line(_))) {
+            modes.push(TriggerMode::External);
+        }
+        if sources.contains(&TriggerSource::Software) {
+            modes.push(TriggerMode::Software);
+        }
+        Ok(TriggerCaps {
+            modes,
+            sources: sources
+                .into_iter()
+                .filter(|s| *s != TriggerSource::Software)
+                .collect(),
+        })
+    }
+
+    fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        if !self.available("TriggerMode") {
+            return Ok(TriggerSetting::FREE_RUN);
+        }
+        let on = self
+            .camera
+            .string("TriggerMode")
+            .map_err(|e| self.fail(Feature::Trigger, e))?;
+        if on.as_str() != "On" {
+            return Ok(TriggerSetting::FREE_RUN);
+        }
+        let source = self
+            .camera
+            .trigger_source()
+            .map_err(|e| self.fail(Feature::Trigger, e))?;
+        Ok(match source_from_genicam(source.as_str()) {
+            Some(TriggerSource::Software) => TriggerSetting {
+                mode: TriggerMode::Software,
+                source: TriggerSource::Software,
+            },
+            Some(line) => TriggerSetting {
+                mode: TriggerMode::External,
+                source: line,
+            },
+            None => {
+                return Err(CameraError::not_supported(
+                    &self.address,
+                    format!("trigger source {source}"),
+                ))
+            }
+        })
+    }
+
+    fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        let r = match setting.mode {
+            TriggerMode::FreeRun => self.camera.clear_triggers(),
+            TriggerMode::External => self.camera.set_trigger(&source_to_genicam(setting.source)),
+            TriggerMode::Software => self.camera.set_trigger("Software"),
+        };
+        r.map_err(|e| self.fail(Feature::Trigger, e))
+    }
+
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        self.camera
+            .software_trigger()
+            .map_err(|e| self.fail(Feature::Trigger, e))
     }
 
     fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {

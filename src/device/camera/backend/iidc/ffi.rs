@@ -13,6 +13,23 @@ pub const DC1394_CAPTURE_FLAGS_DEFAULT: u32 = 0x0000_0004;
 pub const DC1394_ISO_SPEED_400: u32 = 2;
 pub const DC1394_ON: u32 = 1;
 pub const DC1394_OFF: u32 = 0;
+/// `DC1394_VIDEO_MODE_FORMAT7_0` and `_7`: the scalable (region of interest) modes.
+pub const DC1394_VIDEO_MODE_FORMAT7_MIN: u32 = 88;
+pub const DC1394_VIDEO_MODE_FORMAT7_MAX: u32 = 95;
+/// `format7.h`: keep the camera's colour coding; use the largest packet the bus allows.
+pub const DC1394_QUERY_FROM_CAMERA: i32 = -1;
+pub const DC1394_USE_MAX_AVAIL: i32 = -2;
+pub const DC1394_TRIGGER_MODE_0: u32 = 384;
+/// `DC1394_TRIGGER_SOURCE_0` (input line 0); lines 1-3 follow, then `_SOFTWARE`.
+pub const DC1394_TRIGGER_SOURCE_0: u32 = 576;
+pub const DC1394_TRIGGER_SOURCE_SOFTWARE: u32 = 580;
+pub const DC1394_TRIGGER_SOURCE_NUM: usize = 5;
+
+#[repr(C)]
+pub struct dc1394trigger_sources_t {
+    pub num: u32,
+    pub sources: [u32; DC1394_TRIGGER_SOURCE_NUM],
+}
 
 #[repr(C)]
 pub struct dc1394_t {
@@ -101,6 +118,66 @@ pub struct dc1394video_frame_t {
 
 #[link(name = "dc1394")]
 extern "C" {
+    pub fn dc1394_format7_get_max_image_size(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        h: *mut u32,
+        v: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_format7_get_unit_size(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        h: *mut u32,
+        v: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_format7_get_unit_position(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        h: *mut u32,
+        v: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_format7_get_image_size(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        w: *mut u32,
+        h: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_format7_get_image_position(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        left: *mut u32,
+        top: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_format7_get_color_coding(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        coding: *mut u32,
+    ) -> dc1394error_t;
+    /// `color_coding` is an enum in the header; `DC1394_QUERY_FROM_CAMERA` (-1) is passed in it.
+    pub fn dc1394_format7_set_roi(
+        c: *mut dc1394camera_t,
+        mode: u32,
+        color_coding: c_int,
+        packet_size: i32,
+        left: i32,
+        top: i32,
+        width: i32,
+        height: i32,
+    ) -> dc1394error_t;
+    pub fn dc1394_external_trigger_set_power(c: *mut dc1394camera_t, on: u32) -> dc1394error_t;
+    pub fn dc1394_external_trigger_get_power(c: *mut dc1394camera_t, on: *mut u32)
+        -> dc1394error_t;
+    pub fn dc1394_external_trigger_set_mode(c: *mut dc1394camera_t, mode: u32) -> dc1394error_t;
+    pub fn dc1394_external_trigger_set_source(c: *mut dc1394camera_t, src: u32) -> dc1394error_t;
+    pub fn dc1394_external_trigger_get_source(
+        c: *mut dc1394camera_t,
+        src: *mut u32,
+    ) -> dc1394error_t;
+    pub fn dc1394_external_trigger_get_supported_sources(
+        c: *mut dc1394camera_t,
+        sources: *mut dc1394trigger_sources_t,
+    ) -> dc1394error_t;
+    pub fn dc1394_software_trigger_set_power(c: *mut dc1394camera_t, on: u32) -> dc1394error_t;
     pub fn dc1394_new() -> *mut dc1394_t;
     pub fn dc1394_free(d: *mut dc1394_t);
     pub fn dc1394_camera_enumerate(

@@ -2,6 +2,7 @@
 //! FireWire bus jams when a lamp is switched off, thesis sec. 5.2.1) is answered with a bus reset.
 
 pub mod ffi;
+mod format7;
 
 use std::ffi::CStr;
 use std::ptr;
@@ -11,6 +12,7 @@ use crate::imaging::frame::{BayerPattern, Frame};
 
 use super::super::error::{CameraError, Operation};
 use super::super::feature::{AbsoluteRange, Feature, FeatureInfo, FeatureMode, FeatureModes, Unit};
+use super::super::modes::{Roi, RoiLimits, TriggerCaps, TriggerSetting};
 use super::super::open::CameraSpec;
 use super::super::traits::{Camera, CameraIdentity, VideoMode};
 use super::iidc_map as map;
@@ -226,6 +228,10 @@ impl Camera for IidcCamera {
         self.check(Operation::Modes, err)?;
         let mut out = Vec::new();
         for &m in &modes.modes[..(modes.num as usize).min(32)] {
+            if format7::is_format7(m) {
+                out.extend(self.format7_mode(m)?);
+                continue;
+            }
             let Some((w, h, coding)) = map::fixed_mode(m) else {
                 continue;
             };
@@ -258,6 +264,17 @@ impl Camera for IidcCamera {
     }
 
     fn set_mode(&mut self, mode: &VideoMode, frame_rate: Option<f64>) -> Result<(), CameraError> {
+        // A Format7 mode is listed at its largest image: select it with the whole sensor.
+        for m in ffi::DC1394_VIDEO_MODE_FORMAT7_MIN..=ffi::DC1394_VIDEO_MODE_FORMAT7_MAX {
+            if let Ok(Some(f7)) = self.format7_mode(m) {
+                if f7.width == mode.width && f7.height == mode.height && f7.format == mode.format {
+                    // SAFETY: valid camera; plain enum argument.
+                    let err = unsafe { ffi::dc1394_video_set_mode(self.camera, m) };
+                    self.check(Operation::SetMode, err)?;
+                    return self.iidc_set_roi(Roi::full(mode.width, mode.height));
+                }
+            }
+        }
         let id = (map::VIDEO_MODE_MIN..map::VIDEO_MODE_FORMAT7_0)
             .find(|&m| {
                 map::fixed_mode(m).is_some_and(|(w, h, c)| {
@@ -285,6 +302,9 @@ impl Camera for IidcCamera {
         // SAFETY: valid camera, out u32.
         let err = unsafe { ffi::dc1394_video_get_mode(self.camera, &mut m) };
         self.check(Operation::Modes, err)?;
+        if format7::is_format7(m) {
+            return self.format7_current(m);
+        }
         let (w, h, coding) = map::fixed_mode(m)
             .ok_or_else(|| CameraError::not_supported(&self.id, format!("video mode {m}")))?;
         let format = map::pixel_format(coding, self.bayer).ok_or_else(|| {
@@ -304,6 +324,34 @@ impl Camera for IidcCamera {
             format,
             frame_rates,
         })
+    }
+
+    fn roi_limits(&mut self) -> Result<Option<RoiLimits>, CameraError> {
+        self.iidc_roi_limits()
+    }
+
+    fn roi(&mut self) -> Result<Roi, CameraError> {
+        self.iidc_roi()
+    }
+
+    fn set_roi(&mut self, roi: Roi) -> Result<(), CameraError> {
+        self.iidc_set_roi(roi)
+    }
+
+    fn trigger_caps(&mut self) -> Result<TriggerCaps, CameraError> {
+        self.iidc_trigger_caps()
+    }
+
+    fn trigger(&mut self) -> Result<TriggerSetting, CameraError> {
+        self.iidc_trigger()
+    }
+
+    fn set_trigger(&mut self, setting: TriggerSetting) -> Result<(), CameraError> {
+        self.iidc_set_trigger(setting)
+    }
+
+    fn fire_trigger(&mut self) -> Result<(), CameraError> {
+        self.iidc_fire_trigger()
     }
 
     fn feature_info(&mut self, feature: Feature) -> Result<FeatureInfo, CameraError> {
