@@ -76,6 +76,8 @@ pub enum Action {
     Reconnect,
     /// Open the focus view: nine areas with their sharpness (issue 15).
     FocusView,
+    /// Open the camera-modes overlay: video modes, region of interest, trigger (issue 15).
+    CameraModes,
     /// Start or stop recording the raw stream into a sequence folder.
     ToggleRecording,
     /// Answers of the confirmation dialogs (not bound to keys directly).
@@ -127,6 +129,7 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('w') => Action::SavePreset,
         KeyCode::Char('x') => Action::Reconnect,
         KeyCode::Char('z') => Action::FocusView,
+        KeyCode::Char('m') => Action::CameraModes,
         KeyCode::Char('r') => Action::ToggleRecording,
         KeyCode::Enter => Action::BeginEdit,
         KeyCode::Up if focus == Focus::Preview => Action::Pan(0, -1),
@@ -171,6 +174,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("x", "reconnect the camera"),
     ("c", "calibration wizard"),
     ("z", "focus view: nine areas, sharpness, tilt hint"),
+    ("m", "camera modes: video mode, region of interest, trigger"),
     ("r", "record the raw stream to recording-N/ (again: stop)"),
     ("P", "apply a calibration profile or settings preset"),
     ("w", "save the settings in force as a preset"),

@@ -223,6 +223,10 @@ impl Camera for Lockstep {
             }),
         }
     }
+    fn frame_wait(&mut self) -> Option<Duration> {
+        // Unpaced in lockstep: only a camera waiting for its trigger has a wait to tell.
+        self.inner.frame_wait()
+    }
     fn reconnect(&mut self) -> Result<(), CameraError> {
         self.inner.reconnect()
     }

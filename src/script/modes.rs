@@ -127,9 +127,13 @@ pub fn run(cam: &mut CameraHandle, step: &ModeStep) -> Result<(String, bool), Ca
                     .enumerate()
                     .map(|(i, m)| format!("{i}: {m}"))
                     .collect();
+                let wanted = match pick {
+                    ModePick::Index(i) => format!("number {i}"),
+                    ModePick::Size(w, h) => format!("{w}x{h}"),
+                };
                 return Err(CameraError::not_supported(
                     &cam.identity().id,
-                    format!("video mode {pick:?} (offered: {})", list.join("; ")),
+                    format!("video mode {wanted} (offered: {})", list.join("; ")),
                 ));
             };
             cam.set_mode(mode, *fps)?;

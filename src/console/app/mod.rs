@@ -12,6 +12,7 @@
 mod devices;
 mod engine;
 mod jobs;
+mod modes;
 mod saving;
 
 pub use jobs::{DeviceJob, Done};
@@ -404,6 +405,9 @@ impl App {
             }
             Action::FocusView => {
                 self.open_overlay(Box::new(super::panels::focus::FocusOverlay::new()))
+            }
+            Action::CameraModes => {
+                self.open_overlay(Box::new(super::panels::modes::ModesOverlay::new()))
             }
             Action::Reconnect => self.device(
                 "reconnecting the camera",

@@ -9,6 +9,7 @@ pub mod help;
 pub mod histogram;
 pub mod light;
 pub mod log;
+pub mod modes;
 pub mod preview;
 pub mod settings;
 pub mod status;

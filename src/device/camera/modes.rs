@@ -256,8 +256,8 @@ impl TriggerSetting {
 impl fmt::Display for TriggerSetting {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self.mode {
-            TriggerMode::FreeRun => f.write_str("free-run"),
-            m => write!(f, "{m} from {}", self.source),
+            TriggerMode::External => write!(f, "external from {}", self.source),
+            m => f.write_str(m.name()),
         }
     }
 }

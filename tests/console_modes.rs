@@ -1,0 +1,112 @@
+//! The console's camera-modes overlay (key `m`) on the simulated FO323C, headless: it lists the
+//! modes with the one in use marked, switches mode and region through device jobs (the engine
+//! restarts at the new frame size), names the bound a refused region breaks, and steps the
+//! trigger.
+
+#[path = "support/console.rs"]
+mod console_support;
+use console_support::Sim;
+use std::time::{Duration, Instant};
+
+use brushcam::console::app::App;
+use brushcam::console::devices::MockModel;
+use brushcam::console::ui::Ui;
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+
+fn press(app: &mut App, code: KeyCode) {
+    app.handle_key(KeyEvent::new(code, KeyModifiers::NONE));
+    app.settle();
+}
+
+fn typed(app: &mut App, text: &str) {
+    for c in text.chars() {
+        press(app, KeyCode::Char(c));
+    }
+}
+
+fn screen(app: &mut App) -> String {
+    let area = Rect::new(0, 0, 200, 60);
+    let mut buf = Buffer::empty(area);
+    Ui::new().draw(app, area, &mut buf);
+    (0..area.height)
+        .map(|y| {
+            (0..area.width)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
+        .collect()
+}
+
+/// Ticks until the screen shows `want` (device jobs answer on the worker thread).
+fn until_shown(app: &mut App, want: &str) -> String {
+    let mut text = String::new();
+    for _ in 0..1000 {
+        app.tick(Instant::now());
+        app.settle();
+        text = screen(app);
+        if text.contains(want) {
+            return text;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    panic!("`{want}` never shown:\n{text}");
+}
+
+#[test]
+fn modes_overlay_switches_mode_region_and_trigger() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut app = console_support::console(
+        dir.path().to_path_buf(),
+        Sim {
+            model: MockModel::Fo323c,
+            ..Sim::default()
+        },
+    );
+    app.start_engine().unwrap();
+    app.settle();
+    press(&mut app, KeyCode::Char('m'));
+    assert!(app.overlay_open());
+    let text = until_shown(&mut app, "frames  1024x768");
+    assert!(text.contains(">*  0  1024x768 bayer_rggb8"), "{text}");
+    assert!(text.contains("   1  640x480 bayer_rggb8"), "{text}");
+    assert!(text.contains("trigger free-run"), "{text}");
+
+    // Mode 1: the engine restarts at 640x480.
+    press(&mut app, KeyCode::Down);
+    press(&mut app, KeyCode::Enter);
+    let text = until_shown(&mut app, "frames  640x480");
+    assert!(text.contains(">*  1  640x480"), "{text}");
+    assert_eq!(app.engine().map(|e| e.frame_size()), Some((640, 480)));
+
+    // A region: typed, applied, the engine follows.
+    press(&mut app, KeyCode::Char('r'));
+    typed(&mut app, "256x128+10+20");
+    until_shown(&mut app, "region WxH+X+Y: 256x128+10+20_");
+    press(&mut app, KeyCode::Enter);
+    until_shown(&mut app, "roi     256x128+10+20");
+    assert_eq!(app.engine().map(|e| e.frame_size()), Some((256, 128)));
+    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "256x128+10+20");
+
+    // Off the mode: refused, the bound named, the region kept.
+    press(&mut app, KeyCode::Char('r'));
+    typed(&mut app, "2048x64+0+0");
+    press(&mut app, KeyCode::Enter);
+    until_shown(&mut app, "width 2048 outside 16..640");
+    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "256x128+10+20");
+
+    // The whole mode again, then the trigger steps to software.
+    press(&mut app, KeyCode::Char('f'));
+    until_shown(&mut app, "roi     640x480+0+0");
+    press(&mut app, KeyCode::Char('t'));
+    until_shown(&mut app, "trigger software");
+    press(&mut app, KeyCode::Char('t'));
+    until_shown(&mut app, "trigger external from line0");
+    press(&mut app, KeyCode::Char('t'));
+    until_shown(&mut app, "trigger free-run");
+
+    press(&mut app, KeyCode::Esc);
+    assert!(!app.overlay_open());
+}
