@@ -102,8 +102,8 @@ fn a_region_shrinks_the_frames_and_bounds_are_named() {
     let f = cam.next_frame(WAIT).unwrap();
     assert_eq!((f.width, f.height, f.format), (256, 128, mode.format));
     assert_eq!(f.data.len(), 256 * 128);
-    assert_eq!(f.data[0], ((100 + 3 * 50) % 256) as u8);
-    assert_eq!(f.data[256], ((100 + 3 * 51) % 256) as u8);
+    assert_eq!(f.data[0], (100 + 3 * 50) as u8);
+    assert_eq!(f.data[256], (100 + 3 * 51) as u8);
     cam.stop().unwrap();
 
     let limits = cam.roi_limits().unwrap().expect("the mock has ROI control");

@@ -54,7 +54,11 @@ fn the_example_runs() {
 fn bad_words_are_parse_errors_naming_the_column() {
     for (line, col, what) in [
         ("camera roi 64x", 12, "WxH+X+Y"),
-        ("camera trigger sometimes", 16, "free-run, external, software"),
+        (
+            "camera trigger sometimes",
+            16,
+            "free-run, external, software",
+        ),
         ("camera mode big", 13, "mode number or size"),
         ("camera focus", 8, "mode, roi, trigger"),
         ("expect frame size 64", 19, "frame size WxH"),

@@ -3,6 +3,7 @@
 //! - [`planes`]: frames split per Bayer site (or channel) and the smoothing kernels;
 //! - [`flatfield`]: the illumination map from white snapshots ([`flat_field_from_white_frames`]);
 //! - [`measure`]: what each step reads off a frame (site histograms, percentiles, linearity);
+//! - [`linearity`]: the response-linearity test's fit, onset and saturation (thesis Fig. 16);
 //! - [`device`]: the camera as the workflow drives it ([`CalibrationCamera`], over a
 //!   [`crate::device::camera::CameraHandle`] or any [`crate::device::camera::Camera`]);
 //! - [`workflow`]: the state machine, one step a screen, each step measuring (one module a
@@ -11,6 +12,7 @@
 
 pub mod device;
 pub mod flatfield;
+pub mod linearity;
 pub mod measure;
 pub mod planes;
 pub mod profile;

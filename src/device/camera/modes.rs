@@ -92,7 +92,7 @@ impl RoiLimits {
                 format!("region {roi}: {what}"),
             ))
         };
-        let step = |v: u32, s: u32| s <= 1 || v % s == 0;
+        let step = |v: u32, s: u32| s <= 1 || v.is_multiple_of(s);
         if roi.width < self.min_width || roi.width > self.max_width {
             return fail(format!(
                 "width {} outside {}..{}",
