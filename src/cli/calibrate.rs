@@ -61,10 +61,23 @@ pub struct CalibrateArgs {
     /// `~/.config/brushcam/cameras`, the installed `configs/cameras`, the built-in profiles.
     #[arg(long, value_name = "DIR")]
     profiles: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Option<CalibrateCommand>,
+}
+
+#[derive(clap::Subcommand)]
+enum CalibrateCommand {
+    /// The response-linearity test (thesis sec. 5.7): shutter doubled to saturation, light
+    /// stepped; per-channel fit, onset of non-linearity, saturation; CSV and PNG plot.
+    Linearity(super::linearity::LinearityArgs),
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     super::init_stderr_logging("warn");
+    if let Some(CalibrateCommand::Linearity(a)) = &args.command {
+        super::linearity::run(a)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if args.list {
         let dir = match &args.output {
             Some(d) => d.clone(),

@@ -5,6 +5,7 @@ pub mod camera;
 pub mod camera_modes;
 pub mod console;
 pub mod light;
+pub mod linearity;
 pub mod mosaic;
 pub mod progress;
 pub mod recover;
