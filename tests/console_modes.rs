@@ -83,19 +83,19 @@ fn modes_overlay_switches_mode_region_and_trigger() {
 
     // A region: typed, applied, the engine follows.
     press(&mut app, KeyCode::Char('r'));
-    typed(&mut app, "256x128+10+20");
-    until_shown(&mut app, "region WxH+X+Y: 256x128+10+20_");
+    typed(&mut app, "512x384+10+20");
+    until_shown(&mut app, "region WxH+X+Y: 512x384+10+20_");
     press(&mut app, KeyCode::Enter);
-    until_shown(&mut app, "roi     256x128+10+20");
-    assert_eq!(app.engine().map(|e| e.frame_size()), Some((256, 128)));
-    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "256x128+10+20");
+    until_shown(&mut app, "roi     512x384+10+20");
+    assert_eq!(app.engine().map(|e| e.frame_size()), Some((512, 384)));
+    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "512x384+10+20");
 
     // Off the mode: refused, the bound named, the region kept.
     press(&mut app, KeyCode::Char('r'));
     typed(&mut app, "2048x64+0+0");
     press(&mut app, KeyCode::Enter);
     until_shown(&mut app, "width 2048 outside 16..640");
-    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "256x128+10+20");
+    assert_eq!(app.rig().camera.roi().unwrap().to_string(), "512x384+10+20");
 
     // The whole mode again, then the trigger steps to software.
     press(&mut app, KeyCode::Char('f'));

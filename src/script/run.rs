@@ -622,6 +622,11 @@ impl Runner {
         let rig = self.rig_or_connect()?;
         let (msg, resized) = super::modes::run(&mut rig.camera, step)?;
         if resized {
+            // Frames rendered before the change (on credits a failed wait left) are of the old
+            // size: take them and their credits back.
+            rig.drain_credits();
+            let stream = rig.camera.stream();
+            while stream.try_recv().is_some() {}
             let mode = rig.camera.current_mode()?;
             let (w, h) = (mode.width, mode.height);
             rig.mode = mode;
