@@ -78,6 +78,8 @@ pub enum Action {
     FocusView,
     /// Open the camera-modes overlay: video modes, region of interest, trigger (issue 15).
     CameraModes,
+    /// Open the linearity test: shutter doubled to saturation, chart per channel (issue 15).
+    Linearity,
     /// Start or stop recording the raw stream into a sequence folder.
     ToggleRecording,
     /// Answers of the confirmation dialogs (not bound to keys directly).
@@ -130,6 +132,7 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('x') => Action::Reconnect,
         KeyCode::Char('z') => Action::FocusView,
         KeyCode::Char('m') => Action::CameraModes,
+        KeyCode::Char('n') => Action::Linearity,
         KeyCode::Char('r') => Action::ToggleRecording,
         KeyCode::Enter => Action::BeginEdit,
         KeyCode::Up if focus == Focus::Preview => Action::Pan(0, -1),
@@ -175,6 +178,7 @@ pub const HELP: &[(&str, &str)] = &[
     ("c", "calibration wizard"),
     ("z", "focus view: nine areas, sharpness, tilt hint"),
     ("m", "camera modes: video mode, region of interest, trigger"),
+    ("n", "linearity test on the white target: response chart, onset, saturation"),
     ("r", "record the raw stream to recording-N/ (again: stop)"),
     ("P", "apply a calibration profile or settings preset"),
     ("w", "save the settings in force as a preset"),

@@ -409,6 +409,9 @@ impl App {
             Action::CameraModes => {
                 self.open_overlay(Box::new(super::panels::modes::ModesOverlay::new()))
             }
+            Action::Linearity => {
+                self.open_overlay(Box::new(super::panels::linearity::LinearityOverlay::new()))
+            }
             Action::Reconnect => self.device(
                 "reconnecting the camera",
                 Box::new(|rig: &mut Rig| -> Done {

@@ -8,6 +8,7 @@ pub mod focus;
 pub mod help;
 pub mod histogram;
 pub mod light;
+pub mod linearity;
 pub mod log;
 pub mod modes;
 pub mod preview;
