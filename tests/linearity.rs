@@ -39,9 +39,15 @@ fn the_simulated_response_is_linear_then_bends_and_saturates() {
     // (measured: red 0.446, blue 0.742 of green; green 76 692 DN/s).
     assert!((red.slope / green.slope - 0.446).abs() < 0.02, "{red:?}");
     assert!((blue.slope / green.slope - 0.742).abs() < 0.02, "{blue:?}");
-    assert!((green.slope - 76_692.0).abs() < 0.03 * 76_692.0, "{green:?}");
+    assert!(
+        (green.slope - 76_692.0).abs() < 0.03 * 76_692.0,
+        "{green:?}"
+    );
     // Each sample is on the line until the bend: 4 points fitted (50 to 400 us).
-    assert!(green.fitted >= 3 && green.intercept.abs() < 1.0, "{green:?}");
+    assert!(
+        green.fitted >= 3 && green.intercept.abs() < 1.0,
+        "{green:?}"
+    );
     // Non-linearity starts above the knee's 136 DN (measured: 159.7 DN at 3.2 ms, the doubling
     // after 123 DN) and the plateau is the 160 DN full well.
     let onset = green.onset.expect("green bends");

@@ -178,7 +178,10 @@ pub const HELP: &[(&str, &str)] = &[
     ("c", "calibration wizard"),
     ("z", "focus view: nine areas, sharpness, tilt hint"),
     ("m", "camera modes: video mode, region of interest, trigger"),
-    ("n", "linearity test on the white target: response chart, onset, saturation"),
+    (
+        "n",
+        "linearity test on the white target: response chart, onset, saturation",
+    ),
     ("r", "record the raw stream to recording-N/ (again: stop)"),
     ("P", "apply a calibration profile or settings preset"),
     ("w", "save the settings in force as a preset"),

@@ -193,7 +193,10 @@ impl Component for LinearityOverlay {
                 Axis::default()
                     .title("shutter (log2 s)")
                     .bounds([lo, hi])
-                    .labels([format!("{:.0} us", START_S * 1e6), format!("{:.1} ms", 2f64.powf(hi) * 1e3)]),
+                    .labels([
+                        format!("{:.0} us", START_S * 1e6),
+                        format!("{:.1} ms", 2f64.powf(hi) * 1e3),
+                    ]),
             )
             .y_axis(
                 Axis::default()
