@@ -1,6 +1,7 @@
 //! The console's linearity overlay (key `n`) on the simulated FO323C, headless: the chart is
 //! drawn with its axes, grows step by step as the shutter doubles, and the fit names the onset
-//! and saturation once the response has bent; Esc closes it and the shutter is put back.
+//! once the response has bent; the sweep ends (saturated or at the shutter's range), Esc
+//! closes it and the shutter is put back.
 
 #[path = "support/console.rs"]
 mod console_support;
@@ -62,7 +63,10 @@ fn linearity_chart_draws_axes_and_finds_the_bend() {
     let text = until_shown(&mut app, "response (DN)");
     assert!(text.contains("shutter (log2 s)"), "{text}");
     assert!(text.contains("50 us"), "{text}");
-    let text = until_shown(&mut app, "done (saturated)");
+    // On the console's printed page the dark print keeps rising after the paper has reached
+    // the 160 DN full well, so the sweep ends at the shutter's range (40.95 ms) rather than at
+    // a plateau of every pixel (measured: green onset 3.2 ms, paper plateau ~153 DN mean).
+    let text = until_shown(&mut app, "Esc: close");
     assert!(text.contains("green slope"), "{text}");
     assert!(text.contains("onset (> 2 % off the line)"), "{text}");
     app.handle_key(KeyEvent::new(KeyCode::Esc, KeyModifiers::NONE));
