@@ -20,10 +20,10 @@ use brushcam::scanner::rig::{LockstepOptions, Rig};
 #[derive(clap::Args)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct CalibrateArgs {
-    /// `target` (the printable checkerboard) or `lens` (lens and px/mm from it); without one,
-    /// the white-target calibration.
+    /// `target` (the printable checkerboard), `lens` (lens and px/mm from it) or `linearity`
+    /// (the response test); without one, the white-target calibration.
     #[command(subcommand)]
-    what: Option<super::calibrate_lens::CalibrateWhat>,
+    command: Option<CalibrateCommand>,
     /// Calibrate the simulated scanner (FO323C, or `webcam`) on a simulated paper stack.
     #[arg(long, num_args = 0..=1, default_missing_value = "fo323c", conflicts_with = "config")]
     mock: Option<String>,
@@ -68,9 +68,28 @@ pub struct CalibrateArgs {
     profiles: Option<PathBuf>,
 }
 
+/// The calibrate subcommands.
+#[derive(clap::Subcommand)]
+enum CalibrateCommand {
+    /// Write the printable checkerboard (SVG, true size in mm).
+    Target(super::calibrate_lens::TargetArgs),
+    /// Estimate the lens and px/mm from frames of the checkerboard and store them.
+    Lens(super::calibrate_lens::LensArgs),
+    /// The response-linearity test (thesis sec. 5.7): shutter doubled to saturation, light
+    /// stepped; per-channel fit, onset of non-linearity, saturation; CSV and PNG plot.
+    Linearity(super::linearity::LinearityArgs),
+}
+
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
-    if let Some(what) = args.what {
-        return super::calibrate_lens::run(what);
+    match args.command {
+        Some(CalibrateCommand::Target(a)) => return super::calibrate_lens::run_target(a),
+        Some(CalibrateCommand::Lens(a)) => return super::calibrate_lens::run_lens(a),
+        Some(CalibrateCommand::Linearity(ref a)) => {
+            super::init_stderr_logging("warn");
+            super::linearity::run(a)?;
+            return Ok(ExitCode::SUCCESS);
+        }
+        None => {}
     }
     super::init_stderr_logging("warn");
     if args.list {

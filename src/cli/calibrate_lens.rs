@@ -88,22 +88,6 @@ pub struct LensArgs {
     board: BoardArgs,
 }
 
-/// The calibrate subcommands.
-#[derive(clap::Subcommand, Debug)]
-pub enum CalibrateWhat {
-    /// Write the printable checkerboard (SVG, true size in mm).
-    Target(TargetArgs),
-    /// Estimate the lens and px/mm from frames of the checkerboard and store them.
-    Lens(LensArgs),
-}
-
-pub fn run(what: CalibrateWhat) -> anyhow::Result<ExitCode> {
-    match what {
-        CalibrateWhat::Target(a) => run_target(a),
-        CalibrateWhat::Lens(a) => run_lens(a),
-    }
-}
-
 pub fn run_target(args: TargetArgs) -> anyhow::Result<ExitCode> {
     super::init_stderr_logging("warn");
     let board = args.board.board()?;

@@ -3,8 +3,10 @@
 pub mod calibrate;
 pub mod calibrate_lens;
 pub mod camera;
+pub mod camera_modes;
 pub mod console;
 pub mod light;
+pub mod linearity;
 pub mod mosaic;
 pub mod progress;
 pub mod recover;

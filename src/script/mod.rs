@@ -11,6 +11,7 @@
 mod calibrate;
 mod calibrate_lens;
 pub mod junit;
+pub mod modes;
 pub mod parse;
 pub mod rig;
 pub mod run;
