@@ -9,6 +9,7 @@
 //! [`crate::fsio::AtomicFile`] (temporary beside it, fsync, rename); [`encode_mosaic`] writes into
 //! one the caller commits together with other files (the poses beside the mosaic).
 
+pub mod linearity;
 pub mod png;
 pub mod relief;
 pub mod tiff;

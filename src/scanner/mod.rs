@@ -18,6 +18,7 @@ pub mod calibration;
 pub mod journal;
 pub mod lend;
 pub mod lens;
+pub mod linearity;
 pub mod live;
 pub mod relief;
 pub mod rig;

@@ -11,6 +11,7 @@
 mod calibrate;
 mod calibrate_lens;
 pub mod junit;
+mod linearity;
 pub mod modes;
 pub mod parse;
 pub mod rig;

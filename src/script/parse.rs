@@ -414,6 +414,8 @@ pub enum Command {
     Calibrate(CalibrateOptions),
     /// `calibrate lens [views N] [to FILE]`.
     CalibrateLens(super::calibrate_lens::LensStep),
+    /// `calibrate linearity [level N] [to DIR]`.
+    CalibrateLinearity(super::linearity::LinearityStep),
     Scan(ScanCommand),
     Move(MoveCommand),
     Fault(Fault),
@@ -755,7 +757,28 @@ fn command(l: &mut Line) -> PResult<Command> {
         }
         "expect" => expectation(l)?,
         "calibrate" => {
-            if l.keyword(&["white", "lens"])? == "lens" {
+            let what = l.keyword(&["white", "lens", "linearity"])?;
+            if what == "linearity" {
+                let mut o = super::linearity::LinearityStep::default();
+                while let Some(k) = l.peek() {
+                    let col = l.column();
+                    l.pos += 1;
+                    match k {
+                        "level" => {
+                            let col = l.column();
+                            let v = l.count("a light level", 15)?;
+                            if v == 0 {
+                                return Err((col, "level 0: expected 1 to 15".into()));
+                            }
+                            o.level = v as u8;
+                        }
+                        "to" => o.output = Some(l.path("a folder for linearity.csv and .png")?),
+                        _ => return Err((col, format!("`{k}`: expected level N or to DIR"))),
+                    }
+                }
+                return Ok(Command::CalibrateLinearity(o));
+            }
+            if what == "lens" {
                 let mut o = super::calibrate_lens::LensStep::default();
                 while let Some(k) = l.peek() {
                     let col = l.column();

@@ -594,6 +594,16 @@ impl Runner {
                 }
                 Ok(msg)
             }
+            Command::CalibrateLinearity(o) => {
+                let out = match &o.output {
+                    Some(p) => self.out_path(p),
+                    None => {
+                        super::linearity::default_output(&self.options.work_dir, &self.script_name)
+                    }
+                };
+                let rig = self.rig_or_connect()?;
+                Ok(super::linearity::run(rig, o, &out)?)
+            }
             Command::Scan(s) => self.scan_command(s),
             Command::Move(m) => self.move_command(m),
             Command::Fault(f) => self.fault(f),

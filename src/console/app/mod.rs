@@ -409,9 +409,9 @@ impl App {
             Action::CameraModes => {
                 self.open_overlay(Box::new(super::panels::modes::ModesOverlay::new()))
             }
-            Action::Linearity => {
-                self.open_overlay(Box::new(super::panels::linearity::LinearityOverlay::new()))
-            }
+            Action::Linearity => self.open_overlay(Box::new(
+                super::panels::linearity::LinearityOverlay::new(&self.sessions),
+            )),
             Action::Reconnect => self.device(
                 "reconnecting the camera",
                 Box::new(|rig: &mut Rig| -> Done {

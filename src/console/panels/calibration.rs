@@ -28,18 +28,16 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget, Wrap};
 
 use crate::calibration::workflow::Phase;
 use crate::calibration::{ManualStep, Step, Workflow, WorkflowOptions, WorkflowView};
-use crate::device::camera::mock::{controller_lights, fixed_lights, sim_renderer, RenderFn};
 use crate::device::preset::DevicePreset;
 use crate::geometry::Pose;
-use crate::imaging::PixelFormat;
 use crate::scanner::calibration::RigCamera;
-use crate::sim::{CameraModel, LightLevels, Renderer, SensorModel, Surface};
 
 use super::super::app::{App, Done};
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
 use super::super::devices::Rig;
 use super::super::state::ConsoleState;
 use super::histogram::{draw_chart, saturation_line};
+use super::white_target::WhiteTarget;
 
 /// What a wizard step's device job needs: the workflow (it measures with the devices on the
 /// worker thread), the simulated mover's random stream, the settings from before the wizard and
@@ -61,14 +59,8 @@ pub struct CalibrationOverlay {
     /// What the screen shows, copied after every step's poll.
     view: WorkflowView,
     message: Option<String>,
-    /// The simulated scanner was switched to a paper stack (and must be switched back).
-    on_paper: bool,
-    /// The paper stack's renderer, built on a thread (a 2048x2048 texture and the camera's lens
-    /// map take over a second: never on the UI thread); measuring waits for it.
-    paper: Option<crossbeam_channel::Receiver<RenderFn>>,
-    /// The document's renderer while the paper stack is under the camera: put back as it was.
-    document: Option<RenderFn>,
-    was_scripted: bool,
+    /// The paper stack under the simulated scanner while the wizard measures.
+    white: WhiteTarget,
     started: bool,
     /// Where the active-profile mark goes; `None`: the user's profile directory.
     profiles_dir: Option<std::path::PathBuf>,
@@ -102,10 +94,7 @@ impl CalibrationOverlay {
             })),
             view,
             message: None,
-            on_paper: false,
-            paper: None,
-            document: None,
-            was_scripted: false,
+            white: WhiteTarget::default(),
             started: false,
             profiles_dir: None,
         }
@@ -152,54 +141,15 @@ impl CalibrationOverlay {
         if let Some(e) = host.engine {
             e.set_frame_tap(true);
         }
-        if host.rig.mock.is_none() {
-            return;
-        }
-        self.was_scripted = host.rig.is_scripted();
-        let model = match host.state.format {
-            PixelFormat::Yuv420p => CameraModel::webcam(),
-            f => CameraModel::fo323c().with_format(f),
-        };
-        let lights = match &host.rig.light_state {
-            Some(s) => controller_lights(s.clone()),
-            None => fixed_lights(LightLevels::default()),
-        };
-        let (tx, rx) = crossbeam_channel::bounded(1);
-        let built = std::thread::Builder::new()
-            .name("wizard-paper".into())
-            .spawn(move || {
-                let paper = Arc::new(Surface::white_paper(7));
-                let render = sim_renderer(
-                    Renderer::new(paper, model, SensorModel::default(), 7),
-                    lights,
-                );
-                // The wizard may have been left meanwhile: then nobody waits for it.
-                let _ = tx.send(render);
-            });
-        match built {
-            Ok(_) => self.paper = Some(rx),
-            Err(e) => {
-                lock(&self.measure).message = Some(format!("cannot prepare the paper stack: {e}"))
-            }
+        if let Err(e) = self.white.begin(host, "wizard-paper") {
+            lock(&self.measure).message = Some(e);
         }
     }
 
     /// Puts the paper stack under the simulated camera once its renderer is built; `false`
     /// while it is still being built (measuring waits).
     fn paper_ready(&mut self, host: &mut OverlayHost<'_>) -> bool {
-        let Some(rx) = &self.paper else {
-            return true;
-        };
-        let Ok(render) = rx.try_recv() else {
-            return false;
-        };
-        self.paper = None;
-        if let Some(control) = host.rig.mock.clone() {
-            self.document = control.replace_renderer(render);
-            control.set_pose(Pose::new(1024.0, 1024.0, 0.0));
-            self.on_paper = true;
-        }
-        true
+        self.white.ready(host)
     }
 
     /// Puts the simulated scanner back on its document and stops the tap.
@@ -207,23 +157,7 @@ impl CalibrationOverlay {
         if let Some(e) = host.engine {
             e.set_frame_tap(false);
         }
-        // A paper stack still being built is dropped when its thread finishes.
-        self.paper = None;
-        if !self.on_paper {
-            return;
-        }
-        self.on_paper = false;
-        let Some(control) = host.rig.mock.clone() else {
-            return;
-        };
-        // The document's own renderer, as it was: nothing to rebuild on the UI thread.
-        if let Some(document) = self.document.take() {
-            control.set_renderer(document);
-        }
-        control.set_pose(host.rig.home);
-        if self.was_scripted {
-            host.rig.set_scripted(true);
-        }
+        self.white.end(host);
     }
 
     /// Puts back the camera and light settings from before the wizard (Esc), as a device job,
@@ -478,7 +412,7 @@ impl Component for CalibrationOverlay {
                     Style::default().fg(Color::Green),
                 ));
             }
-            Phase::Measuring if self.paper.is_some() => {
+            Phase::Measuring if self.white.building() => {
                 text.push(Line::styled(
                     "putting the simulated scanner on a stack of white paper…",
                     Style::default().fg(Color::Cyan),

@@ -3,8 +3,13 @@
 //! tapped live frames after it measured; the chart (a ratatui `Chart`: log2 exposure across, DN
 //! up) grows with each step, per channel, with the fitted lines, the onset of non-linearity and
 //! the saturation point as the analysis ([`crate::calibration::linearity`]) finds them. The
-//! shutter is put back on close. Put the scanner on a white target first.
+//! shutter is put back on close. The simulated scanner is put on a white paper stack for the
+//! test ([`super::white_target`]); on real devices the operator puts it on the white target. The
+//! samples plot the exposure the camera reports after each step (it rounds to its shutter steps),
+//! and a finished sweep is saved as `linearity.csv` and `linearity.png` in the sessions folder
+//! (`linearity-N/`, [`crate::output::linearity`]).
 
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -19,11 +24,13 @@ use ratatui::widgets::{Axis, Block, Borders, Chart, Clear, Dataset, GraphType, P
 use crate::calibration::linearity::{analyse, saturated, Sample, CHANNEL_NAMES, DEFAULT_TOLERANCE};
 use crate::calibration::planes::Planes;
 use crate::device::camera::Feature;
+use crate::output::linearity::{write, LinearityData};
 
 use super::super::app::{DeviceJob, Done};
 use super::super::component::{Component, Overlay, OverlayHost, OverlayOutcome};
 use super::super::devices::Rig;
 use super::super::state::ConsoleState;
+use super::white_target::WhiteTarget;
 
 /// The first exposure and the number of doublings at most.
 const START_S: f64 = 50e-6;
@@ -46,16 +53,19 @@ pub struct LinearityOverlay {
     original_raw: Arc<Mutex<Option<u32>>>,
     started: bool,
     message: Option<String>,
-}
-
-impl Default for LinearityOverlay {
-    fn default() -> Self {
-        Self::new()
-    }
+    /// The exposure the camera reported after the current step's set, seconds.
+    actual: Arc<Mutex<Option<f64>>>,
+    white: WhiteTarget,
+    /// The first step was asked for (the target is in place).
+    sweeping: bool,
+    /// Where a finished sweep's files go (a new `linearity-N/` in it).
+    sessions: PathBuf,
+    saved: Option<PathBuf>,
 }
 
 impl LinearityOverlay {
-    pub fn new() -> Self {
+    /// The test, its files saved under `sessions`.
+    pub fn new(sessions: &Path) -> Self {
         LinearityOverlay {
             samples: Vec::new(),
             step: 0,
@@ -67,7 +77,17 @@ impl LinearityOverlay {
             original_raw: Arc::new(Mutex::new(None)),
             started: false,
             message: None,
+            actual: Arc::new(Mutex::new(None)),
+            white: WhiteTarget::default(),
+            sweeping: false,
+            sessions: sessions.to_path_buf(),
+            saved: None,
         }
+    }
+
+    /// The folder a finished sweep was saved in.
+    pub fn saved(&self) -> Option<&Path> {
+        self.saved.as_deref()
     }
 
     pub fn samples(&self) -> &[Sample] {
@@ -86,6 +106,7 @@ impl LinearityOverlay {
         self.skipped = 0;
         let failed = self.failed.clone();
         let original = self.original_raw.clone();
+        let actual = self.actual.clone();
         let job: DeviceJob = Box::new(move |rig: &mut Rig| -> Done {
             {
                 let mut o = original.lock().unwrap_or_else(|e| e.into_inner());
@@ -93,21 +114,64 @@ impl LinearityOverlay {
                     *o = rig.camera.get_raw(Feature::Shutter).ok();
                 }
             }
-            if let Err(e) = rig.camera.set_absolute(Feature::Shutter, exposure) {
-                // Past the shutter's range: the sweep ends with what it has.
-                tracing::warn!("linearity: shutter {exposure} s: {e}");
-                failed.store(true, Ordering::Release);
-            }
+            let reported = match rig.camera.set_absolute(Feature::Shutter, exposure) {
+                Ok(()) => rig.camera.get_absolute(Feature::Shutter).ok(),
+                Err(e) => {
+                    // Past the shutter's range: the sweep ends with what it has.
+                    tracing::warn!("linearity: shutter {exposure} s: {e}");
+                    failed.store(true, Ordering::Release);
+                    None
+                }
+            };
+            *actual.lock().unwrap_or_else(|e| e.into_inner()) = reported;
             done.store(true, Ordering::Release);
             Box::new(|_| {})
         });
         host.device("linearity step", job);
     }
 
+    /// The sweep is over: the files are saved (once), the camera and the scene put back.
+    fn finish(&mut self, host: &mut OverlayHost<'_>) {
+        self.finished = true;
+        self.restore(host);
+        if self.saved.is_some() || self.samples.is_empty() {
+            return;
+        }
+        let report = match analyse(&self.samples, DEFAULT_TOLERANCE) {
+            Ok(r) => r,
+            Err(e) => {
+                self.message = Some(format!("not saved: {e}"));
+                return;
+            }
+        };
+        let dir = (1..)
+            .map(|n| self.sessions.join(format!("linearity-{n}")))
+            .find(|d| !d.exists())
+            .unwrap_or_else(|| self.sessions.join("linearity"));
+        let data = LinearityData {
+            shutter: &self.samples,
+            report: &report,
+            light: &[],
+            light_report: None,
+        };
+        match write(&dir, &data, false) {
+            Ok([csv, png]) => {
+                host.state.info(format!(
+                    "linearity saved: {} and {}",
+                    csv.display(),
+                    png.display()
+                ));
+                self.saved = Some(dir);
+            }
+            Err(e) => self.message = Some(format!("not saved: {e}")),
+        }
+    }
+
     fn restore(&mut self, host: &mut OverlayHost<'_>) {
         if let Some(e) = host.engine {
             e.set_frame_tap(false);
         }
+        self.white.end(host);
         let raw = self
             .original_raw
             .lock()
@@ -244,6 +308,17 @@ impl Overlay for LinearityOverlay {
         engine.set_frame_tap(true);
         if !self.started {
             self.started = true;
+            if let Err(e) = self.white.begin(host, "linearity-paper") {
+                self.message = Some(e);
+            }
+            return;
+        }
+        if !self.white.ready(host) {
+            return;
+        }
+        if !self.sweeping {
+            // The white target is under the camera: the first step.
+            self.sweeping = true;
             self.set_shutter(host);
             return;
         }
@@ -252,8 +327,7 @@ impl Overlay for LinearityOverlay {
         }
         self.waiting_job = false;
         if self.failed.load(Ordering::Acquire) {
-            self.finished = true;
-            self.restore(host);
+            self.finish(host);
             return;
         }
         let Some(frame) = engine.tapped_frame() else {
@@ -270,14 +344,14 @@ impl Overlay for LinearityOverlay {
                 return;
             }
         };
+        let reported = *self.actual.lock().unwrap_or_else(|e| e.into_inner());
         self.samples.push(Sample {
-            x: self.exposure(),
+            x: reported.unwrap_or_else(|| self.exposure()),
             means,
         });
         self.step += 1;
         if saturated(&self.samples) || self.step >= MAX_STEPS {
-            self.finished = true;
-            self.restore(host);
+            self.finish(host);
         } else {
             self.set_shutter(host);
         }

@@ -14,6 +14,7 @@ pub mod modes;
 pub mod preview;
 pub mod settings;
 pub mod status;
+pub mod white_target;
 
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::widgets::{Block, BorderType, Borders};
