@@ -109,7 +109,8 @@ fn script_step_writes_the_linearity_files_and_puts_the_camera_back() {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_brushcam"))
         .env("XDG_DATA_HOME", dir.path().join("data"))
         .current_dir(dir.path())
-        .args(["script", "lin.bscr", "--keep-going"])
+        .args(["script", "lin.bscr", "--keep-going", "--out"])
+        .arg(dir.path())
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);

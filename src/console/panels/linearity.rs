@@ -283,7 +283,14 @@ impl Component for LinearityOverlay {
             ))),
         }
         if self.finished {
-            text.push(Line::from(if saturated(&self.samples) {
+            // Saturated when every channel reached its plateau by the analysis (the sweep's own
+            // stop rule wants three flat steps, which a channel reaching it last may not get
+            // before the shutter's range ends).
+            let every = report.as_ref().is_some_and(|r| {
+                let fits: Vec<_> = r.channels.iter().flatten().collect();
+                !fits.is_empty() && fits.iter().all(|f| f.saturation.is_some())
+            });
+            text.push(Line::from(if every || saturated(&self.samples) {
                 "done (saturated). Esc: close; the shutter is put back"
             } else {
                 "stopped before saturation (shutter range). Esc: close"
