@@ -4,15 +4,11 @@
 #[path = "support/console.rs"]
 mod console_support;
 use console_support::Sim;
-use std::time::{Duration, Instant};
 
 use brushcam::console::app::App;
 use brushcam::console::devices::MockModel;
-use brushcam::console::ui::Ui;
 use brushcam::sim::FocusField;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use ratatui::buffer::Buffer;
-use ratatui::layout::Rect;
 
 fn app(model: MockModel, sessions: &std::path::Path) -> App {
     console_support::console(
@@ -29,33 +25,8 @@ fn key(app: &mut App, c: char) {
     app.settle();
 }
 
-fn screen(app: &mut App) -> String {
-    let area = Rect::new(0, 0, 200, 60);
-    let mut buf = Buffer::empty(area);
-    Ui::new().draw(app, area, &mut buf);
-    (0..area.height)
-        .map(|y| {
-            (0..area.width)
-                .map(|x| buf[(x, y)].symbol().to_string())
-                .collect::<String>()
-                + "\n"
-        })
-        .collect()
-}
-
-/// Ticks (the overlay measures the tapped frames) until the screen shows `want`.
 fn until_shown(app: &mut App, want: &str) -> Option<String> {
-    for _ in 0..1500 {
-        app.tick(Instant::now());
-        app.settle();
-        let text = screen(app);
-        if text.contains(want) {
-            return Some(text);
-        }
-        // The capture and engine threads run on their own; give them the core.
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    None
+    console_support::until_shown(app, want, 1500).ok()
 }
 
 #[test]

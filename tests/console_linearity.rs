@@ -7,42 +7,15 @@
 #[path = "support/console.rs"]
 mod console_support;
 use console_support::Sim;
-use std::time::{Duration, Instant};
 
 use brushcam::console::app::App;
 use brushcam::console::devices::MockModel;
-use brushcam::console::ui::Ui;
 use brushcam::device::camera::Feature;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use ratatui::buffer::Buffer;
-use ratatui::layout::Rect;
-
-fn screen(app: &mut App) -> String {
-    let area = Rect::new(0, 0, 200, 60);
-    let mut buf = Buffer::empty(area);
-    Ui::new().draw(app, area, &mut buf);
-    (0..area.height)
-        .map(|y| {
-            (0..area.width)
-                .map(|x| buf[(x, y)].symbol().to_string())
-                .collect::<String>()
-                + "\n"
-        })
-        .collect()
-}
 
 fn until_shown(app: &mut App, want: &str) -> String {
-    let mut text = String::new();
-    for _ in 0..3000 {
-        app.tick(Instant::now());
-        app.settle();
-        text = screen(app);
-        if text.contains(want) {
-            return text;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("`{want}` never shown:\n{text}");
+    console_support::until_shown(app, want, 3000)
+        .unwrap_or_else(|last| panic!("`{want}` never shown:\n{last}"))
 }
 
 #[test]

@@ -6,14 +6,10 @@
 #[path = "support/console.rs"]
 mod console_support;
 use console_support::Sim;
-use std::time::{Duration, Instant};
 
 use brushcam::console::app::App;
 use brushcam::console::devices::MockModel;
-use brushcam::console::ui::Ui;
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
-use ratatui::buffer::Buffer;
-use ratatui::layout::Rect;
 
 fn press(app: &mut App, code: KeyCode) {
     app.handle_key(KeyEvent::new(code, KeyModifiers::NONE));
@@ -26,33 +22,9 @@ fn typed(app: &mut App, text: &str) {
     }
 }
 
-fn screen(app: &mut App) -> String {
-    let area = Rect::new(0, 0, 200, 60);
-    let mut buf = Buffer::empty(area);
-    Ui::new().draw(app, area, &mut buf);
-    (0..area.height)
-        .map(|y| {
-            (0..area.width)
-                .map(|x| buf[(x, y)].symbol().to_string())
-                .collect::<String>()
-                + "\n"
-        })
-        .collect()
-}
-
-/// Ticks until the screen shows `want` (device jobs answer on the worker thread).
 fn until_shown(app: &mut App, want: &str) -> String {
-    let mut text = String::new();
-    for _ in 0..1000 {
-        app.tick(Instant::now());
-        app.settle();
-        text = screen(app);
-        if text.contains(want) {
-            return text;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    panic!("`{want}` never shown:\n{text}");
+    console_support::until_shown(app, want, 1000)
+        .unwrap_or_else(|last| panic!("`{want}` never shown:\n{last}"))
 }
 
 #[test]

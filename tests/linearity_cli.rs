@@ -61,6 +61,9 @@ fn writes_csv_and_plot_and_refuses_to_overwrite() {
     let again = run(false);
     assert!(!again.status.success());
     let stderr = String::from_utf8_lossy(&again.stderr);
-    assert!(stderr.contains("exists (replace it with --force"), "{stderr}");
+    assert!(
+        stderr.contains("exists (replace it with --force"),
+        "{stderr}"
+    );
     assert!(run(true).status.success());
 }

@@ -39,22 +39,25 @@ pub(crate) struct CalibrationResult {
 
 /// A profile path under `work_dir/calibration/` that does not exist yet, named after the script.
 pub(crate) fn default_output(work_dir: &Path, script: &str) -> PathBuf {
+    fresh_output(&work_dir.join("calibration"), script)
+}
+
+/// `root/STEM`, or `root/STEM-2`, `-3`, ... : the first that does not exist yet, `STEM` the
+/// script's file stem (`script` if it has none). A step's default output never lands on an
+/// earlier run's files.
+pub(crate) fn fresh_output(root: &Path, script: &str) -> PathBuf {
     let stem = Path::new(script)
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .filter(|s| !s.is_empty())
         .unwrap_or_else(|| "script".into());
-    let root = work_dir.join("calibration");
     (1..)
-        .map(|k| {
-            if k == 1 {
-                root.join(&stem)
-            } else {
-                root.join(format!("{stem}-{k}"))
-            }
+        .map(|k| match k {
+            1 => root.join(&stem),
+            k => root.join(format!("{stem}-{k}")),
         })
         .find(|p| !p.exists())
-        .unwrap_or(root)
+        .unwrap_or_else(|| root.to_path_buf())
 }
 
 /// Runs the white calibration on `rig` and writes the profile to `output`. Returns the figures

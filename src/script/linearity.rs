@@ -32,19 +32,7 @@ impl Default for LinearityStep {
 
 /// A folder under `work_dir/linearity/` that does not exist yet, named after the script.
 pub(crate) fn default_output(work_dir: &Path, script: &str) -> PathBuf {
-    let stem = Path::new(script)
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| "script".into());
-    let root = work_dir.join("linearity");
-    (1..)
-        .map(|k| match k {
-            1 => root.join(&stem),
-            k => root.join(format!("{stem}-{k}")),
-        })
-        .find(|p| !p.exists())
-        .unwrap_or(root)
+    super::calibrate::fresh_output(&work_dir.join("linearity"), script)
 }
 
 /// Runs the step; its message.

@@ -54,3 +54,36 @@ pub fn console(sessions: PathBuf, sim: Sim) -> App {
         LogBuffer::new(),
     )
 }
+
+/// The whole console screen as text, drawn headless at `width` x `height` cells.
+pub fn screen(app: &mut App, width: u16, height: u16) -> String {
+    let area = ratatui::layout::Rect::new(0, 0, width, height);
+    let mut buf = ratatui::buffer::Buffer::empty(area);
+    brushcam::console::ui::Ui::new().draw(app, area, &mut buf);
+    (0..area.height)
+        .map(|y| {
+            (0..area.width)
+                .map(|x| buf[(x, y)].symbol().to_string())
+                .collect::<String>()
+                + "\n"
+        })
+        .collect()
+}
+
+/// Ticks the console (device jobs answer on the worker thread; overlays measure tapped frames)
+/// until its 200x60 screen shows `want`, at most `tries` ticks about 10 ms apart (a bounded poll
+/// of the state: the capture and engine threads get the core meanwhile). The screen that showed
+/// it, or `Err` with the last screen.
+pub fn until_shown(app: &mut App, want: &str, tries: usize) -> Result<String, String> {
+    let mut text = String::new();
+    for _ in 0..tries {
+        app.tick(std::time::Instant::now());
+        app.settle();
+        text = screen(app, 200, 60);
+        if text.contains(want) {
+            return Ok(text);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    Err(text)
+}
