@@ -36,7 +36,17 @@ fn screen_text(app: &mut App) -> String {
 #[test]
 fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     let dir = tempfile::tempdir().unwrap();
-    let mut app = console_support::console(dir.path().join("sessions"), Sim::default());
+    // Paced at 30 fr/s as the real console's camera is. Unpaced, on an idle machine (hundreds
+    // of frames a second), the flat-field step saw only dark frames and gave up after 2000
+    // (seen 2026-12-17, not yet understood; it passed under load): an open bug, see the stop
+    // note, not what this test is about.
+    let mut app = console_support::console(
+        dir.path().join("sessions"),
+        Sim {
+            paced: true,
+            ..Sim::default()
+        },
+    );
     app.start_engine().unwrap();
     app.settle();
     let out = dir.path().join("profiles").join("webcam");

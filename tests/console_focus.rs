@@ -26,7 +26,8 @@ fn key(app: &mut App, c: char) {
 }
 
 fn until_shown(app: &mut App, want: &str) -> Option<String> {
-    console_support::until_shown(app, want, 1500).ok()
+    // Generous: each measurement waits for tapped frames of the new focus (seen: 47 s under load).
+    console_support::until_shown(app, want, 6000).ok()
 }
 
 #[test]

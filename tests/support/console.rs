@@ -19,6 +19,9 @@ pub struct Sim {
     pub scripted: bool,
     pub engine: EngineConfig,
     pub calibration: Option<PathBuf>,
+    /// Frames at the camera's 30 fr/s, as the real console gets them, instead of as fast as
+    /// the engine takes them.
+    pub paced: bool,
 }
 
 impl Default for Sim {
@@ -29,6 +32,7 @@ impl Default for Sim {
             scripted: false,
             engine: EngineConfig::default(),
             calibration: None,
+            paced: false,
         }
     }
 }
@@ -38,7 +42,7 @@ pub fn console(sessions: PathBuf, sim: Sim) -> App {
     let rig = Rig::simulated(&RigOptions {
         model: sim.model,
         seed: sim.seed,
-        paced: false,
+        paced: sim.paced,
         profiles: None,
         scripted: sim.scripted,
     })
