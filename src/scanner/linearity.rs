@@ -132,7 +132,7 @@ fn sweeps(
         .fold(options.start_s, f64::max);
     camera
         .set_absolute(Feature::Shutter, fixed)
-        .map_err(|e| failed(e.into()))?;
+        .map_err(ScannerError::Camera)?;
     drop(camera);
     let mut light = Vec::new();
     for level in 1..=15u8 {

@@ -129,6 +129,17 @@ pub struct EngineHandle {
 impl EngineHandle {
     /// Starts the engine thread consuming `frames`.
     pub fn spawn(engine: Engine, pipeline: FramePipeline, frames: DropReceiver<Frame>) -> Self {
+        Self::spawn_with(engine, pipeline, frames, PAUSED_SNAPSHOT_PERIOD)
+    }
+
+    /// [`EngineHandle::spawn`] with the paused snapshot period given (tests pin it, so that
+    /// which paused frames are converted does not depend on the clock).
+    pub(crate) fn spawn_with(
+        engine: Engine,
+        pipeline: FramePipeline,
+        frames: DropReceiver<Frame>,
+        paused_period: Duration,
+    ) -> Self {
         let (cmd_tx, cmd_rx) = crossbeam_channel::unbounded();
         let (rep_tx, rep_rx) = crossbeam_channel::bounded(1024);
         let snapshot = Arc::new(Latest::new());
@@ -146,6 +157,7 @@ impl EngineHandle {
                 size: (160, 96),
                 last: None,
                 paused: false,
+                paused_period,
             },
             stats: stats.clone(),
             paused: false,
@@ -404,13 +416,15 @@ struct PreviewSink {
     size: (u32, u32),
     last: Option<Instant>,
     paused: bool,
+    /// The snapshot period while paused ([`PAUSED_SNAPSHOT_PERIOD`]).
+    paused_period: Duration,
 }
 
 impl PreviewSink {
     /// Whether the next frame makes a snapshot.
     fn due(&self) -> bool {
         let period = if self.paused {
-            PAUSED_SNAPSHOT_PERIOD
+            self.paused_period
         } else {
             SNAPSHOT_PERIOD
         };
@@ -675,7 +689,12 @@ mod tests {
     /// still noted, so a resumed scan sees no gap and nothing is counted missing.
     #[test]
     fn a_paused_engine_passes_frames_without_losing_their_sequence() {
-        let (tx, h) = handle(64);
+        // A paused period no test outlasts: the first paused frame is converted for the live
+        // view, every later one passed.
+        let (tx, rx) = drop_oldest(64);
+        let engine = Engine::new(EngineConfig::default(), 160, 120).unwrap();
+        let pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
+        let h = EngineHandle::spawn_with(engine, pipeline, rx, Duration::from_secs(3600));
         h.send(EngineCommand::Pause);
         assert!(h.sync(Duration::from_secs(30)));
         let sent = frames(24, 2);
@@ -687,6 +706,10 @@ mod tests {
         let snap = h.snapshot.take().expect("a snapshot while paused");
         assert!(snap.paused && snap.live.is_some() && snap.histogram.is_some());
         let passed = h.stats.frames_passed.load(Ordering::Relaxed);
+        assert_eq!(
+            passed, 19,
+            "the first paused frame converted, the 19 after it passed"
+        );
         h.send(EngineCommand::Resume);
         for f in sent[20..].iter().cloned() {
             assert!(tx.send(f).is_none());
