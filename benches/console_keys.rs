@@ -110,6 +110,7 @@ fn main() {
         paced: true,
         profiles: None,
         scripted: false,
+        ..RigOptions::default()
     })
     .expect("simulated rig");
     let mut app = App::new(

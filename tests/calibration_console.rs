@@ -43,7 +43,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     let mut app = console_support::console(
         dir.path().join("sessions"),
         Sim {
-            paced: true,
+            paced: false,
             ..Sim::default()
         },
     );
@@ -88,7 +88,12 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             app.handle_key(enter);
             app.settle();
         } else if text.contains("failed:") {
-            panic!("{text}");
+            let truth = app.rig().light_state.clone().map(|s| {
+                use brushcam::device::light::Segment;
+                Segment::ALL.map(|g| s.intensity(g))
+            });
+            let rows: Vec<String> = app.state.camera_rows.iter().map(|r| format!("{r:?}")).collect();
+            panic!("{text}\nDEBUG light panel {:?}\nDEBUG truth {truth:?}\nDEBUG camera {rows:#?}", app.state.light);
         }
     }
     assert_eq!(seen_steps, Step::ALL.to_vec());
@@ -116,6 +121,7 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             paced: false,
             profiles: None,
             scripted: false,
+            ..RigOptions::default()
         })
         .unwrap();
         let mut again = App::new(

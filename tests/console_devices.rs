@@ -23,6 +23,7 @@ fn options() -> RigOptions {
         paced: false,
         profiles: None,
         scripted: false,
+        ..RigOptions::default()
     }
 }
 

@@ -9,7 +9,7 @@ use anyhow::Context;
 
 use brushcam::console::app::{App, AppOptions};
 use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::devices::{MockModel, MockSheet, Rig, RigOptions};
 use brushcam::console::graphics::{GraphicsState, PreviewChoice};
 use brushcam::console::session::default_sessions_dir;
 use brushcam::mosaic::EngineConfig;
@@ -28,6 +28,10 @@ pub struct ConsoleArgs {
     /// Simulated camera model: `fo323c` (1024x768 Bayer) or `webcam` (320x240 YUV420P).
     #[arg(long, default_value = "fo323c", value_name = "MODEL")]
     mock_camera: String,
+    /// The simulated scanner's sheet: `document` (the printed page) or `relief` (embossed paper
+    /// lit by each segment with the grazing-light model: the relief capture, `d`).
+    #[arg(long, default_value = "document", value_name = "SHEET")]
+    mock_sheet: String,
     /// Start the simulated scanner on its scripted raster path instead of key steering.
     #[arg(long)]
     scripted: bool,
@@ -74,6 +78,12 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
             args.mock_camera
         )
     })?;
+    let sheet = MockSheet::from_name(&args.mock_sheet).with_context(|| {
+        format!(
+            "--mock-sheet {}: expected document or relief",
+            args.mock_sheet
+        )
+    })?;
     let engine = match &args.engine_config {
         Some(p) => EngineConfig::load(p)?,
         None => EngineConfig::default(),
@@ -84,6 +94,7 @@ pub fn run(args: ConsoleArgs, log: &str) -> anyhow::Result<ExitCode> {
         paced: true,
         profiles: None,
         scripted: args.scripted,
+        sheet,
     };
     let rig = match &args.config {
         Some(path) => Rig::from_config(path, &options)?,

@@ -2,4 +2,4 @@
 //! (paced simulated camera, in-process simulated controller, watchdog armed) from the simulated
 //! scanner or a device configuration file.
 
-pub use crate::scanner::rig::{Light, LightLink, MockModel, Rig, RigOptions};
+pub use crate::scanner::rig::{Light, LightLink, MockModel, MockSheet, Rig, RigOptions};

@@ -24,7 +24,7 @@ pub mod relief;
 pub mod rig;
 pub mod scan;
 
-pub use rig::{MockModel, Rig, RigOptions};
+pub use rig::{MockModel, MockSheet, Rig, RigOptions};
 pub use scan::{ScanCounters, ScanSink, ScanStep, Scanned, StepOutcome};
 
 use std::path::PathBuf;

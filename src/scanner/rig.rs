@@ -32,7 +32,11 @@ use crate::device::light::{
 use crate::device::state::DeviceStore;
 use crate::geometry::Pose;
 use crate::imaging::Frame;
+use crate::sim::relief::{ReliefRenderer, ReliefSurface};
 use crate::sim::{CameraModel, LightLevels, SensorModel, Surface};
+
+/// The simulated relief sheet, camera pixels (about 130 x 100 mm at the FO323C's 18 px/mm).
+const RELIEF_SHEET: (u32, u32) = (2400, 1800);
 
 use super::ScannerError;
 
@@ -91,6 +95,29 @@ pub struct RigOptions {
     pub profiles: Option<PathBuf>,
     /// Start on the scripted path instead of key steering.
     pub scripted: bool,
+    /// What lies under the simulated camera.
+    pub sheet: MockSheet,
+}
+
+/// The simulated scanner's sheet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MockSheet {
+    /// The built-in printed page (flat): mosaicking.
+    #[default]
+    Document,
+    /// A sheet with relief (embossed text, fibres, a cockle, inked strokes: [`ReliefSurface::paper_sheet`]),
+    /// drawn under each segment with the grazing-light model: directional light work (issue 17).
+    Relief,
+}
+
+impl MockSheet {
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "document" => Some(MockSheet::Document),
+            "relief" => Some(MockSheet::Relief),
+            _ => None,
+        }
+    }
 }
 
 impl Default for RigOptions {
@@ -101,6 +128,7 @@ impl Default for RigOptions {
             paced: true,
             profiles: None,
             scripted: false,
+            sheet: MockSheet::Document,
         }
     }
 }
@@ -280,6 +308,16 @@ impl LightLink {
     }
 
     /// What the simulated LEDs really emit (`None` for a real controller).
+    /// The simulated controller itself (its trigger input), when it is one.
+    fn mock_device(&self) -> Option<crate::device::light::MockDevice> {
+        match self {
+            LightLink::Mock(c) => Some(c.device()),
+            #[cfg(unix)]
+            LightLink::Pty { mock, .. } => Some(mock.device().clone()),
+            LightLink::Serial(_) => None,
+        }
+    }
+
     fn light_state(&self) -> Option<LightState> {
         match self {
             LightLink::Mock(c) => Some(c.light_state()),
@@ -416,6 +454,7 @@ impl Rig {
             paced: false,
             profiles: profiles.map(Path::to_path_buf),
             scripted: false,
+            sheet: MockSheet::Document,
         };
         Self::simulated_lockstep(&options, lockstep)
     }
@@ -504,21 +543,46 @@ impl Rig {
         } else {
             Surface::builtin(options.seed)
         });
-        let (cx, cy) = surface.world_centre();
-        let home = Pose::new(cx, cy, 0.0);
         let light_state = light.light_state();
         let lights = match &light_state {
             Some(l) => controller_lights(l.clone()),
             // A real controller's light cannot reach the simulated camera: a fixed square light.
             None => fixed_lights(LightLevels::default()),
         };
-        let control = MockControl::simulated(
-            spec,
-            surface.clone(),
-            SensorModel::default(),
-            options.seed,
-            lights,
-        );
+        let (control, (cx, cy)) = match options.sheet {
+            MockSheet::Relief if !white => {
+                // The controller's trigger input wired to the camera's exposure, as on the
+                // relief rig, so that a strobe steps with the frames.
+                let lights = match light.mock_device() {
+                    Some(d) => crate::device::camera::mock::strobed_lights(d),
+                    None => lights,
+                };
+                let sheet = Arc::new(ReliefSurface::paper_sheet(
+                    RELIEF_SHEET.0,
+                    RELIEF_SHEET.1,
+                    options.seed,
+                ));
+                let centre = sheet.world_centre();
+                let control = MockControl::new(spec);
+                control.set_renderer(crate::device::camera::mock::relief_renderer(
+                    ReliefRenderer::new(sheet, model.clone(), SensorModel::default(), options.seed),
+                    lights,
+                ));
+                (control, centre)
+            }
+            _ => {
+                let centre = surface.world_centre();
+                let control = MockControl::simulated(
+                    spec,
+                    surface.clone(),
+                    SensorModel::default(),
+                    options.seed,
+                    lights,
+                );
+                (control, centre)
+            }
+        };
+        let home = Pose::new(cx, cy, 0.0);
         control.set_pose(home);
         let path = Arc::new(crate::sim::path::raster(&crate::sim::path::Raster {
             // An endless back-and-forth sweep: the raster, then the same poses backwards.

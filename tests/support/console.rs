@@ -45,6 +45,7 @@ pub fn console(sessions: PathBuf, sim: Sim) -> App {
         paced: sim.paced,
         profiles: None,
         scripted: sim.scripted,
+        ..RigOptions::default()
     })
     .expect("simulated rig");
     App::new(

@@ -25,6 +25,9 @@ pub struct StreamStats {
     pub frame_timeouts: u64,
     /// Successful reconnects.
     pub reconnects: u64,
+    /// Sequence number of the last frame taken from the camera (a frame numbered above it was
+    /// taken later: what separates the frames before and after a light switch).
+    pub last_sequence: Option<u64>,
 }
 
 /// Something the caller should know about, outside the frame flow.
@@ -94,6 +97,11 @@ impl FrameStream {
             queue_dropped: self.rx.dropped(),
             frame_timeouts: self.stats.frame_timeouts.load(Ordering::Relaxed),
             reconnects: self.stats.reconnects.load(Ordering::Relaxed),
+            last_sequence: *self
+                .stats
+                .last_sequence
+                .lock()
+                .unwrap_or_else(|e| e.into_inner()),
         }
     }
 }

@@ -11,8 +11,16 @@
 //!   registered to each other by phase correlation; a directional frame between two of them is
 //!   placed half way ([`strobed_mosaics`]).
 //!
+//! Both stop-and-go captures (a set at rest, the lights' white frames) are one frame-by-frame
+//! state machine ([`SetCapture`]), driven here from a camera and in the console from the
+//! engine's frame tap.
+//!
 //! How the light and the frame stay in step on real hardware, and where it fails, is in the
 //! README ("Directional light and relief").
+
+mod stepper;
+
+pub use stepper::{drive, Progress, SetCapture, Want};
 
 use std::path::Path;
 use std::time::Duration;
@@ -23,7 +31,7 @@ pub use crate::imaging::luma::{frame_luma, luma_demosaicer};
 use crate::imaging::{Demosaicer, ImagingError};
 use crate::relief::{
     frankot_chellappa, gradients_from_normals, phase_correlate, photometric_stereo, FlatField,
-    LightDir, Observation, PsOptions, ReliefError, StillDetector,
+    LightDir, Observation, PsOptions, ReliefError,
 };
 
 /// Errors of a relief capture.
@@ -102,7 +110,8 @@ impl CaptureOptions {
         v
     }
 
-    fn levels(&self, light: SetLight) -> SegmentLevels {
+    /// The levels that light `light` alone (or everything, for [`SetLight::AllOn`]).
+    pub fn levels(&self, light: SetLight) -> SegmentLevels {
         match light {
             SetLight::Segment(s) => SegmentLevels::only(s, self.level),
             SetLight::AllOn => {
@@ -152,68 +161,9 @@ pub fn capture_at_rest(
     light: &mut dyn LightController,
     options: &CaptureOptions,
 ) -> Result<ReliefSet, ReliefCaptureError> {
-    let mut dm = luma_demosaicer();
-    light.set_all(options.levels(SetLight::AllOn))?;
-    let mut used = 0u32;
-    for _ in 0..options.settle_frames {
-        grab(camera, &mut dm, options.frame_timeout)?;
-        used += 1;
-    }
-    let (w, h, mut prev) = grab(camera, &mut dm, options.frame_timeout)?;
-    used += 1;
-    let half_diag = 0.5 * ((w * w + h * h) as f64).sqrt();
-    let mut still = StillDetector::new(options.still_px, options.still_frames);
-    let mut waited = 0u32;
-    while !still.is_still() {
-        if waited >= options.max_wait_frames {
-            return Err(ReliefCaptureError::NotStill {
-                frames: options.still_frames,
-                waited,
-            });
-        }
-        let (_, _, cur) = grab(camera, &mut dm, options.frame_timeout)?;
-        used += 1;
-        waited += 1;
-        let s = phase_correlate(&prev, &cur, w, h)?;
-        // A weak peak is no measurement (a blank sheet, a lifted scanner): counts as moving.
-        let motion = (s.peak > 0.05).then_some((s.dx, s.dy, 0.0));
-        still.push(motion, half_diag);
-        prev = cur;
-    }
-    let reference = prev;
-    let mut images = vec![(SetLight::AllOn, reference.clone())];
-    let mut in_set = 0u32;
-    for seg in options.lights() {
-        let l = SetLight::Segment(seg);
-        light.set_all(options.levels(l))?;
-        for _ in 0..options.settle_frames {
-            grab(camera, &mut dm, options.frame_timeout)?;
-            in_set += 1;
-        }
-        let (_, _, img) = grab(camera, &mut dm, options.frame_timeout)?;
-        in_set += 1;
-        images.push((l, img));
-    }
-    light.set_all(options.levels(SetLight::AllOn))?;
-    for _ in 0..options.settle_frames {
-        grab(camera, &mut dm, options.frame_timeout)?;
-        in_set += 1;
-    }
-    let (_, _, last) = grab(camera, &mut dm, options.frame_timeout)?;
-    in_set += 1;
-    let s = phase_correlate(&reference, &last, w, h)?;
-    let moved_px = (s.dx * s.dx + s.dy * s.dy).sqrt();
-    if moved_px > options.still_px.max(0.5) {
-        return Err(ReliefCaptureError::Moved { moved_px });
-    }
-    tracing::info!(frames = used + in_set, set = in_set, "relief set taken");
-    Ok(ReliefSet {
-        width: w,
-        height: h,
-        images,
-        frames_used: used + in_set,
-        frames_in_set: in_set,
-    })
+    let mut capture = SetCapture::at_rest(options, options.levels(SetLight::AllOn), false);
+    stepper::drive(&mut capture, camera, light, options.frame_timeout)?;
+    capture.into_set()
 }
 
 /// Per-light calibration: the white target under each light (flat field) and where the light is.
@@ -600,51 +550,7 @@ pub fn calibrate_lights(
     frames: usize,
     nominal: Option<[[f64; 3]; 5]>,
 ) -> Result<Vec<LightCalibration>, ReliefCaptureError> {
-    let mut dm = luma_demosaicer();
-    let mut flats = Vec::new();
-    for seg in options.lights() {
-        light.set_all(options.levels(SetLight::Segment(seg)))?;
-        for _ in 0..options.settle_frames {
-            grab(camera, &mut dm, options.frame_timeout)?;
-        }
-        let mut imgs = Vec::new();
-        let (mut w, mut h) = (0, 0);
-        for _ in 0..frames.max(1) {
-            let (fw, fh, img) = grab(camera, &mut dm, options.frame_timeout)?;
-            (w, h) = (fw, fh);
-            imgs.push(img);
-        }
-        let refs: Vec<&[f32]> = imgs.iter().map(|v| v.as_slice()).collect();
-        let mut flat = FlatField::from_frames(&refs, w, h)?;
-        // Relative to the white target's albedo, so that albedo maps read true reflectance.
-        for v in &mut flat.white {
-            *v /= WHITE_ALBEDO;
-        }
-        flats.push((seg, flat));
-    }
-    light.set_all(options.levels(SetLight::AllOn))?;
-    let (w, h) = flats
-        .first()
-        .map(|f| (f.1.width, f.1.height))
-        .unwrap_or((0, 0));
-    let sources: Vec<[f64; 3]> = match nominal {
-        Some(n) => flats.iter().map(|(s, _)| n[s.index()]).collect(),
-        None => {
-            let drawing = crate::relief::drawn_lights(w as u32, h as u32);
-            let whites: Vec<&[f32]> = flats.iter().map(|(_, f)| f.white.as_slice()).collect();
-            let drawn: Vec<_> = flats.iter().map(|(s, _)| drawing[s.index()]).collect();
-            let square: Vec<bool> = flats.iter().map(|(s, _)| *s != Segment::Ring).collect();
-            crate::relief::fit_light_sources(&whites, &drawn, &square, w, h)?
-        }
-    };
-    let out = flats
-        .into_iter()
-        .zip(sources)
-        .map(|((segment, flat), source)| LightCalibration {
-            segment,
-            flat,
-            source,
-        })
-        .collect();
-    Ok(out)
+    let mut capture = SetCapture::white(options, frames);
+    stepper::drive(&mut capture, camera, light, options.frame_timeout)?;
+    capture.into_white(nominal)
 }
