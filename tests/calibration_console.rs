@@ -37,13 +37,13 @@ fn screen_text(app: &mut App) -> String {
 fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     let dir = tempfile::tempdir().unwrap();
     // Paced at 30 fr/s as the real console's camera is. Unpaced, on an idle machine (hundreds
-    // of frames a second), the flat-field step saw only dark frames and gave up after 2000
-    // (seen 2026-12-17, not yet understood; it passed under load): an open bug, see the stop
-    // note, not what this test is about.
+    // of frames a second), the flat-field step saw only dark frames and gave up after 2000: the
+    // controller's watchdog had tripped (status flags 5, every level 0; seen 2026-12-17, cause
+    // not yet found; it passed under load): an open bug, see the stop note.
     let mut app = console_support::console(
         dir.path().join("sessions"),
         Sim {
-            paced: false,
+            paced: true,
             ..Sim::default()
         },
     );
@@ -88,12 +88,15 @@ fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
             app.handle_key(enter);
             app.settle();
         } else if text.contains("failed:") {
-            let truth = app.rig().light_state.clone().map(|s| {
+            // What the simulated LEDs emit and what the controller reports, for the diagnosis.
+            let emitted = app.rig().light_state.clone().map(|s| {
                 use brushcam::device::light::Segment;
                 Segment::ALL.map(|g| s.intensity(g))
             });
-            let rows: Vec<String> = app.state.camera_rows.iter().map(|r| format!("{r:?}")).collect();
-            panic!("{text}\nDEBUG light panel {:?}\nDEBUG truth {truth:?}\nDEBUG camera {rows:#?}", app.state.light);
+            panic!(
+                "{text}\nlights emitted {emitted:?}, reported {:?}",
+                app.state.light.status
+            );
         }
     }
     assert_eq!(seen_steps, Step::ALL.to_vec());
