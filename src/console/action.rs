@@ -80,6 +80,8 @@ pub enum Action {
     CameraModes,
     /// Open the linearity test: shutter doubled to saturation, chart per channel (issue 15).
     Linearity,
+    /// Open the relief capture: a set lit by each segment at every rest (issue 17).
+    Relief,
     /// Start or stop recording the raw stream into a sequence folder.
     ToggleRecording,
     /// Answers of the confirmation dialogs (not bound to keys directly).
@@ -133,6 +135,7 @@ pub fn default_binding(key: KeyEvent, focus: Focus) -> Option<Action> {
         KeyCode::Char('z') => Action::FocusView,
         KeyCode::Char('m') => Action::CameraModes,
         KeyCode::Char('n') => Action::Linearity,
+        KeyCode::Char('d') => Action::Relief,
         KeyCode::Char('r') => Action::ToggleRecording,
         KeyCode::Enter => Action::BeginEdit,
         KeyCode::Up if focus == Focus::Preview => Action::Pan(0, -1),
@@ -181,6 +184,10 @@ pub const HELP: &[(&str, &str)] = &[
     (
         "n",
         "linearity test on the white target: response chart, onset, saturation",
+    ),
+    (
+        "d",
+        "relief capture: at each rest a set lit by each segment, saved as relief-N/",
     ),
     ("r", "record the raw stream to recording-N/ (again: stop)"),
     ("P", "apply a calibration profile or settings preset"),

@@ -194,6 +194,13 @@ fn run_loop(
             .map(|_| ());
         execute!(terminal.backend_mut(), EndSynchronizedUpdate).map_err(term_err)?;
         drawn.map_err(term_err)?;
+        if std::mem::take(&mut app.state.bell) {
+            // BEL: the terminal beeps or flags the window (tmux: the bell flag), nothing drawn.
+            use std::io::Write;
+            let out = terminal.backend_mut();
+            out.write_all(b"\x07").map_err(term_err)?;
+            out.flush().map_err(term_err)?;
+        }
     }
     Ok(None)
 }

@@ -79,6 +79,25 @@ pub struct SavedSession {
     pub frames: usize,
 }
 
+/// Creates and returns the first `STEM-N/` (N = 1, 2, ...) not yet in `root` (creating `root`
+/// too): a folder of its own for each saved measurement (linearity, relief sets), never one
+/// that already holds something.
+pub fn create_numbered_dir(root: &Path, stem: &str) -> std::io::Result<PathBuf> {
+    std::fs::create_dir_all(root)?;
+    for n in 1..100_000u32 {
+        let dir = root.join(format!("{stem}-{n}"));
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e),
+        }
+    }
+    Err(std::io::Error::other(format!(
+        "{}: no free {stem}-N folder name",
+        root.display()
+    )))
+}
+
 /// The default sessions folder: `<data dir>/brushcam/sessions`.
 pub fn default_sessions_dir() -> PathBuf {
     dirs::data_dir()

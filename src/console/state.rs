@@ -140,6 +140,8 @@ pub struct ConsoleState {
     /// Text being typed for the selected row.
     pub edit: Option<String>,
     pub notice: Option<Notice>,
+    /// Ring the terminal's bell after the next draw (a relief set taken).
+    pub bell: bool,
     /// Mosaic content not yet saved.
     pub unsaved: bool,
     pub last_save: Option<PathBuf>,
@@ -187,6 +189,7 @@ impl ConsoleState {
             exposure_s: None,
             edit: None,
             notice: None,
+            bell: false,
             unsaved: false,
             last_save: None,
             log,

@@ -36,7 +36,7 @@ use crate::sim::relief::{ReliefRenderer, ReliefSurface};
 use crate::sim::{CameraModel, LightLevels, SensorModel, Surface};
 
 /// The simulated relief sheet, camera pixels (about 130 x 100 mm at the FO323C's 18 px/mm).
-const RELIEF_SHEET: (u32, u32) = (2400, 1800);
+pub const RELIEF_SHEET: (u32, u32) = (2400, 1800);
 
 use super::ScannerError;
 

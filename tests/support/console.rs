@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use brushcam::console::app::{App, AppOptions};
 use brushcam::console::color::ColorMode;
-use brushcam::console::devices::{MockModel, Rig, RigOptions};
+use brushcam::console::devices::{MockModel, MockSheet, Rig, RigOptions};
 use brushcam::console::logging::LogBuffer;
 use brushcam::mosaic::EngineConfig;
 
@@ -22,6 +22,8 @@ pub struct Sim {
     /// Frames at the camera's 30 fr/s, as the real console gets them, instead of as fast as
     /// the engine takes them.
     pub paced: bool,
+    /// What lies under the simulated camera.
+    pub sheet: MockSheet,
 }
 
 impl Default for Sim {
@@ -33,6 +35,7 @@ impl Default for Sim {
             engine: EngineConfig::default(),
             calibration: None,
             paced: false,
+            sheet: MockSheet::Document,
         }
     }
 }
@@ -45,7 +48,7 @@ pub fn console(sessions: PathBuf, sim: Sim) -> App {
         paced: sim.paced,
         profiles: None,
         scripted: sim.scripted,
-        ..RigOptions::default()
+        sheet: sim.sheet,
     })
     .expect("simulated rig");
     App::new(

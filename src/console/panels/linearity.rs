@@ -144,10 +144,13 @@ impl LinearityOverlay {
                 return;
             }
         };
-        let dir = (1..)
-            .map(|n| self.sessions.join(format!("linearity-{n}")))
-            .find(|d| !d.exists())
-            .unwrap_or_else(|| self.sessions.join("linearity"));
+        let dir = match super::super::session::create_numbered_dir(&self.sessions, "linearity") {
+            Ok(d) => d,
+            Err(e) => {
+                self.message = Some(format!("not saved: {e}"));
+                return;
+            }
+        };
         let data = LinearityData {
             shutter: &self.samples,
             report: &report,

@@ -12,6 +12,7 @@ pub mod linearity;
 pub mod log;
 pub mod modes;
 pub mod preview;
+pub mod relief;
 pub mod settings;
 pub mod status;
 pub mod white_target;
