@@ -430,3 +430,137 @@ pub fn drive(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::imaging::PixelFormat;
+
+    const W: u32 = 64;
+    const H: u32 = 64;
+
+    /// A seeded texture seen with its origin at `(ox, oy)` (whole pixels).
+    fn frame(ox: i64, oy: i64, sequence: u64) -> Frame {
+        let texel = |x: i64, y: i64| -> u8 {
+            let mut v = (x.wrapping_mul(73_856_093) ^ y.wrapping_mul(19_349_663)) as u64;
+            v ^= v >> 13;
+            v = v.wrapping_mul(0x5bd1_e995);
+            40 + (v >> 40) as u8 % 160
+        };
+        let mut data = Vec::with_capacity((W * H) as usize);
+        for y in 0..H as i64 {
+            for x in 0..W as i64 {
+                data.push(texel(x + ox, y + oy));
+            }
+        }
+        let mut f = Frame::new(PixelFormat::Gray8, W, H, data).unwrap();
+        f.sequence = sequence;
+        f
+    }
+
+    /// Feeds frames at the offsets `at(k)` until the machine is done or `max` frames; the
+    /// light requests in order, and the outcome.
+    fn run(
+        c: &mut SetCapture,
+        at: impl Fn(u64) -> (i64, i64),
+        max: u64,
+    ) -> (Vec<SegmentLevels>, Result<bool, ReliefCaptureError>) {
+        let mut asked = vec![c.begin()];
+        for k in 0..max {
+            let (x, y) = at(k);
+            match c.push(&frame(x, y, k)) {
+                Ok(Want::Frame) => {}
+                Ok(Want::Lights(l)) => asked.push(l),
+                Ok(Want::Done) => return (asked, Ok(true)),
+                Err(e) => return (asked, Err(e)),
+            }
+        }
+        (asked, Ok(false))
+    }
+
+    fn options() -> CaptureOptions {
+        CaptureOptions {
+            max_wait_frames: 40,
+            ..CaptureOptions::default()
+        }
+    }
+
+    #[test]
+    fn a_set_at_rest_asks_for_each_light_alone_then_the_reference() {
+        let o = options();
+        let reference = SegmentLevels::new(6, 6, 6, 6, 0);
+        let mut c = SetCapture::at_rest(&o, reference, false);
+        let (asked, done) = run(&mut c, |_| (0, 0), 100);
+        assert!(done.unwrap());
+        let mut want = vec![reference];
+        want.extend(Segment::SQUARE.map(|s| SegmentLevels::only(s, o.level)));
+        want.push(reference);
+        assert_eq!(asked, want);
+        let set = c.into_set().unwrap();
+        assert_eq!(set.images.len(), 5);
+        assert_eq!(set.images[0].0, SetLight::AllOn);
+        // 4 lights x (1 settling + 1 frame) + the closing frame and its settling.
+        assert_eq!(set.frames_in_set, 10);
+        // Settling, the first frame and `still_frames` still motions before the set.
+        assert_eq!(set.frames_used, 10 + 1 + 1 + o.still_frames);
+    }
+
+    #[test]
+    fn after_a_set_only_a_move_then_a_rest_starts_the_next() {
+        let o = options();
+        let mut c = SetCapture::at_rest(&o, SegmentLevels::new(4, 4, 4, 4, 0), true);
+        // At rest where the last set was: it waits for the move, however long (no timeout).
+        let (asked, done) = run(&mut c, |_| (0, 0), 200);
+        assert!(!done.unwrap());
+        assert_eq!(asked.len(), 1);
+        assert_eq!(c.progress(), Progress::WaitingForMove);
+        // Moved by 8 px a frame for 5 frames, then at rest: the set.
+        let mut c = SetCapture::at_rest(&o, SegmentLevels::new(4, 4, 4, 4, 0), true);
+        let (asked, done) = run(&mut c, |k| (8 * k.min(5) as i64, 0), 100);
+        assert!(done.unwrap());
+        assert_eq!(asked.len(), 6);
+    }
+
+    #[test]
+    fn a_move_during_the_set_or_no_rest_is_an_error() {
+        let o = options();
+        let mut c = SetCapture::at_rest(&o, SegmentLevels::new(4, 4, 4, 4, 0), false);
+        // Still until the set's frames begin (frame 6), then the scanner creeps 1 px a frame.
+        let (_, done) = run(&mut c, |k| ((k.saturating_sub(6)) as i64, 0), 100);
+        assert!(
+            matches!(done, Err(ReliefCaptureError::Moved { moved_px }) if moved_px > 5.0),
+            "{done:?}"
+        );
+        // Never at rest: gives up after `max_wait_frames`.
+        let mut c = SetCapture::at_rest(&o, SegmentLevels::new(4, 4, 4, 4, 0), false);
+        let (_, done) = run(&mut c, |k| (3 * k as i64, 0), 100);
+        assert!(
+            matches!(done, Err(ReliefCaptureError::NotStill { waited: 40, .. })),
+            "{done:?}"
+        );
+    }
+
+    #[test]
+    fn the_white_capture_takes_its_frames_per_light_and_refuses_a_size_change() {
+        let o = CaptureOptions {
+            ring: true,
+            ..options()
+        };
+        let mut c = SetCapture::white(&o, 3);
+        let (asked, done) = run(&mut c, |_| (0, 0), 100);
+        assert!(done.unwrap());
+        // Each of the five lights alone, then the all-on light back.
+        assert_eq!(asked.len(), 6);
+        assert_eq!(asked[4], SegmentLevels::only(Segment::Ring, o.level));
+        assert_eq!(c.frames_used(), 5 * (1 + 3));
+        let cal = c.into_white(Some([[0.0, 0.0, 100.0]; 5])).unwrap();
+        assert_eq!(cal.len(), 5);
+        assert_eq!(cal[4].segment, Segment::Ring);
+        let mut c = SetCapture::white(&o, 3);
+        c.begin();
+        c.push(&frame(0, 0, 0)).unwrap();
+        c.push(&frame(0, 0, 1)).unwrap();
+        let small = Frame::new(PixelFormat::Gray8, 32, 32, vec![9; 1024]).unwrap();
+        assert!(c.push(&small).is_err());
+    }
+}
