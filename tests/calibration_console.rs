@@ -36,14 +36,15 @@ fn screen_text(app: &mut App) -> String {
 #[test]
 fn wizard_calibrates_the_simulated_webcam_from_the_ui_tick() {
     let dir = tempfile::tempdir().unwrap();
-    // Paced at 30 fr/s as the real console's camera is. Unpaced, on an idle machine (hundreds
-    // of frames a second), the flat-field step saw only dark frames and gave up after 2000: the
-    // controller's watchdog had tripped (status flags 5, every level 0; seen 2026-12-17, cause
-    // not yet found; it passed under load): an open bug, see the stop note.
+    // Unpaced: frames as fast as the engine takes them (hundreds a second on an idle machine).
+    // This found a starvation: the simulated camera renders holding its state lock and takes it
+    // again at once, and with std's (unfair) mutex a device job or the UI waited up to 3.8 s for
+    // it, until the light controller's 10 s watchdog tripped in the flat-field step (every level
+    // 0, the step saw dark frames). The mock's lock is a fair one now: 6.3 s, longest wait 57 ms.
     let mut app = console_support::console(
         dir.path().join("sessions"),
         Sim {
-            paced: true,
+            paced: false,
             ..Sim::default()
         },
     );

@@ -92,9 +92,19 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
     assert!(text.contains("set 1: shaded relief"), "{text}");
     assert!(app.state.bell, "the bell for the set");
     assert!(app.state.mosaicking, "mosaicking resumed after the set");
-    assert_eq!(app.rig().light.get().unwrap(), operator, "the operator's lights back");
+    assert_eq!(
+        app.rig().light.get().unwrap(),
+        operator,
+        "the operator's lights back"
+    );
     let first = dir.path().join("relief-1");
-    for f in ["albedo.png", "height.png", "normals.png", "shaded.png", "relief.toml"] {
+    for f in [
+        "albedo.png",
+        "height.png",
+        "normals.png",
+        "shaded.png",
+        "relief.toml",
+    ] {
         assert!(first.join(f).is_file(), "{f} in {}", first.display());
     }
     let toml = std::fs::read_to_string(first.join("relief.toml")).unwrap();
@@ -112,7 +122,11 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
     assert!(app.state.bell);
     let second = dir.path().join("relief-2");
     let err2 = normals_error(&second, moved, seed);
-    assert_eq!(std::fs::read(first.join("normals.png")).unwrap(), before, "set 1 kept");
+    assert_eq!(
+        std::fs::read(first.join("normals.png")).unwrap(),
+        before,
+        "set 1 kept"
+    );
     println!("console relief: normals mean error set 1 {err1:.2} deg, set 2 {err2:.2} deg");
     // Measured: 1.6 to 2.0 deg (the blocking capture's test: 1.60 deg).
     assert!(err1 < 3.0 && err2 < 3.0, "normals {err1} {err2}");

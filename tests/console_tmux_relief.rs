@@ -67,7 +67,13 @@ fn relief_capture_in_tmux_takes_white_target_then_a_set_per_rest() {
     shown(&name, "white target taken here", 120);
     shown(&name, "set 1 saved in", 120);
     assert!(bell(&name), "the terminal's bell for the set");
-    let want = ["albedo.png", "height.png", "normals.png", "relief.toml", "shaded.png"];
+    let want = [
+        "albedo.png",
+        "height.png",
+        "normals.png",
+        "relief.toml",
+        "shaded.png",
+    ];
     assert_eq!(maps_in(&sessions.join("relief-1")), want);
     keys(&name, "l");
     keys(&name, "l");
@@ -77,8 +83,10 @@ fn relief_capture_in_tmux_takes_white_target_then_a_set_per_rest() {
     keys(&name, "Tab");
     shown(&name, "set 2: normals", 30);
     keys(&name, "Escape");
-    poll(30, || (!capture(&name).contains("relief capture")).then_some(()))
-        .expect("Esc closes the relief capture");
+    poll(30, || {
+        (!capture(&name).contains("relief capture")).then_some(())
+    })
+    .expect("Esc closes the relief capture");
     keys(&name, "q");
     shown(&name, "exit status 0", 60);
 }

@@ -412,12 +412,12 @@ impl App {
             Action::Linearity => self.open_overlay(Box::new(
                 super::panels::linearity::LinearityOverlay::new(&self.sessions),
             )),
-            Action::Relief => self.open_overlay(Box::new(
-                super::panels::relief::ReliefOverlay::new(
+            Action::Relief => {
+                self.open_overlay(Box::new(super::panels::relief::ReliefOverlay::new(
                     &self.sessions,
                     self.calibration.as_deref(),
-                ),
-            )),
+                )))
+            }
             Action::Reconnect => self.device(
                 "reconnecting the camera",
                 Box::new(|rig: &mut Rig| -> Done {

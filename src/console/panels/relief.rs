@@ -30,8 +30,7 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget};
 
 use crate::device::light::{Segment, SegmentLevels};
 use crate::scanner::relief::{
-    export_maps, solve_set, CaptureOptions, LightCalibration, Progress, ReliefSet, SetCapture,
-    Want,
+    export_maps, solve_set, CaptureOptions, LightCalibration, Progress, ReliefSet, SetCapture, Want,
 };
 
 use super::super::action::{default_binding, Action, Focus};
@@ -177,7 +176,10 @@ impl ReliefOverlay {
 
     /// The folder of the last solved set, once saved.
     pub fn saved(&self) -> Option<&Path> {
-        self.shown.as_ref().and_then(|s| s.saved.as_ref().ok()).map(|p| p.as_path())
+        self.shown
+            .as_ref()
+            .and_then(|s| s.saved.as_ref().ok())
+            .map(|p| p.as_path())
     }
 
     fn begin(&mut self, host: &mut OverlayHost<'_>) {
@@ -407,7 +409,9 @@ impl ReliefOverlay {
     fn progress_line(&self) -> String {
         match self.phase {
             Phase::Loading => "reading the calibration profile...".into(),
-            Phase::NeedWhite => "no light calibration: put the white target under the head, then w".into(),
+            Phase::NeedWhite => {
+                "no light calibration: put the white target under the head, then w".into()
+            }
             Phase::White | Phase::Series => {
                 if self.white.building() {
                     return "putting the white paper under the simulated scanner...".into();
@@ -443,7 +447,9 @@ impl ReliefOverlay {
                             )
                         }
                     }
-                    Some(Progress::Checking) => format!("set {}: checking for movement", self.sets + 1),
+                    Some(Progress::Checking) => {
+                        format!("set {}: checking for movement", self.sets + 1)
+                    }
                     Some(Progress::Done) => "done".into(),
                 }
             }
@@ -647,9 +653,11 @@ impl Overlay for ReliefOverlay {
                 Ok(solved) => {
                     self.solving.remove(i);
                     match &solved.saved {
-                        Ok(dir) => host
-                            .state
-                            .info(format!("relief set {} saved in {}", solved.number, dir.display())),
+                        Ok(dir) => host.state.info(format!(
+                            "relief set {} saved in {}",
+                            solved.number,
+                            dir.display()
+                        )),
                         Err(e) => host
                             .state
                             .error(format!("relief set {} not saved: {e}", solved.number)),

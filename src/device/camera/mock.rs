@@ -6,10 +6,11 @@
 //! survives reopening (like a real camera across a bus reset) and can be steered live.
 
 use std::collections::{BTreeMap, HashMap, VecDeque};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender};
+use parking_lot::{Mutex, MutexGuard};
 
 use crate::device::light::{LightState, Segment};
 use crate::geometry::Pose;
@@ -560,7 +561,13 @@ impl MockControl {
 
     fn lock(&self) -> MutexGuard<'_, MockDevice> {
         // Fault injection must keep working after a panicking test thread.
-        self.device.lock().unwrap_or_else(|e| e.into_inner())
+        // A fair lock (parking_lot's eventual fairness hands it over within about 0.5 ms):
+        // an unpaced capture thread renders with it held and takes it again at once, and with
+        // std's lock a waiter (a device job setting a feature or the pose, the UI reading the
+        // exposure) was seen to wait 3.8 s on an idle machine, long enough in the end for the
+        // light controller's 10 s watchdog to trip in the wizard test. No poisoning: fault
+        // injection keeps working after a panicking test thread.
+        self.device.lock()
     }
 
     /// A mock device that renders `surface` through the simulator with the camera geometry that

@@ -36,7 +36,9 @@ pub enum Progress {
     /// Waiting for the scanner to move away from the last set's place.
     WaitingForMove,
     /// Waiting for the scanner to rest (frames waited so far).
-    WaitingForRest { waited: u32 },
+    WaitingForRest {
+        waited: u32,
+    },
     /// Taking light `index` of `of` (its frame `frame` of `frames`).
     Light {
         segment: Segment,
@@ -53,11 +55,16 @@ pub enum Progress {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Stage {
     /// Frames discarded after a switch, then `then`.
-    Settle { left: u32, then: After },
+    Settle {
+        left: u32,
+        then: After,
+    },
     /// The first reference frame of the wait.
     First,
     Wait,
-    Light { index: usize },
+    Light {
+        index: usize,
+    },
     Last,
     Done,
 }
