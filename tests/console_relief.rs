@@ -2,8 +2,9 @@
 //! sheet, headless: with no light calibration it asks for the white target and takes it (`w`),
 //! then every rest of the scanner is a set: each segment alone, the operator's lights put back,
 //! the bell rung, mosaicking resumed, the maps solved and saved as `relief-N/` and shown; a
-//! move then a rest is the next set, in a folder of its own. The recovered normals are measured
-//! against the simulator's truth, which a frame lit by the wrong light would spoil.
+//! move then a rest is the next set, in a folder of its own; `m` takes a set while moving with
+//! the strobe stepping with the exposures. The recovered normals are measured against the
+//! simulator's truth, which a frame lit by the wrong light would spoil.
 
 #[path = "support/console.rs"]
 mod console_support;
@@ -135,6 +136,36 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
     until_shown(&mut app, "set 2: normals");
     key(&mut app, KeyCode::Tab);
     until_shown(&mut app, "set 2: albedo");
+    // While moving: the strobe steps with the exposures, the scanner glides 2 px a frame from
+    // where it rests; the set is the first frame's window of the per-direction mosaics.
+    app.state.bell = false;
+    key(&mut app, KeyCode::Char('m'));
+    until_shown(&mut app, "set 3 saved in");
+    assert!(app.state.bell);
+    assert!(
+        app.state.mosaicking,
+        "mosaicking resumed after the strobed run"
+    );
+    assert_eq!(
+        app.rig().light.get().unwrap(),
+        operator,
+        "strobe off, the operator's lights"
+    );
+    assert!(!app.rig().light.status().unwrap().strobe_armed());
+    let err3 = normals_error(&dir.path().join("relief-3"), moved, seed);
+    println!("console relief: strobed set normals mean error {err3:.2} deg");
+    // Measured: 3.04 deg over 24 frames, the head gliding 48 px (5.39 deg over 48 frames and
+    // 96 px: the light directions and flat fields are those of the first frame's place).
+    assert!(err3 < 4.0, "strobed normals {err3}");
+    // The engine has its frames again: the live view goes on.
+    let before = app.engine().unwrap().stats().captured;
+    let flowing = (0..3000).any(|_| {
+        app.tick(std::time::Instant::now());
+        app.settle();
+        std::thread::sleep(std::time::Duration::from_millis(10));
+        app.engine().unwrap().stats().captured > before + 3
+    });
+    assert!(flowing, "frames flow to the engine again");
     key(&mut app, KeyCode::Esc);
     assert!(!app.overlay_open());
     assert_eq!(app.rig().light.get().unwrap(), operator);

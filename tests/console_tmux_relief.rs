@@ -2,7 +2,8 @@
 //! tmux pane: `d` opens the relief capture, which asks for the white target (no calibration
 //! profile in this data folder), `w` takes it, the resting scanner's first set is taken, the
 //! terminal's bell rings (tmux's bell flag) and the set is saved as `relief-1/` and shown; a
-//! move with the steering keys and a rest gives `relief-2/`; Esc closes, q quits.
+//! move with the steering keys and a rest gives `relief-2/`, a strobed run while moving
+//! `relief-3/`; Esc closes, q quits.
 
 use std::path::Path;
 
@@ -82,6 +83,10 @@ fn relief_capture_in_tmux_takes_white_target_then_a_set_per_rest() {
     assert_eq!(maps_in(&sessions.join("relief-2")), want);
     keys(&name, "Tab");
     shown(&name, "set 2: normals", 30);
+    // While moving: the strobed run (the simulated scanner glides).
+    keys(&name, "m");
+    shown(&name, "set 3 saved in", 120);
+    assert_eq!(maps_in(&sessions.join("relief-3")), want);
     keys(&name, "Escape");
     poll(30, || {
         (!capture(&name).contains("relief capture")).then_some(())

@@ -11,7 +11,7 @@ use anyhow::Context;
 use brushcam::device::camera::Camera;
 use brushcam::scanner::relief::{
     calibrate_lights, capture_at_rest, capture_strobed, export_maps, profile_capture, solve_set,
-    strobed_mosaics, CaptureOptions, MockReliefRig, ReliefSet, SetLight,
+    strobed_set, CaptureOptions, MockReliefRig,
 };
 
 #[derive(clap::Args)]
@@ -136,32 +136,7 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
                 brushcam::geometry::Pose::new(cx - 100.0 + 2.0 * k as f64, cy, 0.0)
             }));
             let frames = capture_strobed(&mut cam, &mut rig.light, &opts, n.max(8))?;
-            let m = strobed_mosaics(&frames, 1024, 768)?;
-            // Photometric stereo over the frame-sized window common to every mosaic's first
-            // frame (the flat fields are per frame pixel).
-            let (ox, oy) = m.offsets.first().map(|o| o.1).unwrap_or((0.0, 0.0));
-            let (x0, y0) = (ox.round() as usize, oy.round() as usize);
-            let images = m
-                .lights
-                .iter()
-                .zip(&m.mosaics)
-                .map(|(l, mos)| {
-                    let mut img = vec![0.0f32; 1024 * 768];
-                    for y in 0..768usize.min(m.height.saturating_sub(y0)) {
-                        for x in 0..1024usize.min(m.width.saturating_sub(x0)) {
-                            img[y * 1024 + x] = mos[(y + y0) * m.width + x + x0];
-                        }
-                    }
-                    (*l, img)
-                })
-                .collect::<Vec<(SetLight, Vec<f32>)>>();
-            ReliefSet {
-                width: 1024,
-                height: 768,
-                images,
-                frames_used: n as u32,
-                frames_in_set: n as u32,
-            }
+            strobed_set(&frames, 1024, 768)?
         }
     };
     let maps = solve_set(&set, &cal)?;

@@ -66,6 +66,9 @@ pub struct EngineLink {
     tap_on: Arc<AtomicBool>,
     /// The stream recording in progress: the capture thread offers it every frame.
     recorder: Arc<Mutex<Option<crate::sequence::recorder::Recorder>>>,
+    /// The capture thread leaves the camera's frames alone while set: a device job reads them
+    /// itself (a strobed relief run needs every frame, in order).
+    held: Arc<AtomicBool>,
 }
 
 impl EngineLink {
@@ -168,10 +171,17 @@ impl EngineLink {
         let (tp, tp_on) = (tap.clone(), tap_on.clone());
         let recorder = Arc::new(Mutex::new(None::<crate::sequence::recorder::Recorder>));
         let rec = recorder.clone();
+        let held = Arc::new(AtomicBool::new(false));
+        let hold = held.clone();
         let capture = std::thread::Builder::new()
             .name("brushcam-capture".into())
             .spawn(move || {
                 while !s.load(Ordering::Acquire) {
+                    if hold.load(Ordering::Acquire) {
+                        // Lent to a device job: woken when it is handed back.
+                        std::thread::park_timeout(Duration::from_millis(50));
+                        continue;
+                    }
                     match st.recv_timeout(Duration::from_millis(50)) {
                         Ok(frame) => {
                             c.fetch_add(1, Ordering::Relaxed);
@@ -183,6 +193,7 @@ impl EngineLink {
                             {
                                 r.offer(frame.clone());
                             }
+
                             if tx.send(frame).is_some() {
                                 d.fetch_add(1, Ordering::Relaxed);
                             }
@@ -207,6 +218,7 @@ impl EngineLink {
                 tap,
                 tap_on,
                 recorder,
+                held,
             },
             applied,
         ))
@@ -339,6 +351,17 @@ impl EngineLink {
     ) -> Option<crate::sequence::recorder::Recorder> {
         let mut slot = self.recorder.lock().unwrap_or_else(|e| e.into_inner());
         std::mem::replace(&mut *slot, recorder)
+    }
+
+    /// Lends the camera's frames to a device job (`true`) or takes them back: while lent, the
+    /// capture thread takes none (the engine sees a gap, as after a drop).
+    pub fn lend_frames(&self, lent: bool) {
+        self.held.store(lent, Ordering::Release);
+        if !lent {
+            if let Some(t) = &self.capture {
+                t.thread().unpark();
+            }
+        }
     }
 
     pub fn is_recording(&self) -> bool {

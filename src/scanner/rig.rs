@@ -544,19 +544,16 @@ impl Rig {
             Surface::builtin(options.seed)
         });
         let light_state = light.light_state();
-        let lights = match &light_state {
-            Some(l) => controller_lights(l.clone()),
+        let lights = match (light.mock_device(), &light_state) {
+            // The controller's trigger input wired to the camera's strobe output, as on the
+            // real head: an armed strobe steps with the exposures (nothing happens unarmed).
+            (Some(d), _) => crate::device::camera::mock::strobed_lights(d),
+            (None, Some(l)) => controller_lights(l.clone()),
             // A real controller's light cannot reach the simulated camera: a fixed square light.
-            None => fixed_lights(LightLevels::default()),
+            (None, None) => fixed_lights(LightLevels::default()),
         };
         let (control, (cx, cy)) = match options.sheet {
             MockSheet::Relief if !white => {
-                // The controller's trigger input wired to the camera's exposure, as on the
-                // relief rig, so that a strobe steps with the frames.
-                let lights = match light.mock_device() {
-                    Some(d) => crate::device::camera::mock::strobed_lights(d),
-                    None => lights,
-                };
                 let sheet = Arc::new(ReliefSurface::paper_sheet(
                     RELIEF_SHEET.0,
                     RELIEF_SHEET.1,

@@ -30,7 +30,8 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget};
 
 use crate::device::light::{Segment, SegmentLevels};
 use crate::scanner::relief::{
-    export_maps, solve_set, CaptureOptions, LightCalibration, Progress, ReliefSet, SetCapture, Want,
+    capture_strobed_from, export_maps, solve_set, strobed_set, CaptureOptions, LightCalibration,
+    Progress, ReliefSet, SetCapture, SetLight, Want,
 };
 
 use super::super::action::{default_binding, Action, Focus};
@@ -43,6 +44,14 @@ use super::white_target::WhiteTarget;
 
 /// White frames averaged per light when the white target is taken here.
 const WHITE_FRAMES: usize = 4;
+/// Frames of a strobed run while moving: three cycles of the strobe's eight patterns (0.8 s at
+/// 30 fr/s); the simulated scanner glides this many pixels a frame meanwhile.
+const STROBE_FRAMES: usize = 24;
+const GLIDE_PX: f64 = 2.0;
+
+/// The frames of a strobed run (luma planes with their pattern's light, frame size), or why not.
+type StrobedRun = Result<(Vec<(SetLight, Vec<f32>)>, usize, usize), String>;
+type StrobedSlot = Arc<Mutex<Option<StrobedRun>>>;
 
 /// Which map of the last set is shown.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,6 +142,8 @@ pub struct ReliefOverlay {
     status: Option<String>,
     problem: Option<String>,
     half: HalfBlock,
+    /// A strobed run out on the devices.
+    strobed: Option<StrobedSlot>,
 }
 
 impl ReliefOverlay {
@@ -166,6 +177,7 @@ impl ReliefOverlay {
             status: None,
             problem: None,
             half: HalfBlock::new(),
+            strobed: None,
         }
     }
 
@@ -406,7 +418,82 @@ impl ReliefOverlay {
         }
     }
 
+    /// A strobed run while moving (`m`): the engine lends its frames, and a device job stops
+    /// the stream, arms the strobe (all-on between directional patterns), starts the stream
+    /// again (its first exposure is the strobe's first step) and takes [`STROBE_FRAMES`] frames,
+    /// each lit by its pattern, while the scanner moves (the simulated one glides), then disarms
+    /// the strobe and puts the operator's lights back. Registered and solved on a thread.
+    fn start_strobed(&mut self, host: &mut OverlayHost<'_>) {
+        let Some(engine) = host.engine else {
+            return;
+        };
+        self.abort(host);
+        if host.state.mosaicking {
+            engine.set_mosaicking(false);
+            host.state.mosaicking = false;
+            self.paused_mosaicking = true;
+        }
+        engine.lend_frames(true);
+        let slot: StrobedSlot = Arc::new(Mutex::new(None));
+        let answer = slot.clone();
+        let options = self.options.clone();
+        let operator = self.operator;
+        let job: DeviceJob = Box::new(move |rig: &mut Rig| -> Done {
+            let result = strobed_run(rig, &options, operator);
+            *answer.lock().unwrap_or_else(|e| e.into_inner()) = Some(result);
+            Box::new(|_| {})
+        });
+        host.device("relief: strobed run", job);
+        self.strobed = Some(slot);
+    }
+
+    /// The strobed run's frames are back: the engine gets its frames again, the set is solved.
+    fn strobed_done(&mut self, host: &mut OverlayHost<'_>, run: StrobedRun) {
+        if let Some(e) = host.engine {
+            e.lend_frames(false);
+        }
+        self.resume(host);
+        match run {
+            Ok((frames, w, h)) => {
+                self.sets += 1;
+                host.state.bell = true;
+                host.state.info(format!(
+                    "relief set {} taken while moving ({} strobed frames)",
+                    self.sets,
+                    frames.len()
+                ));
+                if let Some(lights) = self.lights.as_ref().map(|l| l.lights.clone()) {
+                    let (number, sessions, px_per_mm) =
+                        (self.sets, self.sessions.clone(), host.state.px_per_mm);
+                    let (tx, rx) = crossbeam_channel::bounded(1);
+                    let spawned = std::thread::Builder::new()
+                        .name("relief-strobed".into())
+                        .spawn(move || {
+                            let solved = match strobed_set(&frames, w, h) {
+                                Ok(set) => {
+                                    solve_and_save(&set, &lights, &sessions, number, px_per_mm)
+                                }
+                                Err(e) => failed(number, e.to_string()),
+                            };
+                            let _ = tx.send(solved);
+                        });
+                    match spawned {
+                        Ok(_) => self.solving.push(rx),
+                        Err(e) => self.problem = Some(format!("cannot solve the set: {e}")),
+                    }
+                }
+            }
+            Err(e) => self.problem = Some(format!("strobed run: {e}")),
+        }
+        self.next_set(host, true);
+    }
+
     fn progress_line(&self) -> String {
+        if self.strobed.is_some() {
+            return format!(
+                "strobed run: {STROBE_FRAMES} frames while the scanner moves steadily..."
+            );
+        }
         match self.phase {
             Phase::Loading => "reading the calibration profile...".into(),
             Phase::NeedWhite => {
@@ -461,6 +548,8 @@ impl ReliefOverlay {
         self.white.end(host);
         if let Some(e) = host.engine {
             e.set_frame_tap(false);
+            // A strobed run's frames handed back, should its answer not have been read yet.
+            e.lend_frames(false);
         }
         // The operator's lights, whatever was switched last.
         let levels = self.operator;
@@ -489,6 +578,74 @@ fn load_lights(profiles: Option<&Path>) -> Result<Option<Lights>, String> {
     }))
 }
 
+/// A solved set that could not be solved or saved.
+fn failed(number: usize, why: String) -> Solved {
+    Solved {
+        number,
+        width: 0,
+        height: 0,
+        albedo: Vec::new(),
+        shaded: Vec::new(),
+        normals: Vec::new(),
+        saved: Err(why),
+    }
+}
+
+/// The device side of a strobed run (see [`ReliefOverlay::start_strobed`]).
+fn strobed_run(rig: &mut Rig, options: &CaptureOptions, operator: SegmentLevels) -> StrobedRun {
+    use crate::device::light::LightController;
+    let timeout = options.frame_timeout;
+    rig.camera.stop().map_err(|e| e.to_string())?;
+    // Frames exposed before the strobe was armed.
+    while rig.camera.stream().try_recv().is_some() {}
+    let mock = rig.mock.clone();
+    if let Some(c) = &mock {
+        // The simulated operator glides to the right while the run lasts.
+        let p0 = rig
+            .camera
+            .stats()
+            .last_sequence
+            .and_then(|s| c.true_pose(s))
+            .unwrap_or(rig.home);
+        let mut k0 = None;
+        c.set_path(Box::new(move |k| {
+            let k0 = *k0.get_or_insert(k);
+            crate::geometry::Pose::new(p0.x + GLIDE_PX * (k - k0) as f64, p0.y, p0.theta)
+        }));
+    }
+    let camera = &mut rig.camera;
+    let mut started = false;
+    let frames = capture_strobed_from(
+        || {
+            if !started {
+                started = true;
+                camera.start()?;
+            }
+            camera.next_frame(timeout)
+        },
+        &mut rig.light,
+        options,
+        STROBE_FRAMES,
+    );
+    if !rig.camera.is_streaming() {
+        // Armed but never started (the strobe failed): the live view needs its stream.
+        let _ = rig.camera.start();
+    }
+    if let Some(c) = &mock {
+        // Back to key steering, where the glide ended.
+        c.steer(0.0, 0.0, 0.0);
+    }
+    let restored = rig.light.set_all(operator).map_err(|e| e.to_string());
+    let frames = frames.map_err(|e| e.to_string())?;
+    restored?;
+    let (w, h) = rig
+        .camera
+        .current_mode()
+        .map(|m| (m.width as usize, m.height as usize))
+        .map_err(|e| e.to_string())?;
+    Ok((frames, w, h))
+}
+
 /// Solves a set and saves its maps in a new `relief-N/` of `sessions`.
 fn solve_and_save(
     set: &ReliefSet,
@@ -497,18 +654,9 @@ fn solve_and_save(
     number: usize,
     px_per_mm: f64,
 ) -> Solved {
-    let failed = |e: String| Solved {
-        number,
-        width: 0,
-        height: 0,
-        albedo: Vec::new(),
-        shaded: Vec::new(),
-        normals: Vec::new(),
-        saved: Err(e),
-    };
     let maps = match solve_set(set, lights) {
         Ok(m) => m,
-        Err(e) => return failed(e.to_string()),
+        Err(e) => return failed(number, e.to_string()),
     };
     let gray = |v: &[f32]| -> Vec<u8> {
         v.iter()
@@ -543,7 +691,7 @@ impl Component for ReliefOverlay {
             .borders(Borders::ALL)
             .title("relief capture (directional light): stop and go")
             .title_bottom(
-                "rest: a set · i j k l u o steer · Tab albedo/shaded/normals · w white target · Esc close",
+                "rest: a set · m strobed while moving · i j k l u o steer · Tab views · w white · Esc close",
             );
         let inner = block.inner(area);
         block.render(area, buf);
@@ -624,6 +772,16 @@ impl Overlay for ReliefOverlay {
             }
             return;
         }
+        if let Some(slot) = &self.strobed {
+            let run = slot.lock().unwrap_or_else(|e| e.into_inner()).take();
+            match run {
+                Some(run) => {
+                    self.strobed = None;
+                    self.strobed_done(host, run);
+                }
+                None => return,
+            }
+        }
         if let Some(rx) = &self.fitting {
             let Ok(fitted) = rx.try_recv() else {
                 return;
@@ -687,6 +845,9 @@ impl Overlay for ReliefOverlay {
                 return OverlayOutcome::Close;
             }
             KeyCode::Tab => self.view = self.view.next(),
+            KeyCode::Char('m') if self.phase == Phase::Series && self.strobed.is_none() => {
+                self.start_strobed(host)
+            }
             KeyCode::Char('w') if self.phase != Phase::White && self.loading.is_none() => {
                 self.start_white(host)
             }

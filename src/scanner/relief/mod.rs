@@ -28,7 +28,7 @@ use std::time::Duration;
 use crate::device::camera::{Camera, CameraError};
 use crate::device::light::{LightController, LightError, Segment, SegmentLevels};
 pub use crate::imaging::luma::{frame_luma, luma_demosaicer};
-use crate::imaging::{Demosaicer, ImagingError};
+use crate::imaging::ImagingError;
 use crate::relief::{
     frankot_chellappa, gradients_from_normals, phase_correlate, photometric_stereo, FlatField,
     LightDir, Observation, PsOptions, ReliefError,
@@ -141,16 +141,6 @@ impl ReliefSet {
             .find(|(l, _)| *l == light)
             .map(|(_, v)| v.as_slice())
     }
-}
-
-fn grab(
-    camera: &mut dyn Camera,
-    demosaicer: &mut Demosaicer,
-    timeout: Duration,
-) -> Result<(usize, usize, Vec<f32>), ReliefCaptureError> {
-    let f = camera.next_frame(timeout)?;
-    let (w, h) = (f.width as usize, f.height as usize);
-    Ok((w, h, frame_luma(&f, demosaicer)?))
 }
 
 /// Stop and go: waits (all-on light) until the still detector says the scanner rests, then takes
@@ -340,6 +330,20 @@ pub fn capture_strobed(
     options: &CaptureOptions,
     frames: usize,
 ) -> Result<Vec<(SetLight, Vec<f32>)>, ReliefCaptureError> {
+    let timeout = options.frame_timeout;
+    capture_strobed_from(|| camera.next_frame(timeout), light, options, frames)
+}
+
+/// [`capture_strobed`] from any frame source (the console's camera handle). `next` is first
+/// called once the strobe is armed, and its first frame must have been exposed after that (the
+/// console stops the stream before arming, drops what was queued and starts it again in that
+/// first call: a camera's first exposure after a start is the strobe's first step).
+pub fn capture_strobed_from(
+    mut next: impl FnMut() -> Result<crate::imaging::Frame, CameraError>,
+    light: &mut dyn LightController,
+    options: &CaptureOptions,
+    frames: usize,
+) -> Result<Vec<(SetLight, Vec<f32>)>, ReliefCaptureError> {
     let cycle = strobe_patterns(options);
     let levels: Vec<SegmentLevels> = cycle.iter().map(|c| c.1).collect();
     light.strobe(&levels)?;
@@ -347,8 +351,8 @@ pub fn capture_strobed(
     let mut out = Vec::with_capacity(frames);
     let result = (|| {
         for k in 0..frames {
-            let (_, _, img) = grab(camera, &mut dm, options.frame_timeout)?;
-            out.push((cycle[k % cycle.len()].0, img));
+            let f = next()?;
+            out.push((cycle[k % cycle.len()].0, frame_luma(&f, &mut dm)?));
         }
         Ok::<_, ReliefCaptureError>(())
     })();
@@ -457,6 +461,41 @@ pub fn strobed_mosaics(
         lights,
         mosaics,
         offsets,
+    })
+}
+
+/// A set from a strobed run: the per-direction mosaics ([`strobed_mosaics`]) over the
+/// frame-sized window of the run's first frame (the flat fields are per frame pixel), so that
+/// [`solve_set`] takes it as a set at rest. `frames` as taken, each with its pattern's light.
+pub fn strobed_set(
+    frames: &[(SetLight, Vec<f32>)],
+    width: usize,
+    height: usize,
+) -> Result<ReliefSet, ReliefCaptureError> {
+    let m = strobed_mosaics(frames, width, height)?;
+    let (ox, oy) = m.offsets.first().map(|o| o.1).unwrap_or((0.0, 0.0));
+    let (x0, y0) = (ox.round() as usize, oy.round() as usize);
+    let images = m
+        .lights
+        .iter()
+        .zip(&m.mosaics)
+        .map(|(l, mos)| {
+            let mut img = vec![0.0f32; width * height];
+            for y in 0..height.min(m.height.saturating_sub(y0)) {
+                let src = &mos[(y + y0) * m.width + x0..];
+                let n = width.min(m.width.saturating_sub(x0));
+                img[y * width..y * width + n].copy_from_slice(&src[..n]);
+            }
+            (*l, img)
+        })
+        .collect();
+    let n = frames.len() as u32;
+    Ok(ReliefSet {
+        width,
+        height,
+        images,
+        frames_used: n,
+        frames_in_set: n,
     })
 }
 
