@@ -152,7 +152,19 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
         "strobe off, the operator's lights"
     );
     assert!(!app.rig().light.status().unwrap().strobe_armed());
-    let err3 = normals_error(&dir.path().join("relief-3"), moved, seed);
+    let third = dir.path().join("relief-3");
+    let err3 = normals_error(&third, moved, seed);
+    // Each light's mosaic of the run beside the maps: the canvas the glide covered.
+    for light in ["north", "east", "south", "west", "all-on"] {
+        let m = image::open(third.join(format!("mosaic-{light}.png")))
+            .unwrap_or_else(|e| panic!("mosaic-{light}.png: {e}"))
+            .into_luma16();
+        let (w, h) = m.dimensions();
+        assert!(
+            w > 1024 + 30 && w < 1024 + 60 && h >= 768,
+            "{light}: {w}x{h}"
+        );
+    }
     println!("console relief: strobed set normals mean error {err3:.2} deg");
     // Measured: 3.04 deg over 24 frames, the head gliding 48 px (5.39 deg over 48 frames and
     // 96 px: the light directions and flat fields are those of the first frame's place).

@@ -86,7 +86,12 @@ fn relief_capture_in_tmux_takes_white_target_then_a_set_per_rest() {
     // While moving: the strobed run (the simulated scanner glides).
     keys(&name, "m");
     shown(&name, "set 3 saved in", 120);
-    assert_eq!(maps_in(&sessions.join("relief-3")), want);
+    let mut strobed: Vec<String> = want.iter().map(|s| s.to_string()).collect();
+    for l in ["all-on", "east", "north", "south", "west"] {
+        strobed.push(format!("mosaic-{l}.png"));
+    }
+    strobed.sort();
+    assert_eq!(maps_in(&sessions.join("relief-3")), strobed);
     keys(&name, "Escape");
     poll(30, || {
         (!capture(&name).contains("relief capture")).then_some(())

@@ -10,8 +10,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use brushcam::device::camera::Camera;
 use brushcam::scanner::relief::{
-    calibrate_lights, capture_at_rest, capture_strobed, export_maps, profile_capture, solve_set,
-    strobed_set, CaptureOptions, MockReliefRig,
+    calibrate_lights, capture_at_rest, capture_strobed, export_maps, export_mosaics, mosaic_file,
+    profile_capture, solve_set, strobed_set, CaptureOptions, MockReliefRig, SetLight,
 };
 
 #[derive(clap::Args)]
@@ -60,7 +60,15 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.output)
         .with_context(|| format!("creating {}", args.output.display()))?;
     // Maps already there are refused before the capture, not replaced after it.
-    let outputs: Vec<PathBuf> = MAPS.iter().map(|f| args.output.join(f)).collect();
+    let mut outputs: Vec<PathBuf> = MAPS.iter().map(|f| args.output.join(f)).collect();
+    if args.strobed.is_some() {
+        // Each light's mosaic of the run too (every light there may be).
+        let lights = brushcam::device::light::Segment::ALL
+            .map(SetLight::Segment)
+            .into_iter()
+            .chain([SetLight::AllOn]);
+        outputs.extend(lights.map(|l| args.output.join(mosaic_file(l))));
+    }
     let refs: Vec<&std::path::Path> = outputs.iter().map(|p| p.as_path()).collect();
     brushcam::fsio::check_distinct_outputs(&refs, &brushcam::fsio::Inputs::default(), args.force)
         .map_err(|e| match e {
@@ -127,6 +135,7 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
             cal
         }
     };
+    let mut mosaics = None;
     let set = match args.strobed {
         None => capture_at_rest(&mut cam, &mut rig.light, &opts)?,
         Some(n) => {
@@ -136,11 +145,22 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
                 brushcam::geometry::Pose::new(cx - 100.0 + 2.0 * k as f64, cy, 0.0)
             }));
             let frames = capture_strobed(&mut cam, &mut rig.light, &opts, n.max(8))?;
-            strobed_set(&frames, 1024, 768)?
+            let (set, m) = strobed_set(&frames, 1024, 768)?;
+            mosaics = Some(m);
+            set
         }
     };
     let maps = solve_set(&set, &cal)?;
     export_maps(&maps, &args.output, 18.0)?;
+    if let Some(m) = &mosaics {
+        let written = export_mosaics(m, &args.output, 18.0)?;
+        println!(
+            "relief: {} per-light mosaics of {}x{} px (the run's canvas)",
+            written.len(),
+            m.width,
+            m.height
+        );
+    }
     println!(
         "relief: {} frames ({} in the set), {:.2} s at 30 fr/s; wrote {}",
         set.frames_used,

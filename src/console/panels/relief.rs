@@ -30,8 +30,8 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget};
 
 use crate::device::light::{Segment, SegmentLevels};
 use crate::scanner::relief::{
-    capture_strobed_from, export_maps, solve_set, strobed_set, CaptureOptions, LightCalibration,
-    Progress, ReliefSet, SetCapture, SetLight, Want,
+    capture_strobed_from, export_maps, export_mosaics, solve_set, strobed_set, CaptureOptions,
+    LightCalibration, Progress, ReliefSet, SetCapture, SetLight, Want,
 };
 
 use super::super::action::{default_binding, Action, Focus};
@@ -470,8 +470,16 @@ impl ReliefOverlay {
                         .name("relief-strobed".into())
                         .spawn(move || {
                             let solved = match strobed_set(&frames, w, h) {
-                                Ok(set) => {
-                                    solve_and_save(&set, &lights, &sessions, number, px_per_mm)
+                                Ok((set, mosaics)) => {
+                                    let mut solved =
+                                        solve_and_save(&set, &lights, &sessions, number, px_per_mm);
+                                    // Each light's mosaic of the run beside the maps.
+                                    if let Ok(dir) = &solved.saved {
+                                        if let Err(e) = export_mosaics(&mosaics, dir, px_per_mm) {
+                                            solved.saved = Err(e.to_string());
+                                        }
+                                    }
+                                    solved
                                 }
                                 Err(e) => failed(number, e.to_string()),
                             };

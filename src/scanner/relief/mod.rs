@@ -464,14 +464,15 @@ pub fn strobed_mosaics(
     })
 }
 
-/// A set from a strobed run: the per-direction mosaics ([`strobed_mosaics`]) over the
-/// frame-sized window of the run's first frame (the flat fields are per frame pixel), so that
-/// [`solve_set`] takes it as a set at rest. `frames` as taken, each with its pattern's light.
+/// A set from a strobed run: the per-direction mosaics ([`strobed_mosaics`], returned too)
+/// over the frame-sized window of the run's first frame (the flat fields are per frame pixel),
+/// so that [`solve_set`] takes it as a set at rest. `frames` as taken, each with its pattern's
+/// light.
 pub fn strobed_set(
     frames: &[(SetLight, Vec<f32>)],
     width: usize,
     height: usize,
-) -> Result<ReliefSet, ReliefCaptureError> {
+) -> Result<(ReliefSet, StrobedMosaics), ReliefCaptureError> {
     let m = strobed_mosaics(frames, width, height)?;
     let (ox, oy) = m.offsets.first().map(|o| o.1).unwrap_or((0.0, 0.0));
     let (x0, y0) = (ox.round() as usize, oy.round() as usize);
@@ -490,13 +491,49 @@ pub fn strobed_set(
         })
         .collect();
     let n = frames.len() as u32;
-    Ok(ReliefSet {
+    let set = ReliefSet {
         width,
         height,
         images,
         frames_used: n,
         frames_in_set: n,
-    })
+    };
+    Ok((set, m))
+}
+
+/// The file a strobed run's mosaic under `light` is written to.
+pub fn mosaic_file(light: SetLight) -> String {
+    match light {
+        SetLight::Segment(s) => format!("mosaic-{}.png", s.name()),
+        SetLight::AllOn => "mosaic-all-on.png".into(),
+    }
+}
+
+/// Writes each light's mosaic of a strobed run ([`mosaic_file`]) into `dir` as a 16-bit PNG
+/// with px/mm (linear: 65535 is 256 DN of the luma; 0 where no frame reached); the paths.
+pub fn export_mosaics(
+    m: &StrobedMosaics,
+    dir: &Path,
+    px_per_mm: f64,
+) -> Result<Vec<std::path::PathBuf>, ReliefCaptureError> {
+    let mut written = Vec::new();
+    for (light, mosaic) in m.lights.iter().zip(&m.mosaics) {
+        let samples: Vec<u16> = mosaic
+            .iter()
+            .map(|&v| (v * 256.0).round().clamp(0.0, 65535.0) as u16)
+            .collect();
+        let path = dir.join(mosaic_file(*light));
+        crate::output::relief::save_png16(
+            &path,
+            m.width as u32,
+            m.height as u32,
+            1,
+            &samples,
+            Some(px_per_mm),
+        )?;
+        written.push(path);
+    }
+    Ok(written)
 }
 
 /// See [`strobed_mosaics`].
