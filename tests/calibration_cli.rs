@@ -111,3 +111,73 @@ fn headless_calibration_of_the_simulated_scanner() {
         "{listed}"
     );
 }
+
+/// Runs `brushcam calibrate --mock MODEL --snapshots 4 --no-activate --output OUT` with `extra`.
+fn calibrate(model: &str, out: &std::path::Path, extra: &[&str]) -> (bool, String, String) {
+    let o = brushcam()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "calibrate",
+            "--mock",
+            model,
+            "--snapshots",
+            "4",
+            "--no-activate",
+        ])
+        .args(extra)
+        .arg("--output")
+        .arg(out)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+/// The result line printed under step 8's heading.
+fn step8_line(stdout: &str) -> String {
+    let lines: Vec<&str> = stdout.lines().collect();
+    let k = lines
+        .iter()
+        .position(|l| *l == "8. directional light")
+        .unwrap_or_else(|| panic!("no step 8 heading:\n{stdout}"));
+    lines.get(k + 1).map_or(String::new(), |l| l.to_string())
+}
+
+/// `--no-directional` leaves step 8 out: the step says it was skipped and the profile has no
+/// `[directional]` table (nor light images); without the flag the simulated FO323C's profile
+/// keeps one (the webcam's lights light its target alike, so it would store none either way).
+#[test]
+fn no_directional_leaves_step_8_out_of_the_profile() {
+    let dir = tempfile::tempdir().unwrap();
+    let without = dir.path().join("without");
+    let (ok, stdout, stderr) = calibrate("fo323c", &without, &["--no-directional"]);
+    assert!(ok, "{stdout}\n{stderr}");
+    let line = step8_line(&stdout);
+    assert!(
+        line.starts_with("    skipped") && line.contains("directional light not calibrated"),
+        "step 8 not reported skipped: {line:?}\n{stdout}"
+    );
+    assert!(stdout.contains("profile written to"), "{stdout}");
+    let toml = std::fs::read_to_string(without.join("calibration.toml")).unwrap();
+    assert!(!toml.contains("[directional"), "{toml}");
+    let profile = brushcam::calibration::CalibrationProfile::load(&without).unwrap();
+    assert!(profile.directional.is_empty());
+    assert!(!without.join("light-north.png").exists());
+
+    // As before without the flag: the step runs and the table is kept.
+    let with = dir.path().join("with");
+    let (ok, stdout, stderr) = calibrate("fo323c", &with, &[]);
+    assert!(ok, "{stdout}\n{stderr}");
+    let line = step8_line(&stdout);
+    assert!(
+        !line.contains("skipped") && line.contains("lights alone at level"),
+        "{line:?}\n{stdout}"
+    );
+    let toml = std::fs::read_to_string(with.join("calibration.toml")).unwrap();
+    assert!(toml.contains("[directional"), "{toml}");
+    let profile = brushcam::calibration::CalibrationProfile::load(&with).unwrap();
+    assert_eq!(profile.directional.len(), 4);
+}

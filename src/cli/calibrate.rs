@@ -59,6 +59,10 @@ pub struct CalibrateArgs {
     /// Do not mark the new profile as the active one.
     #[arg(long)]
     no_activate: bool,
+    /// Leave step 8 (directional light) out: the profile gets no `[directional]` table, and
+    /// relief captures take their own white frames.
+    #[arg(long)]
+    no_directional: bool,
     /// List the profiles in the profile directory (or in --output) and exit.
     #[arg(long)]
     list: bool,
@@ -152,6 +156,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
         output: args.output.clone(),
         // A simulated camera renders on request: nothing is in flight after a change.
         settle_frames: if mock.is_some() { 0 } else { 2 },
+        directional: !args.no_directional,
         ..WorkflowOptions::default()
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed.wrapping_add(17));

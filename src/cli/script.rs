@@ -167,6 +167,7 @@ fn run_scripts(
             model: model.clone(),
             seed: 1,
             white: false,
+            sheet: brushcam::scanner::rig::MockSheet::Document,
         },
         (None, None) => ConnectTarget::default(),
     };

@@ -16,7 +16,9 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender};
 
-use crate::device::camera::mock::{controller_lights, fixed_lights, HangGate};
+use crate::device::camera::mock::{
+    controller_lights, fixed_lights, HangGate, LightSource, RenderFn,
+};
 use crate::device::camera::open::CameraSpec;
 use crate::device::camera::{
     Camera, CameraError, CameraHandle, CameraIdentity, Feature, FeatureInfo, FeatureMode,
@@ -32,7 +34,7 @@ use crate::device::light::{
 use crate::device::state::DeviceStore;
 use crate::geometry::Pose;
 use crate::imaging::Frame;
-use crate::sim::relief::{ReliefRenderer, ReliefSurface};
+use crate::sim::relief::{ReliefRenderer, ReliefSurface, ReliefTruth};
 use crate::sim::{CameraModel, LightLevels, SensorModel, Surface};
 
 /// The simulated relief sheet, camera pixels (about 130 x 100 mm at the FO323C's 18 px/mm).
@@ -108,6 +110,56 @@ pub enum MockSheet {
     /// A sheet with relief (embossed text, fibres, a cockle, inked strokes: [`ReliefSurface::paper_sheet`]),
     /// drawn under each segment with the grazing-light model: directional light work (issue 17).
     Relief,
+}
+
+/// The relief sheet under a simulated camera, and what it takes to draw something else in its
+/// place under the same lights (the white target of a relief calibration) and to know the truth
+/// of what the camera sees.
+#[derive(Clone)]
+pub struct ReliefSheet {
+    pub sheet: Arc<ReliefSurface>,
+    camera: CameraModel,
+    seed: u64,
+    /// The controller's levels, its trigger wired to the exposure (the sheet's own).
+    lights: LightSource,
+}
+
+impl ReliefSheet {
+    /// The true albedo, normals and heights of the frame the camera takes at `pose`.
+    pub fn truth(&self, pose: Pose) -> ReliefTruth {
+        ReliefRenderer::new(
+            self.sheet.clone(),
+            self.camera.clone(),
+            SensorModel::default(),
+            self.seed,
+        )
+        .truth(pose)
+    }
+
+    /// A renderer of the relief capture's white target (flat, reflectance
+    /// [`WHITE_ALBEDO`](crate::scanner::relief::WHITE_ALBEDO)) under the sheet's lights.
+    /// The surface is a few texels: sampling clamps at its edges, so it is white everywhere.
+    pub fn white_renderer(&self) -> Result<RenderFn, ScannerError> {
+        let n = 16usize;
+        let white = ReliefSurface::from_heights(
+            4,
+            4,
+            vec![0.0; n],
+            vec![crate::scanner::relief::WHITE_ALBEDO; n],
+        )
+        .map_err(|e| ScannerError::Unsupported {
+            what: format!("the simulated white target: {e}"),
+        })?;
+        Ok(crate::device::camera::mock::relief_renderer(
+            ReliefRenderer::new(
+                Arc::new(white),
+                self.camera.clone(),
+                SensorModel::default(),
+                self.seed,
+            ),
+            self.lights.clone(),
+        ))
+    }
 }
 
 impl MockSheet {
@@ -378,6 +430,8 @@ pub struct Rig {
     /// The simulated scanner's surface (the calibration wizard puts a paper stack under the
     /// simulated camera meanwhile, and this back afterwards).
     pub surface: Option<Arc<Surface>>,
+    /// The simulated relief sheet, when it is under the camera ([`MockSheet::Relief`]).
+    pub relief: Option<ReliefSheet>,
     /// The device configuration file the rig came from, if any.
     pub config: Option<PathBuf>,
     /// Hang gates a script holds (released on drop, so the device thread can end).
@@ -448,13 +502,25 @@ impl Rig {
         lockstep: &LockstepOptions,
         profiles: Option<&Path>,
     ) -> Result<Rig, ScannerError> {
+        Self::lockstep_on_sheet(model, seed, lockstep, profiles, MockSheet::Document)
+    }
+
+    /// As [`Rig::lockstep_by_name`], over `sheet` (the relief sheet for directional-light work;
+    /// a white `lockstep` target wins over it).
+    pub fn lockstep_on_sheet(
+        model: &str,
+        seed: u64,
+        lockstep: &LockstepOptions,
+        profiles: Option<&Path>,
+        sheet: MockSheet,
+    ) -> Result<Rig, ScannerError> {
         let options = RigOptions {
             model: MockModel::parse(model)?,
             seed,
             paced: false,
             profiles: profiles.map(Path::to_path_buf),
             scripted: false,
-            sheet: MockSheet::Document,
+            sheet,
         };
         Self::simulated_lockstep(&options, lockstep)
     }
@@ -549,6 +615,7 @@ impl Rig {
             // A real controller's light cannot reach the simulated camera: a fixed square light.
             None => fixed_lights(LightLevels::default()),
         };
+        let mut relief = None;
         let (control, (cx, cy)) = match options.sheet {
             MockSheet::Relief if !white => {
                 // The controller's trigger input wired to the camera's exposure, as on the
@@ -564,6 +631,12 @@ impl Rig {
                 ));
                 let centre = sheet.world_centre();
                 let control = MockControl::new(spec);
+                relief = Some(ReliefSheet {
+                    sheet: sheet.clone(),
+                    camera: model.clone(),
+                    seed: options.seed,
+                    lights: lights.clone(),
+                });
                 control.set_renderer(crate::device::camera::mock::relief_renderer(
                     ReliefRenderer::new(sheet, model.clone(), SensorModel::default(), options.seed),
                     lights,
@@ -641,6 +714,7 @@ impl Rig {
             scripted: false,
             description,
             surface: Some(surface),
+            relief,
             config: None,
             hangs: Vec::new(),
             lockstep: drive.lockstep(),
@@ -682,6 +756,7 @@ impl Rig {
             scripted: false,
             description,
             surface: None,
+            relief: None,
             config: None,
             hangs: Vec::new(),
             lockstep: drive.lockstep(),

@@ -6,7 +6,8 @@
 //! - [`rig`]: the devices (lockstep mock camera, simulated LED controller behind a pty);
 //! - [`run`]: [`Runner`], [`StepOutcome`], [`ScriptReport`];
 //! - [`junit`]: JUnit XML for CI;
-//! - `calibrate`: the `calibrate white` step on the rig's camera and lights.
+//! - `calibrate`: the `calibrate white` step on the rig's camera and lights;
+//! - `relief`: the `relief white` and `relief capture` steps (directional light, issue 17).
 
 mod calibrate;
 mod calibrate_lens;
@@ -14,6 +15,7 @@ pub mod junit;
 mod linearity;
 pub mod modes;
 pub mod parse;
+mod relief;
 pub mod rig;
 pub mod run;
 
@@ -57,6 +59,12 @@ pub enum ScriptError {
     /// A typed feature value does not fit the feature (unit, range), in the unit typed.
     #[error(transparent)]
     Value(crate::device::camera::ValueError),
+    /// A relief capture failed (the camera, the lights, the still detector, the solve, files).
+    #[error("relief: {0}")]
+    Relief(#[from] crate::scanner::relief::ReliefCaptureError),
+    /// The step needs something an earlier step provides (the message says which).
+    #[error("{what}")]
+    Missing { what: String },
     /// The run was told to stop (SIGINT, SIGTERM) during the step.
     #[error("interrupted by signal {signal}")]
     Interrupted { signal: usize },
@@ -96,6 +104,13 @@ impl ScriptError {
         match self {
             ScriptError::Camera(e) | ScriptError::Calibration(Cal::Camera(e)) => camera_kind(e),
             ScriptError::Light(e) | ScriptError::Calibration(Cal::Light(e)) => light_kind(e),
+            ScriptError::Relief(crate::scanner::relief::ReliefCaptureError::Camera(e)) => {
+                camera_kind(e)
+            }
+            ScriptError::Relief(crate::scanner::relief::ReliefCaptureError::Light(e)) => {
+                light_kind(e)
+            }
+            ScriptError::Missing { .. } => F::Config,
             ScriptError::Config { .. } => F::Config,
             ScriptError::Value(e) if e.is_out_of_range() => F::OutOfRange,
             ScriptError::Value(e) if e.is_not_supported() => F::NotSupported,

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use crate::device::camera::units::is_unit_word;
 use crate::device::camera::{Feature, TypedValue};
 use crate::device::light::Segment;
+pub use crate::scanner::rig::MockSheet;
 
 /// A script file that failed to parse.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -76,11 +77,13 @@ impl std::fmt::Display for Compare {
 /// What to connect to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ConnectTarget {
-    /// The simulated scanner: camera model (`fo323c`, `webcam`), seed, white target or page.
+    /// The simulated scanner: camera model (`fo323c`, `webcam`), seed, white target, the page
+    /// or (with `sheet` [`MockSheet::Relief`]) the relief sheet.
     Mock {
         model: String,
         seed: u64,
         white: bool,
+        sheet: MockSheet,
     },
     /// A device configuration file (`configs/devices/*.toml`).
     Config(PathBuf),
@@ -92,6 +95,7 @@ impl Default for ConnectTarget {
             model: "webcam".into(),
             seed: 1,
             white: false,
+            sheet: MockSheet::Document,
         }
     }
 }
@@ -416,6 +420,10 @@ pub enum Command {
     CalibrateLens(super::calibrate_lens::LensStep),
     /// `calibrate linearity [level N] [to DIR]`.
     CalibrateLinearity(super::linearity::LinearityStep),
+    /// `relief white [level N] [ring] [frames N]`.
+    ReliefWhite(super::relief::ReliefWhiteStep),
+    /// `relief capture [ring] [level N] [frames N] [to DIR]`.
+    ReliefCapture(super::relief::ReliefCaptureStep),
     Scan(ScanCommand),
     Move(MoveCommand),
     Fault(Fault),
@@ -644,6 +652,7 @@ const COMMANDS: &[&str] = &[
     "echo",
     "lens",
     "camera",
+    "relief",
 ];
 
 fn command(l: &mut Line) -> PResult<Command> {
@@ -658,7 +667,7 @@ fn command(l: &mut Line) -> PResult<Command> {
                         l.pos += 1;
                     }
                 }
-                let (mut seed, mut white) = (1u64, false);
+                let (mut seed, mut white, mut sheet) = (1u64, false, MockSheet::Document);
                 while let Some(k) = l.peek() {
                     match k {
                         "seed" => {
@@ -667,19 +676,30 @@ fn command(l: &mut Line) -> PResult<Command> {
                         }
                         "surface" => {
                             l.pos += 1;
-                            white = l.keyword(&["page", "white"])? == "white";
+                            let s = l.keyword(&["page", "white", "relief"])?;
+                            white = s == "white";
+                            sheet = if s == "relief" {
+                                MockSheet::Relief
+                            } else {
+                                MockSheet::Document
+                            };
                         }
                         _ => {
                             return Err((
                                 l.column(),
                                 format!(
-                                    "`{k}`: expected fo323c, webcam, seed N or surface page|white"
+                                    "`{k}`: expected fo323c, webcam, seed N or surface page|white|relief"
                                 ),
                             ))
                         }
                     }
                 }
-                Command::Connect(ConnectTarget::Mock { model, seed, white })
+                Command::Connect(ConnectTarget::Mock {
+                    model,
+                    seed,
+                    white,
+                    sheet,
+                })
             }
             _ => Command::Connect(ConnectTarget::Config(
                 l.path("a device configuration file")?,
@@ -836,6 +856,7 @@ fn command(l: &mut Line) -> PResult<Command> {
             }
             Command::Calibrate(o)
         }
+        "relief" => relief(l)?,
         "scan" => match l.keyword(&["start", "stop", "reset", "save"])? {
             "start" => {
                 let (mut session, mut checkpoint_s) = (None, None);
@@ -1010,6 +1031,66 @@ fn command(l: &mut Line) -> PResult<Command> {
         }
     };
     Ok(cmd)
+}
+
+/// `relief white [level N] [ring] [frames N]` and `relief capture [ring] [level N] [frames N]
+/// [to DIR]`, the words after the first in any order.
+fn relief(l: &mut Line) -> PResult<Command> {
+    let level = |l: &mut Line| -> PResult<u8> {
+        let col = l.column();
+        let v = l.count("a light level", 15)?;
+        if v == 0 {
+            return Err((col, "level 0: expected 1 to 15".into()));
+        }
+        Ok(v as u8)
+    };
+    if l.keyword(&["white", "capture"])? == "white" {
+        let mut o = super::relief::ReliefWhiteStep::default();
+        while let Some(k) = l.peek() {
+            let col = l.column();
+            l.pos += 1;
+            match k {
+                "frames" => {
+                    let col = l.column();
+                    let v = l.count("white frames per light", 64)?;
+                    if v == 0 {
+                        return Err((col, "frames 0: expected 1 to 64".into()));
+                    }
+                    o.frames = v as usize;
+                }
+                "level" => o.level = level(l)?,
+                "ring" => o.ring = true,
+                _ => return Err((col, format!("`{k}`: expected frames N, level N or ring"))),
+            }
+        }
+        return Ok(Command::ReliefWhite(o));
+    }
+    let mut o = super::relief::ReliefCaptureStep::default();
+    while let Some(k) = l.peek() {
+        let col = l.column();
+        l.pos += 1;
+        match k {
+            "ring" => o.ring = true,
+            "level" => o.level = Some(level(l)?),
+            "frames" => {
+                let col = l.column();
+                // The still detector needs a few frames of rest: fewer is no wait at all.
+                let v = l.count("the frames to wait for rest", 100_000)?;
+                if v < 4 {
+                    return Err((col, format!("frames {v}: expected 4 to 100000")));
+                }
+                o.frames = Some(v as u32);
+            }
+            "to" => o.output = Some(l.path("a folder for the relief maps")?),
+            _ => {
+                return Err((
+                    col,
+                    format!("`{k}`: expected ring, level N, frames N or to DIR"),
+                ))
+            }
+        }
+    }
+    Ok(Command::ReliefCapture(o))
 }
 
 fn expectation(l: &mut Line) -> PResult<Command> {

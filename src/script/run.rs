@@ -255,6 +255,8 @@ pub struct Runner {
     script_name: String,
     /// What the last `calibrate white` found.
     calibration: Option<CalibrationResult>,
+    /// The lights' white frames of the last `relief white`.
+    relief_white: Option<super::relief::WhiteLights>,
     /// The last frame as converted (RGB), kept for `expect frame ...`; reused between frames.
     last_rgb: Vec<u8>,
     last_size: (u32, u32),
@@ -308,6 +310,7 @@ impl Runner {
             script_dir: PathBuf::from("."),
             script_name: String::new(),
             calibration: None,
+            relief_white: None,
             last_rgb: Vec::new(),
             last_size: (0, 0),
         }
@@ -384,10 +387,7 @@ impl Runner {
     }
 
     fn check_cancelled(&self) -> Result<(), ScriptError> {
-        match self.cancelled() {
-            Some(signal) => Err(ScriptError::Interrupted { signal }),
-            None => Ok(()),
-        }
+        cancelled_by(self.options.cancel.as_deref())
     }
 
     /// The mosaic of the current (or last) scan.
@@ -439,7 +439,12 @@ impl Runner {
         self.finish_scan();
         self.rig = None;
         let rig = match target {
-            ConnectTarget::Mock { model, seed, white } => {
+            ConnectTarget::Mock {
+                model,
+                seed,
+                white,
+                sheet,
+            } => {
                 let light = LightConfig {
                     first_seq: 0,
                     timeout: Duration::from_millis(50),
@@ -449,7 +454,7 @@ impl Runner {
                     white: *white,
                     pty_light: Some(light),
                 };
-                Rig::lockstep_by_name(model, *seed, &lockstep, None)?
+                Rig::lockstep_on_sheet(model, *seed, &lockstep, None, *sheet)?
             }
             ConnectTarget::Config(p) => Rig::from_config_lockstep(&self.in_path(p), true, false)?,
         };
@@ -603,6 +608,45 @@ impl Runner {
                 };
                 let rig = self.rig_or_connect()?;
                 Ok(super::linearity::run(rig, o, &out)?)
+            }
+            Command::ReliefWhite(o) => {
+                let timeout = self.options.frame_timeout;
+                let cancel = self.options.cancel.clone();
+                let cancelled = move || cancelled_by(cancel.as_deref());
+                let driver = super::relief::Driver {
+                    timeout,
+                    cancelled: &cancelled,
+                };
+                let rig = self.rig_or_connect()?;
+                let (msg, lights) = super::relief::white(rig, o, &driver)?;
+                self.relief_white = Some(lights);
+                Ok(msg)
+            }
+            Command::ReliefCapture(o) => {
+                let out = match &o.output {
+                    Some(p) => self.out_path(p),
+                    None => {
+                        super::relief::default_output(&self.options.work_dir, &self.script_name)
+                    }
+                };
+                let timeout = self.options.frame_timeout;
+                let cancel = self.options.cancel.clone();
+                let cancelled = move || cancelled_by(cancel.as_deref());
+                let driver = super::relief::Driver {
+                    timeout,
+                    cancelled: &cancelled,
+                };
+                let profile = self.calibration.as_ref().map(|c| c.profile.clone());
+                let white = self.relief_white.clone();
+                let rig = self.rig_or_connect()?;
+                Ok(super::relief::capture(
+                    rig,
+                    o,
+                    &out,
+                    profile.as_deref(),
+                    white.as_ref(),
+                    &driver,
+                )?)
             }
             Command::Scan(s) => self.scan_command(s),
             Command::Move(m) => self.move_command(m),
@@ -1416,7 +1460,15 @@ impl Drop for Runner {
     }
 }
 
-enum Waited {
+/// [`ScriptError::Interrupted`] once `flag` holds a signal's number.
+fn cancelled_by(flag: Option<&AtomicUsize>) -> Result<(), ScriptError> {
+    match flag.map_or(0, |f| f.load(Ordering::SeqCst)) {
+        0 => Ok(()),
+        signal => Err(ScriptError::Interrupted { signal }),
+    }
+}
+
+pub(super) enum Waited {
     Frame(Frame),
     Corrupt,
     Lost(String),
@@ -1424,7 +1476,7 @@ enum Waited {
 }
 
 /// Waits for a frame or the camera event that replaces it.
-fn wait_frame(camera: &CameraHandle, deadline: Instant) -> Waited {
+pub(super) fn wait_frame(camera: &CameraHandle, deadline: Instant) -> Waited {
     let stream = camera.stream();
     loop {
         match stream.recv_timeout(Duration::from_millis(10)) {
