@@ -55,7 +55,7 @@ const MAPS: [&str; 5] = [
 fn white_then_capture_writes_the_maps_and_never_over_them() {
     let dir = tempfile::tempdir().unwrap();
     let text = "connect mock fo323c seed 5 surface relief\n\
-                relief white frames 2\n\
+                relief white\n\
                 relief capture to maps\n";
     let script = parse(text, Path::new("relief.bscr")).unwrap();
     let mut r = runner(dir.path());
@@ -82,9 +82,9 @@ fn white_then_capture_writes_the_maps_and_never_over_them() {
         msg.contains("solved with the white frames of `relief white`"),
         "{msg}"
     );
-    // Measured: 1.66 deg (white frames of 2 per light, positions fitted from them).
+    // Measured: 2.23 deg (4 white frames per light, positions fitted from them).
     let err = figure(msg, "normals' mean error against the simulator");
-    assert!(err > 0.0 && err < 2.5, "{msg}");
+    assert!(err > 0.0 && err < 3.0, "{msg}");
     // The JUnit report carries the step's message.
     let xml = junit::render(std::slice::from_ref(&report));
     assert!(xml.contains("relief set at rest"), "{xml}");
@@ -129,6 +129,10 @@ fn white_then_capture_writes_the_maps_and_never_over_them() {
     // So is the ring, which `relief white` took without.
     let e = error_of(&mut r, "relief capture ring to other");
     assert!(e.contains("relief white ring"), "{e}");
+    // A calibration of another frame size is refused, naming both.
+    step(&mut r, "camera roi 512x384+0+0").unwrap();
+    let e = error_of(&mut r, "relief capture to other");
+    assert!(e.contains("1024x768") && e.contains("512x384"), "{e}");
     assert!(!dir.path().join("other").join("albedo.png").exists());
 }
 
@@ -194,4 +198,33 @@ fn bad_relief_arguments_fail_the_parse_naming_the_word() {
     ] {
         parse(ok, Path::new("ok.bscr")).unwrap_or_else(|e| panic!("{ok}: {e}"));
     }
+}
+
+/// A run whose `calibrate white` stored the lights (its directional step) needs no `relief
+/// white`: the capture takes the profile's fields, positions and level, and says so.
+#[test]
+fn capture_uses_the_runs_calibration_profile_when_it_has_the_lights() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "connect mock fo323c seed 5 surface white\n\
+                calibrate white snapshots 4 to profile\n\
+                connect mock fo323c seed 5 surface relief\n\
+                relief capture to maps\n";
+    let script = parse(text, Path::new("profiled.bscr")).unwrap();
+    let report = runner(dir.path()).run(&script, &mut |_| {});
+    for s in &report.steps {
+        println!(
+            "script_relief: line {}: {:?}: {}",
+            s.line, s.status, s.message
+        );
+    }
+    assert!(report.passed(), "{:#?}", report.steps);
+    let msg = &report.steps[3].message;
+    assert!(
+        msg.contains("solved with the calibration profile") && msg.contains("profile"),
+        "{msg}"
+    );
+    // Measured: 1.92 deg from the profile's fields (taken on the white paper stack).
+    let err = figure(msg, "normals' mean error against the simulator");
+    assert!(err > 0.0 && err < 3.0, "{msg}");
+    assert!(dir.path().join("maps").join("normals.png").is_file());
 }

@@ -224,7 +224,16 @@ pub(crate) fn capture(
     white: Option<&WhiteLights>,
     driver: &Driver<'_>,
 ) -> Result<String, ScriptError> {
-    let frame_size = (rig.mode.width as usize, rig.mode.height as usize);
+    // The mode in force (a region of interest, a frame rate set since the rig was built).
+    let mode = rig.camera.current_mode()?;
+    let frame_size = (mode.width as usize, mode.height as usize);
+    let fps = mode
+        .frame_rates
+        .first()
+        .or(rig.mode.frame_rates.last())
+        .copied()
+        .unwrap_or(30.0)
+        .max(0.1);
     let stored = match profile {
         Some(p) => {
             let loaded = CalibrationProfile::load(p).map_err(|e| ScriptError::Config {
@@ -236,19 +245,19 @@ pub(crate) fn capture(
         None => None,
     };
     // The lights, the level they were calibrated at, the size of their fields.
-    let (lights, level, size, source) =
-        match (&stored, white) {
-            (Some((path, profile)), _) => {
-                let first = &profile.directional[0];
-                (
-                    LightCalibration::from_profile(profile),
-                    first.level,
-                    (first.flat.width, first.flat.height),
-                    Source::Profile(path.clone()),
-                )
-            }
-            (None, Some(w)) => (w.lights.clone(), w.level, w.size, Source::White),
-            (None, None) => return Err(ScriptError::Missing {
+    let (lights, level, size, source) = match (&stored, white) {
+        (Some((path, profile)), _) => {
+            let first = &profile.directional[0];
+            (
+                LightCalibration::from_profile(profile),
+                first.level,
+                (first.flat.width, first.flat.height),
+                Source::Profile(path.clone()),
+            )
+        }
+        (None, Some(w)) => (w.lights.clone(), w.level, w.size, Source::White),
+        (None, None) => {
+            return Err(ScriptError::Missing {
                 what: format!(
                     "relief capture: no light calibration: {}run `relief white` with the white \
                      target under the head first (or `calibrate white`, whose directional step \
@@ -259,8 +268,9 @@ pub(crate) fn capture(
                         None => String::new(),
                     }
                 ),
-            }),
-        };
+            })
+        }
+    };
     let what = match &source {
         Source::Profile(p) => format!("the calibration profile {}", p.display()),
         Source::White => "the white frames of `relief white`".to_string(),
@@ -313,13 +323,6 @@ pub(crate) fn capture(
     let set = capture.into_set()?;
     let maps = solve_set(&set, &lights)?;
     export_maps(&maps, output, rig.px_per_mm)?;
-    let fps = rig
-        .mode
-        .frame_rates
-        .first()
-        .copied()
-        .unwrap_or(30.0)
-        .max(0.1);
     let truth = match (&rig.relief, pose) {
         (Some(relief), Some(pose)) => {
             normals_error(&maps.normals, set.width, set.height, &relief.truth(pose))
