@@ -51,6 +51,11 @@ fn focus_aid() {
 }
 
 #[test]
+fn relief_map() {
+    run("relief.bscr");
+}
+
+#[test]
 fn faults_survived() {
     run("faults.bscr");
 }
