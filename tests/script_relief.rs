@@ -129,6 +129,13 @@ fn white_then_capture_writes_the_maps_and_never_over_them() {
     // So is the ring, which `relief white` took without.
     let e = error_of(&mut r, "relief capture ring to other");
     assert!(e.contains("relief white ring"), "{e}");
+    // The white frames hold for the camera's settings they were taken at: a shutter changed
+    // since is put back for the capture, and the message says so.
+    step(&mut r, "set camera shutter 3").unwrap();
+    let m = step(&mut r, "relief capture to again").unwrap();
+    assert!(m.contains("(shutter put back as at `relief white`)"), "{m}");
+    step(&mut r, "expect camera shutter equals 1").unwrap();
+    assert!(dir.path().join("again").join("height.png").is_file());
     // A calibration of another frame size is refused, naming both.
     step(&mut r, "camera roi 512x384+0+0").unwrap();
     let e = error_of(&mut r, "relief capture to other");

@@ -72,7 +72,20 @@ pub(crate) struct WhiteLights {
     pub lights: Vec<LightCalibration>,
     pub level: u8,
     pub size: (usize, usize),
+    /// The camera's raw settings the fields were taken at (what scales or mixes the luma).
+    pub settings: Vec<(Feature, u32)>,
 }
+
+/// The features whose values a light's flat field holds for: exposure and gain scale it, white
+/// balance weighs the channels the luma mixes, brightness offsets and gamma bends it.
+const FIELD_FEATURES: [Feature; 6] = [
+    Feature::Shutter,
+    Feature::Gain,
+    Feature::WhiteBalanceUB,
+    Feature::WhiteBalanceVR,
+    Feature::Brightness,
+    Feature::Gamma,
+];
 
 /// What `export_maps` writes into the output folder.
 pub(crate) const MAPS: [&str; 5] = [
@@ -164,6 +177,11 @@ pub(crate) fn white(
 ) -> Result<(String, WhiteLights), ScriptError> {
     let opts = options(step.level, step.ring, driver);
     let mut capture = SetCapture::white(&opts, step.frames);
+    // What the camera lacks is not recorded (and not put back).
+    let settings: Vec<(Feature, u32)> = FIELD_FEATURES
+        .into_iter()
+        .filter_map(|f| rig.camera.get_raw(f).ok().map(|raw| (f, raw)))
+        .collect();
     // The simulated relief sheet makes way for the white target meanwhile.
     let sheet = match (&rig.relief, &rig.mock) {
         (Some(relief), Some(control)) => Some((
@@ -204,6 +222,7 @@ pub(crate) fn white(
             lights,
             level: step.level,
             size,
+            settings,
         },
     ))
 }
@@ -311,9 +330,14 @@ pub(crate) fn capture(
             message: format!("relief capture: {e}; relief maps are never overwritten"),
         },
     )?;
-    if let Some((_, profile)) = &stored {
-        put_back_camera(rig, profile);
-    }
+    let put_back = match (&stored, white) {
+        (Some((_, profile)), _) => {
+            put_back_profile(rig, profile);
+            String::new()
+        }
+        (None, Some(w)) => put_back_white(rig, &w.settings),
+        (None, None) => String::new(),
+    };
     let mut opts = options(level, step.ring, driver);
     if let Some(n) = step.frames {
         opts.max_wait_frames = n;
@@ -335,7 +359,8 @@ pub(crate) fn capture(
         .count();
     Ok(format!(
         "relief set at rest: {} frames ({} in the set), {:.2} s per position at {fps} fr/s ({:.2} s \
-         for the set); {lights_used} lights at level {level} solved with {what}{}; wrote {} into {}",
+         for the set); {lights_used} lights at level {level} solved with {what}{put_back}{}; wrote {} \
+         into {}",
         set.frames_used,
         set.frames_in_set,
         set.frames_used as f64 / fps,
@@ -352,7 +377,7 @@ pub(crate) fn capture(
 /// lights' fields scale with shutter and gain, and white balance weighs the channels the luma
 /// mixes. What the camera refuses is logged, not fatal (a mode it lacks), as the profile's own
 /// apply does.
-fn put_back_camera(rig: &mut Rig, profile: &CalibrationProfile) {
+fn put_back_profile(rig: &mut Rig, profile: &CalibrationProfile) {
     for (name, v) in &profile.settings {
         let (Some(f), Some(raw)) = (Feature::from_name(name), v.raw) else {
             continue;
@@ -367,6 +392,30 @@ fn put_back_camera(rig: &mut Rig, profile: &CalibrationProfile) {
         {
             tracing::warn!("{name}: not put back as calibrated: {e}");
         }
+    }
+}
+
+/// The camera's features as `relief white` found them, where they changed since; the message's
+/// note of what was put back (empty when nothing was).
+fn put_back_white(rig: &mut Rig, settings: &[(Feature, u32)]) -> String {
+    let mut changed = Vec::new();
+    for &(f, raw) in settings {
+        if rig.camera.get_raw(f).ok() == Some(raw) {
+            continue;
+        }
+        match rig
+            .camera
+            .set_feature_mode(f, FeatureMode::Manual)
+            .and_then(|_| rig.camera.set_raw(f, raw))
+        {
+            Ok(()) => changed.push(f.to_string()),
+            Err(e) => tracing::warn!("{f}: not put back as at `relief white`: {e}"),
+        }
+    }
+    if changed.is_empty() {
+        String::new()
+    } else {
+        format!(" ({} put back as at `relief white`)", changed.join(", "))
     }
 }
 
