@@ -324,10 +324,10 @@ pub(crate) fn capture(
     })?;
     let outputs: Vec<PathBuf> = MAPS.iter().map(|f| output.join(f)).collect();
     let refs: Vec<&Path> = outputs.iter().map(PathBuf::as_path).collect();
+    // Refused as `calibrate linearity` refuses its files: the message names the one there.
     crate::fsio::check_distinct_outputs(&refs, &crate::fsio::Inputs::default(), false).map_err(
-        |e| ScriptError::Io {
-            path: output.to_path_buf(),
-            message: format!("relief capture: {e}; relief maps are never overwritten"),
+        |e| ScriptError::Unsupported {
+            what: format!("relief capture: {e}; relief maps are never overwritten"),
         },
     )?;
     let put_back = match (&stored, white) {
