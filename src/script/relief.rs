@@ -378,21 +378,11 @@ pub(crate) fn capture(
 /// mixes. What the camera refuses is logged, not fatal (a mode it lacks), as the profile's own
 /// apply does.
 fn put_back_profile(rig: &mut Rig, profile: &CalibrationProfile) {
-    for (name, v) in &profile.settings {
-        let (Some(f), Some(raw)) = (Feature::from_name(name), v.raw) else {
-            continue;
-        };
-        if !v.settable {
-            continue;
-        }
-        if let Err(e) = rig
-            .camera
+    crate::scanner::relief::put_back_settings(profile, |f, raw| {
+        rig.camera
             .set_feature_mode(f, FeatureMode::Manual)
             .and_then(|_| rig.camera.set_raw(f, raw))
-        {
-            tracing::warn!("{name}: not put back as calibrated: {e}");
-        }
-    }
+    });
 }
 
 /// The camera's features as `relief white` found them, where they changed since; the message's

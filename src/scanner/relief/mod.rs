@@ -189,34 +189,43 @@ pub fn profile_capture(
     camera: &mut dyn Camera,
     base: &CaptureOptions,
 ) -> Result<Option<(Vec<LightCalibration>, CaptureOptions)>, ReliefCaptureError> {
-    use crate::device::camera::{Feature, FeatureMode};
+    use crate::device::camera::FeatureMode;
     let lights = LightCalibration::from_profile(profile);
     let Some(first) = profile.directional.first() else {
         return Ok(None);
     };
-    // Every feature the profile recorded as settable, by its raw value, as the profile's own
-    // apply does: the fields scale with shutter and gain, and white balance weighs the channels
-    // the luma mixes. What a camera refuses is logged, not fatal (a mode it lacks).
-    for (name, v) in &profile.settings {
-        let (Some(f), Some(raw)) = (Feature::from_name(name), v.raw) else {
-            continue;
-        };
-        if !v.settable {
-            continue;
-        }
-        if let Err(e) = camera
+    put_back_settings(profile, |f, raw| {
+        camera
             .set_feature_mode(f, FeatureMode::Manual)
             .and_then(|_| camera.set_raw(f, raw))
-        {
-            tracing::warn!("{name}: not put back as calibrated: {e}");
-        }
-    }
+    });
     let options = CaptureOptions {
         level: first.level,
         ring: lights.iter().any(|l| l.segment == Segment::Ring),
         ..base.clone()
     };
     Ok(Some((lights, options)))
+}
+
+/// Puts every feature the profile recorded as settable back by its raw value through `set`
+/// (manual mode, then the value), as the profile's own apply does: the lights' flat fields
+/// scale with shutter and gain, and white balance weighs the channels the luma mixes. What a
+/// camera refuses is logged, not fatal (a mode it lacks).
+pub fn put_back_settings(
+    profile: &crate::calibration::CalibrationProfile,
+    mut set: impl FnMut(crate::device::camera::Feature, u32) -> Result<(), CameraError>,
+) {
+    for (name, v) in &profile.settings {
+        let (Some(f), Some(raw)) = (crate::device::camera::Feature::from_name(name), v.raw) else {
+            continue;
+        };
+        if !v.settable {
+            continue;
+        }
+        if let Err(e) = set(f, raw) {
+            tracing::warn!("{name}: not put back as calibrated: {e}");
+        }
+    }
 }
 
 /// The relief of one set: albedo (relative to the white target), normals, heights (pixels).
