@@ -235,3 +235,41 @@ fn capture_uses_the_runs_calibration_profile_when_it_has_the_lights() {
     assert!(err > 0.0 && err < 3.0, "{msg}");
     assert!(dir.path().join("maps").join("normals.png").is_file());
 }
+
+#[test]
+fn a_strobed_capture_while_moving_writes_the_maps_and_each_lights_mosaic() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "connect mock fo323c seed 5 surface relief\n\
+                relief white\n\
+                relief capture moving 24 to moving\n";
+    let script = parse(text, Path::new("moving.bscr")).unwrap();
+    let mut r = runner(dir.path());
+    let report = r.run(&script, &mut |_| {});
+    assert!(report.passed(), "{:#?}", report.steps);
+    let msg = &report.steps[2].message;
+    println!("script_relief: {msg}");
+    assert!(msg.contains("relief set while moving: 24 frames"), "{msg}");
+    let out = dir.path().join("moving");
+    for f in MAPS {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // The head glides 2 px a frame: the canvas is the frame plus the run's 46 px as the
+    // registration found it (measured 1068x769).
+    for light in ["north", "east", "south", "west", "all-on"] {
+        let m = image::open(out.join(format!("mosaic-{light}.png")))
+            .unwrap_or_else(|e| panic!("mosaic-{light}.png: {e}"))
+            .into_luma16();
+        let (w, h) = m.dimensions();
+        assert!(
+            (1024 + 40..=1024 + 50).contains(&w) && (768..=770).contains(&h),
+            "{light}: {w}x{h}"
+        );
+    }
+    let err = figure(msg, "normals' mean error against the simulator");
+    // Measured: 2.99 deg (at rest: 2.23); the strobed set takes each light's direction and flat
+    // field at the first frame's place.
+    assert!(err < 4.0, "{msg}");
+    // A bad count names the word.
+    let e = parse("relief capture moving 3\n", Path::new("t.bscr")).unwrap_err();
+    assert!(e.to_string().contains("moving 3"), "{e}");
+}

@@ -1081,11 +1081,20 @@ fn relief(l: &mut Line) -> PResult<Command> {
                 }
                 o.frames = Some(v as u32);
             }
+            "moving" => {
+                let col = l.column();
+                // Two cycles of the strobe (all-on between each light) at least.
+                let v = l.count("the frames of a strobed run", 512)?;
+                if v < 16 {
+                    return Err((col, format!("moving {v}: expected 16 to 512 frames")));
+                }
+                o.moving = Some(v as usize);
+            }
             "to" => o.output = Some(l.path("a folder for the relief maps")?),
             _ => {
                 return Err((
                     col,
-                    format!("`{k}`: expected ring, level N, frames N or to DIR"),
+                    format!("`{k}`: expected ring, level N, frames N, moving N or to DIR"),
                 ))
             }
         }

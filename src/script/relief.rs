@@ -63,6 +63,8 @@ pub struct ReliefCaptureStep {
     /// Give up waiting for the scanner to rest after this many frames; `None`: the capture's
     /// default.
     pub frames: Option<u32>,
+    /// A strobed run of this many frames while the scanner moves, instead of a set at rest.
+    pub moving: Option<usize>,
     pub output: Option<PathBuf>,
 }
 
@@ -110,15 +112,31 @@ pub(crate) struct Driver<'a> {
 impl Driver<'_> {
     /// One frame granted and taken (corrupt frames skipped, each with its own credit).
     fn frame(&self, rig: &mut Rig) -> Result<Frame, ScriptError> {
+        self.frame_of(&rig.camera, &rig.credits)
+    }
+
+    /// [`Driver::frame`] from the camera and the credits alone (the lights stay free to lend).
+    fn frame_of(
+        &self,
+        camera: &crate::device::camera::CameraHandle,
+        credits: &Option<(
+            crossbeam_channel::Sender<()>,
+            crossbeam_channel::Receiver<()>,
+        )>,
+    ) -> Result<Frame, ScriptError> {
         (self.cancelled)()?;
         let deadline = Instant::now() + self.timeout;
         loop {
-            rig.grant_frame();
-            match wait_frame(&rig.camera, deadline) {
+            if let Some((tx, _)) = credits {
+                let _ = tx.send(());
+            }
+            match wait_frame(camera, deadline) {
                 Waited::Frame(f) => return Ok(f),
                 Waited::Corrupt => continue,
                 Waited::Lost(reason) => {
-                    rig.drain_credits();
+                    if let Some((_, rx)) = credits {
+                        while rx.try_recv().is_ok() {}
+                    }
                     return Err(CameraError::lost("camera", reason).into());
                 }
                 Waited::Timeout => {
@@ -342,11 +360,31 @@ pub(crate) fn capture(
     if let Some(n) = step.frames {
         opts.max_wait_frames = n;
     }
-    let mut capture = SetCapture::at_rest(&opts, opts.levels(SetLight::AllOn), false);
-    let pose = driver.drive(rig, &mut capture)?;
-    let set = capture.into_set()?;
+    let (set, pose, mosaics) = match step.moving {
+        None => {
+            let mut capture = SetCapture::at_rest(&opts, opts.levels(SetLight::AllOn), false);
+            let pose = driver.drive(rig, &mut capture)?;
+            (capture.into_set()?, pose, None)
+        }
+        Some(n) => {
+            let (set, pose, m) = strobed(rig, &opts, n, frame_size, driver)?;
+            (set, pose, Some(m))
+        }
+    };
     let maps = solve_set(&set, &lights)?;
     export_maps(&maps, output, rig.px_per_mm)?;
+    let mosaic_note = match &mosaics {
+        Some(m) => {
+            let written = crate::scanner::relief::export_mosaics(m, output, rig.px_per_mm)?;
+            format!(
+                "; strobed while moving: {} per-light mosaics of {}x{} px",
+                written.len(),
+                m.width,
+                m.height
+            )
+        }
+        None => String::new(),
+    };
     let truth = match (&rig.relief, pose) {
         (Some(relief), Some(pose)) => {
             normals_error(&maps.normals, set.width, set.height, &relief.truth(pose))
@@ -358,9 +396,10 @@ pub(crate) fn capture(
         .filter(|l| set.image(SetLight::Segment(l.segment)).is_some())
         .count();
     Ok(format!(
-        "relief set at rest: {} frames ({} in the set), {:.2} s per position at {fps} fr/s ({:.2} s \
+        "relief set {}: {} frames ({} in the set), {:.2} s per position at {fps} fr/s ({:.2} s \
          for the set); {lights_used} lights at level {level} solved with {what}{put_back}{}; wrote {} \
-         into {}",
+         into {}{mosaic_note}",
+        if mosaics.is_some() { "while moving" } else { "at rest" },
         set.frames_used,
         set.frames_in_set,
         set.frames_used as f64 / fps,
@@ -372,6 +411,76 @@ pub(crate) fn capture(
         output.display()
     ))
 }
+
+/// A strobed run of `n` frames: the credits drained and the queue emptied (no frame is in flight
+/// in lockstep, so the first frame granted after arming is the strobe's first step), the strobe
+/// armed, frame by frame; on the simulated scanner the head glides [`GLIDE_PX`] a frame from
+/// where it rests. The strobe disarmed and the lights put back whatever the outcome. The set (the
+/// first frame's window), the true pose of the first frame, the per-light mosaics.
+fn strobed(
+    rig: &mut Rig,
+    opts: &CaptureOptions,
+    n: usize,
+    (w, h): (usize, usize),
+    driver: &Driver<'_>,
+) -> Result<
+    (
+        crate::scanner::relief::ReliefSet,
+        Option<Pose>,
+        crate::scanner::relief::StrobedMosaics,
+    ),
+    ScriptError,
+> {
+    rig.drain_credits();
+    let stream = rig.camera.stream();
+    while stream.try_recv().is_some() {}
+    let before = rig.light.get()?;
+    let mut first = None;
+    if let Some(m) = rig.mock.clone() {
+        let p0 = rig
+            .camera
+            .stats()
+            .last_sequence
+            .and_then(|s| m.true_pose(s))
+            .unwrap_or(rig.home);
+        first = Some(p0);
+        let mut k0 = None;
+        m.set_path(Box::new(move |k| {
+            let k0 = *k0.get_or_insert(k);
+            Pose::new(p0.x + GLIDE_PX * (k - k0) as f64, p0.y, p0.theta)
+        }));
+    }
+    let (camera, credits) = (&rig.camera, &rig.credits);
+    let mut error = None;
+    let frames = crate::scanner::relief::capture_strobed_from(
+        || match driver.frame_of(camera, credits) {
+            Ok(f) => Ok(f),
+            Err(e) => {
+                let message = e.to_string();
+                error = Some(e);
+                Err(CameraError::lost("camera", message))
+            }
+        },
+        &mut rig.light,
+        opts,
+        n,
+    );
+    if let Some(m) = &rig.mock {
+        // Back where the glide ended, at rest.
+        m.steer(0.0, 0.0, 0.0);
+    }
+    let restored = rig.light.set_all(before);
+    let frames = match (frames, error) {
+        (_, Some(e)) => return Err(e),
+        (f, None) => f?,
+    };
+    restored?;
+    let (set, m) = crate::scanner::relief::strobed_set(&frames, w, h)?;
+    Ok((set, first, m))
+}
+
+/// How far the simulated head glides a frame during a strobed run, camera pixels.
+const GLIDE_PX: f64 = 2.0;
 
 /// The camera's features as the profile recorded them (raw values of the settable ones): its
 /// lights' fields scale with shutter and gain, and white balance weighs the channels the luma
