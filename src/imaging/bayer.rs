@@ -206,7 +206,7 @@ impl Demosaicer {
             unsafe { pass_avx2(&pass, &mut self.scratch, rgb, gray, &mut prepare) };
             return Ok(());
         }
-        run_pass(&pass, &mut self.scratch, rgb, gray, &mut prepare);
+        run_pass::<false, F>(&pass, &mut self.scratch, rgb, gray, &mut prepare);
         Ok(())
     }
 }
@@ -232,7 +232,7 @@ fn pass_avx2<F: FnMut(usize, &[u8], &mut [u8])>(
     gray: Option<&mut [u8]>,
     prepare: &mut F,
 ) {
-    run_pass(pass, s, rgb, gray, prepare)
+    run_pass::<true, F>(pass, s, rgb, gray, prepare)
 }
 
 /// Ring slot of virtual row `v` (rows `y - 2 ..= y + 2` occupy distinct slots).
@@ -271,9 +271,10 @@ fn fill_ring_row<F: FnMut(usize, &[u8], &mut [u8])>(
     }
 }
 
-/// The row loop of a pass (buffers already checked and sized).
+/// The row loop of a pass (buffers already checked and sized). `AVX2`: the pass runs inside
+/// [`pass_avx2`], so the CPU has AVX2 and the SSSE3 interleave may be used.
 #[inline(always)]
-fn run_pass<F: FnMut(usize, &[u8], &mut [u8])>(
+fn run_pass<const AVX2: bool, F: FnMut(usize, &[u8], &mut [u8])>(
     pass: &Pass<'_>,
     s: &mut Scratch,
     rgb: Option<&mut [u8]>,
@@ -317,7 +318,7 @@ fn run_pass<F: FnMut(usize, &[u8], &mut [u8])>(
         dispatch_row(pass.method, g_first, c_is_red, mode, &rows, pairs, outs);
         let outs = Outputs::split(&mut s.out, pairs);
         if let Some(rgb_row) = rgb_row {
-            pack_rgb(&outs, rgb_row);
+            pack_rgb::<AVX2>(&outs, rgb_row);
         }
         if let Some(gray_row) = gray_row {
             pack_gray(&outs, gray_row);
@@ -443,17 +444,108 @@ impl<'a> Outputs<'a> {
     }
 }
 
-/// Interleaves the per-pair R, G, B outputs into a packed RGB8 row (scalar: a 6-way interleave).
+/// Interleaves the per-pair R, G, B outputs into a packed RGB8 row. `AVX2`: the CPU has AVX2
+/// (so SSSE3), and whole blocks of 32 pixels go through [`pack_rgb_ssse3`]; the rest (and every
+/// pixel in the baseline build) byte by byte. Byte stores, not a 6-byte array copied in: the
+/// array was stored byte-wise and read back as 4 + 2 bytes, a store-forwarding stall on every
+/// pixel pair that made this loop 3/4 of the whole demosaicing pass.
 #[inline(always)]
-fn pack_rgb(o: &Outputs<'_>, row: &mut [u8]) {
+fn pack_rgb<const AVX2: bool>(o: &Outputs<'_>, row: &mut [u8]) {
     let full = row.len() / 6;
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: `AVX2` is only set in `pass_avx2`, entered after the CPU was checked for AVX2,
+        // which implies SSSE3; the output slices hold `pairs >= full` values.
+        done = unsafe { pack_rgb_ssse3(o, &mut row[..6 * full]) };
+    }
     let (head, tail) = row.split_at_mut(6 * full);
-    for (k, px) in head.chunks_exact_mut(6).enumerate() {
-        px.copy_from_slice(&[o.r0[k], o.g0[k], o.b0[k], o.r1[k], o.g1[k], o.b1[k]]);
+    let rest = done..full;
+    for ((((((px, &r0), &g0), &b0), &r1), &g1), &b1) in head[6 * done..]
+        .chunks_exact_mut(6)
+        .zip(&o.r0[rest.clone()])
+        .zip(&o.g0[rest.clone()])
+        .zip(&o.b0[rest.clone()])
+        .zip(&o.r1[rest.clone()])
+        .zip(&o.g1[rest.clone()])
+        .zip(&o.b1[rest])
+    {
+        px[0] = r0;
+        px[1] = g0;
+        px[2] = b0;
+        px[3] = r1;
+        px[4] = g1;
+        px[5] = b1;
     }
-    if !tail.is_empty() {
-        tail.copy_from_slice(&[o.r0[full], o.g0[full], o.b0[full]]);
+    if let [r, g, b] = tail {
+        (*r, *g, *b) = (o.r0[full], o.g0[full], o.b0[full]);
     }
+}
+
+/// `pshufb` masks that spread 16 pixels of planar R, G and B into 48 packed bytes:
+/// `[block][channel]`, block `j` being output bytes `16 j .. 16 j + 16`; -128 zeroes a byte.
+const RGB_SPREAD: [[[i8; 16]; 3]; 3] = {
+    let mut m = [[[-128i8; 16]; 3]; 3];
+    let mut q = 0;
+    while q < 48 {
+        m[q / 16][q % 3][q % 16] = (q / 3) as i8;
+        q += 1;
+    }
+    m
+};
+
+/// The interleave of [`pack_rgb`] 32 pixels (16 pairs) a step: even and odd samples of each
+/// channel are unpacked into pixel order, then spread into packed RGB with byte shuffles.
+/// Returns the pairs written (a multiple of 16; `row.len()` is 6 a pair).
+///
+/// # Safety
+/// The CPU must have SSSE3; every slice of `o` holds at least `row.len() / 6` values.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "ssse3")]
+unsafe fn pack_rgb_ssse3(o: &Outputs<'_>, row: &mut [u8]) -> usize {
+    use std::arch::x86_64::*;
+    let blocks = row.len() / 6 / 16;
+    let mask = |j: usize, c: usize| _mm_loadu_si128(RGB_SPREAD[j][c].as_ptr() as *const __m128i);
+    let m = [
+        [mask(0, 0), mask(0, 1), mask(0, 2)],
+        [mask(1, 0), mask(1, 1), mask(1, 2)],
+        [mask(2, 0), mask(2, 1), mask(2, 2)],
+    ];
+    let out = row.as_mut_ptr();
+    for b in 0..blocks {
+        let k = 16 * b;
+        let ld = |s: &[u8]| {
+            debug_assert!(s.len() >= k + 16);
+            _mm_loadu_si128(s.as_ptr().add(k) as *const __m128i)
+        };
+        let (r0, r1) = (ld(o.r0), ld(o.r1));
+        let (g0, g1) = (ld(o.g0), ld(o.g1));
+        let (b0, b1) = (ld(o.b0), ld(o.b1));
+        let halves = [
+            (
+                _mm_unpacklo_epi8(r0, r1),
+                _mm_unpacklo_epi8(g0, g1),
+                _mm_unpacklo_epi8(b0, b1),
+            ),
+            (
+                _mm_unpackhi_epi8(r0, r1),
+                _mm_unpackhi_epi8(g0, g1),
+                _mm_unpackhi_epi8(b0, b1),
+            ),
+        ];
+        for (h, &(r, g, bl)) in halves.iter().enumerate() {
+            let dst = out.add(96 * b + 48 * h);
+            for (j, mj) in m.iter().enumerate() {
+                let v = _mm_or_si128(
+                    _mm_or_si128(_mm_shuffle_epi8(r, mj[0]), _mm_shuffle_epi8(g, mj[1])),
+                    _mm_shuffle_epi8(bl, mj[2]),
+                );
+                _mm_storeu_si128(dst.add(16 * j) as *mut __m128i, v);
+            }
+        }
+    }
+    16 * blocks
 }
 
 /// Interleaves the per-pair gray outputs into a gray row.
