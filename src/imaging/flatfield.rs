@@ -364,9 +364,14 @@ impl Demosaicer {
         gray: Option<&mut [u8]>,
     ) -> Result<(), ImagingError> {
         flat.check_frame(PixelFormat::Bayer8(pattern), width, height)?;
-        self.run(raw, width, height, pattern, rgb, gray, |y, src, dst| {
-            flat.correct_row(y, src, dst)
-        })
+        // Inlined into the pass, so that the AVX2 build of the pass vectorises the correction
+        // 16 lanes wide too (called apart, it was the baseline build: 17 % of the pass).
+        #[inline(always)]
+        fn correct(flat: &FlatField) -> impl FnMut(usize, &[u8], &mut [u8]) + '_ {
+            #[inline(always)]
+            move |y, src, dst| flat.correct_row(y, src, dst)
+        }
+        self.run(raw, width, height, pattern, rgb, gray, correct(flat))
     }
 }
 
