@@ -97,6 +97,9 @@ struct Run {
     poses: Vec<Pose>,
     /// CPU time of the run, every thread.
     cpu: Duration,
+    /// CPU time of the frame loop alone, every thread (on a loaded machine the stages' busy
+    /// times include preemption; this does not).
+    loop_cpu: Duration,
     png_bytes: u64,
     size: (u32, u32),
 }
@@ -124,7 +127,9 @@ fn whole_run(seq: &Sequence, mode: RunMode, out: &Path) -> anyhow::Result<Run> {
         brushcam::session::spill::DEFAULT_RESIDENT_BYTES,
     )?;
     let mut poses = Poses::default();
+    let loop_cpu0 = process_cpu();
     let times = run_sequence(seq, &mut step, mode, &mut poses)?;
+    let loop_cpu = process_cpu().saturating_sub(loop_cpu0);
     let t = Instant::now();
     let mut file = brushcam::fsio::AtomicFile::create(out)?;
     let size = brushcam::output::encode_mosaic(step.canvas(), &mut file, info.px_per_mm)?;
@@ -136,6 +141,7 @@ fn whole_run(seq: &Sequence, mode: RunMode, out: &Path) -> anyhow::Result<Run> {
         png,
         total: started.elapsed(),
         cpu: process_cpu().saturating_sub(cpu0),
+        loop_cpu,
         poses: poses.0,
         png_bytes: std::fs::metadata(out)?.len(),
         size,
@@ -173,9 +179,10 @@ fn report(name: &str, r: &Run) {
         r.png_bytes as f64 / (1u64 << 20) as f64
     );
     println!(
-        "  CPU {:.2} s ({:.2} cores busy on average); flat field {:.1} ms/white frame",
+        "  CPU {:.2} s ({:.2} cores busy on average), frame loop {:.3} ms CPU a frame; flat field {:.1} ms/white frame",
         r.cpu.as_secs_f64(),
         r.cpu.as_secs_f64() / r.total.as_secs_f64(),
+        ms_per_frame(r.loop_cpu, n),
         r.flat.as_secs_f64() * 1e3 / WHITE_FRAMES as f64
     );
     println!(

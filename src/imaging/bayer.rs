@@ -1098,7 +1098,8 @@ mod tests {
 
     #[test]
     fn baseline_and_avx2_builds_agree() {
-        for (w, h) in [(64usize, 48usize), (37, 23), (3, 2)] {
+        // 70 wide: two 32-pixel blocks of the SSSE3 interleave, three pairs after them.
+        for (w, h) in [(64usize, 48usize), (70, 9), (37, 23), (3, 2)] {
             let raw = random_bytes(w * h, 31);
             for method in [DemosaicMethod::Bilinear, DemosaicMethod::Mhc] {
                 let mut base = Demosaicer::new(method).baseline_only();
