@@ -108,34 +108,9 @@ impl Pyramid {
             dst.height = h;
             dst.data.resize(w * h, 0.0);
             if l == 0 {
-                let src = &self.base.data;
-                for y in 0..h {
-                    let r0 = &src[(2 * y) * pw..(2 * y) * pw + 2 * w];
-                    let r1 = &src[(2 * y + 1) * pw..(2 * y + 1) * pw + 2 * w];
-                    let out = &mut dst.data[y * w..(y + 1) * w];
-                    for ((o, a), b) in out
-                        .iter_mut()
-                        .zip(r0.chunks_exact(2))
-                        .zip(r1.chunks_exact(2))
-                    {
-                        let sum = a[0] as u16 + a[1] as u16 + b[0] as u16 + b[1] as u16;
-                        *o = 0.25 * sum as f32;
-                    }
-                }
+                halve(&self.base.data, pw, w, h, &mut dst.data, half_u8);
             } else {
-                let src = &prev[l - 1].data;
-                for y in 0..h {
-                    let r0 = &src[(2 * y) * pw..(2 * y) * pw + 2 * w];
-                    let r1 = &src[(2 * y + 1) * pw..(2 * y + 1) * pw + 2 * w];
-                    let out = &mut dst.data[y * w..(y + 1) * w];
-                    for ((o, a), b) in out
-                        .iter_mut()
-                        .zip(r0.chunks_exact(2))
-                        .zip(r1.chunks_exact(2))
-                    {
-                        *o = 0.25 * (a[0] + a[1] + b[0] + b[1]);
-                    }
-                }
+                halve(&prev[l - 1].data, pw, w, h, &mut dst.data, half_f32);
             }
             built += 1;
         }
@@ -151,6 +126,83 @@ impl Pyramid {
     pub fn is_empty(&self) -> bool {
         self.base.data.is_empty()
     }
+}
+
+/// One row of a coarser level from two rows of the frame: the 2x2 means. The sum is exact in
+/// `u16` and converts exactly, so every build gives the same values.
+#[inline(always)]
+fn half_u8(r0: &[u8], r1: &[u8], out: &mut [f32]) {
+    for ((o, a), b) in out
+        .iter_mut()
+        .zip(r0.chunks_exact(2))
+        .zip(r1.chunks_exact(2))
+    {
+        let sum = a[0] as u16 + a[1] as u16 + b[0] as u16 + b[1] as u16;
+        *o = 0.25 * sum as f32;
+    }
+}
+
+/// [`half_u8`] from two rows of an `f32` level (the same additions in the same order in every
+/// build: Rust never fuses or reorders them).
+#[inline(always)]
+fn half_f32(r0: &[f32], r1: &[f32], out: &mut [f32]) {
+    for ((o, a), b) in out
+        .iter_mut()
+        .zip(r0.chunks_exact(2))
+        .zip(r1.chunks_exact(2))
+    {
+        *o = 0.25 * (a[0] + a[1] + b[0] + b[1]);
+    }
+}
+
+/// Halves a level of `pw` columns into `h` rows of `w` (`dst`), row by row with `row`; in the
+/// AVX2 build where the CPU has it (the baseline build's byte loads and SSE conversions made the
+/// pyramid about 4 % of a whole `brushcam mosaic` run).
+#[inline(always)]
+fn halve<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
+    src: &[T],
+    pw: usize,
+    w: usize,
+    h: usize,
+    dst: &mut [f32],
+    row: R,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has just been checked to support AVX2.
+        unsafe { halve_avx2(src, pw, w, h, dst, row) };
+        return;
+    }
+    halve_rows(src, pw, w, h, dst, row)
+}
+
+#[inline(always)]
+fn halve_rows<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
+    src: &[T],
+    pw: usize,
+    w: usize,
+    h: usize,
+    dst: &mut [f32],
+    row: R,
+) {
+    for (y, out) in dst.chunks_exact_mut(w).take(h).enumerate() {
+        let r0 = &src[(2 * y) * pw..][..2 * w];
+        let r1 = &src[(2 * y + 1) * pw..][..2 * w];
+        row(r0, r1, out);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn halve_avx2<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
+    src: &[T],
+    pw: usize,
+    w: usize,
+    h: usize,
+    dst: &mut [f32],
+    row: R,
+) {
+    halve_rows(src, pw, w, h, dst, row)
 }
 
 #[cfg(test)]
@@ -197,5 +249,31 @@ mod tests {
             assert!((l2.data[y * 16 + x] - sum as f32 / 16.0).abs() < 1e-4);
         }
         assert_eq!((l1.width, l2.width), (32, 16));
+    }
+
+    #[test]
+    fn the_avx2_build_gives_the_baseline_values_bit_for_bit() {
+        // 100 columns: 50 outputs a row, not a multiple of the vector width.
+        let (pw, ph) = (100usize, 66usize);
+        let gray: Vec<u8> = (0..pw * ph).map(|i| ((i * 7919) % 256) as u8).collect();
+        let (w, h) = (pw / 2, ph / 2);
+        let (mut fast, mut base) = (vec![0f32; w * h], vec![0f32; w * h]);
+        halve(&gray, pw, w, h, &mut fast, half_u8);
+        halve_rows(&gray, pw, w, h, &mut base, half_u8);
+        assert_eq!(fast, base);
+        let (w2, h2) = (w / 2, h / 2);
+        let (mut fast2, mut base2) = (vec![0f32; w2 * h2], vec![0f32; w2 * h2]);
+        halve(&fast, w, w2, h2, &mut fast2, half_f32);
+        halve_rows(&base, w, w2, h2, &mut base2, half_f32);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&fast2), bits(&base2));
+        // The values themselves: the 2x2 mean of the level above.
+        assert_eq!(
+            fast[w + 3],
+            0.25 * (gray[2 * pw + 6] as f32
+                + gray[2 * pw + 7] as f32
+                + gray[3 * pw + 6] as f32
+                + gray[3 * pw + 7] as f32)
+        );
     }
 }
