@@ -205,8 +205,11 @@ enum Converted {
     Unreadable(usize, SequenceError),
 }
 
-/// Converter threads: conversion (demosaicing and flat field) costs more than registration and
-/// paste together, so two converters take alternate frames and the stages keep both cores busy.
+/// Converter threads taking alternate frames. Chosen when conversion (demosaicing and flat field)
+/// cost more than registration and paste together; since the demosaicing interleave was fixed it
+/// costs about half of them (1.1 against 2.5 ms a frame), so one converter would keep up too,
+/// but on the loaded 2-core machine one and two converters, with queues of 2 or 4, measured the
+/// same within the run-to-run noise (`benches/wholerun.rs`), and two is what has been tested.
 const CONVERTERS: usize = 2;
 
 fn run_pipelined<O: RunObserver + ?Sized>(
