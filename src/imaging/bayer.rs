@@ -89,7 +89,8 @@ pub struct Demosaicer {
 
 /// Row buffers of one pass. Ring rows are stored split into even and odd padded samples, so the
 /// kernels read every neighbour at unit stride (pixel pairs `k` = x `2k` and `2k + 1`), which lets
-/// the compiler vectorise them; only the final interleave into packed RGB is scalar.
+/// the compiler vectorise them; the final interleave into packed RGB is written by hand
+/// ([`pack_rgb_ssse3`]) in the AVX2 build and byte by byte in the baseline one.
 #[derive(Debug, Clone, Default)]
 struct Scratch {
     /// Pixel pairs per row, `ceil(w / 2)`; an odd last pixel gets a phantom partner never written.
@@ -220,9 +221,9 @@ struct Pass<'a> {
     pattern: BayerPattern,
 }
 
-/// The pass compiled for AVX2: the same code, which the compiler vectorises 32 bytes wide and
-/// with byte shuffles for the RGB interleave (SSE2, the baseline, has none); about four times
-/// faster on the interleave and the even/odd split.
+/// The pass compiled for AVX2: the same code, which the compiler vectorises 32 bytes wide (the
+/// kernels, the even/odd split, the flat field), with the RGB interleave by SSSE3 byte shuffles
+/// (SSE2, the baseline, has none).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn pass_avx2<F: FnMut(usize, &[u8], &mut [u8])>(
