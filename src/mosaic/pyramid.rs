@@ -176,6 +176,7 @@ fn halve<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
     halve_rows(src, pw, w, h, dst, row)
 }
 
+/// The row loop of [`halve`], for either build.
 #[inline(always)]
 fn halve_rows<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
     src: &[T],
@@ -192,6 +193,10 @@ fn halve_rows<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
     }
 }
 
+/// [`halve_rows`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must support AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn halve_avx2<T: Copy, R: Fn(&[T], &[T], &mut [f32])>(
