@@ -104,12 +104,13 @@ pub(crate) fn default_output(work_dir: &Path, script: &str) -> PathBuf {
 }
 
 /// How the steps take frames: the runner's frame timeout and its stop flag.
-pub(crate) struct Driver<'a> {
+pub(crate) struct Driver {
     pub timeout: Duration,
-    pub cancelled: &'a dyn Fn() -> Result<(), ScriptError>,
+    /// The runner's stop flag (a signal's number once one arrived).
+    pub cancel: Option<std::sync::Arc<std::sync::atomic::AtomicUsize>>,
 }
 
-impl Driver<'_> {
+impl Driver {
     /// One frame granted and taken (corrupt frames skipped, each with its own credit).
     fn frame(&self, rig: &mut Rig) -> Result<Frame, ScriptError> {
         self.frame_of(&rig.camera, &rig.credits)
@@ -124,7 +125,7 @@ impl Driver<'_> {
             crossbeam_channel::Receiver<()>,
         )>,
     ) -> Result<Frame, ScriptError> {
-        (self.cancelled)()?;
+        super::run::cancelled_by(self.cancel.as_deref())?;
         let deadline = Instant::now() + self.timeout;
         loop {
             if let Some((tx, _)) = credits {
@@ -178,7 +179,7 @@ impl Driver<'_> {
     }
 }
 
-fn options(level: u8, ring: bool, driver: &Driver<'_>) -> CaptureOptions {
+fn options(level: u8, ring: bool, driver: &Driver) -> CaptureOptions {
     CaptureOptions {
         level,
         ring,
@@ -191,7 +192,7 @@ fn options(level: u8, ring: bool, driver: &Driver<'_>) -> CaptureOptions {
 pub(crate) fn white(
     rig: &mut Rig,
     step: &ReliefWhiteStep,
-    driver: &Driver<'_>,
+    driver: &Driver,
 ) -> Result<(String, WhiteLights), ScriptError> {
     let opts = options(step.level, step.ring, driver);
     let mut capture = SetCapture::white(&opts, step.frames);
@@ -259,7 +260,7 @@ pub(crate) fn capture(
     output: &Path,
     profile: Option<&Path>,
     white: Option<&WhiteLights>,
-    driver: &Driver<'_>,
+    driver: &Driver,
 ) -> Result<String, ScriptError> {
     // The mode in force (a region of interest, a frame rate set since the rig was built).
     let mode = rig.camera.current_mode()?;
@@ -422,7 +423,7 @@ fn strobed(
     opts: &CaptureOptions,
     n: usize,
     (w, h): (usize, usize),
-    driver: &Driver<'_>,
+    driver: &Driver,
 ) -> Result<
     (
         crate::scanner::relief::ReliefSet,

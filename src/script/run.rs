@@ -476,6 +476,14 @@ impl Runner {
         Ok(msg)
     }
 
+    /// How the relief steps take frames: this run's frame timeout and stop flag.
+    fn relief_driver(&self) -> super::relief::Driver {
+        super::relief::Driver {
+            timeout: self.options.frame_timeout,
+            cancel: self.options.cancel.clone(),
+        }
+    }
+
     fn rig_or_connect(&mut self) -> Result<&mut Rig, ScriptError> {
         if self.rig.is_none() {
             let target = self.options.connect.clone();
@@ -610,13 +618,7 @@ impl Runner {
                 Ok(super::linearity::run(rig, o, &out)?)
             }
             Command::ReliefWhite(o) => {
-                let timeout = self.options.frame_timeout;
-                let cancel = self.options.cancel.clone();
-                let cancelled = move || cancelled_by(cancel.as_deref());
-                let driver = super::relief::Driver {
-                    timeout,
-                    cancelled: &cancelled,
-                };
+                let driver = self.relief_driver();
                 let rig = self.rig_or_connect()?;
                 let (msg, lights) = super::relief::white(rig, o, &driver)?;
                 self.relief_white = Some(lights);
@@ -629,13 +631,7 @@ impl Runner {
                         super::relief::default_output(&self.options.work_dir, &self.script_name)
                     }
                 };
-                let timeout = self.options.frame_timeout;
-                let cancel = self.options.cancel.clone();
-                let cancelled = move || cancelled_by(cancel.as_deref());
-                let driver = super::relief::Driver {
-                    timeout,
-                    cancelled: &cancelled,
-                };
+                let driver = self.relief_driver();
                 let profile = self.calibration.as_ref().map(|c| c.profile.clone());
                 let white = self.relief_white.clone();
                 let rig = self.rig_or_connect()?;
@@ -1461,7 +1457,7 @@ impl Drop for Runner {
 }
 
 /// [`ScriptError::Interrupted`] once `flag` holds a signal's number.
-fn cancelled_by(flag: Option<&AtomicUsize>) -> Result<(), ScriptError> {
+pub(super) fn cancelled_by(flag: Option<&AtomicUsize>) -> Result<(), ScriptError> {
     match flag.map_or(0, |f| f.load(Ordering::SeqCst)) {
         0 => Ok(()),
         signal => Err(ScriptError::Interrupted { signal }),
