@@ -166,9 +166,10 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
         );
     }
     println!("console relief: strobed set normals mean error {err3:.2} deg");
-    // Measured: 3.04 deg over 24 frames, the head gliding 48 px (5.39 deg over 48 frames and
-    // 96 px: the light directions and flat fields are those of the first frame's place).
-    assert!(err3 < 4.0, "strobed normals {err3}");
+    // Measured: 1.44 deg over 24 frames gliding 48 px, each frame evened by its light's field
+    // before pasting and each light where the head was on average (3.04 deg with the first
+    // frame's field and place; 5.39 deg so over 48 frames and 96 px).
+    assert!(err3 < 2.2, "strobed normals {err3}");
     // The engine has its frames again: the live view goes on.
     let before = app.engine().unwrap().stats().captured;
     let flowing = (0..3000).any(|_| {

@@ -266,9 +266,11 @@ fn a_strobed_capture_while_moving_writes_the_maps_and_each_lights_mosaic() {
         );
     }
     let err = figure(msg, "normals' mean error against the simulator");
-    // Measured: 2.99 deg (at rest: 2.23); the strobed set takes each light's direction and flat
-    // field at the first frame's place.
-    assert!(err < 4.0, "{msg}");
+    // Measured: 1.48 deg (at rest: 2.23; six frames a light averaged), each frame evened by its
+    // light's field before pasting and each light where the head was on average (2.99 deg with
+    // the first frame's field and place).
+    assert!(err < 2.2, "{msg}");
+    assert!(msg.contains("4 lights at level 15"), "{msg}");
     // A bad count names the word.
     let e = parse("relief capture moving 3\n", Path::new("t.bscr")).unwrap_err();
     assert!(e.to_string().contains("moving 3"), "{e}");

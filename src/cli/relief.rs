@@ -10,8 +10,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use brushcam::device::camera::Camera;
 use brushcam::scanner::relief::{
-    calibrate_lights, capture_at_rest, capture_strobed, export_maps, export_mosaics, mosaic_file,
-    profile_capture, solve_set, strobed_set, CaptureOptions, MockReliefRig, SetLight,
+    calibrate_lights, capture_at_rest, capture_strobed, export_maps, export_strobed,
+    profile_capture, solve_set, strobed_files, strobed_relief, CaptureOptions, MockReliefRig,
 };
 
 #[derive(clap::Args)]
@@ -62,12 +62,8 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     // Maps already there are refused before the capture, not replaced after it.
     let mut outputs: Vec<PathBuf> = MAPS.iter().map(|f| args.output.join(f)).collect();
     if args.strobed.is_some() {
-        // Each light's mosaic of the run too (every light there may be).
-        let lights = brushcam::device::light::Segment::ALL
-            .map(SetLight::Segment)
-            .into_iter()
-            .chain([SetLight::AllOn]);
-        outputs.extend(lights.map(|l| args.output.join(mosaic_file(l))));
+        // Each light's mosaic of the run and the canvas's maps too.
+        outputs.extend(strobed_files().iter().map(|f| args.output.join(f)));
     }
     let refs: Vec<&std::path::Path> = outputs.iter().map(|p| p.as_path()).collect();
     brushcam::fsio::check_distinct_outputs(&refs, &brushcam::fsio::Inputs::default(), args.force)
@@ -136,8 +132,12 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let mut mosaics = None;
-    let set = match args.strobed {
-        None => capture_at_rest(&mut cam, &mut rig.light, &opts)?,
+    let (used, in_set, maps) = match args.strobed {
+        None => {
+            let set = capture_at_rest(&mut cam, &mut rig.light, &opts)?;
+            let maps = solve_set(&set, &cal)?;
+            (set.frames_used, set.frames_in_set, maps)
+        }
         Some(n) => {
             let n = n as usize;
             let (cx, cy) = rig.sheet.world_centre();
@@ -145,17 +145,16 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
                 brushcam::geometry::Pose::new(cx - 100.0 + 2.0 * k as f64, cy, 0.0)
             }));
             let frames = capture_strobed(&mut cam, &mut rig.light, &opts, n.max(8))?;
-            let (set, m) = strobed_set(&frames, 1024, 768)?;
-            mosaics = Some(m);
-            set
+            let (maps, m, canvas) = strobed_relief(&frames, 1024, 768, &cal)?;
+            mosaics = Some((m, canvas));
+            (frames.len() as u32, frames.len() as u32, maps)
         }
     };
-    let maps = solve_set(&set, &cal)?;
     export_maps(&maps, &args.output, 18.0)?;
-    if let Some(m) = &mosaics {
-        let written = export_mosaics(m, &args.output, 18.0)?;
+    if let Some((m, canvas)) = &mosaics {
+        let written = export_strobed(m, canvas, &args.output, 18.0)?;
         println!(
-            "relief: {} per-light mosaics of {}x{} px (the run's canvas)",
+            "relief: {} per-light mosaics and the albedo, normal and height mosaics of {}x{} px (the run's canvas)",
             written.len(),
             m.width,
             m.height
@@ -163,9 +162,9 @@ pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     }
     println!(
         "relief: {} frames ({} in the set), {:.2} s at 30 fr/s; wrote {}",
-        set.frames_used,
-        set.frames_in_set,
-        set.frames_used as f64 / 30.0,
+        used,
+        in_set,
+        used as f64 / 30.0,
         args.output.display()
     );
     Ok(ExitCode::SUCCESS)

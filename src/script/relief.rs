@@ -361,24 +361,39 @@ pub(crate) fn capture(
     if let Some(n) = step.frames {
         opts.max_wait_frames = n;
     }
-    let (set, pose, mosaics) = match step.moving {
+    let (set, pose, maps, mosaics) = match step.moving {
         None => {
             let mut capture = SetCapture::at_rest(&opts, opts.levels(SetLight::AllOn), false);
             let pose = driver.drive(rig, &mut capture)?;
-            (capture.into_set()?, pose, None)
+            let set = capture.into_set()?;
+            let maps = solve_set(&set, &lights)?;
+            (set, pose, maps, None)
         }
         Some(n) => {
-            let (set, pose, m) = strobed(rig, &opts, n, frame_size, driver)?;
-            (set, pose, Some(m))
+            let (frames, pose) = strobed(rig, &opts, n, driver)?;
+            let (maps, m, canvas) = crate::scanner::relief::strobed_relief(
+                &frames,
+                frame_size.0,
+                frame_size.1,
+                &lights,
+            )?;
+            let set = crate::scanner::relief::ReliefSet {
+                width: frame_size.0,
+                height: frame_size.1,
+                images: Vec::new(),
+                frames_used: frames.len() as u32,
+                frames_in_set: frames.len() as u32,
+            };
+            (set, pose, maps, Some((m, canvas)))
         }
     };
-    let maps = solve_set(&set, &lights)?;
     export_maps(&maps, output, rig.px_per_mm)?;
     let mosaic_note = match &mosaics {
-        Some(m) => {
-            let written = crate::scanner::relief::export_mosaics(m, output, rig.px_per_mm)?;
+        Some((m, canvas)) => {
+            let written = crate::scanner::relief::export_strobed(m, canvas, output, rig.px_per_mm)?;
             format!(
-                "; strobed while moving: {} per-light mosaics of {}x{} px",
+                "; strobed while moving: {} per-light mosaics and the albedo, normal and height \
+                 mosaics of {}x{} px",
                 written.len(),
                 m.width,
                 m.height
@@ -392,9 +407,16 @@ pub(crate) fn capture(
         }
         _ => None,
     };
+    // The lights the set (or the strobed run's mosaics) saw.
     let lights_used = lights
         .iter()
-        .filter(|l| set.image(SetLight::Segment(l.segment)).is_some())
+        .filter(|l| {
+            let light = SetLight::Segment(l.segment);
+            set.image(light).is_some()
+                || mosaics
+                    .as_ref()
+                    .is_some_and(|(m, _)| m.lights.contains(&light))
+        })
         .count();
     Ok(format!(
         "relief set {}: {} frames ({} in the set), {:.2} s per position at {fps} fr/s ({:.2} s \
@@ -416,22 +438,14 @@ pub(crate) fn capture(
 /// A strobed run of `n` frames: the credits drained and the queue emptied (no frame is in flight
 /// in lockstep, so the first frame granted after arming is the strobe's first step), the strobe
 /// armed, frame by frame; on the simulated scanner the head glides [`GLIDE_PX`] a frame from
-/// where it rests. The strobe disarmed and the lights put back whatever the outcome. The set (the
-/// first frame's window), the true pose of the first frame, the per-light mosaics.
+/// where it rests. The strobe disarmed and the lights put back whatever the outcome. The frames
+/// (luma, each with its pattern's light) and the true pose of the first one.
 fn strobed(
     rig: &mut Rig,
     opts: &CaptureOptions,
     n: usize,
-    (w, h): (usize, usize),
     driver: &Driver,
-) -> Result<
-    (
-        crate::scanner::relief::ReliefSet,
-        Option<Pose>,
-        crate::scanner::relief::StrobedMosaics,
-    ),
-    ScriptError,
-> {
+) -> Result<(crate::scanner::relief::StrobedFrames, Option<Pose>), ScriptError> {
     rig.drain_credits();
     let stream = rig.camera.stream();
     while stream.try_recv().is_some() {}
@@ -476,8 +490,7 @@ fn strobed(
         (f, None) => f?,
     };
     restored?;
-    let (set, m) = crate::scanner::relief::strobed_set(&frames, w, h)?;
-    Ok((set, first, m))
+    Ok((frames, first))
 }
 
 /// How far the simulated head glides a frame during a strobed run, camera pixels.

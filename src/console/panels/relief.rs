@@ -30,7 +30,7 @@ use ratatui::widgets::{Block, Borders, Clear, Paragraph, Widget};
 
 use crate::device::light::{Segment, SegmentLevels};
 use crate::scanner::relief::{
-    capture_strobed_from, export_maps, export_mosaics, solve_set, strobed_set, CaptureOptions,
+    capture_strobed_from, export_maps, export_strobed, solve_set, strobed_relief, CaptureOptions,
     LightCalibration, Progress, ReliefSet, SetCapture, SetLight, Want,
 };
 
@@ -469,13 +469,14 @@ impl ReliefOverlay {
                     let spawned = std::thread::Builder::new()
                         .name("relief-strobed".into())
                         .spawn(move || {
-                            let solved = match strobed_set(&frames, w, h) {
-                                Ok((set, mosaics)) => {
-                                    let mut solved =
-                                        solve_and_save(&set, &lights, &sessions, number, px_per_mm);
+                            let solved = match strobed_relief(&frames, w, h, &lights) {
+                                Ok((maps, mosaics, canvas)) => {
+                                    let mut solved = save(&maps, &sessions, number, px_per_mm);
                                     // Each light's mosaic of the run beside the maps.
                                     if let Ok(dir) = &solved.saved {
-                                        if let Err(e) = export_mosaics(&mosaics, dir, px_per_mm) {
+                                        if let Err(e) =
+                                            export_strobed(&mosaics, &canvas, dir, px_per_mm)
+                                        {
                                             solved.saved = Err(e.to_string());
                                         }
                                     }
@@ -662,10 +663,19 @@ fn solve_and_save(
     number: usize,
     px_per_mm: f64,
 ) -> Solved {
-    let maps = match solve_set(set, lights) {
-        Ok(m) => m,
-        Err(e) => return failed(number, e.to_string()),
-    };
+    match solve_set(set, lights) {
+        Ok(maps) => save(&maps, sessions, number, px_per_mm),
+        Err(e) => failed(number, e.to_string()),
+    }
+}
+
+/// Saves solved maps in a new `relief-N/` of `sessions`, and what the overlay shows of them.
+fn save(
+    maps: &crate::scanner::relief::ReliefMaps,
+    sessions: &Path,
+    number: usize,
+    px_per_mm: f64,
+) -> Solved {
     let gray = |v: &[f32]| -> Vec<u8> {
         v.iter()
             .flat_map(|&x| {
@@ -677,7 +687,7 @@ fn solve_and_save(
     let saved = crate::console::session::create_numbered_dir(sessions, "relief")
         .map_err(|e| e.to_string())
         .and_then(|dir| {
-            export_maps(&maps, &dir, px_per_mm)
+            export_maps(maps, &dir, px_per_mm)
                 .map(|_| dir)
                 .map_err(|e| e.to_string())
         });

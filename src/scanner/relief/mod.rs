@@ -122,6 +122,9 @@ impl CaptureOptions {
     }
 }
 
+/// The frames of a strobed run in order, as luma planes, each with its pattern's light.
+pub type StrobedFrames = Vec<(SetLight, Vec<f32>)>;
+
 /// The frames of one position, as linear luma planes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReliefSet {
@@ -244,6 +247,15 @@ pub fn solve_set(
     set: &ReliefSet,
     calibration: &[LightCalibration],
 ) -> Result<ReliefMaps, ReliefCaptureError> {
+    solve_with(set, calibration, true)
+}
+
+/// [`solve_set`]; `even`: divide each image by its light's flat field first (else they are).
+fn solve_with(
+    set: &ReliefSet,
+    calibration: &[LightCalibration],
+    even: bool,
+) -> Result<ReliefMaps, ReliefCaptureError> {
     let mut corrected = Vec::new();
     let mut dirs = Vec::new();
     for c in calibration {
@@ -251,7 +263,9 @@ pub fn solve_set(
             continue;
         };
         let mut img = img.to_vec();
-        c.flat.apply(&mut img, 1.0)?;
+        if even {
+            c.flat.apply(&mut img, 1.0)?;
+        }
         corrected.push(img);
         dirs.push(LightDir::Point(c.source));
     }
@@ -279,6 +293,16 @@ pub fn export_maps(
     dir: &Path,
     px_per_mm: f64,
 ) -> Result<(), ReliefCaptureError> {
+    export_maps_as(maps, dir, px_per_mm, "")
+}
+
+/// [`export_maps`] with every file name prefixed (`mosaic-`: a strobed run's maps over its canvas).
+pub fn export_maps_as(
+    maps: &ReliefMaps,
+    dir: &Path,
+    px_per_mm: f64,
+    prefix: &str,
+) -> Result<(), ReliefCaptureError> {
     use crate::output::relief::save_png16;
     use crate::relief::view;
     let (w, h) = (maps.width as u32, maps.height as u32);
@@ -288,11 +312,25 @@ pub fn export_maps(
         .iter()
         .map(|&a| (a.clamp(0.0, 1.0) * 65535.0 + 0.5) as u16)
         .collect();
-    save_png16(&dir.join("albedo.png"), w, h, 1, &albedo, scale)?;
-    let (hs, offset, step) = view::to_u16(&maps.heights);
-    save_png16(&dir.join("height.png"), w, h, 1, &hs, scale)?;
     save_png16(
-        &dir.join("normals.png"),
+        &dir.join(format!("{prefix}albedo.png")),
+        w,
+        h,
+        1,
+        &albedo,
+        scale,
+    )?;
+    let (hs, offset, step) = view::to_u16(&maps.heights);
+    save_png16(
+        &dir.join(format!("{prefix}height.png")),
+        w,
+        h,
+        1,
+        &hs,
+        scale,
+    )?;
+    save_png16(
+        &dir.join(format!("{prefix}normals.png")),
         w,
         h,
         3,
@@ -303,15 +341,22 @@ pub fn export_maps(
         .iter()
         .map(|&v| (v * 65535.0 + 0.5) as u16)
         .collect();
-    save_png16(&dir.join("shaded.png"), w, h, 1, &shaded, scale)?;
+    save_png16(
+        &dir.join(format!("{prefix}shaded.png")),
+        w,
+        h,
+        1,
+        &shaded,
+        scale,
+    )?;
     let meta = format!(
-        "# heights: h_px = offset_px + step_px * sample (height.png); mm = px / px_per_mm\n\
+        "# heights: h_px = offset_px + step_px * sample ({prefix}height.png); mm = px / px_per_mm\n\
          px_per_mm = {px_per_mm}\nheight_offset_px = {offset}\nheight_step_px = {step}\n\
          height_offset_mm = {}\nheight_step_mm = {}\n",
         offset / px_per_mm,
         step / px_per_mm
     );
-    crate::fsio::write_atomic(&dir.join("relief.toml"), meta.as_bytes())
+    crate::fsio::write_atomic(&dir.join(format!("{prefix}relief.toml")), meta.as_bytes())
         .map_err(crate::output::OutputError::from)?;
     Ok(())
 }
@@ -508,6 +553,110 @@ pub fn strobed_set(
         frames_in_set: n,
     };
     Ok((set, m))
+}
+
+/// The relief of a strobed run, over its first frame's window and over its whole canvas: each
+/// directional frame evened by its light's flat field before it is pasted (a pixel is seen by
+/// frames at different places, each through its own part of the field), and each light placed
+/// where the head was on average while that light's frames were taken. Returns the window's
+/// maps, the per-light mosaics of the raw frames (for the files) and the canvas's maps (the
+/// albedo, normal and height mosaics; 0 albedo and flat where no frame reached).
+pub fn strobed_relief(
+    frames: &[(SetLight, Vec<f32>)],
+    width: usize,
+    height: usize,
+    calibration: &[LightCalibration],
+) -> Result<(ReliefMaps, StrobedMosaics, ReliefMaps), ReliefCaptureError> {
+    let mut evened = frames.to_vec();
+    for (light, img) in &mut evened {
+        if let SetLight::Segment(s) = light {
+            if let Some(c) = calibration.iter().find(|c| c.segment == *s) {
+                c.flat.apply(img, 1.0)?;
+            }
+        }
+    }
+    let (set, m) = strobed_set(&evened, width, height)?;
+    // Each light where the head was on average over its frames, relative to `origin` (canvas).
+    let placed = |origin: (f64, f64)| -> Vec<LightCalibration> {
+        calibration
+            .iter()
+            .map(|c| {
+                let mine: Vec<(f64, f64)> = m
+                    .offsets
+                    .iter()
+                    .filter(|(i, _)| frames[*i].0 == SetLight::Segment(c.segment))
+                    .map(|(_, o)| *o)
+                    .collect();
+                let n = mine.len().max(1) as f64;
+                let (sx, sy) = mine.iter().fold((0.0, 0.0), |(a, b), o| (a + o.0, b + o.1));
+                let (dx, dy) = if mine.is_empty() {
+                    (0.0, 0.0)
+                } else {
+                    (sx / n - origin.0, sy / n - origin.1)
+                };
+                LightCalibration {
+                    segment: c.segment,
+                    flat: c.flat.clone(),
+                    source: [c.source[0] + dx, c.source[1] + dy, c.source[2]],
+                }
+            })
+            .collect()
+    };
+    let first = m.offsets.first().map(|o| o.1).unwrap_or((0.0, 0.0));
+    let window = solve_with(&set, &placed((first.0.round(), first.1.round())), false)?;
+    let canvas_set = ReliefSet {
+        width: m.width,
+        height: m.height,
+        images: m
+            .lights
+            .iter()
+            .copied()
+            .zip(m.mosaics.iter().cloned())
+            .filter(|(l, _)| *l != SetLight::AllOn)
+            .collect(),
+        frames_used: set.frames_used,
+        frames_in_set: set.frames_in_set,
+    };
+    let canvas = solve_with(&canvas_set, &placed((0.0, 0.0)), false)?;
+    // The files show what the camera saw: the raw frames' mosaics.
+    let raw = strobed_mosaics(frames, width, height)?;
+    Ok((window, raw, canvas))
+}
+
+/// The files a strobed run adds to the maps: each light's mosaic ([`mosaic_file`]) and the
+/// maps over its canvas (`mosaic-albedo.png`, `mosaic-height.png`, `mosaic-normals.png`,
+/// `mosaic-shaded.png`, `mosaic-relief.toml`). Every light there may be, for the checks made
+/// before a capture.
+pub fn strobed_files() -> Vec<String> {
+    let mut v: Vec<String> = Segment::ALL
+        .map(SetLight::Segment)
+        .into_iter()
+        .chain([SetLight::AllOn])
+        .map(mosaic_file)
+        .collect();
+    for f in [
+        "albedo.png",
+        "height.png",
+        "normals.png",
+        "shaded.png",
+        "relief.toml",
+    ] {
+        v.push(format!("mosaic-{f}"));
+    }
+    v
+}
+
+/// Writes what a strobed run adds to the maps into `dir` ([`strobed_files`]); the mosaics'
+/// paths.
+pub fn export_strobed(
+    mosaics: &StrobedMosaics,
+    canvas: &ReliefMaps,
+    dir: &Path,
+    px_per_mm: f64,
+) -> Result<Vec<std::path::PathBuf>, ReliefCaptureError> {
+    let written = export_mosaics(mosaics, dir, px_per_mm)?;
+    export_maps_as(canvas, dir, px_per_mm, "mosaic-")?;
+    Ok(written)
 }
 
 /// The file a strobed run's mosaic under `light` is written to.
