@@ -40,6 +40,12 @@ fn bench(c: &mut Criterion) {
             );
         })
     });
+    // A scanner at rest (the idle console): the sampling is kept, only the sensor chain and its
+    // noise are rendered, so this is their cost per frame.
+    let rest = Pose::new(2000.0, 1500.3, 0.01);
+    g.bench_function("render_bayer_1024x768_resting_sensor_and_noise", |b| {
+        b.iter(|| r.render_into(rest, Some(rest), &settings, &lights, &mut frame))
+    });
     g.bench_function("render_bayer_1024x768_motion_blur_12px", |b| {
         b.iter(|| {
             x = 1200.0 + (x + 7.3 - 1200.0) % 1600.0;

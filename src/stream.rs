@@ -1,5 +1,6 @@
 //! Hand-off between threads that never blocks the producer: a bounded queue that drops the oldest
-//! item when full (and counts the drops), and a latest-value slot for snapshots.
+//! item when full (and counts the drops), a latest-value slot for snapshots, and a bounded pool
+//! of spent byte buffers going back to their producer.
 //!
 //! Capture must never wait for a slow engine, and the engine must never wait for a slow console
 //! (bottom's collector pattern): memory stays bounded and lost work is visible as a counter.
@@ -174,6 +175,69 @@ impl<T> Latest<T> {
     }
 }
 
+/// A bounded pool of spent byte buffers (frame data) for a producer that would otherwise allocate
+/// one per item: consumers give buffers back through a [`Recycler`], the producer takes them.
+/// Nothing waits and nothing is required: a buffer dropped anywhere is just not returned, an
+/// empty pool allocates, a full one drops what is given, so the pool never holds more than its
+/// bound.
+#[derive(Clone)]
+pub struct BufferPool {
+    tx: crossbeam_channel::Sender<Vec<u8>>,
+    rx: crossbeam_channel::Receiver<Vec<u8>>,
+}
+
+/// The consumers' end of a [`BufferPool`]: clone freely.
+#[derive(Clone)]
+pub struct Recycler {
+    tx: crossbeam_channel::Sender<Vec<u8>>,
+}
+
+impl BufferPool {
+    /// A pool holding at most `bound` spent buffers (at least 1).
+    pub fn new(bound: usize) -> Self {
+        let (tx, rx) = crossbeam_channel::bounded(bound.max(1));
+        BufferPool { tx, rx }
+    }
+
+    /// A buffer of `len` bytes: a spent one when the pool has one (its bytes are whatever it
+    /// held: the caller overwrites them), else a new zeroed one.
+    pub fn take(&self, len: usize) -> Vec<u8> {
+        match self.rx.try_recv() {
+            Ok(mut buf) => {
+                // Same length as last time: no write. Shorter (a truncated frame): the rest is
+                // zero-filled; longer: cut, the capacity kept.
+                buf.resize(len, 0);
+                buf
+            }
+            Err(_) => vec![0; len],
+        }
+    }
+
+    pub fn recycler(&self) -> Recycler {
+        Recycler {
+            tx: self.tx.clone(),
+        }
+    }
+
+    /// Spent buffers waiting in the pool.
+    pub fn len(&self) -> usize {
+        self.rx.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rx.is_empty()
+    }
+}
+
+impl Recycler {
+    /// Gives a spent buffer back; dropped if the pool is full. Never blocks.
+    pub fn give(&self, buf: Vec<u8>) {
+        if buf.capacity() > 0 {
+            let _ = self.tx.try_send(buf);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -226,5 +290,31 @@ mod tests {
         assert_eq!(l.stale(), 1);
         assert_eq!(l.take(), Some(2));
         assert_eq!(l.take(), None);
+    }
+
+    #[test]
+    fn buffer_pool_reuses_given_buffers_and_stays_bounded() {
+        let pool = BufferPool::new(2);
+        let r = pool.recycler();
+        let a = pool.take(16);
+        assert_eq!(a, vec![0; 16], "an empty pool allocates a zeroed buffer");
+        let ptr = a.as_ptr();
+        r.give(a);
+        let b = pool.take(16);
+        assert_eq!(b.as_ptr(), ptr, "the given buffer comes back");
+        // A truncated buffer comes back at full length.
+        let mut c = b;
+        c.truncate(4);
+        r.give(c);
+        assert_eq!(pool.take(16).len(), 16);
+        // Three given to a pool of two: one is dropped, none waits.
+        for _ in 0..3 {
+            r.give(vec![1; 8]);
+        }
+        assert_eq!(pool.len(), 2);
+        let _ = pool.take(8);
+        let _ = pool.take(8);
+        assert!(pool.is_empty());
+        assert_eq!(pool.take(8), vec![0; 8], "empty again: a new buffer");
     }
 }

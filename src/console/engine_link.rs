@@ -146,14 +146,15 @@ impl EngineLink {
             }
         }
         let (tx, rx) = drop_oldest(ENGINE_QUEUE);
-        let handle = EngineHandle::spawn(
+        let stream = rig.camera.stream();
+        let handle = EngineHandle::spawn_recycling(
             engine,
             FramePipeline::new(DemosaicMethod::Bilinear, None),
             rx,
+            stream.recycler(),
         );
         handle.send(EngineCommand::Pause);
         rig.camera.start().map_err(ConsoleError::Camera)?;
-        let stream = rig.camera.stream();
         let stop = Arc::new(AtomicBool::new(false));
         let captured = Arc::new(AtomicU64::new(0));
         let dropped = Arc::new(AtomicU64::new(0));
@@ -183,8 +184,9 @@ impl EngineLink {
                             {
                                 r.offer(frame.clone());
                             }
-                            if tx.send(frame).is_some() {
+                            if let Some(old) = tx.send(frame) {
                                 d.fetch_add(1, Ordering::Relaxed);
+                                st.recycle(old);
                             }
                         }
                         Err(crate::stream::RecvError::Timeout) => {}

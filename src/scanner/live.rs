@@ -20,7 +20,7 @@ use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
 use crate::imaging::{FlatField, Frame, FramePipeline};
 use crate::mosaic::{Canvas, Engine, FrameReport, Overview};
-use crate::stream::{DropReceiver, Latest, RecvError};
+use crate::stream::{DropReceiver, Latest, RecvError, Recycler};
 
 use super::journal::Journal;
 pub use super::journal::JournalOptions;
@@ -129,7 +129,25 @@ pub struct EngineHandle {
 impl EngineHandle {
     /// Starts the engine thread consuming `frames`.
     pub fn spawn(engine: Engine, pipeline: FramePipeline, frames: DropReceiver<Frame>) -> Self {
-        Self::spawn_with(engine, pipeline, frames, PAUSED_SNAPSHOT_PERIOD)
+        Self::spawn_with(engine, pipeline, frames, None, PAUSED_SNAPSHOT_PERIOD)
+    }
+
+    /// [`EngineHandle::spawn`] giving every spent frame's buffer back through `recycler` (the
+    /// camera's pool, [`crate::device::camera::FrameStream::recycler`]), so that the camera
+    /// need not allocate a buffer per frame.
+    pub fn spawn_recycling(
+        engine: Engine,
+        pipeline: FramePipeline,
+        frames: DropReceiver<Frame>,
+        recycler: Recycler,
+    ) -> Self {
+        Self::spawn_with(
+            engine,
+            pipeline,
+            frames,
+            Some(recycler),
+            PAUSED_SNAPSHOT_PERIOD,
+        )
     }
 
     /// [`EngineHandle::spawn`] with the paused snapshot period given (tests pin it, so that
@@ -138,6 +156,7 @@ impl EngineHandle {
         engine: Engine,
         pipeline: FramePipeline,
         frames: DropReceiver<Frame>,
+        recycler: Option<Recycler>,
         paused_period: Duration,
     ) -> Self {
         let (cmd_tx, cmd_rx) = crossbeam_channel::unbounded();
@@ -162,6 +181,7 @@ impl EngineHandle {
             stats: stats.clone(),
             paused: false,
             journal: None,
+            recycler,
         };
         let thread = std::thread::Builder::new()
             .name("brushcam-engine".into())
@@ -231,6 +251,8 @@ struct Worker {
     stats: Arc<EngineStats>,
     paused: bool,
     journal: Option<Journal>,
+    /// Where spent frames' buffers go back to the camera.
+    recycler: Option<Recycler>,
 }
 
 /// Snapshots at most this often while mosaicking. Shorter than the 33 ms frame period on
@@ -361,6 +383,13 @@ impl Worker {
     }
 
     fn frame(&mut self, frame: Frame) {
+        self.take_frame(&frame);
+        if let Some(r) = &self.recycler {
+            r.give(frame.data);
+        }
+    }
+
+    fn take_frame(&mut self, frame: &Frame) {
         if self.paused && !self.preview.due() {
             self.step.pass(frame.sequence);
             self.stats.frames_passed.fetch_add(1, Ordering::Relaxed);
@@ -373,7 +402,7 @@ impl Worker {
         }
         sinks.push(&mut self.reports);
         sinks.push(&mut self.preview);
-        let outcome = self.step.process(&frame, !self.paused, &mut sinks);
+        let outcome = self.step.process(frame, !self.paused, &mut sinks);
         let c = self.step.counters();
         let s = &self.stats;
         s.frames_processed.store(c.processed, Ordering::Relaxed);
@@ -686,7 +715,8 @@ mod tests {
     }
 
     /// Paused, frames no snapshot takes are passed, not converted; their sequence numbers are
-    /// still noted, so a resumed scan sees no gap and nothing is counted missing.
+    /// still noted, so a resumed scan sees no gap and nothing is counted missing. Every spent
+    /// frame's buffer, passed or converted, goes back to the camera's pool.
     #[test]
     fn a_paused_engine_passes_frames_without_losing_their_sequence() {
         // A paused period no test outlasts: the first paused frame is converted for the live
@@ -694,7 +724,14 @@ mod tests {
         let (tx, rx) = drop_oldest(64);
         let engine = Engine::new(EngineConfig::default(), 160, 120).unwrap();
         let pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
-        let h = EngineHandle::spawn_with(engine, pipeline, rx, Duration::from_secs(3600));
+        let pool = crate::stream::BufferPool::new(4);
+        let h = EngineHandle::spawn_with(
+            engine,
+            pipeline,
+            rx,
+            Some(pool.recycler()),
+            Duration::from_secs(3600),
+        );
         h.send(EngineCommand::Pause);
         assert!(h.sync(Duration::from_secs(30)));
         let sent = frames(24, 2);
@@ -722,6 +759,8 @@ mod tests {
             0,
             "{passed} passed frames counted as missing"
         );
+        // 24 buffers given back to a pool of 4: it holds 4, the rest were dropped.
+        assert_eq!(pool.len(), 4);
         h.stop();
     }
 

@@ -230,6 +230,9 @@ impl Camera for Lockstep {
     fn reconnect(&mut self) -> Result<(), CameraError> {
         self.inner.reconnect()
     }
+    fn use_buffer_pool(&mut self, pool: crate::stream::BufferPool) {
+        self.inner.use_buffer_pool(pool)
+    }
 }
 
 /// The light controller of a rig.

@@ -9,8 +9,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use rand::{RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 
 use super::camera::CameraModel;
 use super::focus::FocusField;
@@ -210,8 +208,7 @@ impl Renderer {
         frame.sequence = self.frame_index;
         frame.timestamp = Duration::from_secs_f64(self.frame_index as f64 / self.camera.fps);
         frame.data.resize(format.buffer_len(w, h), 0);
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        rng.set_stream(self.frame_index);
+        let frame_index = self.frame_index;
         self.frame_index += 1;
         let subposes = self.blur_poses(pose, previous, settings.exposure_s);
         match format {
@@ -224,7 +221,7 @@ impl Renderer {
                     self.sampled = Some(key);
                 }
                 let chain = Chain::new(&self.sensor, settings);
-                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
                 let w = w as usize;
                 self.noise_row.resize(w, 0.0);
                 for y in 0..h as usize {
@@ -261,7 +258,7 @@ impl Renderer {
                     self.blur_focus(p, 1);
                 }
                 let chain = Chain::new(&self.sensor, settings);
-                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
                 let field = match &self.field {
                     Some((_, f)) => f,
                     None => unreachable!("update_field always sets the field"),
@@ -732,42 +729,139 @@ impl GammaLut {
     }
 }
 
-/// Standard-normal samples from a quantile table, four 16-bit indices per 64-bit random word.
+/// Standard-normal samples from the quantile table, indexed by 16 bits of a counter-based hash:
+/// sample `x` of the `r`-th noise row of a frame is a pure function of (seed, frame index, `r`,
+/// `x`), so a frame is reproducible from the seed alone, and eight hashes (sixteen samples) are
+/// computed at once with AVX2. The distribution is the table's (16 uniform bits through the
+/// normal quantiles, as it was with the ChaCha8 stream this replaces); the stream cost 2.9 ms of
+/// the 3.0 ms a resting 1024x768 frame took (`cargo bench --profile test --bench sim`).
+///
+/// Layout within a row: pixels `16 b .. 16 b + 16` take the hashes of pair indices
+/// `8 b .. 8 b + 8`, the low 16 bits for the first eight pixels, the high 16 bits for the next
+/// eight (so one hash vector fills sixteen pixels without shuffles).
 struct NoiseSource<'a> {
     table: &'a [f32],
-    rng: &'a mut ChaCha8Rng,
-    word: u64,
-    left: u32,
+    frame_key: u64,
+    row: u64,
 }
 
+/// 2^64 / golden ratio, odd: multiplying by it is a bijection of the 64-bit integers.
+const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
+
 impl<'a> NoiseSource<'a> {
-    fn new(table: &'a [f32], rng: &'a mut ChaCha8Rng) -> Self {
+    /// The noise of frame `frame` of a renderer seeded with `seed`.
+    fn new(table: &'a [f32], seed: u64, frame: u64) -> Self {
+        assert_eq!(table.len(), 1 << 16, "the quantile table has 16-bit indices");
         NoiseSource {
             table,
-            rng,
-            word: 0,
-            left: 0,
+            // Bijective in `frame` for a given seed: no two frames share a key.
+            frame_key: mix64(mix64(seed) ^ frame.wrapping_mul(GOLDEN)),
+            row: 0,
         }
     }
 
-    /// The next `out.len()` samples, in order.
+    /// The next row of `out.len()` samples.
     fn fill(&mut self, out: &mut [f32]) {
-        for v in out.iter_mut() {
-            *v = self.next();
+        let k = mix64(self.frame_key.wrapping_add(self.row.wrapping_mul(GOLDEN)));
+        self.row += 1;
+        let key = [k as u32, (k >> 32) as u32];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { fill_noise_avx2(self.table, key, out) };
+                return;
+            }
         }
+        fill_noise_scalar(self.table, key, out, 0);
     }
+}
 
-    #[inline]
-    fn next(&mut self) -> f32 {
-        if self.left == 0 {
-            self.word = self.rng.next_u64();
-            self.left = 4;
-        }
-        let idx = (self.word & 0xffff) as usize;
-        self.word >>= 16;
-        self.left -= 1;
-        self.table[idx]
+/// SplitMix64's finaliser: a bijection of the 64-bit integers with full avalanche.
+#[inline]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Chris Wellons' `lowbias32` integer hash: a bijection of the 32-bit integers.
+#[inline]
+fn lowbias32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^ (x >> 16)
+}
+
+/// The 32 random bits of pair index `j` in a row keyed `key`: two keyed rounds, so that rows whose
+/// keys share bits do not share noise.
+#[inline]
+fn noise_bits(j: u32, key: [u32; 2]) -> u32 {
+    lowbias32(lowbias32(j ^ key[0]) ^ key[1])
+}
+
+/// The reference definition of a noise row, from pixel `from` to the end.
+fn fill_noise_scalar(table: &[f32], key: [u32; 2], out: &mut [f32], from: usize) {
+    for (x, v) in out.iter_mut().enumerate().skip(from) {
+        let (b, l) = (x / 16, x % 16);
+        let u = noise_bits((8 * b + (l & 7)) as u32, key);
+        let idx = if l < 8 { u & 0xffff } else { u >> 16 };
+        *v = table[idx as usize];
     }
+}
+
+/// [`fill_noise_scalar`] sixteen samples at a time: bit-identical (integer hashing, table reads).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fill_noise_avx2(table: &[f32], key: [u32; 2], out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let k0 = _mm256_set1_epi32(key[0] as i32);
+    let k1 = _mm256_set1_epi32(key[1] as i32);
+    let m1 = _mm256_set1_epi32(0x7feb_352d);
+    let m2 = _mm256_set1_epi32(0x846c_a68bu32 as i32);
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // As an array of 2^16 entries, every 16-bit index is in bounds without a check.
+    let Ok(table16) = <&[f32; 1 << 16]>::try_from(table) else {
+        return fill_noise_scalar(table, key, out, 0);
+    };
+    let n = out.len();
+    let mut x = 0;
+    while x + 16 <= n {
+        let j = _mm256_add_epi32(_mm256_set1_epi32((x / 2) as i32), lanes);
+        let h = lowbias32_avx2(_mm256_xor_si256(j, k0), m1, m2);
+        let u = lowbias32_avx2(_mm256_xor_si256(h, k1), m1, m2);
+        let mut bits = [0u32; 8];
+        // SAFETY: `bits` is eight u32 long.
+        unsafe { _mm256_storeu_si256(bits.as_mut_ptr() as *mut __m256i, u) };
+        // Table reads one by one: on this machine's CPU (AMD EPYC) two `vgatherdps` per sixteen
+        // samples cost more than the hashing and the sensor chain together.
+        let dst = &mut out[x..x + 16];
+        for (l, &u) in bits.iter().enumerate() {
+            dst[l] = table16[(u & 0xffff) as usize];
+            dst[l + 8] = table16[(u >> 16) as usize];
+        }
+        x += 16;
+    }
+    fill_noise_scalar(table, key, out, x);
+}
+
+/// [`lowbias32`] on eight lanes (`m1`, `m2`: its two multipliers, broadcast).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lowbias32_avx2(
+    mut x: std::arch::x86_64::__m256i,
+    m1: std::arch::x86_64::__m256i,
+    m2: std::arch::x86_64::__m256i,
+) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    x = _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x));
+    x = _mm256_mullo_epi32(x, m1);
+    x = _mm256_xor_si256(x, _mm256_srli_epi32::<15>(x));
+    x = _mm256_mullo_epi32(x, m2);
+    _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x))
 }
 
 fn normal_table() -> Vec<f32> {
@@ -843,7 +937,8 @@ mod tests {
 
     use crate::imaging::BayerPattern;
     use crate::sim::surface::reference_sample;
-    use rand::Rng;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     /// Full-range random texels at `scale` camera pixels per texel.
     fn random_surface(w: u32, h: u32, scale: f64, seed: u64) -> Arc<Surface> {
@@ -1095,6 +1190,91 @@ mod tests {
         }
         // The cases cover dark clipping, the knee and saturation.
         assert!(seen_dark && seen_knee && seen_saturated);
+    }
+
+    /// The AVX2 noise rows are the scalar definition's bits, tails (widths not a multiple of 16)
+    /// included.
+    #[test]
+    fn noise_rows_are_bit_identical_to_the_scalar_definition() {
+        let table = normal_table();
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        for n in [0usize, 1, 15, 16, 17, 101, 1024] {
+            for _ in 0..8 {
+                let key = [rng.gen::<u32>(), rng.gen::<u32>()];
+                let mut want = vec![f32::NAN; n];
+                fill_noise_scalar(&table, key, &mut want, 0);
+                let mut got = vec![f32::NAN; n];
+                #[cfg(target_arch = "x86_64")]
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    unsafe { fill_noise_avx2(&table, key, &mut got) };
+                } else {
+                    fill_noise_scalar(&table, key, &mut got, 0);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                fill_noise_scalar(&table, key, &mut got, 0);
+                assert_eq!(
+                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "width {n}"
+                );
+            }
+        }
+    }
+
+    /// The hashed noise is what the ChaCha8 stream was statistically: standard normal, no
+    /// correlation between neighbours (the two halves of one hash included), rows or frames, and
+    /// the same numbers again from the same seed.
+    #[test]
+    fn noise_is_standard_normal_uncorrelated_and_reproducible() {
+        let table = normal_table();
+        let (w, rows) = (1024usize, 96usize);
+        let frame = |seed: u64, index: u64| {
+            let mut noise = NoiseSource::new(&table, seed, index);
+            let mut out = vec![0.0f32; w * rows];
+            for row in out.chunks_exact_mut(w) {
+                noise.fill(row);
+            }
+            out
+        };
+        let a = frame(7, 0);
+        let n = a.len() as f64;
+        let mean = a.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = a.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        // 98304 samples: the mean's standard error is 0.0032, the variance's 0.0045.
+        assert!(mean.abs() < 0.015, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.02, "variance {var}");
+        let corr = |x: &[f32], y: &[f32]| {
+            let m = x.len() as f64;
+            x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>() / m
+        };
+        // Neighbours, the two halves of one hash (x and x + 8), the next row, the next frame:
+        // standard error 0.0032 each; measured within 0.007.
+        let b = frame(7, 1);
+        let pairs: [(&str, f64); 4] = [
+            ("neighbour", corr(&a[..a.len() - 1], &a[1..])),
+            ("hash halves", corr(&a[..a.len() - 8], &a[8..])),
+            ("next row", corr(&a[..a.len() - w], &a[w..])),
+            ("next frame", corr(&a, &b)),
+        ];
+        for (what, r) in pairs {
+            assert!(r.abs() < 0.015, "{what}: correlation {r}");
+        }
+        // The 16-bit indices are uniform: each sixteenth of the table is hit equally often.
+        let mut hist = [0u32; 16];
+        for &v in &a {
+            let i = table.partition_point(|&t| t < v);
+            hist[i * 16 / table.len()] += 1;
+        }
+        let expect = n / 16.0;
+        let chi2: f64 = hist
+            .iter()
+            .map(|&h| (h as f64 - expect).powi(2) / expect)
+            .sum();
+        // 15 degrees of freedom: the 99.9 % point is 37.7.
+        assert!(chi2 < 37.7, "chi2 {chi2}: {hist:?}");
+        assert_eq!(frame(7, 0), a, "the same seed and frame give the same noise");
+        assert_ne!(frame(8, 0), a, "another seed gives other noise");
     }
 
     #[test]

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TryRecvError};
 
 use crate::imaging::frame::Frame;
-use crate::stream::{drop_oldest, DropSender};
+use crate::stream::{drop_oldest, BufferPool, DropSender};
 
 use super::error::{CameraError, ErrorKind, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode};
@@ -27,6 +27,10 @@ use super::profile::{CameraProfile, ProfileLibrary};
 use super::stream::{CameraEvent, FrameStream, StatsShared, StreamStats};
 use super::traits::{Camera, CameraIdentity, VideoMode};
 use crate::device::state::{DeviceStore, FeatureState};
+
+/// Spent frame buffers a handle keeps for its camera: a consumer at the frame rate gives one back
+/// before the next frame is due, and the frames in flight (queues of 4) are not the pool's.
+const FRAME_POOL: usize = 4;
 
 /// Opens a camera. Called on the device thread (so backends bound to one thread work), again on
 /// every reopen.
@@ -104,6 +108,8 @@ pub struct CameraHandle {
     identity: CameraIdentity,
     worker: Worker,
     frames_tx: Arc<DropSender<Frame>>,
+    /// Spent frames' buffers, back from the consumers ([`FrameStream::recycle`]) for the camera.
+    pool: BufferPool,
     stream: FrameStream,
     events_tx: Sender<CameraEvent>,
     events_rx: Receiver<CameraEvent>,
@@ -155,8 +161,10 @@ fn read_feature(
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn spawn_worker(
     opener: Opener,
+    pool: BufferPool,
     frames: Arc<DropSender<Frame>>,
     stats: Arc<StatsShared>,
     events: Sender<CameraEvent>,
@@ -173,7 +181,8 @@ fn spawn_worker(
         .spawn(move || {
             let opened = opener().and_then(|mut cam| cam.identify().map(|id| (cam, id)));
             let cam = match opened {
-                Ok((cam, id)) => {
+                Ok((mut cam, id)) => {
+                    cam.use_buffer_pool(pool.clone());
                     let _ = open_tx.send(Ok(id));
                     cam
                 }
@@ -185,6 +194,7 @@ fn spawn_worker(
             device_loop(
                 cam,
                 opener,
+                pool,
                 cmd_rx,
                 frames,
                 stats,
@@ -223,6 +233,7 @@ fn spawn_worker(
 fn device_loop(
     mut cam: Box<dyn Camera>,
     opener: Opener,
+    pool: BufferPool,
     cmd_rx: Receiver<Command>,
     frames: Arc<DropSender<Frame>>,
     stats: Arc<StatsShared>,
@@ -279,7 +290,10 @@ fn device_loop(
                     let r = match cam.reconnect() {
                         Err(e) if e.kind() == ErrorKind::NotSupported => {
                             tracing::info!(device, "no reconnect in place; reopening");
-                            opener().map(|c| cam = c)
+                            opener().map(|mut c| {
+                                c.use_buffer_pool(pool.clone());
+                                cam = c
+                            })
                         }
                         other => other,
                     };
@@ -312,12 +326,16 @@ fn device_loop(
                     };
                     tracing::warn!("{e}");
                     let _ = events.send(CameraEvent::Corrupt(e));
+                    pool.recycler().give(frame.data);
                     continue;
                 }
                 stats
                     .delivered
                     .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                frames.send(frame);
+                // A frame the consumer did not take in time is spent.
+                if let Some(old) = frames.send(frame) {
+                    pool.recycler().give(old.data);
+                }
             }
             Err(e) => match e.kind() {
                 ErrorKind::Timeout => {
@@ -358,8 +376,10 @@ impl CameraHandle {
             ProfileChoice::Fixed(p) => p.clone(),
             ProfileChoice::Library(_) => CameraProfile::neutral(),
         };
+        let pool = BufferPool::new(FRAME_POOL);
         let (worker, identity) = spawn_worker(
             opener.clone(),
+            pool.clone(),
             frames_tx.clone(),
             stats.clone(),
             events_tx.clone(),
@@ -382,7 +402,9 @@ impl CameraHandle {
             stream: FrameStream {
                 rx: Arc::new(rx),
                 stats,
+                recycler: pool.recycler(),
             },
+            pool,
             events_tx,
             events_rx,
             streaming: false,
@@ -892,6 +914,7 @@ impl CameraHandle {
         self.worker.state.abandoned.store(true, Ordering::Release);
         let (worker, identity) = spawn_worker(
             self.opener.clone(),
+            self.pool.clone(),
             self.frames_tx.clone(),
             self.stream.stats.clone(),
             self.events_tx.clone(),

@@ -14,6 +14,7 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::device::light::{LightState, Segment};
 use crate::geometry::Pose;
 use crate::imaging::frame::{BayerPattern, Frame, PixelFormat};
+use crate::stream::BufferPool;
 use crate::sim::{
     CameraModel, FocusField, LightLevels, Renderer, SensorModel, SensorSettings, Surface,
 };
@@ -82,6 +83,16 @@ pub fn sim_renderer(mut renderer: Renderer, lights: LightSource) -> RenderFn {
     })
 }
 
+/// [`sim_renderer`] rendering into the frame it is given, whose buffer the camera takes from
+/// its pool of spent frames (no allocation per frame while consumers give frames back).
+pub fn sim_render_into(mut renderer: Renderer, lights: LightSource) -> RenderIntoFn {
+    Box::new(move |pose, previous, state, n, frame| {
+        renderer.set_frame_index(n);
+        renderer.set_focus_field(state.focus);
+        renderer.render_into(pose, previous, &state.settings(), &lights(), frame)
+    })
+}
+
 /// A renderer that draws a relief sheet (issue 17) under `lights`, sampled once per frame as
 /// [`sim_renderer`] does; frame `n` gets the relief renderer's noise stream `n`.
 pub fn relief_renderer(
@@ -107,6 +118,39 @@ pub fn strobed_lights(device: crate::device::light::MockDevice) -> LightSource {
 
 /// Renders one frame: pose, previous pose (for motion blur), sensor state, frame number.
 pub type RenderFn = Box<dyn FnMut(Pose, Option<Pose>, &SensorState, u64) -> Frame + Send>;
+
+/// As [`RenderFn`], into the frame given (sized, format set and buffer reused as it sees fit).
+pub type RenderIntoFn = Box<dyn FnMut(Pose, Option<Pose>, &SensorState, u64, &mut Frame) + Send>;
+
+/// The device's renderer: one that returns new frames, or one that fills a pooled buffer.
+enum Render {
+    Owned(RenderFn),
+    Into(RenderIntoFn),
+}
+
+impl Render {
+    /// As a [`RenderFn`] (a pooled renderer then allocates a frame per call).
+    fn into_owned(self) -> RenderFn {
+        match self {
+            Render::Owned(f) => f,
+            Render::Into(mut f) => Box::new(move |pose, previous, state, n| {
+                let mut frame = Frame {
+                    format: PixelFormat::Gray8,
+                    width: 0,
+                    height: 0,
+                    sequence: n,
+                    timestamp: Duration::ZERO,
+                    data: Vec::new(),
+                };
+                f(pose, previous, state, n, &mut frame);
+                frame
+            }),
+        }
+    }
+}
+
+/// Spent frames the simulated camera keeps for reuse when no handle gave it a pool.
+const OWN_POOL: usize = 4;
 
 /// A scripted path: the pose at a frame number.
 pub type PathFn = Box<dyn FnMut(u64) -> Pose + Send>;
@@ -335,7 +379,9 @@ const TRUTH_HISTORY: usize = 4096;
 struct MockDevice {
     spec: MockSpec,
     motion: Motion,
-    render: Option<RenderFn>,
+    render: Option<Render>,
+    /// Where frame buffers come from (a handle's pool, given back to by the consumers).
+    pool: BufferPool,
     connected: bool,
     /// Frames to skip: the sequence number advances without a frame.
     drop_next: u64,
@@ -535,6 +581,7 @@ impl MockControl {
                 spec,
                 motion: Motion::Live(Pose::ORIGIN),
                 render: None,
+                pool: BufferPool::new(OWN_POOL),
                 connected: true,
                 drop_next: 0,
                 corrupt_next: 0,
@@ -578,7 +625,7 @@ impl MockControl {
         }
         .with_format(spec.mode.format);
         let control = MockControl::new(spec);
-        control.set_renderer(sim_renderer(
+        control.set_render_into(sim_render_into(
             Renderer::new(surface, model, sensor, seed),
             lights,
         ));
@@ -597,13 +644,27 @@ impl MockControl {
 
     /// Sets the renderer that turns pose and sensor state into frames.
     pub fn set_renderer(&self, render: RenderFn) {
-        self.lock().render = Some(render);
+        self.lock().render = Some(Render::Owned(render));
+    }
+
+    /// Sets a renderer that fills frames whose buffers come from the camera's pool.
+    pub fn set_render_into(&self, render: RenderIntoFn) {
+        self.lock().render = Some(Render::Into(render));
     }
 
     /// Sets the renderer and hands back the one it replaces, so that a caller that swaps the
-    /// scene for a while (the wizard's paper stack) puts the old one back without rebuilding it.
+    /// scene for a while (the wizard's paper stack) puts the old one back without rebuilding it
+    /// (a pooled one comes back allocating its frames: the swap is rare and short).
     pub fn replace_renderer(&self, render: RenderFn) -> Option<RenderFn> {
-        self.lock().render.replace(render)
+        self.lock()
+            .render
+            .replace(Render::Owned(render))
+            .map(Render::into_owned)
+    }
+
+    /// Spent frame buffers waiting in the camera's pool.
+    pub fn pooled_buffers(&self) -> usize {
+        self.lock().pool.len()
     }
 
     /// Moves along a scripted path (pose per frame number).
@@ -1088,8 +1149,21 @@ impl Camera for MockCamera {
         let mode = d.spec.mode.clone();
         let window = d.sensor_window();
         let timestamp = d.timeline.timestamp(tick, fps);
+        let pool = d.pool.clone();
         let mut frame = match d.render.as_mut() {
-            Some(render) => render(pose, previous, &state, sequence),
+            Some(Render::Owned(render)) => render(pose, previous, &state, sequence),
+            Some(Render::Into(render)) => {
+                let mut frame = Frame {
+                    format: mode.format,
+                    width: mode.width,
+                    height: mode.height,
+                    sequence,
+                    timestamp,
+                    data: pool.take(mode.format.buffer_len(mode.width, mode.height)),
+                };
+                render(pose, previous, &state, sequence, &mut frame);
+                frame
+            }
             None => {
                 return Err(CameraError::device(
                     &id,
@@ -1109,13 +1183,16 @@ impl Camera for MockCamera {
             ));
         }
         if window != Roi::full(mode.width, mode.height) {
-            frame = super::modes::crop(&frame, &window).ok_or_else(|| {
+            let cropped = super::modes::crop(&frame, &window).ok_or_else(|| {
                 CameraError::device(
                     &id,
                     Operation::Frame,
                     format!("region {window} does not fit the {mode} sensor"),
                 )
             })?;
+            // The whole sensor's buffer is spent at once.
+            pool.recycler()
+                .give(std::mem::replace(&mut frame, cropped).data);
         }
         if corrupt {
             // A short read off the bus: the buffer is truncated.
@@ -1149,6 +1226,10 @@ impl Camera for MockCamera {
         let now = Instant::now();
         let due = d.pacer.due(now, tick, fps);
         Some(due.saturating_duration_since(now))
+    }
+
+    fn use_buffer_pool(&mut self, pool: BufferPool) {
+        self.control.lock().pool = pool;
     }
 
     fn reconnect(&mut self) -> Result<(), CameraError> {
@@ -1218,5 +1299,56 @@ mod pacing_tests {
             assert!((gap - 1.0 / fps_before).abs() < 1e-6, "tick {tick}: {gap}");
             prev = ts;
         }
+    }
+}
+
+#[cfg(test)]
+mod pool_tests {
+    use super::*;
+
+    fn simulated_webcam(seed: u64) -> MockControl {
+        let (w, h) = (400u32, 300u32);
+        let n = (w * h) as usize;
+        let planes =
+            [0.2f32, 0.5, 0.8].map(|v| (0..n).map(|i| v + 0.1 * ((i % 7) as f32 / 7.0)).collect());
+        let surface = Arc::new(Surface::from_linear_planes(w, h, planes, 1.0).unwrap());
+        let control = MockControl::simulated(
+            MockSpec::webcam(),
+            surface,
+            SensorModel::default(),
+            seed,
+            fixed_lights(LightLevels::default()),
+        );
+        control.set_pose(Pose::new(200.0, 150.0, 0.0));
+        control
+    }
+
+    /// A spent frame given back is the buffer the next frame is rendered into, with nothing of
+    /// the old frame left in it; a frame not given back is simply not reused.
+    #[test]
+    fn simulated_frames_reuse_the_buffers_given_back() {
+        let pooled = simulated_webcam(3);
+        let mut cam = pooled.camera();
+        let pool = BufferPool::new(2);
+        cam.use_buffer_pool(pool.clone());
+        cam.start().unwrap();
+        let fresh = simulated_webcam(3);
+        let mut reference = fresh.camera();
+        reference.start().unwrap();
+        let t = Duration::from_secs(1);
+        let first = cam.next_frame(t).unwrap();
+        assert_eq!(first.data, reference.next_frame(t).unwrap().data);
+        let ptr = first.data.as_ptr();
+        pool.recycler().give(first.data);
+        assert_eq!(pooled.pooled_buffers(), 1);
+        let second = cam.next_frame(t).unwrap();
+        assert_eq!(second.data.as_ptr(), ptr, "rendered into the buffer given back");
+        assert_eq!(pooled.pooled_buffers(), 0);
+        // Every byte is the new frame's: the same as a camera that never reused a buffer.
+        assert_eq!(second.data, reference.next_frame(t).unwrap().data);
+        // Not given back: the next frame gets a buffer of its own.
+        let third = cam.next_frame(t).unwrap();
+        assert_ne!(third.data.as_ptr(), second.data.as_ptr());
+        assert_eq!(third.data, reference.next_frame(t).unwrap().data);
     }
 }

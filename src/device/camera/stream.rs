@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crate::imaging::frame::Frame;
-use crate::stream::{DropReceiver, RecvError};
+use crate::stream::{DropReceiver, RecvError, Recycler};
 
 use super::error::CameraError;
 
@@ -73,6 +73,8 @@ impl StatsShared {
 pub struct FrameStream {
     pub(crate) rx: Arc<DropReceiver<Frame>>,
     pub(crate) stats: Arc<StatsShared>,
+    /// Back to the camera's pool of frame buffers.
+    pub(crate) recycler: Recycler,
 }
 
 impl FrameStream {
@@ -84,6 +86,17 @@ impl FrameStream {
 
     pub fn try_recv(&self) -> Option<Frame> {
         self.rx.try_recv()
+    }
+
+    /// Gives a spent frame's buffer back to the camera, for a frame to come (optional: a frame
+    /// dropped instead is just not reused).
+    pub fn recycle(&self, frame: Frame) {
+        self.recycler.give(frame.data);
+    }
+
+    /// The camera's end of [`FrameStream::recycle`], for a consumer further down the line.
+    pub fn recycler(&self) -> Recycler {
+        self.recycler.clone()
     }
 
     pub fn stats(&self) -> StreamStats {

@@ -199,6 +199,11 @@ pub trait Camera {
         info.check_raw(&id.id, feature, raw)?;
         self.set_raw(feature, raw)
     }
+
+    /// Hands the camera the pool its consumers give spent frames' buffers back to
+    /// ([`crate::stream::Recycler`]). A camera that fills buffers of its own takes new frames'
+    /// buffers from it; the default ignores it (a driver's buffers are the driver's).
+    fn use_buffer_pool(&mut self, _pool: crate::stream::BufferPool) {}
 }
 
 impl<T: Camera + ?Sized> Camera for Box<T> {
@@ -273,5 +278,8 @@ impl<T: Camera + ?Sized> Camera for Box<T> {
     }
     fn features(&mut self) -> Result<Vec<(Feature, FeatureInfo)>, CameraError> {
         (**self).features()
+    }
+    fn use_buffer_pool(&mut self, pool: crate::stream::BufferPool) {
+        (**self).use_buffer_pool(pool)
     }
 }
