@@ -63,6 +63,16 @@ pub struct Renderer {
     /// only the sensor and its noise are rendered per frame: the sampling is most of a frame's
     /// cost, and the output is the same bits as sampling it again.
     sampled: Option<(Vec<Pose>, FocusField)>,
+    /// The electrons of the resting scanner's sampling (see `sampled`).
+    electrons: Option<ElectronCache>,
+}
+
+/// Mean electrons and the standard deviation of their shot and read noise, per pixel, for one
+/// sampling, light and shutter time (`key`: the shutter time's bits and the light levels).
+struct ElectronCache {
+    key: (u64, LightLevels),
+    e: Vec<f32>,
+    sd: Vec<f32>,
 }
 
 impl Renderer {
@@ -100,6 +110,7 @@ impl Renderer {
             focus_sat: Vec::new(),
             focus_tmp: Vec::new(),
             sampled: None,
+            electrons: None,
         }
     }
 
@@ -215,15 +226,54 @@ impl Renderer {
             PixelFormat::Bayer8(pattern) => {
                 let mut refl = std::mem::take(&mut self.refl[0]);
                 let key = (subposes, self.focus);
-                if self.sampled.as_ref() != Some(&key) {
+                let resting = self.sampled.as_ref() == Some(&key);
+                if !resting {
                     self.sample_bayer(&key.0, pattern, &mut refl);
                     self.blur_focus(&mut refl, 2);
                     self.sampled = Some(key);
+                    self.electrons = None;
                 }
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
                 let w = w as usize;
                 self.noise_row.resize(w, 0.0);
+                // At rest, each pixel's mean electrons and their noise's standard deviation stay
+                // until the light or the shutter changes: computed once, then only the noise
+                // and the rest of the chain per frame (the same operations on the same values,
+                // so the same bits).
+                let ekey = (settings.exposure_s.to_bits(), *lights);
+                if resting {
+                    let mut cache = self.electrons.take().filter(|c| c.key == ekey);
+                    let c = cache.get_or_insert_with(|| {
+                        let mut e = vec![0.0; n];
+                        let mut sd = vec![0.0; n];
+                        chain.electrons(
+                            (&refl, &self.site_rate, chain.exposure),
+                            &mut e,
+                            &mut sd,
+                        );
+                        ElectronCache { key: ekey, e, sd }
+                    });
+                    for y in 0..h as usize {
+                        let row = y * w..(y + 1) * w;
+                        let cs = [
+                            channel_index(pattern.channel_at(0, y as u32)),
+                            channel_index(pattern.channel_at(1, y as u32)),
+                        ];
+                        let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
+                        noise.fill(&mut self.noise_row);
+                        chain.row_cached(
+                            &self.gamma_lut,
+                            (&c.e[row.clone()], &c.sd[row.clone()]),
+                            gains,
+                            &self.noise_row,
+                            &mut frame.data[row],
+                        );
+                    }
+                    self.electrons = cache;
+                    self.refl[0] = refl;
+                    return;
+                }
                 for y in 0..h as usize {
                     let row = y * w..(y + 1) * w;
                     let cs = [
@@ -595,6 +645,117 @@ impl Chain {
             }
         }
         self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
+    }
+
+    /// Mean electrons `e = max(a b c, 0)` and their noise's standard deviation
+    /// `sqrt(e + read^2)`, as [`Chain::dn`] computes them.
+    fn electrons(&self, (a, b, c): (&[f32], &[f32], f32), e: &mut [f32], sd: &mut [f32]) {
+        for (((e, sd), &a), &b) in e.iter_mut().zip(sd.iter_mut()).zip(a).zip(b) {
+            *e = (a * b * c).max(0.0);
+            *sd = (*e + self.read2).sqrt();
+        }
+    }
+
+    /// [`Chain::row`] from the electrons and standard deviations of [`Chain::electrons`]:
+    /// bit-identical to it.
+    fn row_cached(
+        &self,
+        lut: &GammaLut,
+        (e, sd): (&[f32], &[f32]),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { self.row_cached_avx2(lut, (e, sd), gains, noise, out) };
+                return;
+            }
+        }
+        self.row_cached_scalar(lut, (e, sd), gains, noise, out, 0);
+    }
+
+    fn row_cached_scalar(
+        &self,
+        lut: &GammaLut,
+        (e, sd): (&[f32], &[f32]),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+        from: usize,
+    ) {
+        for x in from..out.len() {
+            let well = self.bend(e[x] + sd[x] * noise[x]);
+            out[x] = lut.quantise(well * gains[x & 1] + self.brightness);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_cached_avx2(
+        &self,
+        lut: &GammaLut,
+        (e, sd): (&[f32], &[f32]),
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        use std::arch::x86_64::*;
+        let n = out.len().min(e.len()).min(sd.len()).min(noise.len());
+        let zero = _mm256_setzero_ps();
+        let knee = _mm256_set1_ps(self.knee);
+        let g = _mm256_setr_ps(
+            gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
+        );
+        let bright = _mm256_set1_ps(self.brightness);
+        let (half, top) = (_mm256_set1_ps(0.5), _mm256_set1_ps(255.0));
+        let mut lanes = [0.0f32; 8];
+        let mut x = 0;
+        while x + 8 <= n {
+            let (e8, s8, n8) = (&e[x..x + 8], &sd[x..x + 8], &noise[x..x + 8]);
+            // SAFETY: each slice is eight floats long.
+            let (ve, vs, vn) = unsafe {
+                (
+                    _mm256_loadu_ps(e8.as_ptr()),
+                    _mm256_loadu_ps(s8.as_ptr()),
+                    _mm256_loadu_ps(n8.as_ptr()),
+                )
+            };
+            let mut well = _mm256_add_ps(ve, _mm256_mul_ps(vs, vn));
+            if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
+                for v in lanes.iter_mut() {
+                    *v = self.bend(*v);
+                }
+                // SAFETY: as above.
+                well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
+            }
+            let d = _mm256_add_ps(_mm256_mul_ps(well, g), bright);
+            if lut.table.is_empty() {
+                let q = _mm256_min_ps(
+                    _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, zero), top), half),
+                    top,
+                );
+                let i = _mm256_cvttps_epi32(q);
+                let w16 =
+                    _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
+                let w8 = _mm_packus_epi16(w16, w16);
+                let dst = &mut out[x..x + 8];
+                // SAFETY: `dst` is eight bytes long.
+                unsafe { _mm_storel_epi64(dst.as_mut_ptr() as *mut __m128i, w8) };
+            } else {
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
+                for (o, &v) in out[x..x + 8].iter_mut().zip(&lanes) {
+                    *o = lut.quantise(v);
+                }
+            }
+            x += 8;
+        }
+        self.row_cached_scalar(lut, (e, sd), gains, noise, out, x);
     }
 
     /// The per-pixel chain from pixel `from` to the end of the row.
@@ -1001,6 +1162,25 @@ mod tests {
             }
             previous = Some(got);
         }
+        // Still at rest, a new shutter time or light level shows at once: the electrons kept
+        // for the resting scanner follow them.
+        let longer = SensorSettings {
+            exposure_s: 0.002,
+            ..settings
+        };
+        let brighter = LightLevels::square(0.7);
+        for (i, (s, l)) in [(longer, lights), (longer, brighter), (settings, lights)]
+            .iter()
+            .enumerate()
+        {
+            let index = kept.frame_index();
+            let got = kept.render(moved, Some(moved), s, l).data;
+            let mut r = Renderer::new(surface.clone(), cam.clone(), SensorModel::default(), 5);
+            r.set_frame_index(index);
+            r.set_focus_field(blurred);
+            let want = r.render(moved, Some(moved), s, l).data;
+            assert_eq!(got, want, "change {i}");
+        }
     }
 
     /// Reflectance the reference sampler gives at camera pixel `(x, y)` for `pose`, through the
@@ -1181,6 +1361,15 @@ mod tests {
                 0,
             );
             assert_eq!(scalar, want);
+            // The resting scanner's path: electrons once, then the rest of the chain.
+            let (mut e, mut sd) = (vec![0.0; n], vec![0.0; n]);
+            chain.electrons((&a, &b, chain.exposure), &mut e, &mut sd);
+            let mut cached = vec![0u8; n];
+            chain.row_cached(&lut, (&e, &sd), gains, &noise, &mut cached);
+            assert_eq!(cached, want, "cached electrons");
+            let mut cached_scalar = vec![0u8; n];
+            chain.row_cached_scalar(&lut, (&e, &sd), gains, &noise, &mut cached_scalar, 0);
+            assert_eq!(cached_scalar, want);
             seen_dark |= want.contains(&0);
             seen_saturated |= want.contains(&255);
             seen_knee |= (0..n).any(|x| {
