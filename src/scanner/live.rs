@@ -24,6 +24,7 @@ use crate::stream::{DropReceiver, Latest, RecvError, Recycler};
 
 use super::journal::Journal;
 pub use super::journal::JournalOptions;
+use super::preview::PausedPreview;
 pub use super::scan::PoseLog;
 use super::scan::{ScanSink, ScanStep, Scanned, StepOutcome};
 use super::ScannerError;
@@ -182,6 +183,7 @@ impl EngineHandle {
             paused: false,
             journal: None,
             recycler,
+            paused_preview: PausedPreview::default(),
         };
         let thread = std::thread::Builder::new()
             .name("brushcam-engine".into())
@@ -253,6 +255,8 @@ struct Worker {
     journal: Option<Journal>,
     /// Where spent frames' buffers go back to the camera.
     recycler: Option<Recycler>,
+    /// Paused, the live view and histogram come from a quarter of the frame's sites.
+    paused_preview: PausedPreview,
 }
 
 /// Snapshots at most this often while mosaicking. Shorter than the 33 ms frame period on
@@ -351,8 +355,14 @@ impl Worker {
             EngineCommand::PreviewSize { width, height } => {
                 self.preview.size = (width.clamp(1, 4096), height.clamp(1, 4096));
             }
-            EngineCommand::SetFlatField(ff) => self.step.set_flat_field(ff),
-            EngineCommand::SetLens(map) => self.step.pipeline_mut().set_undistort(map),
+            EngineCommand::SetFlatField(ff) => {
+                self.step.set_flat_field(ff);
+                self.paused_preview.invalidate();
+            }
+            EngineCommand::SetLens(map) => {
+                self.step.pipeline_mut().set_undistort(map);
+                self.paused_preview.invalidate();
+            }
             EngineCommand::ResumeAt(pose) => self.step.resume_at(pose),
             EngineCommand::CameraLost => self.step.camera_lost(),
             EngineCommand::Export(reply) => {
@@ -394,6 +404,29 @@ impl Worker {
             self.step.pass(frame.sequence);
             self.stats.frames_passed.fetch_add(1, Ordering::Relaxed);
             return;
+        }
+        if self.paused
+            && self.step.engine().frame_size() == (frame.width, frame.height)
+            && self.preview.size.0 <= frame.width / 2
+            && self.preview.size.1 <= frame.height / 2
+        {
+            let Worker {
+                step,
+                preview,
+                paused_preview,
+                ..
+            } = self;
+            if let Some(small) = paused_preview.convert(step.pipeline(), frame) {
+                // Only the sequence number counts for the scan: nothing is mosaicked.
+                step.pass(frame.sequence);
+                preview.publish(
+                    (small.rgb, small.width, small.height),
+                    (frame.width, frame.height),
+                    None,
+                    step.engine_mut(),
+                );
+                return;
+            }
         }
         let started = Instant::now();
         let mut sinks: Vec<&mut dyn ScanSink> = Vec::with_capacity(3);
@@ -467,10 +500,31 @@ impl ScanSink for PreviewSink {
         if !self.due() {
             return Ok(());
         }
+        self.publish(
+            (frame.rgb, frame.width, frame.height),
+            (frame.width, frame.height),
+            frame.report,
+            engine,
+        );
+        Ok(())
+    }
+}
+
+impl PreviewSink {
+    /// Publishes a snapshot: the live view and histogram from `rgb` (the frame, or the quarter
+    /// of it a paused engine converts), the footprint of the frame of size `(w, h)`.
+    fn publish(
+        &mut self,
+        (rgb, rw, rh): (&[u8], u32, u32),
+        (w, h): (u32, u32),
+        report: Option<&FrameReport>,
+        engine: &mut Engine,
+    ) {
         self.last = Some(Instant::now());
-        let (w, h) = (frame.width, frame.height);
-        let live = downscale_rgb(frame.rgb, w, h, self.size);
-        let histogram = RgbHistogram::from_rgb(frame.rgb, 4);
+        let live = downscale_rgb(rgb, rw, rh, self.size);
+        // Every fourth pixel of the frame: as many samples from its quarter as it has pixels.
+        let step = ((w as usize * h as usize) / (rw as usize * rh as usize).max(1)).max(1);
+        let histogram = RgbHistogram::from_rgb(rgb, (4 / step).max(1));
         let pose = engine.pose();
         let corners = [
             (0.0, 0.0),
@@ -479,8 +533,7 @@ impl ScanSink for PreviewSink {
             (0.0, h as f64 - 1.0),
         ];
         let footprint = corners.map(|(x, y)| pose.pixel_to_world(x, y, w, h));
-        let report = frame
-            .report
+        let report = report
             .cloned()
             .unwrap_or_else(|| FrameReport::idle(engine.frames_processed(), pose));
         self.snapshot.publish(Snapshot {
@@ -493,7 +546,6 @@ impl ScanSink for PreviewSink {
             frame_size: (w, h),
             paused: self.paused,
         });
-        Ok(())
     }
 }
 

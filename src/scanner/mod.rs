@@ -20,6 +20,7 @@ pub mod lend;
 pub mod lens;
 pub mod linearity;
 pub mod live;
+mod preview;
 pub mod relief;
 pub mod rig;
 pub mod scan;

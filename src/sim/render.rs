@@ -9,7 +9,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-
 use super::camera::CameraModel;
 use super::focus::FocusField;
 use super::sensor::{apply_gamma, channel_index, gain_linear, wb, IlluminationField};
@@ -247,11 +246,7 @@ impl Renderer {
                     let c = cache.get_or_insert_with(|| {
                         let mut e = vec![0.0; n];
                         let mut sd = vec![0.0; n];
-                        chain.electrons(
-                            (&refl, &self.site_rate, chain.exposure),
-                            &mut e,
-                            &mut sd,
-                        );
+                        chain.electrons((&refl, &self.site_rate, chain.exposure), &mut e, &mut sd);
                         ElectronCache { key: ekey, e, sd }
                     });
                     for y in 0..h as usize {
@@ -912,7 +907,11 @@ const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
 impl<'a> NoiseSource<'a> {
     /// The noise of frame `frame` of a renderer seeded with `seed`.
     fn new(table: &'a [f32], seed: u64, frame: u64) -> Self {
-        assert_eq!(table.len(), 1 << 16, "the quantile table has 16-bit indices");
+        assert_eq!(
+            table.len(),
+            1 << 16,
+            "the quantile table has 16-bit indices"
+        );
         NoiseSource {
             table,
             // Bijective in `frame` for a given seed: no two frames share a key.
@@ -1435,7 +1434,11 @@ mod tests {
         assert!((var - 1.0).abs() < 0.02, "variance {var}");
         let corr = |x: &[f32], y: &[f32]| {
             let m = x.len() as f64;
-            x.iter().zip(y).map(|(&p, &q)| p as f64 * q as f64).sum::<f64>() / m
+            x.iter()
+                .zip(y)
+                .map(|(&p, &q)| p as f64 * q as f64)
+                .sum::<f64>()
+                / m
         };
         // Neighbours, the two halves of one hash (x and x + 8), the next row, the next frame:
         // standard error 0.0032 each; measured within 0.007.
@@ -1462,7 +1465,11 @@ mod tests {
             .sum();
         // 15 degrees of freedom: the 99.9 % point is 37.7.
         assert!(chi2 < 37.7, "chi2 {chi2}: {hist:?}");
-        assert_eq!(frame(7, 0), a, "the same seed and frame give the same noise");
+        assert_eq!(
+            frame(7, 0),
+            a,
+            "the same seed and frame give the same noise"
+        );
         assert_ne!(frame(8, 0), a, "another seed gives other noise");
     }
 

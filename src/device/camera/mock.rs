@@ -14,10 +14,10 @@ use crossbeam_channel::{Receiver, Sender};
 use crate::device::light::{LightState, Segment};
 use crate::geometry::Pose;
 use crate::imaging::frame::{BayerPattern, Frame, PixelFormat};
-use crate::stream::BufferPool;
 use crate::sim::{
     CameraModel, FocusField, LightLevels, Renderer, SensorModel, SensorSettings, Surface,
 };
+use crate::stream::BufferPool;
 
 use super::error::{CameraError, Operation};
 use super::feature::{Feature, FeatureInfo, FeatureMode, LinearScale, Unit};
@@ -1342,7 +1342,11 @@ mod pool_tests {
         pool.recycler().give(first.data);
         assert_eq!(pooled.pooled_buffers(), 1);
         let second = cam.next_frame(t).unwrap();
-        assert_eq!(second.data.as_ptr(), ptr, "rendered into the buffer given back");
+        assert_eq!(
+            second.data.as_ptr(),
+            ptr,
+            "rendered into the buffer given back"
+        );
         assert_eq!(pooled.pooled_buffers(), 0);
         // Every byte is the new frame's: the same as a camera that never reused a buffer.
         assert_eq!(second.data, reference.next_frame(t).unwrap().data);
