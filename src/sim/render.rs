@@ -66,12 +66,12 @@ pub struct Renderer {
     electrons: Option<ElectronCache>,
 }
 
-/// Mean electrons and the standard deviation of their shot and read noise, per pixel, for one
-/// sampling, light and shutter time (`key`: the shutter time's bits and the light levels).
+/// Mean electrons per pixel for one sampling, light and shutter time (`key`: the shutter time's
+/// bits and the light levels). Only the mean: the frame is memory-bound, and reading a second
+/// plane of noise deviations costs more than taking the square root again.
 struct ElectronCache {
     key: (u64, LightLevels),
     e: Vec<f32>,
-    sd: Vec<f32>,
 }
 
 impl Renderer {
@@ -99,7 +99,7 @@ impl Renderer {
             site_rate: vec![0.0; n],
             ideal,
             refl: [vec![0.0; n], Vec::new(), Vec::new()],
-            normals: normal_table(),
+            normals: half_normal_table(),
             gamma_lut: GammaLut::new(1.0),
             rgb8: Vec::new(),
             noise_row: Vec::new(),
@@ -245,9 +245,8 @@ impl Renderer {
                     let mut cache = self.electrons.take().filter(|c| c.key == ekey);
                     let c = cache.get_or_insert_with(|| {
                         let mut e = vec![0.0; n];
-                        let mut sd = vec![0.0; n];
-                        chain.electrons((&refl, &self.site_rate, chain.exposure), &mut e, &mut sd);
-                        ElectronCache { key: ekey, e, sd }
+                        chain.electrons((&refl, &self.site_rate, chain.exposure), &mut e);
+                        ElectronCache { key: ekey, e }
                     });
                     for y in 0..h as usize {
                         let row = y * w..(y + 1) * w;
@@ -259,7 +258,7 @@ impl Renderer {
                         noise.fill(&mut self.noise_row);
                         chain.row_cached(
                             &self.gamma_lut,
-                            (&c.e[row.clone()], &c.sd[row.clone()]),
+                            &c.e[row.clone()],
                             gains,
                             &self.noise_row,
                             &mut frame.data[row],
@@ -642,21 +641,18 @@ impl Chain {
         self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
     }
 
-    /// Mean electrons `e = max(a b c, 0)` and their noise's standard deviation
-    /// `sqrt(e + read^2)`, as [`Chain::dn`] computes them.
-    fn electrons(&self, (a, b, c): (&[f32], &[f32], f32), e: &mut [f32], sd: &mut [f32]) {
-        for (((e, sd), &a), &b) in e.iter_mut().zip(sd.iter_mut()).zip(a).zip(b) {
+    /// Mean electrons `e = max(a b c, 0)`, as [`Chain::dn`] computes them.
+    fn electrons(&self, (a, b, c): (&[f32], &[f32], f32), e: &mut [f32]) {
+        for ((e, &a), &b) in e.iter_mut().zip(a).zip(b) {
             *e = (a * b * c).max(0.0);
-            *sd = (*e + self.read2).sqrt();
         }
     }
 
-    /// [`Chain::row`] from the electrons and standard deviations of [`Chain::electrons`]:
-    /// bit-identical to it.
+    /// [`Chain::row`] from the mean electrons of [`Chain::electrons`]: bit-identical to it.
     fn row_cached(
         &self,
         lut: &GammaLut,
-        (e, sd): (&[f32], &[f32]),
+        e: &[f32],
         gains: [f32; 2],
         noise: &[f32],
         out: &mut [u8],
@@ -665,24 +661,24 @@ impl Chain {
         {
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { self.row_cached_avx2(lut, (e, sd), gains, noise, out) };
+                unsafe { self.row_cached_avx2(lut, e, gains, noise, out) };
                 return;
             }
         }
-        self.row_cached_scalar(lut, (e, sd), gains, noise, out, 0);
+        self.row_cached_scalar(lut, e, gains, noise, out, 0);
     }
 
     fn row_cached_scalar(
         &self,
         lut: &GammaLut,
-        (e, sd): (&[f32], &[f32]),
+        e: &[f32],
         gains: [f32; 2],
         noise: &[f32],
         out: &mut [u8],
         from: usize,
     ) {
         for x in from..out.len() {
-            let well = self.bend(e[x] + sd[x] * noise[x]);
+            let well = self.bend(e[x] + (e[x] + self.read2).sqrt() * noise[x]);
             out[x] = lut.quantise(well * gains[x & 1] + self.brightness);
         }
     }
@@ -692,14 +688,15 @@ impl Chain {
     fn row_cached_avx2(
         &self,
         lut: &GammaLut,
-        (e, sd): (&[f32], &[f32]),
+        e: &[f32],
         gains: [f32; 2],
         noise: &[f32],
         out: &mut [u8],
     ) {
         use std::arch::x86_64::*;
-        let n = out.len().min(e.len()).min(sd.len()).min(noise.len());
+        let n = out.len().min(e.len()).min(noise.len());
         let zero = _mm256_setzero_ps();
+        let read2 = _mm256_set1_ps(self.read2);
         let knee = _mm256_set1_ps(self.knee);
         let g = _mm256_setr_ps(
             gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
@@ -709,15 +706,10 @@ impl Chain {
         let mut lanes = [0.0f32; 8];
         let mut x = 0;
         while x + 8 <= n {
-            let (e8, s8, n8) = (&e[x..x + 8], &sd[x..x + 8], &noise[x..x + 8]);
+            let (e8, n8) = (&e[x..x + 8], &noise[x..x + 8]);
             // SAFETY: each slice is eight floats long.
-            let (ve, vs, vn) = unsafe {
-                (
-                    _mm256_loadu_ps(e8.as_ptr()),
-                    _mm256_loadu_ps(s8.as_ptr()),
-                    _mm256_loadu_ps(n8.as_ptr()),
-                )
-            };
+            let (ve, vn) = unsafe { (_mm256_loadu_ps(e8.as_ptr()), _mm256_loadu_ps(n8.as_ptr())) };
+            let vs = _mm256_sqrt_ps(_mm256_add_ps(ve, read2));
             let mut well = _mm256_add_ps(ve, _mm256_mul_ps(vs, vn));
             if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
                 // SAFETY: a local array of the register's size.
@@ -750,7 +742,7 @@ impl Chain {
             }
             x += 8;
         }
-        self.row_cached_scalar(lut, (e, sd), gains, noise, out, x);
+        self.row_cached_scalar(lut, e, gains, noise, out, x);
     }
 
     /// The per-pixel chain from pixel `from` to the end of the row.
@@ -888,9 +880,10 @@ impl GammaLut {
 /// Standard-normal samples from the quantile table, indexed by 16 bits of a counter-based hash:
 /// sample `x` of the `r`-th noise row of a frame is a pure function of (seed, frame index, `r`,
 /// `x`), so a frame is reproducible from the seed alone, and eight hashes (sixteen samples) are
-/// computed at once with AVX2. The distribution is the table's (16 uniform bits through the
-/// normal quantiles, as it was with the ChaCha8 stream this replaces); the stream cost 2.9 ms of
-/// the 3.0 ms a resting 1024x768 frame took (`cargo bench --profile test --bench sim`).
+/// computed at once with AVX2 instead of drawn one after another from a ChaCha8 stream. The
+/// distribution is the one the stream gave: 16 uniform bits through the 65536 normal quantiles,
+/// the top bit as the sign and 15 bits indexing the positive half (the table is symmetric, and
+/// half of it, 128 KiB, stays in the cache better).
 ///
 /// Layout within a row: pixels `16 b .. 16 b + 16` take the hashes of pair indices
 /// `8 b .. 8 b + 8`, the low 16 bits for the first eight pixels, the high 16 bits for the next
@@ -909,8 +902,8 @@ impl<'a> NoiseSource<'a> {
     fn new(table: &'a [f32], seed: u64, frame: u64) -> Self {
         assert_eq!(
             table.len(),
-            1 << 16,
-            "the quantile table has 16-bit indices"
+            1 << 15,
+            "the half quantile table has 15-bit indices"
         );
         NoiseSource {
             table,
@@ -968,7 +961,7 @@ fn fill_noise_scalar(table: &[f32], key: [u32; 2], out: &mut [f32], from: usize)
         let (b, l) = (x / 16, x % 16);
         let u = noise_bits((8 * b + (l & 7)) as u32, key);
         let idx = if l < 8 { u & 0xffff } else { u >> 16 };
-        *v = table[idx as usize];
+        *v = signed_quantile(table, idx);
     }
 }
 
@@ -983,7 +976,7 @@ fn fill_noise_avx2(table: &[f32], key: [u32; 2], out: &mut [f32]) {
     let m2 = _mm256_set1_epi32(0x846c_a68bu32 as i32);
     let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     // As an array of 2^16 entries, every 16-bit index is in bounds without a check.
-    let Ok(table16) = <&[f32; 1 << 16]>::try_from(table) else {
+    let Ok(table15) = <&[f32; 1 << 15]>::try_from(table) else {
         return fill_noise_scalar(table, key, out, 0);
     };
     let n = out.len();
@@ -999,8 +992,11 @@ fn fill_noise_avx2(table: &[f32], key: [u32; 2], out: &mut [f32]) {
         // samples cost more than the hashing and the sensor chain together.
         let dst = &mut out[x..x + 16];
         for (l, &u) in bits.iter().enumerate() {
-            dst[l] = table16[(u & 0xffff) as usize];
-            dst[l + 8] = table16[(u >> 16) as usize];
+            dst[l] =
+                f32::from_bits(table15[(u & 0x7fff) as usize].to_bits() | ((u & 0x8000) << 16));
+            dst[l + 8] = f32::from_bits(
+                table15[((u >> 16) & 0x7fff) as usize].to_bits() | (u & 0x8000_0000),
+            );
         }
         x += 16;
     }
@@ -1022,6 +1018,18 @@ fn lowbias32_avx2(
     x = _mm256_xor_si256(x, _mm256_srli_epi32::<15>(x));
     x = _mm256_mullo_epi32(x, m2);
     _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x))
+}
+
+/// The quantile of 16-bit index `idx` from the half table: bit 15 the sign, bits 0..15 the
+/// magnitude's index.
+#[inline]
+fn signed_quantile(half: &[f32], idx: u32) -> f32 {
+    f32::from_bits(half[(idx & 0x7fff) as usize].to_bits() | ((idx & 0x8000) << 16))
+}
+
+/// The positive half of [`normal_table`]: quantiles at (32768 + k + 0.5) / 65536.
+fn half_normal_table() -> Vec<f32> {
+    normal_table().split_off(1 << 15)
 }
 
 fn normal_table() -> Vec<f32> {
@@ -1361,13 +1369,13 @@ mod tests {
             );
             assert_eq!(scalar, want);
             // The resting scanner's path: electrons once, then the rest of the chain.
-            let (mut e, mut sd) = (vec![0.0; n], vec![0.0; n]);
-            chain.electrons((&a, &b, chain.exposure), &mut e, &mut sd);
+            let mut e = vec![0.0; n];
+            chain.electrons((&a, &b, chain.exposure), &mut e);
             let mut cached = vec![0u8; n];
-            chain.row_cached(&lut, (&e, &sd), gains, &noise, &mut cached);
+            chain.row_cached(&lut, &e, gains, &noise, &mut cached);
             assert_eq!(cached, want, "cached electrons");
             let mut cached_scalar = vec![0u8; n];
-            chain.row_cached_scalar(&lut, (&e, &sd), gains, &noise, &mut cached_scalar, 0);
+            chain.row_cached_scalar(&lut, &e, gains, &noise, &mut cached_scalar, 0);
             assert_eq!(cached_scalar, want);
             seen_dark |= want.contains(&0);
             seen_saturated |= want.contains(&255);
@@ -1384,7 +1392,7 @@ mod tests {
     /// included.
     #[test]
     fn noise_rows_are_bit_identical_to_the_scalar_definition() {
-        let table = normal_table();
+        let table = half_normal_table();
         let mut rng = ChaCha8Rng::seed_from_u64(24);
         for n in [0usize, 1, 15, 16, 17, 101, 1024] {
             for _ in 0..8 {
@@ -1415,10 +1423,17 @@ mod tests {
     /// the same numbers again from the same seed.
     #[test]
     fn noise_is_standard_normal_uncorrelated_and_reproducible() {
+        let half = half_normal_table();
         let table = normal_table();
+        // The half table and its signs are the full table's values.
+        for k in [0usize, 1, 100, 20000, 32767] {
+            assert_eq!(signed_quantile(&half, (32768 + k) as u32), table[32768 + k]);
+            let mirrored = signed_quantile(&half, (32768 + k) as u32 & 0x7fff);
+            assert!((mirrored - table[32767 - k]).abs() <= 1e-6 * table[k].abs().max(1.0));
+        }
         let (w, rows) = (1024usize, 96usize);
         let frame = |seed: u64, index: u64| {
-            let mut noise = NoiseSource::new(&table, seed, index);
+            let mut noise = NoiseSource::new(&half, seed, index);
             let mut out = vec![0.0f32; w * rows];
             for row in out.chunks_exact_mut(w) {
                 noise.fill(row);
