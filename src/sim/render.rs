@@ -1425,11 +1425,11 @@ mod tests {
     fn noise_is_standard_normal_uncorrelated_and_reproducible() {
         let half = half_normal_table();
         let table = normal_table();
-        // The half table and its signs are the full table's values.
+        // The half table and its signs are the full table's values (bit 15 set: negative).
         for k in [0usize, 1, 100, 20000, 32767] {
-            assert_eq!(signed_quantile(&half, (32768 + k) as u32), table[32768 + k]);
-            let mirrored = signed_quantile(&half, (32768 + k) as u32 & 0x7fff);
-            assert!((mirrored - table[32767 - k]).abs() <= 1e-6 * table[k].abs().max(1.0));
+            assert_eq!(signed_quantile(&half, k as u32), table[32768 + k]);
+            let mirrored = signed_quantile(&half, (32768 + k) as u32);
+            assert!((mirrored - table[32767 - k]).abs() <= 1e-6, "{k}: {mirrored}");
         }
         let (w, rows) = (1024usize, 96usize);
         let frame = |seed: u64, index: u64| {
