@@ -1429,7 +1429,10 @@ mod tests {
         for k in [0usize, 1, 100, 20000, 32767] {
             assert_eq!(signed_quantile(&half, k as u32), table[32768 + k]);
             let mirrored = signed_quantile(&half, (32768 + k) as u32);
-            assert!((mirrored - table[32767 - k]).abs() <= 1e-6, "{k}: {mirrored}");
+            assert!(
+                (mirrored - table[32767 - k]).abs() <= 1e-6,
+                "{k}: {mirrored}"
+            );
         }
         let (w, rows) = (1024usize, 96usize);
         let frame = |seed: u64, index: u64| {
