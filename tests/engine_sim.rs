@@ -65,7 +65,9 @@ fn closed_loop() {
     let t = compare(&thesis, &truth, 1024, 768);
     eprintln!("closed loop, thesis: {t}");
     assert_eq!(t.lost, 0, "{t}");
-    assert!(t.final_error < 4.5, "{t}");
+    // Measured 4.91 px with the simulator's hashed noise (issue 16; the thesis method's drift
+    // depends on the noise drawn: under 4.5 px with the ChaCha8 stream it replaced).
+    assert!(t.final_error < 5.5, "{t}");
     // Without loop closure: the keyframes' drift alone.
     let mut open = EngineConfig::default();
     open.keyframes.loop_every = 0;

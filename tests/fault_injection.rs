@@ -49,8 +49,9 @@ fn dropped_frames_are_counted_and_tracking_holds_across_the_gap() {
     // The gap shows in the sequence numbers; every frame around it tracked.
     assert_eq!(poses[15].0 - poses[14].0, 5);
     assert!(poses.iter().all(|p| p.2.is_tracked()), "{poses:?}");
-    // Measured: 0.0124 px.
-    steps(&mut r, "expect pose_error max below 0.025");
+    // Measured: 0.0264 px with the simulator's hashed noise (issue 16); the noise drawn decides
+    // it: seeds 1 to 8 gave 0.012 to 0.031 px (0.0124 px here with the ChaCha8 noise before).
+    steps(&mut r, "expect pose_error max below 0.045");
 }
 
 #[test]

@@ -1447,7 +1447,8 @@ mod tests {
         let n = a.len() as f64;
         let mean = a.iter().map(|&v| v as f64).sum::<f64>() / n;
         let var = a.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
-        // 98304 samples: the mean's standard error is 0.0032, the variance's 0.0045.
+        // 98304 samples: the mean's standard error is 0.0032, the variance's 0.0045; measured
+        // mean -0.0030, variance 1.0049.
         assert!(mean.abs() < 0.015, "mean {mean}");
         assert!((var - 1.0).abs() < 0.02, "variance {var}");
         let corr = |x: &[f32], y: &[f32]| {
@@ -1459,7 +1460,7 @@ mod tests {
                 / m
         };
         // Neighbours, the two halves of one hash (x and x + 8), the next row, the next frame:
-        // standard error 0.0032 each; measured within 0.007.
+        // standard error 0.0032 each; measured 0.0007, -0.0026, 0.0023 and 0.0072.
         let b = frame(7, 1);
         let pairs: [(&str, f64); 4] = [
             ("neighbour", corr(&a[..a.len() - 1], &a[1..])),
@@ -1468,6 +1469,7 @@ mod tests {
             ("next frame", corr(&a, &b)),
         ];
         for (what, r) in pairs {
+            eprintln!("noise correlation, {what}: {r:.4}");
             assert!(r.abs() < 0.015, "{what}: correlation {r}");
         }
         // The 16-bit indices are uniform: each sixteenth of the table is hit equally often.
@@ -1481,7 +1483,8 @@ mod tests {
             .iter()
             .map(|&h| (h as f64 - expect).powi(2) / expect)
             .sum();
-        // 15 degrees of freedom: the 99.9 % point is 37.7.
+        // 15 degrees of freedom: the 99.9 % point is 37.7; measured 14.4.
+        eprintln!("noise mean {mean:.4}, variance {var:.4}, chi2 {chi2:.1}");
         assert!(chi2 < 37.7, "chi2 {chi2}: {hist:?}");
         assert_eq!(
             frame(7, 0),
