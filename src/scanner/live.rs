@@ -20,10 +20,11 @@ use crate::geometry::Pose;
 use crate::imaging::histogram::RgbHistogram;
 use crate::imaging::{FlatField, Frame, FramePipeline};
 use crate::mosaic::{Canvas, Engine, FrameReport, Overview};
-use crate::stream::{DropReceiver, Latest, RecvError};
+use crate::stream::{DropReceiver, Latest, RecvError, Recycler};
 
 use super::journal::Journal;
 pub use super::journal::JournalOptions;
+use super::preview::PausedPreview;
 pub use super::scan::PoseLog;
 use super::scan::{ScanSink, ScanStep, Scanned, StepOutcome};
 use super::ScannerError;
@@ -129,7 +130,25 @@ pub struct EngineHandle {
 impl EngineHandle {
     /// Starts the engine thread consuming `frames`.
     pub fn spawn(engine: Engine, pipeline: FramePipeline, frames: DropReceiver<Frame>) -> Self {
-        Self::spawn_with(engine, pipeline, frames, PAUSED_SNAPSHOT_PERIOD)
+        Self::spawn_with(engine, pipeline, frames, None, PAUSED_SNAPSHOT_PERIOD)
+    }
+
+    /// [`EngineHandle::spawn`] giving every spent frame's buffer back through `recycler` (the
+    /// camera's pool, [`crate::device::camera::FrameStream::recycler`]), so that the camera
+    /// need not allocate a buffer per frame.
+    pub fn spawn_recycling(
+        engine: Engine,
+        pipeline: FramePipeline,
+        frames: DropReceiver<Frame>,
+        recycler: Recycler,
+    ) -> Self {
+        Self::spawn_with(
+            engine,
+            pipeline,
+            frames,
+            Some(recycler),
+            PAUSED_SNAPSHOT_PERIOD,
+        )
     }
 
     /// [`EngineHandle::spawn`] with the paused snapshot period given (tests pin it, so that
@@ -138,6 +157,7 @@ impl EngineHandle {
         engine: Engine,
         pipeline: FramePipeline,
         frames: DropReceiver<Frame>,
+        recycler: Option<Recycler>,
         paused_period: Duration,
     ) -> Self {
         let (cmd_tx, cmd_rx) = crossbeam_channel::unbounded();
@@ -162,6 +182,8 @@ impl EngineHandle {
             stats: stats.clone(),
             paused: false,
             journal: None,
+            recycler,
+            paused_preview: PausedPreview::default(),
         };
         let thread = std::thread::Builder::new()
             .name("brushcam-engine".into())
@@ -231,6 +253,10 @@ struct Worker {
     stats: Arc<EngineStats>,
     paused: bool,
     journal: Option<Journal>,
+    /// Where spent frames' buffers go back to the camera.
+    recycler: Option<Recycler>,
+    /// Paused, the live view and histogram come from a quarter of the frame's sites.
+    paused_preview: PausedPreview,
 }
 
 /// Snapshots at most this often while mosaicking. Shorter than the 33 ms frame period on
@@ -329,8 +355,14 @@ impl Worker {
             EngineCommand::PreviewSize { width, height } => {
                 self.preview.size = (width.clamp(1, 4096), height.clamp(1, 4096));
             }
-            EngineCommand::SetFlatField(ff) => self.step.set_flat_field(ff),
-            EngineCommand::SetLens(map) => self.step.pipeline_mut().set_undistort(map),
+            EngineCommand::SetFlatField(ff) => {
+                self.step.set_flat_field(ff);
+                self.paused_preview.invalidate();
+            }
+            EngineCommand::SetLens(map) => {
+                self.step.pipeline_mut().set_undistort(map);
+                self.paused_preview.invalidate();
+            }
             EngineCommand::ResumeAt(pose) => self.step.resume_at(pose),
             EngineCommand::CameraLost => self.step.camera_lost(),
             EngineCommand::Export(reply) => {
@@ -361,10 +393,40 @@ impl Worker {
     }
 
     fn frame(&mut self, frame: Frame) {
+        self.take_frame(&frame);
+        if let Some(r) = &self.recycler {
+            r.give(frame.data);
+        }
+    }
+
+    fn take_frame(&mut self, frame: &Frame) {
         if self.paused && !self.preview.due() {
             self.step.pass(frame.sequence);
             self.stats.frames_passed.fetch_add(1, Ordering::Relaxed);
             return;
+        }
+        if self.paused
+            && self.step.engine().frame_size() == (frame.width, frame.height)
+            && self.preview.size.0 <= frame.width / 2
+            && self.preview.size.1 <= frame.height / 2
+        {
+            let Worker {
+                step,
+                preview,
+                paused_preview,
+                ..
+            } = self;
+            if let Some(small) = paused_preview.convert(step.pipeline(), frame) {
+                // Only the sequence number counts for the scan: nothing is mosaicked.
+                step.pass(frame.sequence);
+                preview.publish(
+                    (small.rgb, small.width, small.height),
+                    (frame.width, frame.height),
+                    None,
+                    step.engine_mut(),
+                );
+                return;
+            }
         }
         let started = Instant::now();
         let mut sinks: Vec<&mut dyn ScanSink> = Vec::with_capacity(3);
@@ -373,7 +435,7 @@ impl Worker {
         }
         sinks.push(&mut self.reports);
         sinks.push(&mut self.preview);
-        let outcome = self.step.process(&frame, !self.paused, &mut sinks);
+        let outcome = self.step.process(frame, !self.paused, &mut sinks);
         let c = self.step.counters();
         let s = &self.stats;
         s.frames_processed.store(c.processed, Ordering::Relaxed);
@@ -438,10 +500,31 @@ impl ScanSink for PreviewSink {
         if !self.due() {
             return Ok(());
         }
+        self.publish(
+            (frame.rgb, frame.width, frame.height),
+            (frame.width, frame.height),
+            frame.report,
+            engine,
+        );
+        Ok(())
+    }
+}
+
+impl PreviewSink {
+    /// Publishes a snapshot: the live view and histogram from `rgb` (the frame, or the quarter
+    /// of it a paused engine converts), the footprint of the frame of size `(w, h)`.
+    fn publish(
+        &mut self,
+        (rgb, rw, rh): (&[u8], u32, u32),
+        (w, h): (u32, u32),
+        report: Option<&FrameReport>,
+        engine: &mut Engine,
+    ) {
         self.last = Some(Instant::now());
-        let (w, h) = (frame.width, frame.height);
-        let live = downscale_rgb(frame.rgb, w, h, self.size);
-        let histogram = RgbHistogram::from_rgb(frame.rgb, 4);
+        let live = downscale_rgb(rgb, rw, rh, self.size);
+        // Every fourth pixel of the frame: as many samples from its quarter as it has pixels.
+        let step = ((w as usize * h as usize) / (rw as usize * rh as usize).max(1)).max(1);
+        let histogram = RgbHistogram::from_rgb(rgb, (4 / step).max(1));
         let pose = engine.pose();
         let corners = [
             (0.0, 0.0),
@@ -450,8 +533,7 @@ impl ScanSink for PreviewSink {
             (0.0, h as f64 - 1.0),
         ];
         let footprint = corners.map(|(x, y)| pose.pixel_to_world(x, y, w, h));
-        let report = frame
-            .report
+        let report = report
             .cloned()
             .unwrap_or_else(|| FrameReport::idle(engine.frames_processed(), pose));
         self.snapshot.publish(Snapshot {
@@ -464,7 +546,6 @@ impl ScanSink for PreviewSink {
             frame_size: (w, h),
             paused: self.paused,
         });
-        Ok(())
     }
 }
 
@@ -686,7 +767,8 @@ mod tests {
     }
 
     /// Paused, frames no snapshot takes are passed, not converted; their sequence numbers are
-    /// still noted, so a resumed scan sees no gap and nothing is counted missing.
+    /// still noted, so a resumed scan sees no gap and nothing is counted missing. Every spent
+    /// frame's buffer, passed or converted, goes back to the camera's pool.
     #[test]
     fn a_paused_engine_passes_frames_without_losing_their_sequence() {
         // A paused period no test outlasts: the first paused frame is converted for the live
@@ -694,7 +776,14 @@ mod tests {
         let (tx, rx) = drop_oldest(64);
         let engine = Engine::new(EngineConfig::default(), 160, 120).unwrap();
         let pipeline = FramePipeline::new(DemosaicMethod::Bilinear, None);
-        let h = EngineHandle::spawn_with(engine, pipeline, rx, Duration::from_secs(3600));
+        let pool = crate::stream::BufferPool::new(4);
+        let h = EngineHandle::spawn_with(
+            engine,
+            pipeline,
+            rx,
+            Some(pool.recycler()),
+            Duration::from_secs(3600),
+        );
         h.send(EngineCommand::Pause);
         assert!(h.sync(Duration::from_secs(30)));
         let sent = frames(24, 2);
@@ -722,6 +811,8 @@ mod tests {
             0,
             "{passed} passed frames counted as missing"
         );
+        // 24 buffers given back to a pool of 4: it holds 4, the rest were dropped.
+        assert_eq!(pool.len(), 4);
         h.stop();
     }
 

@@ -9,9 +9,6 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use rand::{RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
 use super::camera::CameraModel;
 use super::focus::FocusField;
 use super::sensor::{apply_gamma, channel_index, gain_linear, wb, IlluminationField};
@@ -65,6 +62,16 @@ pub struct Renderer {
     /// only the sensor and its noise are rendered per frame: the sampling is most of a frame's
     /// cost, and the output is the same bits as sampling it again.
     sampled: Option<(Vec<Pose>, FocusField)>,
+    /// The electrons of the resting scanner's sampling (see `sampled`).
+    electrons: Option<ElectronCache>,
+}
+
+/// Mean electrons per pixel for one sampling, light and shutter time (`key`: the shutter time's
+/// bits and the light levels). Only the mean: the frame is memory-bound, and reading a second
+/// plane of noise deviations costs more than taking the square root again.
+struct ElectronCache {
+    key: (u64, LightLevels),
+    e: Vec<f32>,
 }
 
 impl Renderer {
@@ -92,7 +99,7 @@ impl Renderer {
             site_rate: vec![0.0; n],
             ideal,
             refl: [vec![0.0; n], Vec::new(), Vec::new()],
-            normals: normal_table(),
+            normals: half_normal_table(),
             gamma_lut: GammaLut::new(1.0),
             rgb8: Vec::new(),
             noise_row: Vec::new(),
@@ -102,6 +109,7 @@ impl Renderer {
             focus_sat: Vec::new(),
             focus_tmp: Vec::new(),
             sampled: None,
+            electrons: None,
         }
     }
 
@@ -210,23 +218,56 @@ impl Renderer {
         frame.sequence = self.frame_index;
         frame.timestamp = Duration::from_secs_f64(self.frame_index as f64 / self.camera.fps);
         frame.data.resize(format.buffer_len(w, h), 0);
-        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
-        rng.set_stream(self.frame_index);
+        let frame_index = self.frame_index;
         self.frame_index += 1;
         let subposes = self.blur_poses(pose, previous, settings.exposure_s);
         match format {
             PixelFormat::Bayer8(pattern) => {
                 let mut refl = std::mem::take(&mut self.refl[0]);
                 let key = (subposes, self.focus);
-                if self.sampled.as_ref() != Some(&key) {
+                let resting = self.sampled.as_ref() == Some(&key);
+                if !resting {
                     self.sample_bayer(&key.0, pattern, &mut refl);
                     self.blur_focus(&mut refl, 2);
                     self.sampled = Some(key);
+                    self.electrons = None;
                 }
                 let chain = Chain::new(&self.sensor, settings);
-                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
                 let w = w as usize;
                 self.noise_row.resize(w, 0.0);
+                // At rest, each pixel's mean electrons and their noise's standard deviation stay
+                // until the light or the shutter changes: computed once, then only the noise
+                // and the rest of the chain per frame (the same operations on the same values,
+                // so the same bits).
+                let ekey = (settings.exposure_s.to_bits(), *lights);
+                if resting {
+                    let mut cache = self.electrons.take().filter(|c| c.key == ekey);
+                    let c = cache.get_or_insert_with(|| {
+                        let mut e = vec![0.0; n];
+                        chain.electrons((&refl, &self.site_rate, chain.exposure), &mut e);
+                        ElectronCache { key: ekey, e }
+                    });
+                    for y in 0..h as usize {
+                        let row = y * w..(y + 1) * w;
+                        let cs = [
+                            channel_index(pattern.channel_at(0, y as u32)),
+                            channel_index(pattern.channel_at(1, y as u32)),
+                        ];
+                        let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
+                        noise.fill(&mut self.noise_row);
+                        chain.row_cached(
+                            &self.gamma_lut,
+                            &c.e[row.clone()],
+                            gains,
+                            &self.noise_row,
+                            &mut frame.data[row],
+                        );
+                    }
+                    self.electrons = cache;
+                    self.refl[0] = refl;
+                    return;
+                }
                 for y in 0..h as usize {
                     let row = y * w..(y + 1) * w;
                     let cs = [
@@ -261,7 +302,7 @@ impl Renderer {
                     self.blur_focus(p, 1);
                 }
                 let chain = Chain::new(&self.sensor, settings);
-                let mut noise = NoiseSource::new(&self.normals, &mut rng);
+                let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
                 let field = match &self.field {
                     Some((_, f)) => f,
                     None => unreachable!("update_field always sets the field"),
@@ -600,6 +641,110 @@ impl Chain {
         self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
     }
 
+    /// Mean electrons `e = max(a b c, 0)`, as [`Chain::dn`] computes them.
+    fn electrons(&self, (a, b, c): (&[f32], &[f32], f32), e: &mut [f32]) {
+        for ((e, &a), &b) in e.iter_mut().zip(a).zip(b) {
+            *e = (a * b * c).max(0.0);
+        }
+    }
+
+    /// [`Chain::row`] from the mean electrons of [`Chain::electrons`]: bit-identical to it.
+    fn row_cached(
+        &self,
+        lut: &GammaLut,
+        e: &[f32],
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { self.row_cached_avx2(lut, e, gains, noise, out) };
+                return;
+            }
+        }
+        self.row_cached_scalar(lut, e, gains, noise, out, 0);
+    }
+
+    fn row_cached_scalar(
+        &self,
+        lut: &GammaLut,
+        e: &[f32],
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+        from: usize,
+    ) {
+        for x in from..out.len() {
+            let well = self.bend(e[x] + (e[x] + self.read2).sqrt() * noise[x]);
+            out[x] = lut.quantise(well * gains[x & 1] + self.brightness);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn row_cached_avx2(
+        &self,
+        lut: &GammaLut,
+        e: &[f32],
+        gains: [f32; 2],
+        noise: &[f32],
+        out: &mut [u8],
+    ) {
+        use std::arch::x86_64::*;
+        let n = out.len().min(e.len()).min(noise.len());
+        let zero = _mm256_setzero_ps();
+        let read2 = _mm256_set1_ps(self.read2);
+        let knee = _mm256_set1_ps(self.knee);
+        let g = _mm256_setr_ps(
+            gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
+        );
+        let bright = _mm256_set1_ps(self.brightness);
+        let (half, top) = (_mm256_set1_ps(0.5), _mm256_set1_ps(255.0));
+        let mut lanes = [0.0f32; 8];
+        let mut x = 0;
+        while x + 8 <= n {
+            let (e8, n8) = (&e[x..x + 8], &noise[x..x + 8]);
+            // SAFETY: each slice is eight floats long.
+            let (ve, vn) = unsafe { (_mm256_loadu_ps(e8.as_ptr()), _mm256_loadu_ps(n8.as_ptr())) };
+            let vs = _mm256_sqrt_ps(_mm256_add_ps(ve, read2));
+            let mut well = _mm256_add_ps(ve, _mm256_mul_ps(vs, vn));
+            if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
+                for v in lanes.iter_mut() {
+                    *v = self.bend(*v);
+                }
+                // SAFETY: as above.
+                well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
+            }
+            let d = _mm256_add_ps(_mm256_mul_ps(well, g), bright);
+            if lut.table.is_empty() {
+                let q = _mm256_min_ps(
+                    _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, zero), top), half),
+                    top,
+                );
+                let i = _mm256_cvttps_epi32(q);
+                let w16 =
+                    _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
+                let w8 = _mm_packus_epi16(w16, w16);
+                let dst = &mut out[x..x + 8];
+                // SAFETY: `dst` is eight bytes long.
+                unsafe { _mm_storel_epi64(dst.as_mut_ptr() as *mut __m128i, w8) };
+            } else {
+                // SAFETY: a local array of the register's size.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
+                for (o, &v) in out[x..x + 8].iter_mut().zip(&lanes) {
+                    *o = lut.quantise(v);
+                }
+            }
+            x += 8;
+        }
+        self.row_cached_scalar(lut, e, gains, noise, out, x);
+    }
+
     /// The per-pixel chain from pixel `from` to the end of the row.
     fn row_scalar(
         &self,
@@ -732,42 +877,159 @@ impl GammaLut {
     }
 }
 
-/// Standard-normal samples from a quantile table, four 16-bit indices per 64-bit random word.
+/// Standard-normal samples from the quantile table, indexed by 16 bits of a counter-based hash:
+/// sample `x` of the `r`-th noise row of a frame is a pure function of (seed, frame index, `r`,
+/// `x`), so a frame is reproducible from the seed alone, and eight hashes (sixteen samples) are
+/// computed at once with AVX2 instead of drawn one after another from a ChaCha8 stream. The
+/// distribution is the one the stream gave: 16 uniform bits through the 65536 normal quantiles,
+/// the top bit as the sign and 15 bits indexing the positive half (the table is symmetric, and
+/// half of it, 128 KiB, stays in the cache better).
+///
+/// Layout within a row: pixels `16 b .. 16 b + 16` take the hashes of pair indices
+/// `8 b .. 8 b + 8`, the low 16 bits for the first eight pixels, the high 16 bits for the next
+/// eight (so one hash vector fills sixteen pixels without shuffles).
 struct NoiseSource<'a> {
     table: &'a [f32],
-    rng: &'a mut ChaCha8Rng,
-    word: u64,
-    left: u32,
+    frame_key: u64,
+    row: u64,
 }
 
+/// 2^64 / golden ratio, odd: multiplying by it is a bijection of the 64-bit integers.
+const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
+
 impl<'a> NoiseSource<'a> {
-    fn new(table: &'a [f32], rng: &'a mut ChaCha8Rng) -> Self {
+    /// The noise of frame `frame` of a renderer seeded with `seed`.
+    fn new(table: &'a [f32], seed: u64, frame: u64) -> Self {
+        assert_eq!(
+            table.len(),
+            1 << 15,
+            "the half quantile table has 15-bit indices"
+        );
         NoiseSource {
             table,
-            rng,
-            word: 0,
-            left: 0,
+            // Bijective in `frame` for a given seed: no two frames share a key.
+            frame_key: mix64(mix64(seed) ^ frame.wrapping_mul(GOLDEN)),
+            row: 0,
         }
     }
 
-    /// The next `out.len()` samples, in order.
+    /// The next row of `out.len()` samples.
     fn fill(&mut self, out: &mut [f32]) {
-        for v in out.iter_mut() {
-            *v = self.next();
+        let k = mix64(self.frame_key.wrapping_add(self.row.wrapping_mul(GOLDEN)));
+        self.row += 1;
+        let key = [k as u32, (k >> 32) as u32];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                unsafe { fill_noise_avx2(self.table, key, out) };
+                return;
+            }
         }
+        fill_noise_scalar(self.table, key, out, 0);
     }
+}
 
-    #[inline]
-    fn next(&mut self) -> f32 {
-        if self.left == 0 {
-            self.word = self.rng.next_u64();
-            self.left = 4;
-        }
-        let idx = (self.word & 0xffff) as usize;
-        self.word >>= 16;
-        self.left -= 1;
-        self.table[idx]
+/// SplitMix64's finaliser: a bijection of the 64-bit integers with full avalanche.
+#[inline]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Chris Wellons' `lowbias32` integer hash: a bijection of the 32-bit integers.
+#[inline]
+fn lowbias32(mut x: u32) -> u32 {
+    x ^= x >> 16;
+    x = x.wrapping_mul(0x7feb_352d);
+    x ^= x >> 15;
+    x = x.wrapping_mul(0x846c_a68b);
+    x ^ (x >> 16)
+}
+
+/// The 32 random bits of pair index `j` in a row keyed `key`: two keyed rounds, so that rows whose
+/// keys share bits do not share noise.
+#[inline]
+fn noise_bits(j: u32, key: [u32; 2]) -> u32 {
+    lowbias32(lowbias32(j ^ key[0]) ^ key[1])
+}
+
+/// The reference definition of a noise row, from pixel `from` to the end.
+fn fill_noise_scalar(table: &[f32], key: [u32; 2], out: &mut [f32], from: usize) {
+    for (x, v) in out.iter_mut().enumerate().skip(from) {
+        let (b, l) = (x / 16, x % 16);
+        let u = noise_bits((8 * b + (l & 7)) as u32, key);
+        let idx = if l < 8 { u & 0xffff } else { u >> 16 };
+        *v = signed_quantile(table, idx);
     }
+}
+
+/// [`fill_noise_scalar`] sixteen samples at a time: bit-identical (integer hashing, table reads).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fill_noise_avx2(table: &[f32], key: [u32; 2], out: &mut [f32]) {
+    use std::arch::x86_64::*;
+    let k0 = _mm256_set1_epi32(key[0] as i32);
+    let k1 = _mm256_set1_epi32(key[1] as i32);
+    let m1 = _mm256_set1_epi32(0x7feb_352d);
+    let m2 = _mm256_set1_epi32(0x846c_a68bu32 as i32);
+    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // As an array of 2^16 entries, every 16-bit index is in bounds without a check.
+    let Ok(table15) = <&[f32; 1 << 15]>::try_from(table) else {
+        return fill_noise_scalar(table, key, out, 0);
+    };
+    let n = out.len();
+    let mut x = 0;
+    while x + 16 <= n {
+        let j = _mm256_add_epi32(_mm256_set1_epi32((x / 2) as i32), lanes);
+        let h = lowbias32_avx2(_mm256_xor_si256(j, k0), m1, m2);
+        let u = lowbias32_avx2(_mm256_xor_si256(h, k1), m1, m2);
+        let mut bits = [0u32; 8];
+        // SAFETY: `bits` is eight u32 long.
+        unsafe { _mm256_storeu_si256(bits.as_mut_ptr() as *mut __m256i, u) };
+        // Table reads one by one: on this machine's CPU (AMD EPYC) two `vgatherdps` per sixteen
+        // samples cost more than the hashing and the sensor chain together.
+        let dst = &mut out[x..x + 16];
+        for (l, &u) in bits.iter().enumerate() {
+            dst[l] =
+                f32::from_bits(table15[(u & 0x7fff) as usize].to_bits() | ((u & 0x8000) << 16));
+            dst[l + 8] = f32::from_bits(
+                table15[((u >> 16) & 0x7fff) as usize].to_bits() | (u & 0x8000_0000),
+            );
+        }
+        x += 16;
+    }
+    fill_noise_scalar(table, key, out, x);
+}
+
+/// [`lowbias32`] on eight lanes (`m1`, `m2`: its two multipliers, broadcast).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lowbias32_avx2(
+    mut x: std::arch::x86_64::__m256i,
+    m1: std::arch::x86_64::__m256i,
+    m2: std::arch::x86_64::__m256i,
+) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    x = _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x));
+    x = _mm256_mullo_epi32(x, m1);
+    x = _mm256_xor_si256(x, _mm256_srli_epi32::<15>(x));
+    x = _mm256_mullo_epi32(x, m2);
+    _mm256_xor_si256(x, _mm256_srli_epi32::<16>(x))
+}
+
+/// The quantile of 16-bit index `idx` from the half table: bit 15 the sign, bits 0..15 the
+/// magnitude's index.
+#[inline]
+fn signed_quantile(half: &[f32], idx: u32) -> f32 {
+    f32::from_bits(half[(idx & 0x7fff) as usize].to_bits() | ((idx & 0x8000) << 16))
+}
+
+/// The positive half of [`normal_table`]: quantiles at (32768 + k + 0.5) / 65536.
+fn half_normal_table() -> Vec<f32> {
+    normal_table().split_off(1 << 15)
 }
 
 fn normal_table() -> Vec<f32> {
@@ -843,7 +1105,8 @@ mod tests {
 
     use crate::imaging::BayerPattern;
     use crate::sim::surface::reference_sample;
-    use rand::Rng;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
 
     /// Full-range random texels at `scale` camera pixels per texel.
     fn random_surface(w: u32, h: u32, scale: f64, seed: u64) -> Arc<Surface> {
@@ -905,6 +1168,25 @@ mod tests {
                 assert_ne!(&got, p, "frame {i} repeats the one before");
             }
             previous = Some(got);
+        }
+        // Still at rest, a new shutter time or light level shows at once: the electrons kept
+        // for the resting scanner follow them.
+        let longer = SensorSettings {
+            exposure_s: 0.002,
+            ..settings
+        };
+        let brighter = LightLevels::square(0.7);
+        for (i, (s, l)) in [(longer, lights), (longer, brighter), (settings, lights)]
+            .iter()
+            .enumerate()
+        {
+            let index = kept.frame_index();
+            let got = kept.render(moved, Some(moved), s, l).data;
+            let mut r = Renderer::new(surface.clone(), cam.clone(), SensorModel::default(), 5);
+            r.set_frame_index(index);
+            r.set_focus_field(blurred);
+            let want = r.render(moved, Some(moved), s, l).data;
+            assert_eq!(got, want, "change {i}");
         }
     }
 
@@ -1086,6 +1368,15 @@ mod tests {
                 0,
             );
             assert_eq!(scalar, want);
+            // The resting scanner's path: electrons once, then the rest of the chain.
+            let mut e = vec![0.0; n];
+            chain.electrons((&a, &b, chain.exposure), &mut e);
+            let mut cached = vec![0u8; n];
+            chain.row_cached(&lut, &e, gains, &noise, &mut cached);
+            assert_eq!(cached, want, "cached electrons");
+            let mut cached_scalar = vec![0u8; n];
+            chain.row_cached_scalar(&lut, &e, gains, &noise, &mut cached_scalar, 0);
+            assert_eq!(cached_scalar, want);
             seen_dark |= want.contains(&0);
             seen_saturated |= want.contains(&255);
             seen_knee |= (0..n).any(|x| {
@@ -1095,6 +1386,112 @@ mod tests {
         }
         // The cases cover dark clipping, the knee and saturation.
         assert!(seen_dark && seen_knee && seen_saturated);
+    }
+
+    /// The AVX2 noise rows are the scalar definition's bits, tails (widths not a multiple of 16)
+    /// included.
+    #[test]
+    fn noise_rows_are_bit_identical_to_the_scalar_definition() {
+        let table = half_normal_table();
+        let mut rng = ChaCha8Rng::seed_from_u64(24);
+        for n in [0usize, 1, 15, 16, 17, 101, 1024] {
+            for _ in 0..8 {
+                let key = [rng.gen::<u32>(), rng.gen::<u32>()];
+                let mut want = vec![f32::NAN; n];
+                fill_noise_scalar(&table, key, &mut want, 0);
+                let mut got = vec![f32::NAN; n];
+                #[cfg(target_arch = "x86_64")]
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2.
+                    unsafe { fill_noise_avx2(&table, key, &mut got) };
+                } else {
+                    fill_noise_scalar(&table, key, &mut got, 0);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                fill_noise_scalar(&table, key, &mut got, 0);
+                assert_eq!(
+                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "width {n}"
+                );
+            }
+        }
+    }
+
+    /// The hashed noise is what the ChaCha8 stream was statistically: standard normal, no
+    /// correlation between neighbours (the two halves of one hash included), rows or frames, and
+    /// the same numbers again from the same seed.
+    #[test]
+    fn noise_is_standard_normal_uncorrelated_and_reproducible() {
+        let half = half_normal_table();
+        let table = normal_table();
+        // The half table and its signs are the full table's values (bit 15 set: negative).
+        for k in [0usize, 1, 100, 20000, 32767] {
+            assert_eq!(signed_quantile(&half, k as u32), table[32768 + k]);
+            let mirrored = signed_quantile(&half, (32768 + k) as u32);
+            assert!(
+                (mirrored - table[32767 - k]).abs() <= 1e-6,
+                "{k}: {mirrored}"
+            );
+        }
+        let (w, rows) = (1024usize, 96usize);
+        let frame = |seed: u64, index: u64| {
+            let mut noise = NoiseSource::new(&half, seed, index);
+            let mut out = vec![0.0f32; w * rows];
+            for row in out.chunks_exact_mut(w) {
+                noise.fill(row);
+            }
+            out
+        };
+        let a = frame(7, 0);
+        let n = a.len() as f64;
+        let mean = a.iter().map(|&v| v as f64).sum::<f64>() / n;
+        let var = a.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+        // 98304 samples: the mean's standard error is 0.0032, the variance's 0.0045; measured
+        // mean -0.0030, variance 1.0049.
+        assert!(mean.abs() < 0.015, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.02, "variance {var}");
+        let corr = |x: &[f32], y: &[f32]| {
+            let m = x.len() as f64;
+            x.iter()
+                .zip(y)
+                .map(|(&p, &q)| p as f64 * q as f64)
+                .sum::<f64>()
+                / m
+        };
+        // Neighbours, the two halves of one hash (x and x + 8), the next row, the next frame:
+        // standard error 0.0032 each; measured 0.0007, -0.0026, 0.0023 and 0.0072.
+        let b = frame(7, 1);
+        let pairs: [(&str, f64); 4] = [
+            ("neighbour", corr(&a[..a.len() - 1], &a[1..])),
+            ("hash halves", corr(&a[..a.len() - 8], &a[8..])),
+            ("next row", corr(&a[..a.len() - w], &a[w..])),
+            ("next frame", corr(&a, &b)),
+        ];
+        for (what, r) in pairs {
+            eprintln!("noise correlation, {what}: {r:.4}");
+            assert!(r.abs() < 0.015, "{what}: correlation {r}");
+        }
+        // The 16-bit indices are uniform: each sixteenth of the table is hit equally often.
+        let mut hist = [0u32; 16];
+        for &v in &a {
+            let i = table.partition_point(|&t| t < v);
+            hist[i * 16 / table.len()] += 1;
+        }
+        let expect = n / 16.0;
+        let chi2: f64 = hist
+            .iter()
+            .map(|&h| (h as f64 - expect).powi(2) / expect)
+            .sum();
+        // 15 degrees of freedom: the 99.9 % point is 37.7; measured 14.4.
+        eprintln!("noise mean {mean:.4}, variance {var:.4}, chi2 {chi2:.1}");
+        assert!(chi2 < 37.7, "chi2 {chi2}: {hist:?}");
+        assert_eq!(
+            frame(7, 0),
+            a,
+            "the same seed and frame give the same noise"
+        );
+        assert_ne!(frame(8, 0), a, "another seed gives other noise");
     }
 
     #[test]
