@@ -165,6 +165,31 @@ fn relief_sets_at_each_rest_are_lit_in_step_saved_and_shown() {
             "{light}: {w}x{h}"
         );
     }
+    // And the albedo mosaic over that canvas: it reads as the first frame's window does (the
+    // same paper: the medians agree; 0 only where no frame reached).
+    let median_of = |file: &str| -> (f64, f64, (u32, u32)) {
+        let img = image::open(third.join(file)).unwrap().into_luma16();
+        let dims = img.dimensions();
+        let mut v: Vec<f64> = img
+            .pixels()
+            .map(|p| p.0[0] as f64 / 65535.0)
+            .filter(|&a| a > 0.0)
+            .collect();
+        let share = v.len() as f64 / (dims.0 * dims.1) as f64;
+        v.sort_by(|a, b| a.total_cmp(b));
+        (v[v.len() / 2], share, dims)
+    };
+    let (canvas, share, (w, h)) = median_of("mosaic-albedo.png");
+    let (window, _, _) = median_of("albedo.png");
+    println!(
+        "console relief: albedo mosaic {w}x{h}, median {canvas:.3} (window {window:.3}), {share:.3} covered"
+    );
+    assert!(w > 1024 + 30, "{w}x{h}");
+    assert!(
+        (canvas - window).abs() < 0.01,
+        "albedo mosaic {canvas}, window {window}"
+    );
+    assert!(share > 0.95, "albedo mosaic covered {share}");
     println!("console relief: strobed set normals mean error {err3:.2} deg");
     // Measured: 1.44 deg over 24 frames gliding 48 px, each frame evened by its light's field
     // before pasting and each light where the head was on average (3.04 deg with the first

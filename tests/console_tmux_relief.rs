@@ -90,6 +90,9 @@ fn relief_capture_in_tmux_takes_white_target_then_a_set_per_rest() {
     for l in ["all-on", "east", "north", "south", "west"] {
         strobed.push(format!("mosaic-{l}.png"));
     }
+    for m in want {
+        strobed.push(format!("mosaic-{m}"));
+    }
     strobed.sort();
     assert_eq!(maps_in(&sessions.join("relief-3")), strobed);
     keys(&name, "Escape");
