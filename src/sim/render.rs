@@ -577,6 +577,38 @@ impl Renderer {
     }
 }
 
+/// The chain's constants in AVX2 lanes, for [`Chain::finish8`].
+#[cfg(target_arch = "x86_64")]
+struct Lanes {
+    zero: std::arch::x86_64::__m256,
+    read2: std::arch::x86_64::__m256,
+    knee: std::arch::x86_64::__m256,
+    /// The two gains of a Bayer row, alternating.
+    gain: std::arch::x86_64::__m256,
+    bright: std::arch::x86_64::__m256,
+    half: std::arch::x86_64::__m256,
+    top: std::arch::x86_64::__m256,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Lanes {
+    #[target_feature(enable = "avx2")]
+    fn new(chain: &Chain, gains: [f32; 2]) -> Lanes {
+        use std::arch::x86_64::*;
+        Lanes {
+            zero: _mm256_setzero_ps(),
+            read2: _mm256_set1_ps(chain.read2),
+            knee: _mm256_set1_ps(chain.knee),
+            gain: _mm256_setr_ps(
+                gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
+            ),
+            bright: _mm256_set1_ps(chain.brightness),
+            half: _mm256_set1_ps(0.5),
+            top: _mm256_set1_ps(255.0),
+        }
+    }
+}
+
 /// The per-frame constants of the sensor chain.
 struct Chain {
     exposure: f32,
@@ -695,54 +727,68 @@ impl Chain {
     ) {
         use std::arch::x86_64::*;
         let n = out.len().min(e.len()).min(noise.len());
-        let zero = _mm256_setzero_ps();
-        let read2 = _mm256_set1_ps(self.read2);
-        let knee = _mm256_set1_ps(self.knee);
-        let g = _mm256_setr_ps(
-            gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
-        );
-        let bright = _mm256_set1_ps(self.brightness);
-        let (half, top) = (_mm256_set1_ps(0.5), _mm256_set1_ps(255.0));
-        let mut lanes = [0.0f32; 8];
+        let k = Lanes::new(self, gains);
         let mut x = 0;
         while x + 8 <= n {
             let (e8, n8) = (&e[x..x + 8], &noise[x..x + 8]);
             // SAFETY: each slice is eight floats long.
             let (ve, vn) = unsafe { (_mm256_loadu_ps(e8.as_ptr()), _mm256_loadu_ps(n8.as_ptr())) };
-            let vs = _mm256_sqrt_ps(_mm256_add_ps(ve, read2));
-            let mut well = _mm256_add_ps(ve, _mm256_mul_ps(vs, vn));
-            if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
-                // SAFETY: a local array of the register's size.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
-                for v in lanes.iter_mut() {
-                    *v = self.bend(*v);
-                }
-                // SAFETY: as above.
-                well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
-            }
-            let d = _mm256_add_ps(_mm256_mul_ps(well, g), bright);
-            if lut.table.is_empty() {
-                let q = _mm256_min_ps(
-                    _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, zero), top), half),
-                    top,
-                );
-                let i = _mm256_cvttps_epi32(q);
-                let w16 =
-                    _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
-                let w8 = _mm_packus_epi16(w16, w16);
-                let dst = &mut out[x..x + 8];
-                // SAFETY: `dst` is eight bytes long.
-                unsafe { _mm_storel_epi64(dst.as_mut_ptr() as *mut __m128i, w8) };
-            } else {
-                // SAFETY: a local array of the register's size.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
-                for (o, &v) in out[x..x + 8].iter_mut().zip(&lanes) {
-                    *o = lut.quantise(v);
-                }
-            }
+            self.finish8(lut, &k, ve, vn, &mut out[x..x + 8]);
             x += 8;
         }
         self.row_cached_scalar(lut, e, gains, noise, out, x);
+    }
+
+    /// The end of the chain for eight pixels of mean electrons `ve` and unit deviates `vn`: shot
+    /// and read noise, the knee's exact curve lane by lane where any lane is over it (rare in
+    /// normal exposures), gain and brightness, quantised into `out` (eight bytes); the same
+    /// arithmetic in the same order as the scalar rows. One body for the cached and the plain row.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn finish8(
+        &self,
+        lut: &GammaLut,
+        k: &Lanes,
+        ve: std::arch::x86_64::__m256,
+        vn: std::arch::x86_64::__m256,
+        out: &mut [u8],
+    ) {
+        use std::arch::x86_64::*;
+        let mut lanes = [0.0f32; 8];
+        let mut well = _mm256_add_ps(
+            ve,
+            _mm256_mul_ps(_mm256_sqrt_ps(_mm256_add_ps(ve, k.read2)), vn),
+        );
+        if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, k.knee)) != 0 {
+            // SAFETY: a local array of the register's size.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
+            for v in lanes.iter_mut() {
+                *v = self.bend(*v);
+            }
+            // SAFETY: as above.
+            well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
+        }
+        let d = _mm256_add_ps(_mm256_mul_ps(well, k.gain), k.bright);
+        if lut.table.is_empty() {
+            // quantise(): clamp to 0..=255, + 0.5, min 255, truncate.
+            let q = _mm256_min_ps(
+                _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, k.zero), k.top), k.half),
+                k.top,
+            );
+            let i = _mm256_cvttps_epi32(q);
+            let w16 = _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
+            let w8 = _mm_packus_epi16(w16, w16);
+            assert!(out.len() >= 8);
+            // SAFETY: `out` is eight bytes long at least (checked).
+            unsafe { _mm_storel_epi64(out.as_mut_ptr() as *mut __m128i, w8) };
+        } else {
+            // SAFETY: a local array of the register's size.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
+            for (o, &v) in out.iter_mut().zip(&lanes) {
+                *o = lut.quantise(v);
+            }
+        }
     }
 
     /// The per-pixel chain from pixel `from` to the end of the row.
@@ -774,15 +820,7 @@ impl Chain {
         use std::arch::x86_64::*;
         let n = out.len().min(a.len()).min(b.len()).min(noise.len());
         let vc = _mm256_set1_ps(c);
-        let zero = _mm256_setzero_ps();
-        let read2 = _mm256_set1_ps(self.read2);
-        let knee = _mm256_set1_ps(self.knee);
-        let g = _mm256_setr_ps(
-            gains[0], gains[1], gains[0], gains[1], gains[0], gains[1], gains[0], gains[1],
-        );
-        let bright = _mm256_set1_ps(self.brightness);
-        let (half, top) = (_mm256_set1_ps(0.5), _mm256_set1_ps(255.0));
-        let mut lanes = [0.0f32; 8];
+        let k = Lanes::new(self, gains);
         let mut x = 0;
         while x + 8 <= n {
             let (a8, b8, n8) = (&a[x..x + 8], &b[x..x + 8], &noise[x..x + 8]);
@@ -795,42 +833,8 @@ impl Chain {
                 )
             };
             // `f32::max(e, 0)` and `maxps(e, 0)` agree, NaN included (both give 0).
-            let e = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(va, vb), vc), zero);
-            let mut well = _mm256_add_ps(
-                e,
-                _mm256_mul_ps(_mm256_sqrt_ps(_mm256_add_ps(e, read2)), vn),
-            );
-            if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, knee)) != 0 {
-                // Above the knee (rare in normal exposures): the exact curve, lane by lane.
-                // SAFETY: a local array of the register's size.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
-                for v in lanes.iter_mut() {
-                    *v = self.bend(*v);
-                }
-                // SAFETY: as above.
-                well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
-            }
-            let d = _mm256_add_ps(_mm256_mul_ps(well, g), bright);
-            if lut.table.is_empty() {
-                // quantise(): clamp to 0..=255, + 0.5, min 255, truncate.
-                let q = _mm256_min_ps(
-                    _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, zero), top), half),
-                    top,
-                );
-                let i = _mm256_cvttps_epi32(q);
-                let w16 =
-                    _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
-                let w8 = _mm_packus_epi16(w16, w16);
-                let dst = &mut out[x..x + 8];
-                // SAFETY: `dst` is eight bytes long.
-                unsafe { _mm_storel_epi64(dst.as_mut_ptr() as *mut __m128i, w8) };
-            } else {
-                // SAFETY: a local array of the register's size.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
-                for (o, &v) in out[x..x + 8].iter_mut().zip(&lanes) {
-                    *o = lut.quantise(v);
-                }
-            }
+            let e = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(va, vb), vc), k.zero);
+            self.finish8(lut, &k, e, vn, &mut out[x..x + 8]);
             x += 8;
         }
         self.row_scalar(lut, (a, b, c), gains, noise, out, x);
