@@ -44,13 +44,7 @@ pub struct ReliefArgs {
 }
 
 /// What `export_maps` writes into the output folder.
-const MAPS: [&str; 5] = [
-    "albedo.png",
-    "height.png",
-    "normals.png",
-    "shaded.png",
-    "relief.toml",
-];
+const MAPS: [&str; 5] = brushcam::scanner::relief::MAP_FILES;
 
 pub fn run(args: ReliefArgs) -> anyhow::Result<ExitCode> {
     if !args.mock {

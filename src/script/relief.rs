@@ -90,13 +90,7 @@ const FIELD_FEATURES: [Feature; 6] = [
 ];
 
 /// What `export_maps` writes into the output folder.
-pub(crate) const MAPS: [&str; 5] = [
-    "albedo.png",
-    "height.png",
-    "normals.png",
-    "shaded.png",
-    "relief.toml",
-];
+pub(crate) const MAPS: [&str; 5] = crate::scanner::relief::MAP_FILES;
 
 /// A folder under `work_dir/relief/` that does not exist yet, named after the script.
 pub(crate) fn default_output(work_dir: &Path, script: &str) -> PathBuf {

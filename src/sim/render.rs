@@ -250,11 +250,7 @@ impl Renderer {
                     });
                     for y in 0..h as usize {
                         let row = y * w..(y + 1) * w;
-                        let cs = [
-                            channel_index(pattern.channel_at(0, y as u32)),
-                            channel_index(pattern.channel_at(1, y as u32)),
-                        ];
-                        let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
+                        let gains = chain.row_gains(pattern, y);
                         noise.fill(&mut self.noise_row);
                         chain.row_cached(
                             &self.gamma_lut,
@@ -270,11 +266,7 @@ impl Renderer {
                 }
                 for y in 0..h as usize {
                     let row = y * w..(y + 1) * w;
-                    let cs = [
-                        channel_index(pattern.channel_at(0, y as u32)),
-                        channel_index(pattern.channel_at(1, y as u32)),
-                    ];
-                    let gains = [chain.dn_gain[cs[0]], chain.dn_gain[cs[1]]];
+                    let gains = chain.row_gains(pattern, y);
                     noise.fill(&mut self.noise_row);
                     chain.row(
                         &self.gamma_lut,
@@ -671,6 +663,14 @@ impl Chain {
             }
         }
         self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
+    }
+
+    /// The DN gains of row `y`'s even and odd pixels (their Bayer channels').
+    fn row_gains(&self, pattern: crate::imaging::BayerPattern, y: usize) -> [f32; 2] {
+        [
+            self.dn_gain[channel_index(pattern.channel_at(0, y as u32))],
+            self.dn_gain[channel_index(pattern.channel_at(1, y as u32))],
+        ]
     }
 
     /// Mean electrons `e = max(a b c, 0)`, as [`Chain::dn`] computes them.

@@ -296,6 +296,15 @@ pub fn export_maps(
     export_maps_as(maps, dir, px_per_mm, "")
 }
 
+/// The files [`export_maps`] writes, in its order (a prefix before each with [`export_maps_as`]).
+pub const MAP_FILES: [&str; 5] = [
+    "albedo.png",
+    "height.png",
+    "normals.png",
+    "shaded.png",
+    "relief.toml",
+];
+
 /// [`export_maps`] with every file name prefixed (`mosaic-`: a strobed run's maps over its canvas).
 pub fn export_maps_as(
     maps: &ReliefMaps,
@@ -634,13 +643,7 @@ pub fn strobed_files() -> Vec<String> {
         .chain([SetLight::AllOn])
         .map(mosaic_file)
         .collect();
-    for f in [
-        "albedo.png",
-        "height.png",
-        "normals.png",
-        "shaded.png",
-        "relief.toml",
-    ] {
+    for f in MAP_FILES {
         v.push(format!("mosaic-{f}"));
     }
     v
