@@ -251,12 +251,12 @@ impl Renderer {
                     for y in 0..h as usize {
                         let row = y * w..(y + 1) * w;
                         let gains = chain.row_gains(pattern, y);
-                        noise.fill(&mut self.noise_row);
-                        chain.row_cached(
+                        chain.row(
                             &self.gamma_lut,
-                            &c.e[row.clone()],
+                            noise.next_row(),
+                            Electrons::Cached(&c.e[row.clone()]),
                             gains,
-                            &self.noise_row,
+                            &mut self.noise_row,
                             &mut frame.data[row],
                         );
                     }
@@ -267,16 +267,16 @@ impl Renderer {
                 for y in 0..h as usize {
                     let row = y * w..(y + 1) * w;
                     let gains = chain.row_gains(pattern, y);
-                    noise.fill(&mut self.noise_row);
                     chain.row(
                         &self.gamma_lut,
-                        (
+                        noise.next_row(),
+                        Electrons::Sampled(
                             &refl[row.clone()],
                             &self.site_rate[row.clone()],
                             chain.exposure,
                         ),
                         gains,
-                        &self.noise_row,
+                        &mut self.noise_row,
                         &mut frame.data[row],
                     );
                 }
@@ -312,12 +312,12 @@ impl Renderer {
                         .chunks_exact_mut(wu)
                         .zip(field.planes[c].chunks_exact(wu))
                     {
-                        noise.fill(&mut self.noise_row);
                         chain.row(
                             &self.gamma_lut,
-                            (r, f, rate),
+                            noise.next_row(),
+                            Electrons::Sampled(r, f, rate),
                             [gain, gain],
-                            &self.noise_row,
+                            &mut self.noise_row,
                             &mut self.row8,
                         );
                         for (v, &q) in r.iter_mut().zip(&self.row8) {
@@ -643,26 +643,29 @@ impl Chain {
         }
     }
 
-    /// One row of sensor output: `out[x] = quantise(dn(a[x] b[x] c, gains[x % 2], noise[x]))`,
-    /// with `a` the reflectance, `b c` the electron rate. Bit-identical to that per-pixel
-    /// expression (same operations in the same order), eight pixels at a time with AVX2.
+    /// One row of sensor output, its noise drawn as it is used: `out[x] = quantise(dn(e[x],
+    /// gains[x % 2], z[x]))` with `e` the row's mean electrons ([`Electrons`]) and `z` sample `x`
+    /// of the noise row `noise` ([`NoiseSource::next_row`]; [`fill_noise_scalar`] defines it). Bit-identical to that per-pixel expression (the same operations in the same order);
+    /// with AVX2 sixteen pixels a step, hashing, table reads and the chain in one pass, so the
+    /// noise never goes through memory. `scratch` (a row long) holds the noise of a tail.
     fn row(
         &self,
         lut: &GammaLut,
-        (a, b, c): (&[f32], &[f32], f32),
+        noise: NoiseRow<'_>,
+        src: Electrons<'_>,
         gains: [f32; 2],
-        noise: &[f32],
+        scratch: &mut [f32],
         out: &mut [u8],
     ) {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { self.row_avx2(lut, (a, b, c), gains, noise, out) };
+                unsafe { self.row_avx2(lut, noise, src, gains, scratch, out) };
                 return;
             }
         }
-        self.row_scalar(lut, (a, b, c), gains, noise, out, 0);
+        self.row_scalar(lut, noise, src, gains, scratch, out, 0);
     }
 
     /// The DN gains of row `y`'s even and odd pixels (their Bayer channels').
@@ -680,130 +683,27 @@ impl Chain {
         }
     }
 
-    /// [`Chain::row`] from the mean electrons of [`Chain::electrons`]: bit-identical to it.
-    fn row_cached(
-        &self,
-        lut: &GammaLut,
-        e: &[f32],
-        gains: [f32; 2],
-        noise: &[f32],
-        out: &mut [u8],
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { self.row_cached_avx2(lut, e, gains, noise, out) };
-                return;
-            }
-        }
-        self.row_cached_scalar(lut, e, gains, noise, out, 0);
-    }
-
-    fn row_cached_scalar(
-        &self,
-        lut: &GammaLut,
-        e: &[f32],
-        gains: [f32; 2],
-        noise: &[f32],
-        out: &mut [u8],
-        from: usize,
-    ) {
-        for x in from..out.len() {
-            let well = self.bend(e[x] + (e[x] + self.read2).sqrt() * noise[x]);
-            out[x] = lut.quantise(well * gains[x & 1] + self.brightness);
-        }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn row_cached_avx2(
-        &self,
-        lut: &GammaLut,
-        e: &[f32],
-        gains: [f32; 2],
-        noise: &[f32],
-        out: &mut [u8],
-    ) {
-        use std::arch::x86_64::*;
-        let n = out.len().min(e.len()).min(noise.len());
-        let k = Lanes::new(self, gains);
-        let mut x = 0;
-        while x + 8 <= n {
-            let (e8, n8) = (&e[x..x + 8], &noise[x..x + 8]);
-            // SAFETY: each slice is eight floats long.
-            let (ve, vn) = unsafe { (_mm256_loadu_ps(e8.as_ptr()), _mm256_loadu_ps(n8.as_ptr())) };
-            self.finish8(lut, &k, ve, vn, &mut out[x..x + 8]);
-            x += 8;
-        }
-        self.row_cached_scalar(lut, e, gains, noise, out, x);
-    }
-
-    /// The end of the chain for eight pixels of mean electrons `ve` and unit deviates `vn`: shot
-    /// and read noise, the knee's exact curve lane by lane where any lane is over it (rare in
-    /// normal exposures), gain and brightness, quantised into `out` (eight bytes); the same
-    /// arithmetic in the same order as the scalar rows. One body for the cached and the plain row.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    fn finish8(
-        &self,
-        lut: &GammaLut,
-        k: &Lanes,
-        ve: std::arch::x86_64::__m256,
-        vn: std::arch::x86_64::__m256,
-        out: &mut [u8],
-    ) {
-        use std::arch::x86_64::*;
-        let mut lanes = [0.0f32; 8];
-        let mut well = _mm256_add_ps(
-            ve,
-            _mm256_mul_ps(_mm256_sqrt_ps(_mm256_add_ps(ve, k.read2)), vn),
-        );
-        if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, k.knee)) != 0 {
-            // SAFETY: a local array of the register's size.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), well) };
-            for v in lanes.iter_mut() {
-                *v = self.bend(*v);
-            }
-            // SAFETY: as above.
-            well = unsafe { _mm256_loadu_ps(lanes.as_ptr()) };
-        }
-        let d = _mm256_add_ps(_mm256_mul_ps(well, k.gain), k.bright);
-        if lut.table.is_empty() {
-            // quantise(): clamp to 0..=255, + 0.5, min 255, truncate.
-            let q = _mm256_min_ps(
-                _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, k.zero), k.top), k.half),
-                k.top,
-            );
-            let i = _mm256_cvttps_epi32(q);
-            let w16 = _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i));
-            let w8 = _mm_packus_epi16(w16, w16);
-            assert!(out.len() >= 8);
-            // SAFETY: `out` is eight bytes long at least (checked).
-            unsafe { _mm_storel_epi64(out.as_mut_ptr() as *mut __m128i, w8) };
-        } else {
-            // SAFETY: a local array of the register's size.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), d) };
-            for (o, &v) in out.iter_mut().zip(&lanes) {
-                *o = lut.quantise(v);
-            }
-        }
-    }
-
-    /// The per-pixel chain from pixel `from` to the end of the row.
+    /// The reference definition of [`Chain::row`], from pixel `from` to the end of the row.
+    #[allow(clippy::too_many_arguments)]
     fn row_scalar(
         &self,
         lut: &GammaLut,
-        (a, b, c): (&[f32], &[f32], f32),
+        noise: NoiseRow<'_>,
+        src: Electrons<'_>,
         gains: [f32; 2],
-        noise: &[f32],
+        scratch: &mut [f32],
         out: &mut [u8],
         from: usize,
     ) {
-        for x in from..out.len() {
-            let d = self.dn(a[x] * b[x] * c, gains[x & 1], noise[x]);
-            out[x] = lut.quantise(d);
+        let n = out.len().min(scratch.len());
+        fill_noise_scalar(noise.table, noise.key, &mut scratch[..n], from);
+        for x in from..n {
+            // `Chain::dn` clamps at 0 again: a no-op on cached electrons (already clamped).
+            let e = match src {
+                Electrons::Cached(e) => e[x],
+                Electrons::Sampled(a, b, c) => a[x] * b[x] * c,
+            };
+            out[x] = lut.quantise(self.dn(e, gains[x & 1], scratch[x]));
         }
     }
 
@@ -812,32 +712,227 @@ impl Chain {
     fn row_avx2(
         &self,
         lut: &GammaLut,
-        (a, b, c): (&[f32], &[f32], f32),
+        noise: NoiseRow<'_>,
+        src: Electrons<'_>,
         gains: [f32; 2],
-        noise: &[f32],
+        scratch: &mut [f32],
         out: &mut [u8],
     ) {
         use std::arch::x86_64::*;
-        let n = out.len().min(a.len()).min(b.len()).min(noise.len());
-        let vc = _mm256_set1_ps(c);
+        // As an array of 2^15 entries, every 15-bit index is in bounds without a check.
+        let Ok(table15) = <&[f32; 1 << 15]>::try_from(noise.table) else {
+            return self.row_scalar(lut, noise, src, gains, scratch, out, 0);
+        };
         let k = Lanes::new(self, gains);
+        let hash = NoiseLanes::new(noise.key);
+        // One loop per source, over whole blocks of sixteen (no bounds checks inside).
         let mut x = 0;
-        while x + 8 <= n {
-            let (a8, b8, n8) = (&a[x..x + 8], &b[x..x + 8], &noise[x..x + 8]);
-            // SAFETY: each slice is eight floats long.
-            let (va, vb, vn) = unsafe {
-                (
-                    _mm256_loadu_ps(a8.as_ptr()),
-                    _mm256_loadu_ps(b8.as_ptr()),
-                    _mm256_loadu_ps(n8.as_ptr()),
-                )
-            };
-            // `f32::max(e, 0)` and `maxps(e, 0)` agree, NaN included (both give 0).
-            let e = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(va, vb), vc), k.zero);
-            self.finish8(lut, &k, e, vn, &mut out[x..x + 8]);
-            x += 8;
+        match src {
+            Electrons::Cached(e) => {
+                for (o16, e16) in out.chunks_exact_mut(16).zip(e.chunks_exact(16)) {
+                    // SAFETY: the CPU has AVX2 (this function's feature).
+                    let (z_lo, z_hi) = unsafe { hash.normals16(table15, x) };
+                    // SAFETY: sixteen floats.
+                    let (e_lo, e_hi) = unsafe {
+                        (
+                            _mm256_loadu_ps(e16.as_ptr()),
+                            _mm256_loadu_ps(e16.as_ptr().add(8)),
+                        )
+                    };
+                    // SAFETY: as above.
+                    unsafe { self.finish16(lut, &k, (e_lo, e_hi), (z_lo, z_hi), o16) };
+                    x += 16;
+                }
+            }
+            Electrons::Sampled(a, b, c) => {
+                let vc = _mm256_set1_ps(c);
+                let blocks = a.chunks_exact(16).zip(b.chunks_exact(16));
+                for (o16, (a16, b16)) in out.chunks_exact_mut(16).zip(blocks) {
+                    // SAFETY: the CPU has AVX2 (this function's feature).
+                    let (z_lo, z_hi) = unsafe { hash.normals16(table15, x) };
+                    // SAFETY: sixteen floats each.
+                    let (a0, a1, b0, b1) = unsafe {
+                        (
+                            _mm256_loadu_ps(a16.as_ptr()),
+                            _mm256_loadu_ps(a16.as_ptr().add(8)),
+                            _mm256_loadu_ps(b16.as_ptr()),
+                            _mm256_loadu_ps(b16.as_ptr().add(8)),
+                        )
+                    };
+                    // `f32::max(e, 0)` and `maxps(e, 0)` agree, NaN included (both give 0).
+                    let e_lo = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(a0, b0), vc), k.zero);
+                    let e_hi = _mm256_max_ps(_mm256_mul_ps(_mm256_mul_ps(a1, b1), vc), k.zero);
+                    // SAFETY: as above.
+                    unsafe { self.finish16(lut, &k, (e_lo, e_hi), (z_lo, z_hi), o16) };
+                    x += 16;
+                }
+            }
         }
-        self.row_scalar(lut, (a, b, c), gains, noise, out, x);
+        self.row_scalar(lut, noise, src, gains, scratch, out, x);
+    }
+
+    /// The end of the chain for eight pixels of mean electrons `ve` and unit deviates `vn`: shot
+    /// and read noise, the knee's exact curve lane by lane where any lane is over it (rare in
+    /// normal exposures), gain and brightness, quantised; the eight output bytes as 16-bit lanes.
+    /// The same arithmetic in the same order as [`Chain::row_scalar`]. The rare paths (knee, a
+    /// gamma table) are out of line.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2. Not a `target_feature` function because those cannot be
+    /// `inline(always)`, and the compiler left this one out of line (1.86 against 1.63 ms a
+    /// frame at rest): inlined into the AVX2 row, its intrinsics are compiled for AVX2 there.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn finish8(
+        &self,
+        lut: &GammaLut,
+        k: &Lanes,
+        ve: std::arch::x86_64::__m256,
+        vn: std::arch::x86_64::__m256,
+    ) -> std::arch::x86_64::__m128i {
+        use std::arch::x86_64::*;
+        let mut well = _mm256_add_ps(
+            ve,
+            _mm256_mul_ps(_mm256_sqrt_ps(_mm256_add_ps(ve, k.read2)), vn),
+        );
+        if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(well, k.knee)) != 0 {
+            well = self.bend8(well);
+        }
+        let d = _mm256_add_ps(_mm256_mul_ps(well, k.gain), k.bright);
+        if !lut.table.is_empty() {
+            return lut.quantise8(d);
+        }
+        // quantise(): clamp to 0..=255, + 0.5, min 255, truncate.
+        let q = _mm256_min_ps(
+            _mm256_add_ps(_mm256_min_ps(_mm256_max_ps(d, k.zero), k.top), k.half),
+            k.top,
+        );
+        let i = _mm256_cvttps_epi32(q);
+        _mm_packus_epi32(_mm256_castsi256_si128(i), _mm256_extracti128_si256::<1>(i))
+    }
+
+    /// [`Chain::finish8`] for sixteen pixels, stored into `out` (sixteen bytes).
+    ///
+    /// # Safety
+    /// As [`Chain::finish8`].
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn finish16(
+        &self,
+        lut: &GammaLut,
+        k: &Lanes,
+        (e_lo, e_hi): (std::arch::x86_64::__m256, std::arch::x86_64::__m256),
+        (z_lo, z_hi): (std::arch::x86_64::__m256, std::arch::x86_64::__m256),
+        out: &mut [u8],
+    ) {
+        use std::arch::x86_64::*;
+        let q = _mm_packus_epi16(
+            self.finish8(lut, k, e_lo, z_lo),
+            self.finish8(lut, k, e_hi, z_hi),
+        );
+        let Ok(o16) = <&mut [u8; 16]>::try_from(out) else {
+            return;
+        };
+        // SAFETY: sixteen bytes.
+        unsafe { _mm_storeu_si128(o16.as_mut_ptr() as *mut __m128i, q) };
+    }
+
+    /// [`Chain::bend`] lane by lane.
+    #[cfg(target_arch = "x86_64")]
+    #[cold]
+    #[inline(never)]
+    fn bend8(&self, well: std::arch::x86_64::__m256) -> std::arch::x86_64::__m256 {
+        let mut lanes: [f32; 8] = bytemuck_f32x8(well);
+        for v in lanes.iter_mut() {
+            *v = self.bend(*v);
+        }
+        f32x8_to_m256(lanes)
+    }
+}
+
+/// An AVX2 register's eight floats as an array (a plain bit copy).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn bytemuck_f32x8(v: std::arch::x86_64::__m256) -> [f32; 8] {
+    // SAFETY: `__m256` and `[f32; 8]` have the same size and every bit pattern is valid in both.
+    unsafe { std::mem::transmute(v) }
+}
+
+/// Eight floats as an AVX2 register (a plain bit copy).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn f32x8_to_m256(v: [f32; 8]) -> std::arch::x86_64::__m256 {
+    // SAFETY: as above.
+    unsafe { std::mem::transmute(v) }
+}
+
+/// Where a row's mean electrons come from.
+#[derive(Clone, Copy)]
+enum Electrons<'a> {
+    /// Kept from an earlier frame ([`Chain::electrons`]: the resting scanner).
+    Cached(&'a [f32]),
+    /// Reflectance `a` times electron rate `b c`, clamped at 0 as [`Chain::dn`] does.
+    Sampled(&'a [f32], &'a [f32], f32),
+}
+
+/// One noise row's hash constants in AVX2 lanes ([`fill_noise_scalar`] defines the row).
+#[cfg(target_arch = "x86_64")]
+struct NoiseLanes {
+    k0: std::arch::x86_64::__m256i,
+    k1: std::arch::x86_64::__m256i,
+    m1: std::arch::x86_64::__m256i,
+    m2: std::arch::x86_64::__m256i,
+    lanes: std::arch::x86_64::__m256i,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl NoiseLanes {
+    #[target_feature(enable = "avx2")]
+    fn new(key: [u32; 2]) -> Self {
+        use std::arch::x86_64::*;
+        NoiseLanes {
+            k0: _mm256_set1_epi32(key[0] as i32),
+            k1: _mm256_set1_epi32(key[1] as i32),
+            m1: _mm256_set1_epi32(0x7feb_352d),
+            m2: _mm256_set1_epi32(0x846c_a68bu32 as i32),
+            lanes: _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7),
+        }
+    }
+
+    /// Samples `x .. x + 16` of the row (`x` a multiple of 16): the pair indices' hashes, eight
+    /// at once, the low halves for the first eight samples, the high halves for the next eight.
+    ///
+    /// # Safety
+    /// As [`Chain::finish8`].
+    #[inline(always)]
+    unsafe fn normals16(
+        &self,
+        table15: &[f32; 1 << 15],
+        x: usize,
+    ) -> (std::arch::x86_64::__m256, std::arch::x86_64::__m256) {
+        use std::arch::x86_64::*;
+        let j = _mm256_add_epi32(_mm256_set1_epi32((x / 2) as i32), self.lanes);
+        let h = lowbias32_avx2(_mm256_xor_si256(j, self.k0), self.m1, self.m2);
+        let u = lowbias32_avx2(_mm256_xor_si256(h, self.k1), self.m1, self.m2);
+        let bits: [u32; 8] = {
+            // SAFETY: `__m256i` and `[u32; 8]` have the same size; every bit pattern is valid.
+            unsafe { std::mem::transmute::<__m256i, [u32; 8]>(u) }
+        };
+        // Table reads one by one: on this machine's CPU (AMD EPYC) two `vgatherdps` per sixteen
+        // samples cost more than the hashing and the sensor chain together (measured again
+        // for the fused row: 1.43 against 1.27 ms a frame).
+        let lo = |l: usize| table15[(bits[l] & 0x7fff) as usize];
+        let hi = |l: usize| table15[((bits[l] >> 16) & 0x7fff) as usize];
+        // Built in registers (inserts), not stored and loaded back: a vector load of sixteen
+        // scalar stores cannot be forwarded and waits for them (a quarter of the row's time).
+        let lo = _mm256_setr_ps(lo(0), lo(1), lo(2), lo(3), lo(4), lo(5), lo(6), lo(7));
+        let hi = _mm256_setr_ps(hi(0), hi(1), hi(2), hi(3), hi(4), hi(5), hi(6), hi(7));
+        let sign_lo = _mm256_slli_epi32::<16>(_mm256_and_si256(u, _mm256_set1_epi32(0x8000)));
+        let sign_hi = _mm256_and_si256(u, _mm256_set1_epi32(0x8000_0000u32 as i32));
+        (
+            _mm256_or_ps(lo, _mm256_castsi256_ps(sign_lo)),
+            _mm256_or_ps(hi, _mm256_castsi256_ps(sign_hi)),
+        )
     }
 }
 
@@ -864,6 +959,17 @@ impl GammaLut {
                 .collect()
         };
         GammaLut { gamma, table }
+    }
+
+    /// [`GammaLut::quantise`] lane by lane: the eight bytes as 16-bit lanes.
+    #[cfg(target_arch = "x86_64")]
+    #[cold]
+    #[inline(never)]
+    fn quantise8(&self, d: std::arch::x86_64::__m256) -> std::arch::x86_64::__m128i {
+        let lanes = bytemuck_f32x8(d);
+        let q: [u16; 8] = std::array::from_fn(|l| self.quantise(lanes[l]) as u16);
+        // SAFETY: `[u16; 8]` and `__m128i` have the same size; every bit pattern is valid.
+        unsafe { std::mem::transmute::<[u16; 8], std::arch::x86_64::__m128i>(q) }
     }
 
     #[inline]
@@ -898,6 +1004,14 @@ struct NoiseSource<'a> {
     row: u64,
 }
 
+/// One row of [`NoiseSource`]: sample `x` is [`fill_noise_scalar`]'s for `key`.
+#[derive(Clone, Copy)]
+struct NoiseRow<'a> {
+    /// The half quantile table (2^15 entries).
+    table: &'a [f32],
+    key: [u32; 2],
+}
+
 /// 2^64 / golden ratio, odd: multiplying by it is a bijection of the 64-bit integers.
 const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
 
@@ -917,20 +1031,21 @@ impl<'a> NoiseSource<'a> {
         }
     }
 
-    /// The next row of `out.len()` samples.
-    fn fill(&mut self, out: &mut [f32]) {
+    /// The next noise row (rows are numbered from 0 in each frame).
+    fn next_row(&mut self) -> NoiseRow<'a> {
         let k = mix64(self.frame_key.wrapping_add(self.row.wrapping_mul(GOLDEN)));
         self.row += 1;
-        let key = [k as u32, (k >> 32) as u32];
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2 (checked just above).
-                unsafe { fill_noise_avx2(self.table, key, out) };
-                return;
-            }
+        NoiseRow {
+            table: self.table,
+            key: [k as u32, (k >> 32) as u32],
         }
-        fill_noise_scalar(self.table, key, out, 0);
+    }
+
+    /// The next row of `out.len()` samples, by the definition.
+    #[cfg(test)]
+    fn fill(&mut self, out: &mut [f32]) {
+        let row = self.next_row();
+        fill_noise_scalar(row.table, row.key, out, 0);
     }
 }
 
@@ -967,44 +1082,6 @@ fn fill_noise_scalar(table: &[f32], key: [u32; 2], out: &mut [f32], from: usize)
         let idx = if l < 8 { u & 0xffff } else { u >> 16 };
         *v = signed_quantile(table, idx);
     }
-}
-
-/// [`fill_noise_scalar`] sixteen samples at a time: bit-identical (integer hashing, table reads).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn fill_noise_avx2(table: &[f32], key: [u32; 2], out: &mut [f32]) {
-    use std::arch::x86_64::*;
-    let k0 = _mm256_set1_epi32(key[0] as i32);
-    let k1 = _mm256_set1_epi32(key[1] as i32);
-    let m1 = _mm256_set1_epi32(0x7feb_352d);
-    let m2 = _mm256_set1_epi32(0x846c_a68bu32 as i32);
-    let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    // As an array of 2^16 entries, every 16-bit index is in bounds without a check.
-    let Ok(table15) = <&[f32; 1 << 15]>::try_from(table) else {
-        return fill_noise_scalar(table, key, out, 0);
-    };
-    let n = out.len();
-    let mut x = 0;
-    while x + 16 <= n {
-        let j = _mm256_add_epi32(_mm256_set1_epi32((x / 2) as i32), lanes);
-        let h = lowbias32_avx2(_mm256_xor_si256(j, k0), m1, m2);
-        let u = lowbias32_avx2(_mm256_xor_si256(h, k1), m1, m2);
-        let mut bits = [0u32; 8];
-        // SAFETY: `bits` is eight u32 long.
-        unsafe { _mm256_storeu_si256(bits.as_mut_ptr() as *mut __m256i, u) };
-        // Table reads one by one: on this machine's CPU (AMD EPYC) two `vgatherdps` per sixteen
-        // samples cost more than the hashing and the sensor chain together.
-        let dst = &mut out[x..x + 16];
-        for (l, &u) in bits.iter().enumerate() {
-            dst[l] =
-                f32::from_bits(table15[(u & 0x7fff) as usize].to_bits() | ((u & 0x8000) << 16));
-            dst[l + 8] = f32::from_bits(
-                table15[((u >> 16) & 0x7fff) as usize].to_bits() | (u & 0x8000_0000),
-            );
-        }
-        x += 16;
-    }
-    fill_noise_scalar(table, key, out, x);
 }
 
 /// [`lowbias32`] on eight lanes (`m1`, `m2`: its two multipliers, broadcast).
@@ -1329,11 +1406,14 @@ mod tests {
         }
     }
 
+    /// Every way a row is rendered (AVX2 fused, the scalar definition; sampled or cached
+    /// electrons) gives the per-pixel chain's bits with the noise of the scalar definition, for
+    /// widths with and without a tail of fewer than sixteen pixels.
     #[test]
     fn sensor_rows_are_bit_identical_to_the_per_pixel_chain() {
         let mut rng = ChaCha8Rng::seed_from_u64(23);
         let sensor = SensorModel::default();
-        let normals = normal_table();
+        let table = half_normal_table();
         let (mut seen_dark, mut seen_knee, mut seen_saturated) = (false, false, false);
         for (gamma, gain_db, exposure_s) in [(1.0, 0.0, 0.01), (2.2, 6.0, 0.02), (1.0, 12.0, 0.2)] {
             let settings = SensorSettings {
@@ -1344,81 +1424,76 @@ mod tests {
             };
             let chain = Chain::new(&sensor, &settings);
             let lut = GammaLut::new(gamma);
-            let n = 203;
-            // Reflectance with some negatives; rates up to well past the knee.
-            let a: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.1..1.2)).collect();
-            let b: Vec<f32> = (0..n)
-                .map(|_| rng.gen_range(0.0..3.0 * sensor.electrons_per_s as f32))
-                .collect();
-            let noise: Vec<f32> = (0..n)
-                .map(|_| normals[rng.gen_range(0..normals.len())])
-                .collect();
-            let gains = [chain.dn_gain[0], chain.dn_gain[1]];
-            let want: Vec<u8> = (0..n)
-                .map(|x| {
-                    lut.quantise(chain.dn(a[x] * b[x] * chain.exposure, gains[x & 1], noise[x]))
-                })
-                .collect();
-            let mut got = vec![0u8; n];
-            chain.row(&lut, (&a, &b, chain.exposure), gains, &noise, &mut got);
-            assert_eq!(got, want, "gamma {gamma} gain {gain_db}");
-            let mut scalar = vec![0u8; n];
-            chain.row_scalar(
-                &lut,
-                (&a, &b, chain.exposure),
-                gains,
-                &noise,
-                &mut scalar,
-                0,
-            );
-            assert_eq!(scalar, want);
-            // The resting scanner's path: electrons once, then the rest of the chain.
-            let mut e = vec![0.0; n];
-            chain.electrons((&a, &b, chain.exposure), &mut e);
-            let mut cached = vec![0u8; n];
-            chain.row_cached(&lut, &e, gains, &noise, &mut cached);
-            assert_eq!(cached, want, "cached electrons");
-            let mut cached_scalar = vec![0u8; n];
-            chain.row_cached_scalar(&lut, &e, gains, &noise, &mut cached_scalar, 0);
-            assert_eq!(cached_scalar, want);
-            seen_dark |= want.contains(&0);
-            seen_saturated |= want.contains(&255);
-            seen_knee |= (0..n).any(|x| {
-                let e = a[x] * b[x] * chain.exposure;
-                e > chain.knee && e < chain.knee + chain.room
-            });
+            for n in [0usize, 1, 15, 16, 17, 203, 1024] {
+                // Reflectance with some negatives; rates up to well past the knee.
+                let a: Vec<f32> = (0..n).map(|_| rng.gen_range(-0.1..1.2)).collect();
+                let b: Vec<f32> = (0..n)
+                    .map(|_| rng.gen_range(0.0..3.0 * sensor.electrons_per_s as f32))
+                    .collect();
+                let noise = NoiseRow {
+                    table: &table,
+                    key: [rng.gen(), rng.gen()],
+                };
+                let mut z = vec![0.0; n];
+                fill_noise_scalar(noise.table, noise.key, &mut z, 0);
+                let gains = [chain.dn_gain[0], chain.dn_gain[1]];
+                let want: Vec<u8> = (0..n)
+                    .map(|x| {
+                        lut.quantise(chain.dn(a[x] * b[x] * chain.exposure, gains[x & 1], z[x]))
+                    })
+                    .collect();
+                let mut e = vec![0.0; n];
+                chain.electrons((&a, &b, chain.exposure), &mut e);
+                let sampled = Electrons::Sampled(&a, &b, chain.exposure);
+                for (src, what) in [(sampled, "sampled"), (Electrons::Cached(&e), "cached")] {
+                    let mut scratch = vec![f32::NAN; n];
+                    let mut got = vec![0u8; n];
+                    chain.row(&lut, noise, src, gains, &mut scratch, &mut got);
+                    assert_eq!(got, want, "{what}, gamma {gamma} gain {gain_db} width {n}");
+                    let mut scalar = vec![0u8; n];
+                    chain.row_scalar(&lut, noise, src, gains, &mut scratch, &mut scalar, 0);
+                    assert_eq!(scalar, want, "{what}, scalar, width {n}");
+                }
+                seen_dark |= want.contains(&0);
+                seen_saturated |= want.contains(&255);
+                seen_knee |= (0..n).any(|x| {
+                    let e = a[x] * b[x] * chain.exposure;
+                    e > chain.knee && e < chain.knee + chain.room
+                });
+            }
         }
         // The cases cover dark clipping, the knee and saturation.
         assert!(seen_dark && seen_knee && seen_saturated);
     }
 
-    /// The AVX2 noise rows are the scalar definition's bits, tails (widths not a multiple of 16)
-    /// included.
+    /// The AVX2 noise samples are the scalar definition's bits.
     #[test]
     fn noise_rows_are_bit_identical_to_the_scalar_definition() {
         let table = half_normal_table();
+        let table15 = <&[f32; 1 << 15]>::try_from(&table[..]).expect("2^15 quantiles");
         let mut rng = ChaCha8Rng::seed_from_u64(24);
-        for n in [0usize, 1, 15, 16, 17, 101, 1024] {
-            for _ in 0..8 {
-                let key = [rng.gen::<u32>(), rng.gen::<u32>()];
-                let mut want = vec![f32::NAN; n];
-                fill_noise_scalar(&table, key, &mut want, 0);
-                let mut got = vec![f32::NAN; n];
-                #[cfg(target_arch = "x86_64")]
-                if std::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU has AVX2.
-                    unsafe { fill_noise_avx2(&table, key, &mut got) };
-                } else {
-                    fill_noise_scalar(&table, key, &mut got, 0);
+        let n = 1024;
+        for _ in 0..8 {
+            let key = [rng.gen::<u32>(), rng.gen::<u32>()];
+            let mut want = vec![f32::NAN; n];
+            fill_noise_scalar(&table, key, &mut want, 0);
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                let lanes = unsafe { NoiseLanes::new(key) };
+                for x in (0..n).step_by(16) {
+                    // SAFETY: as above.
+                    let (lo, hi) = unsafe { lanes.normals16(table15, x) };
+                    let got: Vec<u32> = bytemuck_f32x8(lo)
+                        .into_iter()
+                        .chain(bytemuck_f32x8(hi))
+                        .map(f32::to_bits)
+                        .collect();
+                    let want: Vec<u32> = want[x..x + 16].iter().map(|v| v.to_bits()).collect();
+                    assert_eq!(got, want, "samples {x}..{}", x + 16);
                 }
-                #[cfg(not(target_arch = "x86_64"))]
-                fill_noise_scalar(&table, key, &mut got, 0);
-                assert_eq!(
-                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                    want.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                    "width {n}"
-                );
             }
+            let _ = table15;
         }
     }
 
