@@ -208,6 +208,11 @@ fn mosaicking_saving_and_unsaved_questions() {
         "no snapshot"
     );
     assert!(!app.state.unsaved);
+    // Paused with nothing open and the devices idle: the terminal loop may draw at its idle rate.
+    assert!(
+        tick_until(&mut app, 500, |a| !a.needs_full_rate()),
+        "a paused console with nothing going on still asks for the full draw rate"
+    );
     key(&mut app, KeyCode::Char('q'));
     assert!(app.should_quit(), "nothing to lose: quits at once");
 
@@ -217,6 +222,10 @@ fn mosaicking_saving_and_unsaved_questions() {
     app.settle();
     key(&mut app, KeyCode::Char(' '));
     assert!(app.state.mosaicking);
+    assert!(
+        app.needs_full_rate(),
+        "mosaicking is drawn at the full rate"
+    );
     assert!(
         tick_until(&mut app, 1500, |a| a.state.telemetry.frames_processed >= 10
             && a.state.overview.is_some()),
@@ -239,6 +248,10 @@ fn mosaicking_saving_and_unsaved_questions() {
     // Quit with an unsaved mosaic asks; `n` keeps working.
     key(&mut app, KeyCode::Char('q'));
     assert!(app.overlay_open() && !app.should_quit());
+    assert!(
+        app.needs_full_rate(),
+        "an open question is drawn at the full rate"
+    );
     key(&mut app, KeyCode::Char('n'));
     assert!(!app.overlay_open() && !app.should_quit());
     // Reset asks too; `n` keeps the mosaic.

@@ -1,6 +1,8 @@
 //! The terminal loop: raw mode and the alternate screen (restored on exit, on error and on panic),
 //! input read without blocking the engine, and a redraw at most ~30 times a second, each draw
-//! wrapped in synchronized output so the terminal shows whole frames only.
+//! wrapped in synchronized output so the terminal shows whole frames only. An idle console
+//! (paused, nothing open, no device work, no key for a while) is redrawn ten times a second;
+//! a key brings the full rate back at once.
 //!
 //! SIGINT, SIGTERM and SIGHUP end the loop like a quit ([`ExitSignals`]): the caller then saves
 //! unsaved work, writes the final checkpoint, sets the lights safe and the terminal is restored.
@@ -28,6 +30,14 @@ use super::ConsoleError;
 
 /// Shortest time between two draws (~30 Hz).
 pub const FRAME_PERIOD: Duration = Duration::from_millis(33);
+
+/// Time between two draws of an idle console (~10 Hz; see [`App::needs_full_rate`]): what it
+/// shows then changes at most ten times a second (the paused engine's live view and histogram,
+/// the rates), so drawing it thirty times was two thirds of the UI thread's work for nothing.
+pub const IDLE_FRAME_PERIOD: Duration = Duration::from_millis(100);
+
+/// How long after the last key the console keeps the full rate.
+const IDLE_AFTER: Duration = Duration::from_secs(2);
 
 fn term_err(e: io::Error) -> ConsoleError {
     ConsoleError::Terminal {
@@ -134,6 +144,17 @@ pub fn run(app: &mut App, signals: Option<&ExitSignals>) -> Result<Option<i32>, 
     }
 }
 
+/// The time from a draw at `now` to the next: the full rate while the app needs it or a key
+/// came less than [`IDLE_AFTER`] ago, the idle rate otherwise.
+fn draw_period(full_rate: bool, last_key: Option<Instant>, now: Instant) -> Duration {
+    let typing = last_key.is_some_and(|k| now.saturating_duration_since(k) < IDLE_AFTER);
+    if full_rate || typing {
+        FRAME_PERIOD
+    } else {
+        IDLE_FRAME_PERIOD
+    }
+}
+
 fn run_loop(
     app: &mut App,
     signals: Option<&ExitSignals>,
@@ -142,6 +163,8 @@ fn run_loop(
 ) -> Result<Option<i32>, ConsoleError> {
     let mut ui = Ui::new();
     let mut next_draw = Instant::now();
+    let mut last_draw = Instant::now();
+    let mut last_key: Option<Instant> = None;
     loop {
         if let Some(sig) = signals.and_then(ExitSignals::received) {
             tracing::info!(signal = sig, "signal received: shutting down");
@@ -158,7 +181,12 @@ fn run_loop(
                     break;
                 }
                 match event::read().map_err(term_err)? {
-                    Event::Key(k) if k.kind != KeyEventKind::Release => app.handle_key(k),
+                    Event::Key(k) if k.kind != KeyEventKind::Release => {
+                        app.handle_key(k);
+                        // Shown with the next full-rate frame, however idle the console was.
+                        last_key = Some(Instant::now());
+                        next_draw = next_draw.min(last_draw + FRAME_PERIOD);
+                    }
                     // The next draw picks up the new size.
                     Event::Resize(_, _) => next_draw = Instant::now(),
                     _ => {}
@@ -179,7 +207,8 @@ fn run_loop(
         if now < next_draw {
             continue;
         }
-        next_draw = now + FRAME_PERIOD;
+        next_draw = now + draw_period(app.needs_full_rate(), last_key, now);
+        last_draw = now;
         app.tick(now);
         execute!(terminal.backend_mut(), BeginSynchronizedUpdate).map_err(term_err)?;
         if std::mem::take(&mut app.state.graphics.full_redraw) {
@@ -203,4 +232,27 @@ fn run_loop(
         }
     }
     Ok(None)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_idle_console_is_drawn_at_the_idle_rate_and_a_key_brings_the_full_rate_back() {
+        let t0 = Instant::now();
+        let later = |s: f64| t0 + Duration::from_secs_f64(s);
+        // Nothing pressed yet, nothing going on: idle.
+        assert_eq!(draw_period(false, None, later(5.0)), IDLE_FRAME_PERIOD);
+        // Mosaicking, an overlay or device work: always the full rate.
+        assert_eq!(draw_period(true, None, later(5.0)), FRAME_PERIOD);
+        assert_eq!(draw_period(true, Some(t0), later(60.0)), FRAME_PERIOD);
+        // A key: the full rate for IDLE_AFTER, then idle again.
+        assert_eq!(draw_period(false, Some(t0), later(0.0)), FRAME_PERIOD);
+        assert_eq!(draw_period(false, Some(t0), later(1.9)), FRAME_PERIOD);
+        assert_eq!(draw_period(false, Some(t0), later(2.0)), IDLE_FRAME_PERIOD);
+        // The idle rate is still ten draws a second at least, the full one thirty.
+        assert!(IDLE_FRAME_PERIOD <= Duration::from_millis(100));
+        assert!(FRAME_PERIOD < IDLE_FRAME_PERIOD);
+    }
 }

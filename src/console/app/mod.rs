@@ -176,6 +176,18 @@ impl App {
         self.overlay.is_some()
     }
 
+    /// Whether the screen is to be redrawn at the full rate: while mosaicking (the operator
+    /// watches the mosaic grow), with an overlay open (the wizard, the relief capture: they
+    /// step on every tick) and while device work is out or queued (its outcome shows at once).
+    /// Otherwise the console is idle and the terminal loop draws less often.
+    pub fn needs_full_rate(&self) -> bool {
+        self.state.mosaicking
+            || self.overlay.is_some()
+            || self.rig.busy().is_some()
+            || !self.jobs.is_empty()
+            || !self.keys.is_empty()
+    }
+
     /// Opens a modal overlay (help, a question, the calibration wizard).
     pub fn open_overlay(&mut self, overlay: Box<dyn Overlay>) {
         self.overlay = Some(overlay);
