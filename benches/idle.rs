@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 #[path = "../tests/support/tmux.rs"]
 mod tmux_support;
-use tmux_support::{capture, pane_pid, poll, tmux};
+use tmux_support::{capture, pane_pid, poll, process_exited, tmux};
 
 /// CPU ticks (utime + stime) per thread name of process `pid`.
 fn thread_ticks(pid: &str) -> BTreeMap<String, u64> {
@@ -124,10 +124,12 @@ fn main() -> anyhow::Result<()> {
     report("paused, live view", &shares, total);
     tmux(&["send-keys", "-t", &name, "q"]);
     let deadline = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < deadline && std::path::Path::new(&format!("/proc/{pid}")).exists() {
+    // Exited, or a zombie tmux has not reaped yet (it reaps late while other sessions run:
+    // counting zombies as running failed this check one time in two beside another console).
+    while Instant::now() < deadline && !process_exited(&pid) {
         std::thread::sleep(Duration::from_millis(100));
     }
-    let exited = !std::path::Path::new(&format!("/proc/{pid}")).exists();
+    let exited = process_exited(&pid);
     kill();
     anyhow::ensure!(exited, "the console did not exit on q");
     Ok(())

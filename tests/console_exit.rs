@@ -16,7 +16,8 @@ use brushcam::device::light::{FaultPlan, PtyMock};
 #[path = "support/tmux.rs"]
 mod tmux_support;
 use tmux_support::{
-    capture, console_pid, mosaic_size, poll, start_brushcam, tmux, Pane, TmuxSession,
+    capture, console_pid, mosaic_size, poll, process_exited, start_brushcam, tmux, Pane,
+    TmuxSession,
 };
 
 fn start_console(name: &str, config: &Path, sessions: &Path, log: &Path) -> TmuxSession {
@@ -198,17 +199,6 @@ fn sigkill_of_the_console_leaves_the_lights_to_the_watchdog() {
     drop(run.guard.take());
 }
 
-/// Whether the process is gone (or a zombie: it has exited, its parent not yet told).
-fn exited(pid: &str) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Err(_) => true,
-        // "pid (comm) S ...": the state follows the command's closing parenthesis.
-        Ok(stat) => stat
-            .rsplit_once(") ")
-            .is_some_and(|(_, rest)| rest.starts_with('Z') || rest.starts_with('X')),
-    }
-}
-
 /// The terminal itself goes away (the tmux session is killed, as a closed window or a lost ssh
 /// link would): crossterm's reader spins on a hung-up tty and never returned to the loop, so the
 /// console kept running at most of a core, saved nothing and left the lights to the watchdog
@@ -223,7 +213,7 @@ fn a_terminal_that_hangs_up_ends_the_console_with_its_work_saved_and_the_lights_
     // guard must not kill the processes afterwards (it would hide a console that stayed).
     tmux(&["kill-session", "-t", &run.name]).expect("tmux kill-session");
     std::mem::forget(run.guard.take());
-    let gone = poll(60, || exited(&pid).then_some(()));
+    let gone = poll(60, || process_exited(&pid).then_some(()));
     if gone.is_none() {
         // Leave nothing spinning behind for the rest of the run, then fail.
         let _ = Command::new("kill").args(["-KILL", &pid]).status();

@@ -113,3 +113,16 @@ pub fn mosaic_size(text: &str) -> Option<(u32, u32)> {
     let (w, h) = rest[..end].split_once('x')?;
     Some((w.parse().ok()?, h.parse().ok()?))
 }
+
+/// Whether process `pid` is gone or a zombie: it has exited and its parent (tmux's server, which
+/// may reap it late while other sessions run) has not yet been told. `/proc/PID` alone is still
+/// there for a zombie.
+pub fn process_exited(pid: &str) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        // "pid (comm) S ...": the state follows the command's closing parenthesis.
+        Ok(stat) => stat
+            .rsplit_once(") ")
+            .is_some_and(|(_, rest)| rest.starts_with('Z') || rest.starts_with('X')),
+    }
+}
