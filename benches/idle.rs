@@ -2,9 +2,11 @@
 //! its simulated devices (FO323C at 30 fr/s, simulated LED controller), in a detached 160x48 tmux
 //! session, left alone; the CPU time of each of its threads (`/proc/PID/task/*/stat`, utime +
 //! stime) over a window, as a share of one core. Two states: as it starts (mosaic panel, paused),
-//! and with the live view on (`v`). Then `q`, and the console must exit.
+//! and with the live view on (`v`). Then `q`, and the console must exit. Once on the FO323C and
+//! once on the webcam.
 //!
-//! `cargo bench --profile test --bench idle`. Environment: `IDLE_SECONDS` (window, default 20).
+//! `cargo bench --profile test --bench idle`. Environment: `IDLE_SECONDS` (window, default 20),
+//! `IDLE_CAMERAS` (default `fo323c,webcam`).
 //! Needs tmux. Wall time here only sets the window; what is measured is CPU time.
 
 use std::collections::BTreeMap;
@@ -86,11 +88,21 @@ fn main() -> anyhow::Result<()> {
             .and_then(|s| s.parse().ok())
             .unwrap_or(20.0),
     );
+    // The FO323C (1024x768 Bayer) and the cheaper scanner's webcam (320x240 YUV420P, lens).
+    let cameras = std::env::var("IDLE_CAMERAS").unwrap_or_else(|_| "fo323c,webcam".into());
+    for camera in cameras.split(',').filter(|c| !c.is_empty()) {
+        run(camera, window)?;
+    }
+    Ok(())
+}
+
+/// One console on the simulated `camera`, measured in both states, then quit.
+fn run(camera: &str, window: Duration) -> anyhow::Result<()> {
     let home = tempfile::tempdir()?;
     let name = format!("brushcam-idle-{}", std::process::id());
     let bin = env!("CARGO_BIN_EXE_brushcam");
     let cmd = format!(
-        "exec env HOME={} {bin} console --sessions {}",
+        "exec env HOME={} {bin} console --mock-camera {camera} --sessions {}",
         home.path().display(),
         home.path().join("sessions").display()
     );
@@ -117,11 +129,11 @@ fn main() -> anyhow::Result<()> {
     // Past the start (profile load, first frames).
     std::thread::sleep(Duration::from_secs(3));
     let (shares, total) = measure(&pid, window);
-    report("paused, mosaic panel", &shares, total);
+    report(&format!("{camera}, paused, mosaic panel"), &shares, total);
     tmux(&["send-keys", "-t", &name, "v"]);
     std::thread::sleep(Duration::from_secs(2));
     let (shares, total) = measure(&pid, window);
-    report("paused, live view", &shares, total);
+    report(&format!("{camera}, paused, live view"), &shares, total);
     tmux(&["send-keys", "-t", &name, "q"]);
     let deadline = Instant::now() + Duration::from_secs(30);
     // Exited, or a zombie tmux has not reaped yet (it reaps late while other sessions run:

@@ -82,6 +82,11 @@ fn bench(c: &mut Criterion) {
             );
         })
     });
+    // The webcam at rest (an idle console on the cheaper scanner): the lens-map sampling kept.
+    let wrest = Pose::new(2000.0, 1500.3, 0.02);
+    g.bench_function("render_yuv420p_320x240_lens_resting", |b| {
+        b.iter(|| w.render_into(wrest, Some(wrest), &settings, &lights, &mut wf))
+    });
     g.finish();
 }
 

@@ -48,16 +48,18 @@ pub struct Renderer {
     gamma_lut: GammaLut,
     /// Packed RGB8 scratch for the YUV420P conversion.
     rgb8: Vec<u8>,
-    /// One row of standard-normal noise samples and one row of 8-bit output (colour formats).
+    /// One row of standard-normal noise samples.
     noise_row: Vec<f32>,
-    row8: Vec<u8>,
+    /// The sensor's 8-bit output per channel (colour formats), before packing.
+    out8: [Vec<u8>; 3],
     /// Defocus blur radius in camera pixels (0: in focus): a scanner lifted off the surface.
     defocus_px: f64,
     /// The lens' focus and the head's tilt: a blur varying across the frame (the focus view).
     focus: FocusField,
     focus_sat: Vec<f64>,
     focus_tmp: Vec<f32>,
-    /// What `refl[0]` holds when it is a Bayer sampling still valid: the sub-poses and focus it
+    /// What `refl` holds (plane 0 of a Bayer camera, all three of a colour one) when it is a sampling
+    /// still valid: the sub-poses and focus it
     /// was sampled with. A scanner at rest (the console idle on its desk) is sampled once and
     /// only the sensor and its noise are rendered per frame: the sampling is most of a frame's
     /// cost, and the output is the same bits as sampling it again.
@@ -103,7 +105,7 @@ impl Renderer {
             gamma_lut: GammaLut::new(1.0),
             rgb8: Vec::new(),
             noise_row: Vec::new(),
-            row8: Vec::new(),
+            out8: Default::default(),
             defocus_px: 0.0,
             focus: FocusField::SHARP,
             focus_sat: Vec::new(),
@@ -283,15 +285,17 @@ impl Renderer {
                 self.refl[0] = refl;
             }
             PixelFormat::Gray8 | PixelFormat::Rgb8 | PixelFormat::Yuv420p => {
-                // The planes end up holding sensor output: nothing sampled survives this frame.
-                self.sampled = None;
+                // As for Bayer frames, a resting scanner's sampling is kept (the sensor output
+                // goes to `out8`, so the planes survive the frame): on the webcam's lens map the
+                // sampling is most of a frame.
                 let mut refl = std::mem::take(&mut self.refl);
-                for p in refl.iter_mut() {
-                    p.resize(n, 0.0);
-                }
-                self.sample_rgb(&subposes, &mut refl);
-                for p in refl.iter_mut() {
-                    self.blur_focus(p, 1);
+                let key = (subposes, self.focus);
+                if self.sampled.as_ref() != Some(&key) {
+                    self.sample_rgb(&key.0, &mut refl);
+                    for p in refl.iter_mut() {
+                        self.blur_focus(p, 1);
+                    }
+                    self.sampled = Some(key);
                 }
                 let chain = Chain::new(&self.sensor, settings);
                 let mut noise = NoiseSource::new(&self.normals, self.seed, frame_index);
@@ -299,43 +303,38 @@ impl Renderer {
                     Some((_, f)) => f,
                     None => unreachable!("update_field always sets the field"),
                 };
-                // The sensor output goes back into `refl` as 8-bit values held in f32.
                 let wu = w as usize;
                 self.noise_row.resize(wu, 0.0);
-                self.row8.resize(wu, 0);
-                for (c, plane) in refl.iter_mut().enumerate() {
+                let mut out8 = std::mem::take(&mut self.out8);
+                for (c, (plane, o)) in refl.iter().zip(out8.iter_mut()).enumerate() {
+                    o.resize(n, 0);
                     let rate = (self.sensor.channel_sensitivity[c] * self.sensor.electrons_per_s)
                         as f32
                         * chain.exposure;
                     let gain = chain.dn_gain[c];
-                    for (r, f) in plane
-                        .chunks_exact_mut(wu)
-                        .zip(field.planes[c].chunks_exact(wu))
-                    {
+                    let rows = plane.chunks_exact(wu).zip(field.planes[c].chunks_exact(wu));
+                    for ((r, f), o) in rows.zip(o.chunks_exact_mut(wu)) {
                         chain.row(
                             &self.gamma_lut,
                             noise.next_row(),
                             Electrons::Sampled(r, f, rate),
                             [gain, gain],
                             &mut self.noise_row,
-                            &mut self.row8,
+                            o,
                         );
-                        for (v, &q) in r.iter_mut().zip(&self.row8) {
-                            *v = q as f32;
-                        }
                     }
                 }
                 match format {
                     PixelFormat::Rgb8 => {
                         for (i, px) in frame.data.chunks_exact_mut(3).enumerate() {
-                            px[0] = refl[0][i] as u8;
-                            px[1] = refl[1][i] as u8;
-                            px[2] = refl[2][i] as u8;
+                            px[0] = out8[0][i];
+                            px[1] = out8[1][i];
+                            px[2] = out8[2][i];
                         }
                     }
                     PixelFormat::Gray8 => {
                         for (i, o) in frame.data.iter_mut().enumerate() {
-                            let s = refl[0][i] + refl[1][i] + refl[2][i];
+                            let s = out8[0][i] as f32 + out8[1][i] as f32 + out8[2][i] as f32;
                             *o = (s / 3.0 + 0.5) as u8;
                         }
                     }
@@ -343,9 +342,9 @@ impl Renderer {
                         // Video-range BT.601, the imaging pipeline's (and the webcams') default.
                         self.rgb8.resize(3 * n, 0);
                         for (i, px) in self.rgb8.chunks_exact_mut(3).enumerate() {
-                            px[0] = refl[0][i] as u8;
-                            px[1] = refl[1][i] as u8;
-                            px[2] = refl[2][i] as u8;
+                            px[0] = out8[0][i];
+                            px[1] = out8[1][i];
+                            px[2] = out8[2][i];
                         }
                         if let Err(e) =
                             crate::imaging::rgb_to_yuv420p(&self.rgb8, w, h, &mut frame.data)
@@ -354,6 +353,7 @@ impl Renderer {
                         }
                     }
                 }
+                self.out8 = out8;
                 self.refl = refl;
             }
         }
@@ -1213,8 +1213,31 @@ mod tests {
     /// bits as a renderer that samples afresh, and a move or a focus turn samples again.
     #[test]
     fn a_resting_scanner_renders_the_bits_of_a_fresh_sampling() {
-        let surface = random_surface(256, 192, 1.3, 11);
-        let cam = bayer_camera(96, 64);
+        let colour = |format| CameraModel {
+            format,
+            ..bayer_camera(96, 64)
+        };
+        for (cam, surface) in [
+            (bayer_camera(96, 64), random_surface(256, 192, 1.3, 11)),
+            (colour(PixelFormat::Rgb8), random_surface(256, 192, 1.3, 12)),
+            (
+                colour(PixelFormat::Gray8),
+                random_surface(256, 192, 1.3, 13),
+            ),
+            // The webcam: YUV420P through its barrel lens (the sampling on the lens map).
+            (
+                CameraModel::webcam_barrel(),
+                random_surface(640, 480, 1.0, 14),
+            ),
+        ] {
+            resting_scanner_renders_the_bits_of_a_fresh_sampling(cam, surface);
+        }
+    }
+
+    fn resting_scanner_renders_the_bits_of_a_fresh_sampling(
+        cam: CameraModel,
+        surface: Arc<Surface>,
+    ) {
         let settings = SensorSettings::default();
         let lights = LightLevels::default();
         let fresh = |index: u64, pose: Pose, prev: Option<Pose>, focus: FocusField| {
@@ -1243,7 +1266,11 @@ mod tests {
         for (i, &(pose, prev, focus)) in steps.iter().enumerate() {
             kept.set_focus_field(focus);
             let got = kept.render(pose, prev, &settings, &lights).data;
-            assert_eq!(got, fresh(i as u64, pose, prev, focus), "frame {i}");
+            same_bytes(
+                &got,
+                &fresh(i as u64, pose, prev, focus),
+                &format!("{}: frame {i}", cam.format),
+            );
             // Each frame has its own noise: the shortcut does not repeat a frame.
             if let Some(p) = &previous {
                 assert_ne!(&got, p, "frame {i} repeats the one before");
@@ -1267,7 +1294,15 @@ mod tests {
             r.set_frame_index(index);
             r.set_focus_field(blurred);
             let want = r.render(moved, Some(moved), s, l).data;
-            assert_eq!(got, want, "change {i}");
+            same_bytes(&got, &want, &format!("{}: change {i}", cam.format));
+        }
+    }
+
+    /// Fails naming the first differing byte (not printing two whole frames).
+    fn same_bytes(got: &[u8], want: &[u8], what: &str) {
+        assert_eq!(got.len(), want.len(), "{what}: lengths");
+        if let Some(i) = got.iter().zip(want).position(|(a, b)| a != b) {
+            panic!("{what}: byte {i} is {} instead of {}", got[i], want[i]);
         }
     }
 
