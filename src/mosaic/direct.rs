@@ -10,7 +10,9 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::pyramid::{Plane, Pyramid};
+#[cfg(target_arch = "x86_64")]
+use super::direct_avx2 as avx2;
+use super::pyramid::{Level, Plane, Pyramid};
 use crate::geometry::Rigid2;
 
 /// One selected keyframe pixel at one pyramid level.
@@ -25,10 +27,46 @@ pub struct KeyPoint {
     pub jac: [f32; 3],
 }
 
+/// The points of a level as columns, for the vectorised solver (`super::direct_avx2`): padded
+/// to a multiple of [`COLUMN_LANES`] with points at NaN, which land outside every frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PointColumns {
+    pub x: Vec<f32>,
+    pub y: Vec<f32>,
+    pub value: Vec<f32>,
+    pub j0: Vec<f32>,
+    pub j1: Vec<f32>,
+    pub j2: Vec<f32>,
+}
+
+/// The vector width the columns are padded to (eight `f32` lanes of AVX2).
+pub const COLUMN_LANES: usize = 8;
+
+impl PointColumns {
+    fn new(points: &[KeyPoint]) -> Self {
+        let len = points.len().div_ceil(COLUMN_LANES) * COLUMN_LANES;
+        let column = |f: fn(&KeyPoint) -> f32, pad: f32| {
+            let mut c: Vec<f32> = points.iter().map(f).collect();
+            c.resize(len, pad);
+            c
+        };
+        PointColumns {
+            x: column(|p| p.x, f32::NAN),
+            y: column(|p| p.y, f32::NAN),
+            value: column(|p| p.value, 0.0),
+            j0: column(|p| p.jac[0], 0.0),
+            j1: column(|p| p.jac[1], 0.0),
+            j2: column(|p| p.jac[2], 0.0),
+        }
+    }
+}
+
 /// A keyframe level: points, the Gauss-Newton Hessian and the level geometry.
 #[derive(Debug, Clone, Default)]
 pub struct KeyLevel {
     pub points: Vec<KeyPoint>,
+    /// The same points as columns.
+    pub columns: PointColumns,
     pub width: usize,
     pub height: usize,
     /// Frame centre at this level, `((w-1)/2, (h-1)/2)`.
@@ -225,6 +263,7 @@ fn select_points<P: Plane>(
         y0 = y1;
     }
     KeyLevel {
+        columns: PointColumns::new(&points),
         points,
         width: w,
         height: h,
@@ -238,6 +277,8 @@ fn select_points<P: Plane>(
 #[derive(Debug, Clone, Default)]
 pub struct Aligner {
     samples: Vec<(f32, u32)>,
+    /// The vectorised solver's samples, one a column entry (NaN: outside).
+    values: Vec<f32>,
 }
 
 impl Aligner {
@@ -332,8 +373,83 @@ impl Aligner {
         }
     }
 
-    /// One Gauss-Newton step at one level: the update `dp` and the residual statistics.
-    fn step<P: Plane>(
+    /// One Gauss-Newton step at one level: the update `dp` and the residual statistics. In the
+    /// AVX2 build where the CPU has it ([`super::direct_avx2`]), else [`Self::step_scalar`].
+    fn step<P: Plane + Sampled>(
+        &mut self,
+        kl: &KeyLevel,
+        fl: &P,
+        m: &Rigid2,
+        huber: f32,
+    ) -> Option<(Rigid2, StepStats)> {
+        #[cfg(target_arch = "x86_64")]
+        if fl.vectorisable() && avx2::available() {
+            return self.step_avx2(kl, fl, m, huber);
+        }
+        self.step_scalar(kl, fl, m, huber)
+    }
+
+    /// [`Self::step`] eight points at a time.
+    #[cfg(target_arch = "x86_64")]
+    fn step_avx2<P: Sampled>(
+        &mut self,
+        kl: &KeyLevel,
+        fl: &P,
+        m: &Rigid2,
+        huber: f32,
+    ) -> Option<(Rigid2, StepStats)> {
+        let warp = avx2::Warp {
+            c: m.theta.cos() as f32,
+            s: m.theta.sin() as f32,
+            tx: m.t.x as f32 + kl.cx,
+            ty: m.t.y as f32 + kl.cy,
+        };
+        let cols = &kl.columns;
+        self.values.resize(cols.x.len(), 0.0);
+        // SAFETY: the CPU has AVX2 and FMA (checked by the caller), the level is vectorisable
+        // (its size checked) and `values` is as long as the columns.
+        let mo = unsafe { fl.sample_pass(cols, warp, &mut self.values) };
+        let moments = Moments {
+            n: mo.n,
+            st: mo.st,
+            si: mo.si,
+            stt: mo.stt,
+            sti: mo.sti,
+        };
+        let (gain, offset) = photometric(&moments)?;
+        // SAFETY: as above.
+        let s = unsafe { avx2::residual_pass(cols, &self.values, gain, offset, huber) };
+        let mut h = Matrix3::<f64>::zeros();
+        let mut b = Vector3::<f64>::zeros();
+        h[(0, 0)] = s.h[0];
+        h[(0, 1)] = s.h[1];
+        h[(0, 2)] = s.h[2];
+        h[(1, 1)] = s.h[3];
+        h[(1, 2)] = s.h[4];
+        h[(2, 2)] = s.h[5];
+        h[(1, 0)] = s.h[1];
+        h[(2, 0)] = s.h[2];
+        h[(2, 1)] = s.h[4];
+        b[0] = s.b[0];
+        b[1] = s.b[1];
+        b[2] = s.b[2];
+        solve(
+            h,
+            b,
+            Residuals {
+                n: moments.n,
+                sum_r2: s.sum_r2,
+                agree_r2: s.agree_r2,
+                agreeing: s.agreeing,
+                gain,
+                offset,
+            },
+        )
+    }
+
+    /// [`Self::step`] one point at a time: the reference of the vectorised build, and the
+    /// fallback.
+    fn step_scalar<P: Plane>(
         &mut self,
         kl: &KeyLevel,
         fl: &P,
@@ -358,21 +474,14 @@ impl Aligner {
             stt += t * t;
             sti += t * v as f64;
         }
-        let n = self.samples.len();
-        if n < 8 {
-            return None;
-        }
-        let nf = n as f64;
-        // Frame ≈ gain * key + offset, least squares; guard flat templates.
-        let var_t = stt / nf - (st / nf).powi(2);
-        let cov = sti / nf - (st / nf) * (si / nf);
-        let gain = if var_t > 1e-6 {
-            (cov / var_t).clamp(0.25, 4.0)
-        } else {
-            1.0
+        let moments = Moments {
+            n: self.samples.len(),
+            st,
+            si,
+            stt,
+            sti,
         };
-        let offset = si / nf - gain * st / nf;
-        let (gain, offset) = (gain as f32, offset as f32);
+        let (gain, offset) = photometric(&moments)?;
         let inv_gain = 1.0 / gain;
         let mut h = Matrix3::<f64>::zeros();
         let mut b = Vector3::<f64>::zeros();
@@ -411,22 +520,121 @@ impl Aligner {
             }
         }
         flush(&mut h, &mut b, &mut hf, &mut bf);
-        let dp = h.try_inverse()? * b;
-        if !dp.iter().all(|v| v.is_finite()) {
-            return None;
-        }
-        Some((
-            Rigid2::new(dp[0], dp[1], dp[2]),
-            StepStats {
-                rms: (sum_r2 / nf).sqrt() as f32,
+        solve(
+            h,
+            b,
+            Residuals {
+                n: moments.n,
+                sum_r2,
+                agree_r2,
                 agreeing,
-                agreeing_rms: (agree_r2 / agreeing.max(1) as f64).sqrt() as f32,
-                used: n as u32,
                 gain,
                 offset,
             },
-        ))
+        )
     }
+}
+
+/// A level the step samples: its vectorised sample pass where there is one.
+pub(crate) trait Sampled: Plane {
+    /// Whether the vectorised sample pass may read this level (32-bit indices, the sizes the
+    /// gathers assume).
+    fn vectorisable(&self) -> bool;
+    /// See `direct_avx2::Gather::sample_pass`.
+    ///
+    /// # Safety
+    /// As there.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn sample_pass(
+        &self,
+        cols: &PointColumns,
+        warp: avx2::Warp,
+        values: &mut [f32],
+    ) -> avx2::Moments;
+}
+
+macro_rules! sampled {
+    ($ty:ty) => {
+        impl Sampled for Level<$ty> {
+            fn vectorisable(&self) -> bool {
+                self.width >= 2
+                    && self.height >= 2
+                    && self.data.len() >= self.width * self.height
+                    && self.width * self.height < i32::MAX as usize
+            }
+            #[cfg(target_arch = "x86_64")]
+            unsafe fn sample_pass(
+                &self,
+                cols: &PointColumns,
+                warp: avx2::Warp,
+                values: &mut [f32],
+            ) -> avx2::Moments {
+                avx2::Gather::sample_pass(self, cols, warp, values)
+            }
+        }
+    };
+}
+sampled!(u8);
+sampled!(f32);
+
+/// The sample pass's sums: points inside and the moments of keyframe values `t` and samples.
+#[derive(Debug, Clone, Copy)]
+struct Moments {
+    n: usize,
+    st: f64,
+    si: f64,
+    stt: f64,
+    sti: f64,
+}
+
+/// The photometric fit `frame ≈ gain * key + offset` by least squares (a flat template keeps
+/// gain 1); `None` with fewer than 8 points inside.
+fn photometric(m: &Moments) -> Option<(f32, f32)> {
+    let n = m.n;
+    if n < 8 {
+        return None;
+    }
+    let nf = n as f64;
+    let var_t = m.stt / nf - (m.st / nf).powi(2);
+    let cov = m.sti / nf - (m.st / nf) * (m.si / nf);
+    let gain = if var_t > 1e-6 {
+        (cov / var_t).clamp(0.25, 4.0)
+    } else {
+        1.0
+    };
+    let offset = m.si / nf - gain * m.st / nf;
+    Some((gain as f32, offset as f32))
+}
+
+/// The residual pass's sums besides the Hessian and gradient.
+#[derive(Debug, Clone, Copy)]
+struct Residuals {
+    n: usize,
+    sum_r2: f64,
+    agree_r2: f64,
+    agreeing: u32,
+    gain: f32,
+    offset: f32,
+}
+
+/// The Gauss-Newton update from the normal equations, with the step's statistics.
+fn solve(h: Matrix3<f64>, b: Vector3<f64>, r: Residuals) -> Option<(Rigid2, StepStats)> {
+    let dp = h.try_inverse()? * b;
+    if !dp.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let nf = r.n as f64;
+    Some((
+        Rigid2::new(dp[0], dp[1], dp[2]),
+        StepStats {
+            rms: (r.sum_r2 / nf).sqrt() as f32,
+            agreeing: r.agreeing,
+            agreeing_rms: (r.agree_r2 / r.agreeing.max(1) as f64).sqrt() as f32,
+            used: r.n as u32,
+            gain: r.gain,
+            offset: r.offset,
+        },
+    ))
 }
 
 fn flush(h: &mut Matrix3<f64>, b: &mut Vector3<f64>, hf: &mut [f32; 6], bf: &mut [f32; 3]) {
@@ -446,7 +654,7 @@ fn flush(h: &mut Matrix3<f64>, b: &mut Vector3<f64>, hf: &mut [f32; 6], bf: &mut
     *bf = [0.0; 3];
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct StepStats {
     rms: f32,
     agreeing: u32,
@@ -508,6 +716,99 @@ mod tests {
                 "{truth:?} -> {a:?}"
             );
             assert!((a.gain - 1.1).abs() < 0.03, "{a:?}");
+        }
+    }
+
+    /// The AVX2 step against the scalar one on one level: the same points inside, the same
+    /// photometric fit and update up to the summation order's float noise. Returns the largest
+    /// relative differences (gain and offset, update, RMS).
+    #[cfg(target_arch = "x86_64")]
+    fn compare_steps<P: Sampled>(kl: &KeyLevel, fl: &P, m: &Rigid2) -> [f64; 3] {
+        let mut a = Aligner::default();
+        let scalar = a.step_scalar(kl, fl, m, 8.0);
+        let vector = a.step_avx2(kl, fl, m, 8.0);
+        let (Some((ds, ss)), Some((dv, sv))) = (scalar, vector) else {
+            assert_eq!(scalar.is_none(), vector.is_none(), "{m:?}");
+            return [0.0; 3];
+        };
+        // The samples and the inside test are the scalar ones bit for bit: the same counts.
+        assert_eq!((ss.used, ss.agreeing), (sv.used, sv.agreeing), "{m:?}");
+        let rel = |a: f64, b: f64| (a - b).abs() / a.abs().max(b.abs()).max(1e-3);
+        let fit = rel(ss.gain as f64, sv.gain as f64).max(rel(ss.offset as f64, sv.offset as f64));
+        // The update relative to its own size (theta scaled to pixels at the level's width).
+        let size = ds.t.norm() + ds.theta.abs() * kl.width as f64;
+        let update =
+            ((ds.t - dv.t).norm() + (ds.theta - dv.theta).abs() * kl.width as f64) / size.max(1e-3);
+        let rms = rel(ss.rms as f64, sv.rms as f64)
+            .max(rel(ss.agreeing_rms as f64, sv.agreeing_rms as f64));
+        [fit, update, rms]
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_step_matches_the_scalar_step() {
+        if !avx2::available() {
+            eprintln!("no AVX2 and FMA on this CPU: the scalar step is the only one");
+            return;
+        }
+        // 320x240: four levels, over a thousand points at level 0 (several flushes of the sums).
+        let (w, h) = (320usize, 240usize);
+        let config = DirectConfig::default();
+        let key = render(w, h, &Rigid2::IDENTITY, 1.0);
+        let mut kp = Pyramid::default();
+        kp.build(&key, w, h, config.levels as usize);
+        let template = KeyTemplate::build(&kp, &config);
+        let truth = Rigid2::new(0.03, -9.6, 5.2);
+        let frame = render(w, h, &truth, 1.1);
+        let mut fp = Pyramid::default();
+        fp.build(&frame, w, h, config.levels as usize);
+        let mut worst = [0f64; 3];
+        let mut levels = 0;
+        // From the start, near the solution, and far enough that a third of the points leave.
+        for m in [
+            Rigid2::IDENTITY,
+            Rigid2::new(0.029, -9.5, 5.1),
+            Rigid2::new(-0.1, 110.0, -40.0),
+        ] {
+            for (l, kl) in template.levels.iter().enumerate() {
+                let s = kl.scale;
+                let ml = Rigid2::new(m.theta, m.t.x * s, m.t.y * s);
+                let d = match l {
+                    0 => compare_steps(kl, &fp.base, &ml),
+                    _ => compare_steps(kl, &fp.coarse[l - 1], &ml),
+                };
+                for (w, d) in worst.iter_mut().zip(d) {
+                    *w = w.max(d);
+                }
+                levels += 1;
+            }
+        }
+        assert_eq!(levels, 12);
+        eprintln!(
+            "largest relative differences: fit {:.2e}, update {:.2e}, rms {:.2e}",
+            worst[0], worst[1], worst[2]
+        );
+        assert!(worst[0] < 1e-5, "{worst:?}");
+        assert!(worst[1] < 1e-3, "{worst:?}");
+        assert!(worst[2] < 1e-5, "{worst:?}");
+    }
+
+    #[test]
+    fn columns_hold_the_points_padded_with_points_that_land_nowhere() {
+        let (w, h) = (128usize, 96usize);
+        let key = render(w, h, &Rigid2::IDENTITY, 1.0);
+        let mut kp = Pyramid::default();
+        kp.build(&key, w, h, 2);
+        let t = KeyTemplate::build(&kp, &DirectConfig::default());
+        for l in &t.levels {
+            let c = &l.columns;
+            assert_eq!(c.x.len() % COLUMN_LANES, 0);
+            assert!(c.x.len() >= l.points.len() && c.x.len() < l.points.len() + COLUMN_LANES);
+            for (k, p) in l.points.iter().enumerate() {
+                assert_eq!((c.x[k], c.y[k], c.value[k]), (p.x, p.y, p.value));
+                assert_eq!([c.j0[k], c.j1[k], c.j2[k]], p.jac);
+            }
+            assert!(c.x[l.points.len()..].iter().all(|x| x.is_nan()));
         }
     }
 

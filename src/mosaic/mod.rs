@@ -8,6 +8,8 @@ pub mod canvas;
 pub mod config;
 pub mod corners;
 pub mod direct;
+#[cfg(target_arch = "x86_64")]
+mod direct_avx2;
 pub mod engine;
 pub mod export;
 pub mod keyframe;
