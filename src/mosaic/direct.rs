@@ -788,9 +788,11 @@ mod tests {
             "largest relative differences: fit {:.2e}, update {:.2e}, rms {:.2e}",
             worst[0], worst[1], worst[2]
         );
-        assert!(worst[0] < 1e-5, "{worst:?}");
-        assert!(worst[1] < 1e-3, "{worst:?}");
-        assert!(worst[2] < 1e-5, "{worst:?}");
+        // Measured: fit 0 (the moments are exact products summed in f64), update 1.06e-6,
+        // rms 7.3e-8.
+        assert!(worst[0] < 1e-9, "{worst:?}");
+        assert!(worst[1] < 1e-5, "{worst:?}");
+        assert!(worst[2] < 1e-6, "{worst:?}");
     }
 
     #[test]
