@@ -195,15 +195,19 @@ impl KeyTemplate {
         let (s, c) = (motion.theta.sin() as f32, motion.theta.cos() as f32);
         let (tx, ty) = (motion.t.x as f32, motion.t.y as f32);
         let (wmax, hmax) = ((l.width - 1) as f32, (l.height - 1) as f32);
-        let inside = l
-            .points
+        // Over the columns (the padding's NaN is never inside), a loop the compiler vectorises;
+        // over the points it was as costly as a Gauss-Newton pass (perf, `benches/wholerun.rs`).
+        let inside: usize = l
+            .columns
+            .x
             .iter()
-            .filter(|p| {
-                let x = c * p.x - s * p.y + tx + l.cx;
-                let y = s * p.x + c * p.y + ty + l.cy;
-                x >= 0.0 && y >= 0.0 && x < wmax && y < hmax
+            .zip(&l.columns.y)
+            .map(|(&px, &py)| {
+                let x = c * px - s * py + tx + l.cx;
+                let y = s * px + c * py + ty + l.cy;
+                (x >= 0.0 && y >= 0.0 && x < wmax && y < hmax) as usize
             })
-            .count();
+            .sum();
         inside as f32 / l.points.len() as f32
     }
 }
