@@ -12,13 +12,8 @@ use super::{band_rows, checked_bounds, resolution, OutputError};
 
 use crate::mosaic::Canvas;
 
-/// Threads compressing a band: the machine's two cores.
-const WORKERS: usize = 2;
-
-/// Parts a band is cut into, taken by the [`WORKERS`] in turn: more parts than threads, so that
-/// a thread that drew quickly compressed rows (blank canvas) takes the next part instead of
-/// waiting for the other (each part restarts the dictionary and ends with a flush: a few bytes).
-const PARTS: usize = 4;
+/// Parts a band is compressed in at once: the machine's two cores.
+const PARTS: usize = 2;
 
 /// PNG's own limit on a side (2^31 - 1).
 pub const MAX_PNG_SIDE: u64 = (1 << 31) - 1;
@@ -84,14 +79,14 @@ pub fn encode_png<W: Write>(
                     source,
                 })?;
             let last = y + n == h;
-            for part in
+            for (filtered, compressed) in
                 compress_band(&band[..n * w * 4], w, last).map_err(|e| OutputError::Encode {
                     path: path.to_path_buf(),
                     message: e.to_string(),
                 })?
             {
-                adler = adler32_combine(adler, part.adler, part.len);
-                idat(&mut writer, &part.deflated)?;
+                adler = adler32(adler, &filtered);
+                idat(&mut writer, &compressed)?;
             }
             y += n;
         }
@@ -101,65 +96,50 @@ pub fn encode_png<W: Write>(
     Ok((w as u32, h as u32))
 }
 
-/// One part of a band: the Adler-32 and length of its filtered rows, and their deflate segment.
-struct CompressedPart {
-    adler: u32,
-    len: u64,
-    deflated: Vec<u8>,
-}
+/// One part of a band: its filtered rows and their deflate segment.
+type CompressedPart = (Vec<u8>, Vec<u8>);
 
 /// Filters the RGBA rows of `band` (`width` pixels each) with PNG's Sub filter and deflates them
-/// in up to [`PARTS`] parts on [`WORKERS`] threads, each a raw deflate segment that ends
-/// byte-aligned (a sync flush), or with the final block when `last` and it is the band's last
-/// part: their concatenation is one deflate stream (each part starts without the others'
-/// dictionary, which costs a little size). The checksum of each part is taken on its thread
-/// too (the serial Adler-32 over the whole image was a tenth of the writer's time). Returns the
-/// parts in order; the bytes do not depend on which thread took which part.
+/// in [`PARTS`] parts on as many threads, each a raw deflate segment that ends byte-aligned (a
+/// sync flush), or with the final block when `last` and it is the band's last part: their
+/// concatenation is one deflate stream (each part starts without the others' dictionary, which
+/// costs a little size). Returns each part's filtered bytes (for the checksum) and its deflate
+/// bytes, in order.
 fn compress_band(
     band: &[u8],
     width: usize,
     last: bool,
 ) -> Result<Vec<CompressedPart>, flate2::CompressError> {
-    use std::sync::atomic::{AtomicUsize, Ordering};
     let stride = 4 * width;
     let rows = band.len() / stride.max(1);
     let per = rows.div_ceil(PARTS).max(1);
     let parts: Vec<&[u8]> = band.chunks(per * stride).collect();
     let count = parts.len();
-    let next = AtomicUsize::new(0);
-    // Takes parts until none is left; each result with its index.
-    let work = || {
-        let mut done = Vec::new();
-        loop {
-            let k = next.fetch_add(1, Ordering::Relaxed);
-            let Some(part) = parts.get(k) else {
-                return Ok::<_, flate2::CompressError>(done);
-            };
-            let filtered = sub_filter(part, stride);
-            let deflated = deflate(&filtered, last && k + 1 == count)?;
-            done.push((
-                k,
-                CompressedPart {
-                    adler: adler32(1, &filtered),
-                    len: filtered.len() as u64,
-                    deflated,
-                },
-            ));
-        }
+    let job = |(k, part): (usize, &[u8])| {
+        let filtered = sub_filter(part, stride);
+        let deflated = deflate(&filtered, last && k + 1 == count)?;
+        Ok((filtered, deflated))
     };
-    let mut all = std::thread::scope(|s| {
-        let helpers: Vec<_> = (1..WORKERS.min(count)).map(|_| s.spawn(work)).collect();
-        let mut all = work()?;
-        for h in helpers {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = parts
+            .iter()
+            .copied()
+            .enumerate()
+            .skip(1)
+            .map(|p| s.spawn(move || job(p)))
+            .collect();
+        let mut out = Vec::with_capacity(count);
+        if let Some(&first) = parts.first() {
+            out.push(job((0, first))?);
+        }
+        for h in handles {
             match h.join() {
-                Ok(r) => all.extend(r?),
+                Ok(r) => out.push(r?),
                 Err(p) => std::panic::resume_unwind(p),
             }
         }
-        Ok::<_, flate2::CompressError>(all)
-    })?;
-    all.sort_by_key(|(k, _)| *k);
-    Ok(all.into_iter().map(|(_, p)| p).collect())
+        Ok(out)
+    })
 }
 
 /// PNG rows with filter type 1 (Sub, 4 bytes a pixel): each byte minus the one a pixel left.
@@ -223,19 +203,6 @@ fn adler32(adler: u32, data: &[u8]) -> u32 {
     (b << 16) | a
 }
 
-/// The Adler-32 of `a ++ b` from the checksums of `a` (`adler_a`) and of `b` (`adler_b`, a
-/// fresh stream's) and the length of `b`: zlib's `adler32_combine`.
-fn adler32_combine(adler_a: u32, adler_b: u32, len_b: u64) -> u32 {
-    const MOD: u64 = 65521;
-    let rem = len_b % MOD;
-    let (a1, b1) = ((adler_a & 0xffff) as u64, (adler_a >> 16) as u64);
-    let (a2, b2) = ((adler_b & 0xffff) as u64, (adler_b >> 16) as u64);
-    // a = a1 + a2 - 1; b = b1 + b2 + rem * a1 - rem (mod 65521), kept non-negative.
-    let a = (a1 + a2 + MOD - 1) % MOD;
-    let b = (b1 + b2 + rem * a1 + MOD - rem) % MOD;
-    ((b << 16) | a) as u32
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,23 +263,12 @@ mod tests {
             adler32(adler32(1, &data[..7777]), &data[7777..]),
             adler32(1, &data)
         );
-        // Combining the checksums of two parts equals checksumming the whole, at any cut
-        // (lengths past the modulus included).
-        let long: Vec<u8> = (0..200_000u32).map(|i| (i * 13 % 256) as u8).collect();
-        for cut in [0, 1, 7777, 65_521, 131_100, 200_000] {
-            let (a, b) = long.split_at(cut);
-            assert_eq!(
-                adler32_combine(adler32(1, a), adler32(1, b), b.len() as u64),
-                adler32(1, &long),
-                "cut {cut}"
-            );
-        }
     }
 
     #[test]
     fn parallel_bands_decode_to_the_canvas_with_a_valid_zlib_stream() {
         use std::io::Read;
-        // Tiles of 16 px: a 70 px tall mosaic is written in 6 bands of up to 4 parts.
+        // Tiles of 16 px: a 70 px tall mosaic is written in 6 bands of 2 parts.
         let mut c = Canvas::new(16);
         let frame: Vec<u8> = (0..40 * 30 * 3).map(|i| (i * 31 % 256) as u8).collect();
         c.paste(&frame, 40, 30, Pose::ORIGIN, BlendMode::Overwrite, 0);
