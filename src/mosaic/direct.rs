@@ -799,13 +799,18 @@ mod tests {
         assert!(worst[2] < 1e-6, "{worst:?}");
     }
 
-    #[test]
-    fn columns_hold_the_points_padded_with_points_that_land_nowhere() {
+    /// The template of a rendered 128x96 keyframe over `levels` coarse levels.
+    fn template_128x96(levels: usize) -> KeyTemplate {
         let (w, h) = (128usize, 96usize);
         let key = render(w, h, &Rigid2::IDENTITY, 1.0);
         let mut kp = Pyramid::default();
-        kp.build(&key, w, h, 2);
-        let t = KeyTemplate::build(&kp, &DirectConfig::default());
+        kp.build(&key, w, h, levels);
+        KeyTemplate::build(&kp, &DirectConfig::default())
+    }
+
+    #[test]
+    fn columns_hold_the_points_padded_with_points_that_land_nowhere() {
+        let t = template_128x96(2);
         for l in &t.levels {
             let c = &l.columns;
             assert_eq!(c.x.len() % COLUMN_LANES, 0);
@@ -832,11 +837,7 @@ mod tests {
 
     #[test]
     fn overlap_counts_points_inside() {
-        let (w, h) = (128usize, 96usize);
-        let key = render(w, h, &Rigid2::IDENTITY, 1.0);
-        let mut kp = Pyramid::default();
-        kp.build(&key, w, h, 1);
-        let t = KeyTemplate::build(&kp, &DirectConfig::default());
+        let t = template_128x96(1);
         assert!((t.overlap(&Rigid2::IDENTITY) - 1.0).abs() < 1e-6);
         let half = t.overlap(&Rigid2::new(0.0, 64.0, 0.0));
         assert!((0.35..0.65).contains(&half), "{half}");
