@@ -243,45 +243,37 @@ impl Renderer {
                 // and the rest of the chain per frame (the same operations on the same values,
                 // so the same bits).
                 let ekey = (settings.exposure_s.to_bits(), *lights);
-                if resting {
+                let cache = if resting {
                     let mut cache = self.electrons.take().filter(|c| c.key == ekey);
-                    let c = cache.get_or_insert_with(|| {
+                    cache.get_or_insert_with(|| {
                         let mut e = vec![0.0; n];
                         chain.electrons((&refl, &self.site_rate, chain.exposure), &mut e);
                         ElectronCache { key: ekey, e }
                     });
-                    for y in 0..h as usize {
-                        let row = y * w..(y + 1) * w;
-                        let gains = chain.row_gains(pattern, y);
-                        chain.row(
-                            &self.gamma_lut,
-                            noise.next_row(),
-                            Electrons::Cached(&c.e[row.clone()]),
-                            gains,
-                            &mut self.noise_row,
-                            &mut frame.data[row],
-                        );
-                    }
-                    self.electrons = cache;
-                    self.refl[0] = refl;
-                    return;
-                }
+                    cache
+                } else {
+                    None
+                };
                 for y in 0..h as usize {
                     let row = y * w..(y + 1) * w;
-                    let gains = chain.row_gains(pattern, y);
-                    chain.row(
-                        &self.gamma_lut,
-                        noise.next_row(),
-                        Electrons::Sampled(
+                    let src = match &cache {
+                        Some(c) => Electrons::Cached(&c.e[row.clone()]),
+                        None => Electrons::Sampled(
                             &refl[row.clone()],
                             &self.site_rate[row.clone()],
                             chain.exposure,
                         ),
-                        gains,
+                    };
+                    chain.row(
+                        &self.gamma_lut,
+                        noise.next_row(),
+                        src,
+                        chain.row_gains(pattern, y),
                         &mut self.noise_row,
                         &mut frame.data[row],
                     );
                 }
+                self.electrons = cache;
                 self.refl[0] = refl;
             }
             PixelFormat::Gray8 | PixelFormat::Rgb8 | PixelFormat::Yuv420p => {
