@@ -58,9 +58,8 @@ pub struct Renderer {
     focus: FocusField,
     focus_sat: Vec<f64>,
     focus_tmp: Vec<f32>,
-    /// What `refl` holds (plane 0 of a Bayer camera, all three of a colour one) when it is a sampling
-    /// still valid: the sub-poses and focus it
-    /// was sampled with. A scanner at rest (the console idle on its desk) is sampled once and
+    /// What `refl` holds (plane 0 of a Bayer camera, all three of a colour one) when it is a
+    /// sampling still valid: the sub-poses and focus it was sampled with. A scanner at rest (the console idle on its desk) is sampled once and
     /// only the sensor and its noise are rendered per frame: the sampling is most of a frame's
     /// cost, and the output is the same bits as sampling it again.
     sampled: Option<(Vec<Pose>, FocusField)>,
@@ -771,8 +770,9 @@ impl Chain {
     ///
     /// # Safety
     /// The CPU must have AVX2. Not a `target_feature` function because those cannot be
-    /// `inline(always)`, and the compiler left this one out of line (1.86 against 1.63 ms a
-    /// frame at rest): inlined into the AVX2 row, its intrinsics are compiled for AVX2 there.
+    /// `inline(always)`, and the compiler left this one out of line (a resting frame 1.9 ms out
+    /// of line, 1.5 ms inlined, `benches/sim.rs` before the table reads below were built in
+    /// registers): inlined into the AVX2 row, its intrinsics are compiled for AVX2 there.
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     unsafe fn finish8(
@@ -911,8 +911,8 @@ impl NoiseLanes {
             unsafe { std::mem::transmute::<__m256i, [u32; 8]>(u) }
         };
         // Table reads one by one: on this machine's CPU (AMD EPYC) two `vgatherdps` per sixteen
-        // samples cost more than the hashing and the sensor chain together (measured again
-        // for the fused row: 1.43 against 1.27 ms a frame).
+        // samples cost more than the hashing and the sensor chain together (checked again for
+        // the fused row in a throwaway copy of this loop: gathers about an eighth slower).
         let lo = |l: usize| table15[(bits[l] & 0x7fff) as usize];
         let hi = |l: usize| table15[((bits[l] >> 16) & 0x7fff) as usize];
         // Built in registers (inserts), not stored and loaded back: a vector load of sixteen
@@ -1493,9 +1493,15 @@ mod tests {
         assert!(seen_dark && seen_knee && seen_saturated);
     }
 
-    /// The AVX2 noise samples are the scalar definition's bits.
+    /// The AVX2 noise samples are the scalar definition's bits (a CPU without AVX2 never runs
+    /// them: nothing to compare there).
+    #[cfg(target_arch = "x86_64")]
     #[test]
     fn noise_rows_are_bit_identical_to_the_scalar_definition() {
+        if !std::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2: the scalar definition is the only noise path");
+            return;
+        }
         let table = half_normal_table();
         let table15 = <&[f32; 1 << 15]>::try_from(&table[..]).expect("2^15 quantiles");
         let mut rng = ChaCha8Rng::seed_from_u64(24);
@@ -1504,23 +1510,19 @@ mod tests {
             let key = [rng.gen::<u32>(), rng.gen::<u32>()];
             let mut want = vec![f32::NAN; n];
             fill_noise_scalar(&table, key, &mut want, 0);
-            #[cfg(target_arch = "x86_64")]
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2.
-                let lanes = unsafe { NoiseLanes::new(key) };
-                for x in (0..n).step_by(16) {
-                    // SAFETY: as above.
-                    let (lo, hi) = unsafe { lanes.normals16(table15, x) };
-                    let got: Vec<u32> = bytemuck_f32x8(lo)
-                        .into_iter()
-                        .chain(bytemuck_f32x8(hi))
-                        .map(f32::to_bits)
-                        .collect();
-                    let want: Vec<u32> = want[x..x + 16].iter().map(|v| v.to_bits()).collect();
-                    assert_eq!(got, want, "samples {x}..{}", x + 16);
-                }
+            // SAFETY: the CPU has AVX2 (checked above).
+            let lanes = unsafe { NoiseLanes::new(key) };
+            for x in (0..n).step_by(16) {
+                // SAFETY: as above.
+                let (lo, hi) = unsafe { lanes.normals16(table15, x) };
+                let got: Vec<u32> = bytemuck_f32x8(lo)
+                    .into_iter()
+                    .chain(bytemuck_f32x8(hi))
+                    .map(f32::to_bits)
+                    .collect();
+                let want: Vec<u32> = want[x..x + 16].iter().map(|v| v.to_bits()).collect();
+                assert_eq!(got, want, "samples {x}..{}", x + 16);
             }
-            let _ = table15;
         }
     }
 
